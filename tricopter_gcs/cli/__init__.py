@@ -1,0 +1,1 @@
+"""Thin command-line layer (argparse); nothing imports it."""

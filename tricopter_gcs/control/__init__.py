@@ -1,0 +1,1 @@
+"""The paper's cascaded PID controller and its gain sets (pure, compiled kernels)."""

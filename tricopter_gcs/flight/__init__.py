@@ -1,0 +1,1 @@
+"""Scripted flight tests through MAVSDK (scripted hover tests; to come)."""

@@ -1,0 +1,1 @@
+"""MAVLink edge: the only package that imports pymavlink."""

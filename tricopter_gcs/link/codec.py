@@ -1,0 +1,85 @@
+"""MAVLink 2 framing without a transport: encode messages to bytes and parse bytes to messages.
+
+The one place that builds MAVLink frames (the connection layer and the bridge/vehicle sockets use it).
+MAVLink 2 is selected explicitly by using pymavlink's v2.0 ``common`` dialect module, never through the
+``MAVLINK20`` environment variable. Messages returned by :meth:`MavCodec.parse` are pymavlink message
+objects: callers read their attributes and ``get_type()``, nothing else.
+"""
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+__all__ = ["MavCodec", "mavlink2", "enum_value", "BAD_DATA"]
+
+BAD_DATA = "BAD_DATA"
+
+
+def enum_value(name: str) -> int:
+    """Numeric value of a MAVLink enum entry or constant of the common dialect (e.g. ``MAV_TYPE_TRICOPTER``)."""
+    return int(getattr(mavlink2, name))
+
+
+class MavCodec:
+    """Stateful MAVLink 2 encoder (sequence numbers, optional signing) and robust parser."""
+
+    def __init__(self, source_system: int = 255, source_component: int = 190, signing_key: bytes | None = None,
+                 link_id: int = 0) -> None:
+        self._enc = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._dec = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._dec.robust_parsing = True
+        self.bad_frames = 0
+        self.messages_parsed = 0
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("MAVLink 2 signing key must be 32 bytes")
+            self._enc.signing.secret_key = signing_key
+            self._enc.signing.link_id = link_id
+            self._enc.signing.sign_outgoing = True
+            import time
+
+            self._enc.signing.timestamp = int((time.time() - 1420070400) * 100000)
+            self._dec.signing.secret_key = signing_key
+            self._dec.signing.link_id = link_id
+
+    @property
+    def source_system(self) -> int:
+        return self._enc.srcSystem
+
+    @property
+    def source_component(self) -> int:
+        return self._enc.srcComponent
+
+    def message(self, name: str, **fields: Any):
+        cls = getattr(mavlink2, f"MAVLink_{name.lower()}_message", None)
+        if cls is None:
+            raise KeyError(f"unknown MAVLink message {name!r}")
+        return cls(**fields)
+
+    def encode(self, name: str, **fields: Any) -> bytes:
+        """Bytes of one MAVLink 2 frame of message ``name`` (e.g. ``"HIL_SENSOR"``) with the given fields."""
+        return self.message(name, **fields).pack(self._enc)
+
+    def parse(self, data: bytes) -> list[Any]:
+        """All complete messages in ``data`` (partial frames are kept for the next call). Corrupt frames are
+        counted in :attr:`bad_frames` and dropped; unknown message ids are dropped too."""
+        out = []
+        try:
+            msgs = self._dec.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some malformed frames even with robust parsing
+            self.bad_frames += 1
+            return out
+        for m in msgs:
+            if m.get_type() == BAD_DATA or m.get_type() == "UNKNOWN" or m.get_type().startswith("UNKNOWN"):
+                self.bad_frames += 1
+                continue
+            self.messages_parsed += 1
+            out.append(m)
+        return out
+
+
+def float_bits_of_int32(v: int) -> float:
+    """PX4's bytewise encoding of an INT32 value in a MAVLink float field (see tricopter_gcs.px4.param_codec)."""
+    return struct.unpack("<f", struct.pack("<i", v))[0]

@@ -1,0 +1,1 @@
+"""The physical model: vehicle, frames, nonlinear dynamics, linearisation, allocation (pure)."""

@@ -1,0 +1,1 @@
+"""Closed-loop simulation of the paper scenario, fidelity claims, tuning and Monte Carlo (pure)."""
