@@ -37,8 +37,11 @@ DIVERGED_POS_M = 1000.0
 
 
 @njit(cache=True)
-def run_closed_loop(x0, p, g, lim, ulim, minv, sp, dt, ctrl_every, n_steps, log_every):
+def run_closed_loop(x0, p, p_ctrl, g, lim, ulim, minv, sp, dt, ctrl_every, n_steps, log_every):
     """Simulate ``n_steps`` physics steps of ``dt`` from ``x0`` towards the set-point ``sp``.
+
+    ``p`` is the plant's vehicle array, ``p_ctrl`` the controller's belief of it (feed-forward mass, actuator
+    ranges); they differ in Monte-Carlo runs, where the controller only knows the nominal vehicle.
 
     Returns (log, status, n_logged): log rows follow :data:`LOG_COLUMNS`, one every ``log_every`` steps
     (the first at t = 0)."""
@@ -54,7 +57,7 @@ def run_closed_loop(x0, p, g, lim, ulim, minv, sp, dt, ctrl_every, n_steps, log_
     dt_c = dt * ctrl_every
     for i in range(n_steps + 1):
         if i % ctrl_every == 0:
-            ctrl = cascade_step(x, sp, g, lim, ulim, st, dt_c, p, minv)
+            ctrl = cascade_step(x, sp, g, lim, ulim, st, dt_c, p_ctrl, minv)
             wr = wrench(ctrl[4], ctrl[5], ctrl[6], ctrl[7], p)
         if i % log_every == 0 and k < n_log:
             row = log[k]
@@ -82,7 +85,7 @@ def run_closed_loop(x0, p, g, lim, ulim, minv, sp, dt, ctrl_every, n_steps, log_
 
 
 @njit(cache=True, parallel=True)
-def run_batch(x0s, ps, g, lim, ulims, minvs, sp, dt, ctrl_every, n_steps, log_every, cols):
+def run_batch(x0s, ps, p_ctrl, g, lim, ulims, minvs, sp, dt, ctrl_every, n_steps, log_every, cols):
     """Monte-Carlo batch: run ``len(ps)`` independent vehicles in parallel. Returns (logs, status) with logs of
     shape (n_runs, n_log, len(cols)) holding only the selected log columns."""
     n = ps.shape[0]
@@ -90,7 +93,8 @@ def run_batch(x0s, ps, g, lim, ulims, minvs, sp, dt, ctrl_every, n_steps, log_ev
     out = np.full((n, n_log, cols.shape[0]), np.nan)
     status = np.zeros(n, dtype=np.int64)
     for r in prange(n):
-        log, s, k = run_closed_loop(x0s[r], ps[r], g, lim, ulims[r], minvs[r], sp, dt, ctrl_every, n_steps, log_every)
+        log, s, k = run_closed_loop(x0s[r], ps[r], p_ctrl, g, lim, ulims[r], minvs[r], sp, dt, ctrl_every, n_steps,
+                                    log_every)
         status[r] = s
         for j in range(cols.shape[0]):
             out[r, :, j] = log[:, cols[j]]
