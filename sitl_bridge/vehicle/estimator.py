@@ -1,0 +1,313 @@
+"""State estimator of the reference vehicle (pure: no I/O).
+
+Stands in for PX4's EKF2 in a flow-only configuration (EKF2_GPS_CTRL 0, EKF2_OF_CTRL 1, range height):
+- attitude: a Mahony complementary filter, gyro integration corrected toward the accelerometer's gravity
+  direction (roll, pitch) and the magnetometer heading (yaw, with EKF2_MAG_DECL);
+- height: a two-state (z, vz) complementary filter driven by the NED specific force, corrected by the range
+  finder (tilt compensated) and, while the range finder is unhealthy, by the barometer;
+- horizontal velocity: optical flow minus the flow sensor's gyro, times the range (PX4 sign convention:
+  forward motion gives +Y flow, motion to the right gives -X flow), rotated by the heading, blended with the
+  NED specific force; horizontal position integrates that velocity (dead reckoning, as EKF2 with flow only).
+
+Frames: NED world (origin where the estimator started, z = 0 on the ground), FRD body, scalar-first
+quaternion FRD -> NED. Units SI; sensor inputs in the units of the MAVLink messages are converted by the
+caller (hPa and gauss are fine as they are: only ratios or differences are used).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["EstimatorConfig", "Estimate", "Estimator", "quat_from_euler", "euler_from_quat", "rot_from_quat"]
+
+#: standard gravity used for the specific-force integration (the plant's g may differ slightly; the
+#: vertical filter's correction absorbs the difference)
+G_M_S2 = 9.80665
+
+
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    s = 2 * (w * y - z * x)
+    pitch = math.asin(max(-1.0, min(1.0, s)))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def rot_from_quat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix FRD -> NED of a scalar-first unit quaternion."""
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+@dataclass
+class EstimatorConfig:
+    k_acc_rad_s: float = 0.5          # roll/pitch correction gain toward the accelerometer
+    k_mag_rad_s: float = 0.3          # heading correction gain toward the magnetometer
+    mag_decl_rad: float = 0.0         # EKF2_MAG_DECL
+    z_omega_rad_s: float = 6.0        # vertical filter bandwidth
+    z_zeta: float = 0.9
+    vxy_k_per_s: float = 6.0          # blend of the flow velocity into the accel-propagated velocity
+    flow_timeout_s: float = 0.5
+    range_timeout_s: float = 0.5
+    flow_min_quality: int = 1         # EKF2_OF_QMIN
+    flow_max_rate_rad_s: float = 8.0  # SENS_FLOW_MAXR
+    range_min_m: float = 0.0
+    range_max_m: float = 1.0e9
+    flow_min_height_m: float = 0.08   # SENS_FLOW_MINHGT (flow velocity not used below it, on the ground)
+
+
+@dataclass
+class Estimate:
+    """One estimate, the measurement vector ``meas12`` of ``cascade_step`` plus health flags."""
+
+    t_s: float = 0.0
+    q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    pos_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel_ned_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acc_ned_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rates_frd_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rates_derivative_rad_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    euler_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    dist_bottom_m: float = 0.0
+    attitude_valid: bool = False
+    flow_healthy: bool = False
+    range_healthy: bool = False
+    xy_valid: bool = False
+    z_valid: bool = False
+    flow_rate_xy_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    flow_vel_body_m_s: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    flow_quality: int = 0
+    ground_truth: bool = False
+
+    def meas12(self) -> np.ndarray:
+        r, p, y = self.euler_rad
+        return np.array([*self.pos_ned_m, *self.vel_ned_m_s, r, p, y, *self.rates_frd_rad_s])
+
+
+class Estimator:
+    """Feed sensor samples with :meth:`imu`, :meth:`mag`, :meth:`baro`, :meth:`range`, :meth:`flow`
+    (times in seconds of vehicle time); read :attr:`est`."""
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self.cfg = config or EstimatorConfig()
+        self.est = Estimate()
+        self._t_imu: float | None = None
+        self._acc_frd = np.array([0.0, 0.0, -G_M_S2])
+        self._mag_frd: np.ndarray | None = None
+        self._baro_alt_m: float | None = None
+        self._baro_ref_m: float | None = None
+        self._t_range = -1e9
+        self._t_flow = -1e9
+        self._range_m = 0.0
+        self._range_in_limits = False
+        self._t_z_corr: float | None = None
+        self._flow_ok_sample = False
+        self._prev_rates = np.zeros(3)
+        self.flow_fault_injected = False
+        self.range_fault_injected = False
+
+    # ------------------------------------------------------------------ inputs
+    def imu(self, t_s: float, acc_frd_m_s2: np.ndarray, gyro_frd_rad_s: np.ndarray) -> None:
+        e = self.est
+        acc = np.asarray(acc_frd_m_s2, float)
+        gyro = np.asarray(gyro_frd_rad_s, float)
+        self._acc_frd = acc
+        if not e.attitude_valid:
+            if self._mag_frd is None:
+                self._t_imu = t_s
+                return
+            self._init_attitude(acc)
+        dt = 0.0 if self._t_imu is None else t_s - self._t_imu
+        self._t_imu = t_s
+        e.t_s = t_s
+        if dt <= 0.0 or dt > 0.1:
+            e.rates_frd_rad_s = gyro.copy()
+            return
+        w = gyro.copy()
+        # Mahony corrections
+        q = e.q
+        rot = rot_from_quat(q)
+        an = np.linalg.norm(acc)
+        if 0.5 * G_M_S2 < an < 1.5 * G_M_S2:
+            a_hat = -acc / an                  # measured "down" in body
+            d_hat = rot[2, :]                  # predicted down (R^T e_z)
+            w += self.cfg.k_acc_rad_s * np.cross(a_hat, d_hat)
+        if self._mag_frd is not None:
+            yaw_m = self._mag_yaw(rot)
+            if yaw_m is not None:
+                _, _, yaw = euler_from_quat(q)
+                err = _wrap(yaw_m - yaw)
+                w += self.cfg.k_mag_rad_s * err * rot[2, :]
+        qd = 0.5 * _qmul(q, np.array([0.0, *w]))
+        q = q + qd * dt
+        e.q = q / np.linalg.norm(q)
+        e.euler_rad = euler_from_quat(e.q)
+        e.rates_derivative_rad_s2 = (gyro - self._prev_rates) / dt
+        self._prev_rates = gyro.copy()
+        e.rates_frd_rad_s = gyro.copy()
+        rot = rot_from_quat(e.q)
+        a_ned = rot @ acc + np.array([0.0, 0.0, G_M_S2])
+        e.acc_ned_m_s2 = a_ned
+        # propagate
+        e.vel_ned_m_s = e.vel_ned_m_s + a_ned * dt
+        e.pos_ned_m = e.pos_ned_m + e.vel_ned_m_s * dt
+        self._update_health(t_s)
+        self._correct_height(t_s)
+        if not e.flow_healthy:
+            # no position aiding: PX4 stops trusting the horizontal estimate; hold the last position and
+            # let the velocity decay to zero rather than integrating the accelerometer forever
+            e.vel_ned_m_s[0:2] *= max(0.0, 1.0 - 2.0 * dt)
+        e.z_valid = e.range_healthy or self._baro_ref_m is not None
+
+    def mag(self, t_s: float, mag_frd: np.ndarray) -> None:
+        self._mag_frd = np.asarray(mag_frd, float)
+
+    def baro(self, t_s: float, pressure_alt_m: float) -> None:
+        self._baro_alt_m = float(pressure_alt_m)
+        if self._baro_ref_m is None:
+            self._baro_ref_m = float(pressure_alt_m)
+
+    def range(self, t_s: float, distance_m: float, min_m: float, max_m: float) -> None:
+        if self.range_fault_injected:
+            return
+        self._t_range = t_s
+        self._range_m = float(distance_m)
+        self.cfg.range_min_m, self.cfg.range_max_m = float(min_m), float(max_m)
+        # at or below the minimum distance the vehicle sits on the ground (reads the minimum)
+        self._range_in_limits = distance_m <= max_m
+        self.est.dist_bottom_m = float(distance_m)
+
+    def flow(self, t_s: float, integration_time_s: float, flow_xy_rad: tuple[float, float],
+             gyro_xy_rad: tuple[float, float] | None, quality: int, distance_m: float | None) -> None:
+        if self.flow_fault_injected or integration_time_s <= 0.0:
+            return
+        e = self.est
+        dt = integration_time_s
+        fx, fy = flow_xy_rad[0] / dt, flow_xy_rad[1] / dt
+        if gyro_xy_rad is None or not all(math.isfinite(g) for g in gyro_xy_rad):
+            gx, gy = e.rates_frd_rad_s[0], e.rates_frd_rad_s[1]
+        else:
+            gx, gy = gyro_xy_rad[0] / dt, gyro_xy_rad[1] / dt
+        e.flow_rate_xy_rad_s = np.array([fx, fy])
+        e.flow_quality = int(quality)
+        ok = quality >= self.cfg.flow_min_quality and abs(fx) < self.cfg.flow_max_rate_rad_s \
+            and abs(fy) < self.cfg.flow_max_rate_rad_s
+        self._flow_ok_sample = ok
+        if not ok:
+            return
+        self._t_flow = t_s
+        d = self._range_m if (distance_m is None or not math.isfinite(distance_m) or distance_m < 0) else distance_m
+        roll, pitch, yaw = e.euler_rad
+        h = d * math.cos(roll) * math.cos(pitch)
+        # PX4 convention: +vx gives +Y flow, +vy gives -X flow; the sensor's own rotation adds the gyro rate
+        vbx = (fy - gy) * d
+        vby = -(fx - gx) * d
+        e.flow_vel_body_m_s = np.array([vbx, vby])
+        if h < self.cfg.flow_min_height_m:
+            vbx = vby = 0.0  # on the ground: at rest
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        vn = cy * vbx - sy * vby
+        ve = sy * vbx + cy * vby
+        k = min(1.0, self.cfg.vxy_k_per_s * dt)
+        e.vel_ned_m_s[0] += k * (vn - e.vel_ned_m_s[0])
+        e.vel_ned_m_s[1] += k * (ve - e.vel_ned_m_s[1])
+
+    def set_ground_truth(self, t_s: float, q: np.ndarray, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
+                         rates_frd_rad_s: np.ndarray) -> None:
+        """Debugging option: overwrite the estimate with the simulator's ground truth."""
+        e = self.est
+        e.t_s = t_s
+        e.q = np.asarray(q, float) / np.linalg.norm(q)
+        e.euler_rad = euler_from_quat(e.q)
+        e.pos_ned_m = np.asarray(pos_ned_m, float).copy()
+        e.vel_ned_m_s = np.asarray(vel_ned_m_s, float).copy()
+        e.rates_frd_rad_s = np.asarray(rates_frd_rad_s, float).copy()
+        e.attitude_valid = True
+        e.ground_truth = True
+
+    # ------------------------------------------------------------------ internals
+    def _init_attitude(self, acc: np.ndarray) -> None:
+        e = self.est
+        roll = math.atan2(-acc[1], -acc[2])
+        pitch = math.atan2(acc[0], math.hypot(acc[1], acc[2]))
+        e.q = quat_from_euler(roll, pitch, 0.0)
+        yaw = self._mag_yaw(rot_from_quat(e.q)) or 0.0
+        e.q = quat_from_euler(roll, pitch, yaw)
+        e.euler_rad = euler_from_quat(e.q)
+        e.attitude_valid = True
+
+    def _mag_yaw(self, rot: np.ndarray) -> float | None:
+        m = self._mag_frd
+        if m is None or not np.all(np.isfinite(m)) or np.linalg.norm(m) < 1e-6:
+            return None
+        # rotate the body field by roll and pitch only (heading frame)
+        roll, pitch, _ = euler_from_quat(self.est.q)
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        mx = cp * m[0] + sp * sr * m[1] + sp * cr * m[2]
+        my = cr * m[1] - sr * m[2]
+        return _wrap(math.atan2(-my, mx) + self.cfg.mag_decl_rad)
+
+    def _update_health(self, t_s: float) -> None:
+        e = self.est
+        e.range_healthy = (not self.range_fault_injected) and (t_s - self._t_range) < self.cfg.range_timeout_s \
+            and self._range_in_limits
+        e.flow_healthy = (not self.flow_fault_injected) and (t_s - self._t_flow) < self.cfg.flow_timeout_s \
+            and e.range_healthy
+        e.xy_valid = e.flow_healthy
+
+    def _correct_height(self, t_s: float) -> None:
+        e = self.est
+        if e.range_healthy:
+            roll, pitch, _ = e.euler_rad
+            z_meas = -max(0.0, self._range_m - self.cfg.range_min_m * 0.0) * math.cos(roll) * math.cos(pitch)
+            if self._baro_alt_m is not None:
+                # keep the barometer's reference aligned so a switch to baro height is seamless
+                self._baro_ref_m = self._baro_alt_m + z_meas
+        elif self._baro_alt_m is not None and self._baro_ref_m is not None:
+            z_meas = -(self._baro_alt_m - self._baro_ref_m)
+        else:
+            return
+        if self._t_z_corr is None:
+            self._t_z_corr = t_s
+            e.pos_ned_m[2] = z_meas
+            return
+        dt = t_s - self._t_z_corr
+        self._t_z_corr = t_s
+        w, z = self.cfg.z_omega_rad_s, self.cfg.z_zeta
+        err = z_meas - e.pos_ned_m[2]
+        e.pos_ned_m[2] += min(1.0, 2 * z * w * dt) * err
+        e.vel_ned_m_s[2] += w * w * dt * err
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
