@@ -60,6 +60,7 @@ def evaluate_claims(r: SimResult) -> list[Claim]:
             st["attitude"],
         ),
     ]
+    steady = r.ok and math.isfinite(st["attitude"]) and math.isfinite(st["z"])
     tmax = r.max_abs_torque_nm()
     out.append(Claim("control torques within +-0.05 N m", "|tau| <= 0.05 N m", f"max |tau| = {tmax:.4f} N m",
                      "reproduced" if tmax <= 0.05 else "not reproduced", tmax))
@@ -77,6 +78,12 @@ def evaluate_claims(r: SimResult) -> list[Claim]:
                      ", ".join(f"{t:.3f}" for t in thr) + " N", "reproduced" if ok else "not reproduced",
                      max(abs(t - 2.4) for t in thr)))
     out.append(_near("u_z in hover", -7.2422, h["u_z_n"], "N", 0.01))
+    if not steady:
+        # no steady hover exists in this run: the hover claims cannot be confirmed by a time average
+        for i in range(5, len(out)):
+            c = out[i]
+            out[i] = Claim(c.claim, c.paper, f"no steady hover (mean of the last 5 s: {c.simulated})",
+                           "not reproduced", c.value)
     return out
 
 
