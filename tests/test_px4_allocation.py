@@ -74,7 +74,7 @@ def test_desaturation_keeps_roll_pitch_over_yaw_and_clips():
     resid = sp - m.mix @ c  # only the thrust was changed: the residual is a multiple of the thrust column
     k = resid[:3] @ m.mix[:3, 5] / (m.mix[:3, 5] @ m.mix[:3, 5])
     np.testing.assert_allclose(resid[:3], k * m.mix[:3, 5], atol=1e-9)
-    assert k < 0  # thrust decreased (airmode off never increases it)
+    assert k > 0  # thrust magnitude decreased (the thrust column is negative; airmode off never adds thrust)
     assert np.all(sp[:3] <= 1.0 + 1e-9) and np.all(sp[:3] >= 0.0)
     sp = allocate(m, np.array([0.0, 0.0, 3.0, 0, 0, -0.5]))
     assert sp[3] == pytest.approx(-1.0)  # servo clipped to -1 (yaw column is -1 for TD 90)
