@@ -144,6 +144,8 @@ class HoverTrim:
     roll_rad: float
     rotor_thrust_n: tuple[float, float, float]
     force_frd_n: tuple[float, float, float]
+    #: the demand [u_z, u_phi, u_theta, u_psi] as the paper's mixer M (eq. 13) sees this trim: its u_theta
+    #: carries kd w3^2 sin(alpha), the tau_y term M neglects, so that allocate(u, mixer_inverse(v)) gives the trim
     u: tuple[float, float, float, float]
 
     @property

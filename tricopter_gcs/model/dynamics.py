@@ -32,8 +32,11 @@ __all__ = [
     "SINGULAR",
 ]
 
+#: eq. (2) restricts theta to (-pi/2, pi/2); within COS_THETA_MIN of the bound the model is singular
+_THETA_MAX = math.pi / 2 - COS_THETA_MIN
+
 OK = 0
-#: eq. (2) is singular: theta reached +-pi/2 (|cos theta| < COS_THETA_MIN).
+#: eq. (2) is singular: theta reached +-(pi/2 - COS_THETA_MIN).
 SINGULAR = 1
 
 
@@ -80,7 +83,7 @@ def derivative_euler(x, wr, f_ext_ned, p, out):
     """dx/dt of the 12-state Euler model (see :mod:`tricopter_gcs.model.state`). Returns OK or SINGULAR
     (then ``out`` is not valid): the restriction theta in (-pi/2, pi/2) of eq. (2) is never silently broken."""
     phi, theta, psi = x[6], x[7], x[8]
-    if abs(math.cos(theta)) < COS_THETA_MIN:
+    if abs(theta) >= _THETA_MAX:
         return SINGULAR
     pr, qr, rr = x[9], x[10], x[11]
     out[0] = x[3]
@@ -129,7 +132,7 @@ def rk4_step_euler(x, wr, f_ext_ned, p, dt):
     if derivative_euler(x + dt * k3, wr, f_ext_ned, p, k4) != OK:
         return x.copy(), SINGULAR
     xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    if abs(math.cos(xn[7])) < COS_THETA_MIN:
+    if abs(xn[7]) >= _THETA_MAX:
         return x.copy(), SINGULAR
     return xn, OK
 

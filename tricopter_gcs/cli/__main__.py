@@ -1,0 +1,3 @@
+from tricopter_gcs.cli.main import entrypoint
+
+entrypoint()
