@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 from numba import njit
@@ -83,6 +83,44 @@ class ActuatorMapConfig:
     tilt_min_deg: float = -45.0  # CA_SV_TL0_MINA
     tilt_max_deg: float = 45.0  # CA_SV_TL0_MAXA
     tilt_direction_deg: float = 90.0  # CA_SV_TL0_TD
+
+    @classmethod
+    def from_px4_params(cls, params: Mapping[str, float], base: "ActuatorMapConfig | None" = None,
+                        prefix: str = "PWM_MAIN") -> "ActuatorMapConfig":
+        """The map PX4 will use with these parameter values (name -> number): motor channels from
+        ``<prefix>_FUNCn`` = 101..103, the servo channel from ``_FUNCn`` = 201 (channel index n - 1, the
+        order of HIL_ACTUATOR_CONTROLS.controls), tilt from CA_SV_TL0_MINA/MAXA/TD, THR_MDL_FAC.
+        Missing values keep ``base`` (default: this class's defaults). Use ``prefix="HIL_ACT"`` for HITL."""
+        b = base or cls()
+        chans: dict[int, int] = {}
+        for n in range(1, 17):
+            v = params.get(f"{prefix}_FUNC{n}")
+            if v is not None and int(v) in (101, 102, 103, 201):
+                chans[int(v)] = n - 1
+        motors = tuple(chans.get(101 + i, b.motor_channels[i]) for i in range(3))
+        servo = chans.get(201, b.servo_channel)
+        fac = params.get("THR_MDL_FAC")
+        return replace(
+            b,
+            motor_channels=motors,  # type: ignore[arg-type]
+            servo_channel=servo,
+            motor_curve="thrust" if fac is not None else b.motor_curve,
+            thr_mdl_fac=float(fac) if fac is not None else b.thr_mdl_fac,
+            tilt_min_deg=float(params.get("CA_SV_TL0_MINA", b.tilt_min_deg)),
+            tilt_max_deg=float(params.get("CA_SV_TL0_MAXA", b.tilt_max_deg)),
+            tilt_direction_deg=float(params.get("CA_SV_TL0_TD", b.tilt_direction_deg)),
+        ).validate()
+
+    @classmethod
+    def for_toolkit_params(cls, vehicle: TricopterParams) -> "ActuatorMapConfig":
+        """The map that matches the PX4 parameters this toolkit generates for ``vehicle``
+        (``tricopter_gcs.px4.airframe``: its CA_* values, THR_MDL_FAC and default output functions)."""
+        from tricopter_gcs.px4.airframe import OutputOptions, ca_params, output_params
+
+        values: dict[str, float] = {}
+        values.update(ca_params(vehicle))
+        values.update(output_params(OutputOptions()))
+        return cls.from_px4_params(values)
 
     def validate(self) -> "ActuatorMapConfig":
         chans = list(self.motor_channels) + [self.servo_channel]

@@ -1,0 +1,225 @@
+"""`tricopter-gcs sitl ...`: the SITL/HITL bridge (and, when installed, the reference vehicle).
+
+``sitl bridge`` is defined here. Other ``sitl`` sub-commands are added by ``sitl_bridge.vehicle.cli``
+(``register(sitl_subparsers)``) when that module exists, so this file does not change when they do.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import logging
+import math
+import sys
+from typing import Any
+
+from tricopter_gcs.cli.main import add_json_option, add_vehicle_option, emit_json
+from tricopter_gcs.errors import InputError, LinkError
+
+__all__ = ["register", "run_bridge", "VEHICLE_CLI_MODULE"]
+
+log = logging.getLogger(__name__)
+
+VEHICLE_CLI_MODULE = "sitl_bridge.vehicle.cli"
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "sitl",
+        help="PX4 SITL/HITL simulator bridge for the tricopter",
+        description="Simulate the tricopter for PX4 over its simulator protocol (SITL over TCP, HITL over serial).",
+    )
+    sitl_sub = p.add_subparsers(dest="sitl_command", metavar="SITL_COMMAND", required=True)
+    _register_bridge(sitl_sub)
+    try:
+        spec = importlib.util.find_spec(VEHICLE_CLI_MODULE)
+    except ModuleNotFoundError:  # sitl_bridge.vehicle itself absent
+        spec = None
+    if spec is not None:
+        importlib.import_module(VEHICLE_CLI_MODULE).register(sitl_sub)
+
+
+def _register_bridge(sitl_sub: Any) -> None:
+    b = sitl_sub.add_parser(
+        "bridge",
+        help="run the lockstep simulator that PX4 SITL (or the reference vehicle) connects to",
+        description=(
+            "Listen on TCP port+instance (PX4 SITL connects as a client, like to Gazebo), or talk HIL over a "
+            "serial port (HITL), and simulate the tricopter with its sensors. Runs until Ctrl-C "
+            "(or --sessions). A ground-truth CSV per session is written with --log."
+        ),
+    )
+    add_vehicle_option(b)
+    b.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    b.add_argument("--port", type=int, default=4560, help="base TCP port (default 4560; 0 = any free port)")
+    b.add_argument("--instance", type=int, default=0, help="PX4 instance N: listen on port + N (default 0)")
+    pace = b.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+    pace.add_argument("--speed", default="max", metavar="FACTOR|max",
+                      help="times real time (match PX4_SIM_SPEED_FACTOR), or 'max' = lockstep as fast as "
+                           "possible (default)")
+    b.add_argument("--serial", metavar="DEVICE", help="HITL: serial device of the Pixhawk (e.g. /dev/ttyACM0)")
+    b.add_argument("--baud", type=int, default=921600, help="HITL serial baud rate (default 921600)")
+    b.add_argument("--faults", default="", metavar="SPEC",
+                   help="faults at start: comma list of flow_dropout, range_dropout, motor_failed=N, servo_stuck, "
+                        "servo_stuck_deg=X, noise_scale=K")
+    b.add_argument("--log", metavar="FILE", help="ground-truth CSV (session k > 1: FILE_k)")
+    b.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    act = b.add_mutually_exclusive_group()
+    act.add_argument("--px4-params", metavar="FILE",
+                     help="take the channel map, tilt and THR_MDL_FAC from this PX4 parameter file (QGC .params "
+                          "or 'param set' lines): the file you load into PX4")
+    act.add_argument("--actuators", choices=("px4-14001", "toolkit"), default="px4-14001",
+                     help="actuator preset: px4-14001 = PX4's stock tricopter (channels 0-2 motors, 3 servo, "
+                          "tilt -45..45 deg towards 90, THR_MDL_FAC 0; default); toolkit = the values "
+                          "'tricopter-gcs generate' writes for this vehicle")
+    b.add_argument("--gps", action="store_true", help="also send HIL_GPS (off by default: indoor flight)")
+    b.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="steady wind in NED m/s (acts through --drag)")
+    b.add_argument("--drag", type=float, default=0.0, metavar="N_PER_M_S", help="linear drag coefficient (N per m/s)")
+    b.add_argument("--timeout-s", type=float, default=2.0,
+                   help="warn when no HIL_ACTUATOR_CONTROLS arrives for this long (default 2)")
+    b.add_argument("--sessions", type=int, default=None, help="exit after this many autopilot sessions")
+    b.add_argument("--accept-timeout-s", type=float, default=None,
+                   help="exit if no autopilot connects within this time (default: wait)")
+    add_json_option(b)
+    b.set_defaults(func=run_bridge)
+
+
+def _parse_speed(args: argparse.Namespace) -> float | None:
+    if args.realtime:
+        return 1.0
+    s = str(args.speed).strip().lower()
+    if s in ("max", "inf", "fast"):
+        return None
+    try:
+        v = float(s)
+    except ValueError:
+        raise InputError(f"--speed {args.speed!r}: expected a positive factor or 'max'") from None
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(f"--speed {args.speed!r}: expected a positive factor or 'max'")
+    return v
+
+
+def _parse_vec3(text: str, opt: str) -> tuple[float, float, float]:
+    try:
+        parts = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(f"{opt} {text!r}: expected three numbers N,E,D") from None
+    if len(parts) != 3 or not all(math.isfinite(x) for x in parts):
+        raise InputError(f"{opt} {text!r}: expected three finite numbers N,E,D")
+    return parts  # type: ignore[return-value]
+
+
+def build_bridge_config(args: argparse.Namespace, vehicle: Any):
+    """The BridgeConfig for parsed ``sitl bridge`` arguments (InputError on bad values)."""
+    from dataclasses import replace
+
+    from sitl_bridge.bridge import BridgeConfig, parse_faults
+    from sitl_bridge.plant import ActuatorMapConfig, PlantConfig
+    from sitl_bridge.sensors import SensorConfig
+
+    speed = _parse_speed(args)
+    try:
+        faults = parse_faults(args.faults or "")
+    except ValueError as exc:
+        raise InputError(f"--faults {args.faults!r}: {exc}") from None
+    if args.px4_params:
+        from tricopter_gcs.px4.param_file import parse_param_text
+
+        try:
+            with open(args.px4_params, encoding="utf-8") as fh:
+                text = fh.read()
+        except OSError as exc:
+            raise InputError(f"{args.px4_params}: cannot read: {exc.strerror}") from None
+        params, _ = parse_param_text(text, source=args.px4_params)
+        values = {name: p.value for name, p in params.items()}
+        try:
+            amap = ActuatorMapConfig.from_px4_params(values, prefix="HIL_ACT" if args.serial else "PWM_MAIN")
+        except ValueError as exc:
+            raise InputError(f"{args.px4_params}: {exc}") from None
+    elif args.actuators == "toolkit":
+        amap = ActuatorMapConfig.for_toolkit_params(vehicle)
+    else:
+        amap = ActuatorMapConfig()
+    if not (math.isfinite(args.drag) and args.drag >= 0):
+        raise InputError(f"--drag {args.drag}: expected a number >= 0 (N per m/s)")
+    if args.sessions is not None and args.sessions < 1:
+        raise InputError(f"--sessions {args.sessions}: expected >= 1")
+    plant = PlantConfig(actuators=amap, linear_drag_n_per_m_s=args.drag, wind_ned_m_s=_parse_vec3(args.wind, "--wind"))
+    sensors = replace(SensorConfig(), gps_enabled=bool(args.gps))
+    try:
+        return BridgeConfig(
+            host=args.host, port=args.port, instance=args.instance, speed=speed, serial_device=args.serial,
+            baud=args.baud, actuator_timeout_s=args.timeout_s, max_sessions=args.sessions,
+            accept_timeout_s=args.accept_timeout_s, seed=args.seed, log_path=args.log, faults=faults,
+            plant=plant, sensors=sensors,
+        ).validate()
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def run_bridge(args: argparse.Namespace) -> int:
+    from sitl_bridge.bridge import Bridge
+    from tricopter_gcs.io import load_vehicle
+
+    vehicle = load_vehicle(args.vehicle)
+    config = build_bridge_config(args, vehicle)
+    bridge = Bridge(vehicle, config)
+    amap = config.plant.actuators
+    if not config.serial_device:
+        try:
+            port = bridge.listen()
+        except OSError as exc:
+            raise LinkError(f"cannot listen on tcp {config.host}:{config.listen_port}: {exc.strerror}") from None
+        where = f"tcp {config.host}:{port}"
+    else:
+        where = f"serial {config.serial_device} at {config.baud} baud (HITL, real time)"
+    mode = "lockstep, as fast as possible" if config.speed is None else f"lockstep, {config.speed:g}x real time"
+    if config.serial_device:
+        mode = "HITL"
+    sys.stderr.write(
+        f"sitl bridge: {where}, {mode}; vehicle '{vehicle.name}'; motors on channels "
+        f"{','.join(map(str, amap.motor_channels))}, tilt servo on channel {amap.servo_channel} "
+        f"(tilt {amap.tilt_min_deg:g}..{amap.tilt_max_deg:g} deg towards {amap.tilt_direction_deg:g}); Ctrl-C to stop\n"
+    )
+    sys.stderr.flush()
+    handle = bridge.run_in_thread()
+    try:
+        while handle.is_alive():
+            handle.join(0.5)
+    except KeyboardInterrupt:
+        sys.stderr.write("sitl bridge: stopping\n")
+        handle.stop()
+    stats = bridge.stats()
+    cost = stats.cost_summary()
+    summary = {
+        "sessions": stats.sessions,
+        "steps": stats.steps,
+        "freewheel_steps": stats.freewheel_steps,
+        "sim_time_s": round(stats.sim_time_s, 6),
+        "actuator_messages": stats.actuator_messages,
+        "bad_frames": stats.bad_frames,
+        "unknown_messages": stats.unknown_messages,
+        "timeouts": stats.timeouts,
+        "log_files": stats.log_files,
+        "cost_us": {k: (round(v, 1) if isinstance(v, float) else v) for k, v in cost.items()},
+        "last_warning": stats.last_warning,
+    }
+    if handle.error is not None:
+        raise LinkError(f"sitl bridge failed: {handle.error}")
+    if getattr(args, "json", False):
+        emit_json(summary)
+    else:
+        c = summary["cost_us"]
+        cost_txt = f", bridge cost {c['mean_us']:.0f} us/step (p99 {c['p99_us']:.0f})" if c.get("n") else ""
+        sys.stdout.write(
+            f"sitl bridge: {stats.sessions} session(s), {stats.steps} lockstep steps, {stats.sim_time_s:.2f} s simulated, "
+            f"{stats.bad_frames} bad frames, {stats.unknown_messages} unknown messages, {stats.timeouts} timeouts"
+            f"{cost_txt}\n"
+        )
+        for f in stats.log_files:
+            sys.stdout.write(f"ground truth: {f}\n")
+    if stats.sessions == 0 and config.accept_timeout_s is not None:
+        sys.stderr.write(f"tricopter-gcs: error: {stats.last_warning}\n")
+        return LinkError.exit_code
+    return 0
