@@ -313,7 +313,7 @@ class Commander:
             self._say(SEV_CRITICAL, "Switching to Offboard is currently not possible")
             return MAV_RESULT_TEMPORARILY_REJECTED
         needs_pos = main_m in (MainMode.POSCTL, MainMode.OFFBOARD) or sub_m == SubMode.LOITER
-        if needs_pos and self.armed and self._taken_off and self._est is not None and not self._est.flow_healthy:
+        if needs_pos and self.armed and self._taken_off and self._est is not None and not self._est.xy_valid:
             self._say(SEV_CRITICAL, "Mode change denied: no local position estimate")
             return MAV_RESULT_DENIED
         prev = (self.main_mode, self.sub_mode)
@@ -373,7 +373,7 @@ class Commander:
             return Setpoint()
         # ---- failsafes
         if self._taken_off and self.landed_state == LandedState.IN_AIR:
-            if not est.flow_healthy and not (self.main_mode == MainMode.AUTO and self.sub_mode == SubMode.LAND):
+            if not est.xy_valid and not (self.main_mode == MainMode.AUTO and self.sub_mode == SubMode.LAND):
                 self.failsafe_reason = "no local position"
                 self._say(SEV_CRITICAL, "Failsafe activated: optical flow lost, no local position: landing")
                 self.set_mode(MainMode.AUTO, SubMode.LAND)
@@ -393,7 +393,7 @@ class Commander:
         elif self.main_mode == MainMode.AUTO and self.sub_mode == SubMode.LAND:
             self._sp_z += float(self.param("MPC_LAND_SPEED")) * dt
             self._sp_z = min(self._sp_z, est.pos_ned_m[2] + 0.5)  # do not wind far below the ground
-            if not est.flow_healthy:
+            if not est.xy_valid:
                 self._hold_pos[0:2] = est.pos_ned_m[0:2]
             pos = self._hold_pos.copy()
             pos[2] = self._sp_z

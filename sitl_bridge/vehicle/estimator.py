@@ -73,6 +73,8 @@ class EstimatorConfig:
     range_min_m: float = 0.0
     range_max_m: float = 1.0e9
     flow_min_height_m: float = 0.08   # SENS_FLOW_MINHGT (flow velocity not used below it, on the ground)
+    range_ground_m: float = 0.1       # EKF2_MIN_RNG: range reading (tilt compensated) with the vehicle landed
+    noaid_timeout_s: float = 5.0      # EKF2_NOAID_TOUT: inertial dead reckoning allowed without flow
 
 
 @dataclass
@@ -122,8 +124,11 @@ class Estimator:
         self._t_z_corr: float | None = None
         self._flow_ok_sample = False
         self._prev_rates = np.zeros(3)
+        self._acc_bias_ned = np.zeros(2)  # horizontal specific-force bias (NED), learnt from the flow
         self.flow_fault_injected = False
         self.range_fault_injected = False
+        #: set by the vehicle while it is landed: zero-velocity updates, as EKF2 does at rest
+        self.on_ground = True
 
     # ------------------------------------------------------------------ inputs
     def imu(self, t_s: float, acc_frd_m_s2: np.ndarray, gyro_frd_rad_s: np.ndarray) -> None:
@@ -166,15 +171,19 @@ class Estimator:
         e.rates_frd_rad_s = gyro.copy()
         rot = rot_from_quat(e.q)
         a_ned = rot @ acc + np.array([0.0, 0.0, G_M_S2])
+        a_ned[0:2] -= self._acc_bias_ned
         e.acc_ned_m_s2 = a_ned
         # propagate
         e.vel_ned_m_s = e.vel_ned_m_s + a_ned * dt
         e.pos_ned_m = e.pos_ned_m + e.vel_ned_m_s * dt
         self._update_health(t_s)
         self._correct_height(t_s)
-        if not e.flow_healthy:
-            # no position aiding: PX4 stops trusting the horizontal estimate; hold the last position and
-            # let the velocity decay to zero rather than integrating the accelerometer forever
+        if self.on_ground:
+            e.pos_ned_m[0:2] -= e.vel_ned_m_s[0:2] * dt  # undo this step's propagation: at rest
+            e.vel_ned_m_s[0:2] = 0.0
+        elif not e.xy_valid:
+            # no position aiding beyond EKF2_NOAID_TOUT: the horizontal estimate is invalid; hold the last
+            # position and let the velocity decay rather than integrating the accelerometer forever
             e.vel_ned_m_s[0:2] *= max(0.0, 1.0 - 2.0 * dt)
         e.z_valid = e.range_healthy or self._baro_ref_m is not None
 
@@ -186,14 +195,18 @@ class Estimator:
         if self._baro_ref_m is None:
             self._baro_ref_m = float(pressure_alt_m)
 
-    def range(self, t_s: float, distance_m: float, min_m: float, max_m: float) -> None:
+    def range(self, t_s: float, distance_m: float, min_m: float, max_m: float, valid: bool = True) -> None:
+        """A downward range reading; ``valid`` False (DISTANCE_SENSOR signal_quality 1, PX4's 0 %) is
+        counted as received but not used."""
         if self.range_fault_injected:
+            return
+        self.cfg.range_min_m, self.cfg.range_max_m = float(min_m), float(max_m)
+        if not valid or not (min_m <= distance_m <= max_m):
+            self._range_in_limits = False
             return
         self._t_range = t_s
         self._range_m = float(distance_m)
-        self.cfg.range_min_m, self.cfg.range_max_m = float(min_m), float(max_m)
-        # at or below the minimum distance the vehicle sits on the ground (reads the minimum)
-        self._range_in_limits = distance_m <= max_m
+        self._range_in_limits = True
         self.est.dist_bottom_m = float(distance_m)
 
     def flow(self, t_s: float, integration_time_s: float, flow_xy_rad: tuple[float, float],
@@ -217,7 +230,7 @@ class Estimator:
         self._t_flow = t_s
         d = self._range_m if (distance_m is None or not math.isfinite(distance_m) or distance_m < 0) else distance_m
         roll, pitch, yaw = e.euler_rad
-        h = d * math.cos(roll) * math.cos(pitch)
+        h = d * math.cos(roll) * math.cos(pitch) - self.cfg.range_ground_m
         # PX4 convention: +vx gives +Y flow, +vy gives -X flow; the sensor's own rotation adds the gyro rate
         vbx = (fy - gy) * d
         vby = -(fx - gx) * d
@@ -228,8 +241,15 @@ class Estimator:
         vn = cy * vbx - sy * vby
         ve = sy * vbx + cy * vby
         k = min(1.0, self.cfg.vxy_k_per_s * dt)
-        e.vel_ned_m_s[0] += k * (vn - e.vel_ned_m_s[0])
-        e.vel_ned_m_s[1] += k * (ve - e.vel_ned_m_s[1])
+        ki = 0.25 * self.cfg.vxy_k_per_s ** 2 * dt
+        innov_n, innov_e = vn - e.vel_ned_m_s[0], ve - e.vel_ned_m_s[1]
+        e.vel_ned_m_s[0] += k * innov_n
+        e.vel_ned_m_s[1] += k * innov_e
+        if not self.on_ground and h >= self.cfg.flow_min_height_m:
+            # integral action: the accelerometer bias (and attitude error) would otherwise leave a steady
+            # velocity error of bias / k, i.e. a slow drift of the vehicle while the estimate holds still
+            self._acc_bias_ned[0] = min(0.5, max(-0.5, self._acc_bias_ned[0] - ki * innov_n))
+            self._acc_bias_ned[1] = min(0.5, max(-0.5, self._acc_bias_ned[1] - ki * innov_e))
 
     def set_ground_truth(self, t_s: float, q: np.ndarray, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
                          rates_frd_rad_s: np.ndarray) -> None:
@@ -272,13 +292,14 @@ class Estimator:
             and self._range_in_limits
         e.flow_healthy = (not self.flow_fault_injected) and (t_s - self._t_flow) < self.cfg.flow_timeout_s \
             and e.range_healthy
-        e.xy_valid = e.flow_healthy
+        e.xy_valid = (not self.flow_fault_injected) and e.range_healthy and \
+            ((t_s - self._t_flow) < self.cfg.noaid_timeout_s)
 
     def _correct_height(self, t_s: float) -> None:
         e = self.est
         if e.range_healthy:
             roll, pitch, _ = e.euler_rad
-            z_meas = -max(0.0, self._range_m - self.cfg.range_min_m * 0.0) * math.cos(roll) * math.cos(pitch)
+            z_meas = -(self._range_m * math.cos(roll) * math.cos(pitch) - self.cfg.range_ground_m)
             if self._baro_alt_m is not None:
                 # keep the barometer's reference aligned so a switch to baro height is seamless
                 self._baro_ref_m = self._baro_alt_m + z_meas
