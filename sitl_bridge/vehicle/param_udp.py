@@ -1,0 +1,313 @@
+"""A runnable PX4 parameter vehicle on loopback UDP, and a lossy UDP proxy, for tests and benchmarks.
+
+:class:`ParamResponder` puts a :class:`~sitl_bridge.vehicle.param_server.PX4ParamServer` behind a UDP socket
+bound to 127.0.0.1 (port 0 = OS-assigned) in a thread. It replies to whoever sent to it last (PX4's
+behaviour toward ``udpout`` clients) and, if ``gcs_port`` is given, also sends to 127.0.0.1:gcs_port from
+the start (PX4's behaviour toward a ``udpin`` ground station). It sends HEARTBEAT (MAV_AUTOPILOT_PX4,
+armed flag from the server), answers MAV_CMD_REQUEST_MESSAGE(AUTOPILOT_VERSION) with PX4 v1.16.0's version
+and capabilities (PARAM_ENCODE_BYTEWISE), and MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN by going silent for
+``reboot_s`` and coming back with the values it saved (``persist_path``, a QGC .params file written
+atomically), as PX4 does with ``parameters.bson``.
+
+:class:`LossyUdpProxy` sits between a client and a UDP server and drops, duplicates and reorders datagrams
+in both directions with a seeded random generator.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import random
+import select
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+from sitl_bridge.vehicle.param_defaults import default_px4_params
+from sitl_bridge.vehicle.param_server import PX4ParamServer
+from tricopter_gcs.errors import InputError
+from tricopter_gcs.io import write_text_atomic
+from tricopter_gcs.link.param_wire import ParamCodec, param_value_raw
+from tricopter_gcs.px4.param_file import QgcHeader, format_qgc_params, parse_qgc_params
+from tricopter_gcs.px4.params import PX4Param
+
+__all__ = ["ParamResponder", "LossyUdpProxy", "PX4_V1_16_0_SW_VERSION", "PX4_V1_16_0_CAPABILITIES"]
+
+log = logging.getLogger(__name__)
+
+PX4_V1_16_0_SW_VERSION = 0x011000FF
+PX4_V1_16_0_CAPABILITIES = 0xE8FF  # measured; includes PARAM_ENCODE_BYTEWISE (0x10)
+MAV_AUTOPILOT_PX4 = 12
+MAV_TYPE_QUADROTOR = 2
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MAV_CMD_REQUEST_MESSAGE = 512
+MSG_ID_AUTOPILOT_VERSION = 148
+
+
+class ParamResponder:
+    """PX4 parameter vehicle on ``127.0.0.1:port`` in a background thread. Use as a context manager.
+
+    ``server`` is the :class:`PX4ParamServer` (switch ``server.armed``, ``server.accept_sets``,
+    ``server.stop_accepting_sets_after(n)`` from a test; guard with ``responder.lock``).
+    """
+
+    def __init__(
+        self,
+        port: int = 0,
+        params: Mapping[str, PX4Param] | None = None,
+        *,
+        gcs_port: int | None = None,
+        system_id: int = 1,
+        component_id: int = 1,
+        persist_path: str | Path | None = None,
+        heartbeat_period_s: float = 1.0,
+        reboot_s: float = 0.5,
+        list_rate_hz: float = 2000.0,
+        vehicle_type: int = MAV_TYPE_QUADROTOR,
+        signing_key: bytes | None = None,
+        seed: int = 0,
+    ) -> None:
+        self._params = params if params is not None else default_px4_params()
+        self._kw = dict(system_id=system_id, component_id=component_id, list_rate_hz=list_rate_hz, seed=seed)
+        self.persist_path = Path(persist_path) if persist_path is not None else None
+        self.heartbeat_period_s = heartbeat_period_s
+        self.reboot_s = reboot_s
+        self.vehicle_type = vehicle_type
+        self.lock = threading.RLock()
+        self.codec = ParamCodec(source_system=system_id, source_component=component_id, signing_key=signing_key)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.port = self.sock.getsockname()[1]
+        self.peer: tuple[str, int] | None = ("127.0.0.1", gcs_port) if gcs_port else None
+        self._dirty = False
+        self._silent_until = 0.0
+        self.reboots = 0
+        self.received: dict[str, int] = {}
+        self.server = self._boot()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"param-responder-{self.port}", daemon=True)
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def _boot(self) -> PX4ParamServer:
+        server = PX4ParamServer(self._params, on_change=self._changed, **self._kw)
+        if self.persist_path is not None and self.persist_path.exists():
+            try:
+                saved, _ = parse_qgc_params(self.persist_path.read_text("utf-8"), str(self.persist_path))
+            except InputError as exc:
+                log.warning("ignoring unreadable parameter store: %s", exc)
+            else:
+                server.load_snapshot(saved)
+        return server
+
+    def _changed(self, _p: PX4Param) -> None:
+        self._dirty = True
+
+    def save(self) -> None:
+        """Write the changed parameters to ``persist_path`` atomically (no-op without a path)."""
+        if self.persist_path is None:
+            return
+        with self.lock:
+            snap = self.server.snapshot()
+            self._dirty = False
+        write_text_atomic(self.persist_path, format_qgc_params(snap, QgcHeader(version="1.16.0 official")))
+
+    def start(self) -> "ParamResponder":
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        if self._dirty:
+            self.save()
+        self.sock.close()
+
+    def __enter__(self) -> "ParamResponder":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    @property
+    def url(self) -> str:
+        """Connection string for a client: ``udpout:127.0.0.1:<port>``."""
+        return f"udpout:127.0.0.1:{self.port}"
+
+    # -- loop --------------------------------------------------------------------------------------
+    def _send(self, name: str, **fields: Any) -> None:
+        if self.peer is None:
+            return
+        try:
+            self.sock.sendto(self.codec.encode(name, **fields), self.peer)
+        except OSError:
+            pass  # nobody listening yet (ICMP unreachable): like PX4, keep going
+
+    def _heartbeat(self) -> None:
+        armed = self.server.armed
+        self._send("HEARTBEAT", type=self.vehicle_type, autopilot=MAV_AUTOPILOT_PX4,
+                   base_mode=29 | (128 if armed else 0), custom_mode=0x03040000,
+                   system_status=4 if armed else 3, mavlink_version=3)
+
+    def _command(self, m: Any) -> None:
+        if m.target_system != self.server.system_id or m.target_component not in (self.server.component_id, 0):
+            return
+        cmd = int(m.command)
+        if cmd == MAV_CMD_REQUEST_MESSAGE and int(m.param1) == MSG_ID_AUTOPILOT_VERSION or \
+                cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send("COMMAND_ACK", command=cmd, result=0, progress=0, result_param2=0,
+                       target_system=m.get_srcSystem(), target_component=m.get_srcComponent())
+            self._send("AUTOPILOT_VERSION", capabilities=PX4_V1_16_0_CAPABILITIES,
+                       flight_sw_version=PX4_V1_16_0_SW_VERSION, middleware_sw_version=PX4_V1_16_0_SW_VERSION,
+                       os_sw_version=0, board_version=0, flight_custom_version=b"\x00" * 8,
+                       middleware_custom_version=b"\x00" * 8, os_custom_version=b"\x00" * 8,
+                       vendor_id=0, product_id=0, uid=0, uid2=b"\x00" * 18)
+        elif cmd == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            ok = int(m.param1) == 1 and not self.server.armed
+            self._send("COMMAND_ACK", command=cmd, result=0 if ok else 4, progress=0, result_param2=0,
+                       target_system=m.get_srcSystem(), target_component=m.get_srcComponent())
+            if ok:
+                self._reboot()
+        else:
+            self._send("COMMAND_ACK", command=cmd, result=3, progress=0, result_param2=0,  # UNSUPPORTED
+                       target_system=m.get_srcSystem(), target_component=m.get_srcComponent())
+
+    def _reboot(self) -> None:
+        self.save()
+        self.reboots += 1
+        self._silent_until = time.monotonic() + self.reboot_s
+        self.server = self._boot()
+
+    def _run(self) -> None:
+        next_hb = time.monotonic()
+        t0 = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            silent = now < self._silent_until
+            with self.lock:
+                due = self.server.next_due_s()
+            wait = 0.01
+            if due is not None:
+                wait = min(wait, max(0.0, due - (now - t0)))
+            r, _, _ = select.select([self.sock], [], [], wait)
+            now = time.monotonic()
+            if r:
+                try:
+                    data, addr = self.sock.recvfrom(65535)
+                except OSError:
+                    data, addr = b"", None
+                if data and not silent:
+                    self.peer = addr
+                    with self.lock:
+                        for m in self.codec.parse(data):
+                            kind = m.get_type()
+                            self.received[kind] = self.received.get(kind, 0) + 1
+                            if kind == "COMMAND_LONG":
+                                self._command(m)
+                                continue
+                            raw = param_value_raw(m) if kind == "PARAM_SET" else None
+                            for o in self.server.handle(m, now - t0, raw_value=raw):
+                                self._send(o.name, **o.fields)
+            if time.monotonic() < self._silent_until:
+                continue
+            with self.lock:
+                for o in self.server.poll(time.monotonic() - t0):
+                    self._send(o.name, **o.fields)
+                if time.monotonic() >= next_hb:
+                    self._heartbeat()
+                    next_hb = time.monotonic() + self.heartbeat_period_s
+                dirty = self._dirty
+            if dirty:
+                self.save()
+
+
+class LossyUdpProxy:
+    """UDP proxy 127.0.0.1:``port`` <-> 127.0.0.1:``server_port`` that drops ``drop`` of the datagrams in
+    each direction, sends ``duplicate`` of them twice and delays ``reorder`` of them by up to
+    ``reorder_delay_s`` so later ones overtake them. Seeded: the same seed gives the same decisions."""
+
+    def __init__(self, server_port: int, *, drop: float = 0.3, duplicate: float = 0.05, reorder: float = 0.05,
+                 reorder_delay_s: float = 0.02, seed: int = 1, port: int = 0) -> None:
+        self.server = ("127.0.0.1", server_port)
+        self.drop, self.duplicate, self.reorder, self.reorder_delay_s = drop, duplicate, reorder, reorder_delay_s
+        self._rng = random.Random(seed)
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", port))
+        self.port = self.front.getsockname()[1]
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.client: tuple[str, int] | None = None
+        self.stats = {"up": 0, "down": 0, "dropped": 0, "duplicated": 0, "reordered": 0}
+        self._held: list[tuple[float, int, socket.socket, tuple[str, int], bytes]] = []
+        self._n = itertools.count()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"lossy-proxy-{self.port}", daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def start(self) -> "LossyUdpProxy":
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        self.front.close()
+        self.back.close()
+
+    def __enter__(self) -> "LossyUdpProxy":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def _forward(self, sock: socket.socket, dest: tuple[str, int], data: bytes) -> None:
+        rng = self._rng
+        if rng.random() < self.drop:
+            self.stats["dropped"] += 1
+            return
+        copies = 2 if rng.random() < self.duplicate else 1
+        if copies == 2:
+            self.stats["duplicated"] += 1
+        for _ in range(copies):
+            if rng.random() < self.reorder:
+                self.stats["reordered"] += 1
+                heapq.heappush(self._held, (time.monotonic() + rng.uniform(0.001, self.reorder_delay_s),
+                                            next(self._n), sock, dest, data))
+            else:
+                try:
+                    sock.sendto(data, dest)
+                except OSError:
+                    pass
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            timeout = 0.01
+            if self._held:
+                timeout = max(0.0, min(timeout, self._held[0][0] - time.monotonic()))
+            r, _, _ = select.select([self.front, self.back], [], [], timeout)
+            for s in r:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                if s is self.front:
+                    self.client = addr
+                    self.stats["up"] += 1
+                    self._forward(self.back, self.server, data)
+                elif self.client is not None:
+                    self.stats["down"] += 1
+                    self._forward(self.front, self.client, data)
+            now = time.monotonic()
+            while self._held and self._held[0][0] <= now:
+                _, _, sock, dest, data = heapq.heappop(self._held)
+                try:
+                    sock.sendto(data, dest)
+                except OSError:
+                    pass

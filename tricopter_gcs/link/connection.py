@@ -1,0 +1,466 @@
+"""One MAVLink 2 connection to one vehicle, chosen by a URL-like string.
+
+>>> link = open_link("udpin:0.0.0.0:14550")          # doctest: +SKIP
+>>> link.target_system, link.target_component         # from the vehicle's heartbeat
+>>> link.send("PARAM_REQUEST_LIST", target_system=link.target_system, target_component=link.target_component)
+>>> msg = link.recv(types={"PARAM_VALUE"}, timeout_s=1.0)   # None on timeout
+>>> link.close()
+
+URL forms
+---------
+``udpin:HOST:PORT``     listen (bind) on HOST:PORT; replies go to the address the vehicle sent from
+``udpout:HOST:PORT``    send to HOST:PORT from an ephemeral port (PX4 replies to the sender)
+``tcp:HOST:PORT``       TCP client
+``serial:DEVICE[:BAUD]`` or a bare ``/dev/...`` path: a serial port (raw termios, default 57600 baud)
+
+MAVLink 2 is selected explicitly (pymavlink's v2.0 dialect via :class:`~tricopter_gcs.link.codec.MavCodec`),
+never through the ``MAVLINK20`` environment variable. While waiting for the vehicle and during every
+:meth:`Link.recv`, a GCS HEARTBEAT goes out once per second so that ``udpout`` and serial vehicles learn
+about us. pymavlink stays inside this package.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import os
+import select
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.link.param_wire import ParamCodec
+
+__all__ = ["Link", "open_link", "parse_url", "Endpoint", "load_signing_key", "DEFAULT_URL", "DEFAULT_BAUD",
+           "HEARTBEAT_TIMEOUT_S"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_URL = "udpin:0.0.0.0:14550"
+DEFAULT_BAUD = 57600
+HEARTBEAT_TIMEOUT_S = 5.0
+GCS_HEARTBEAT_PERIOD_S = 1.0
+MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_GCS = 6
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    kind: str  # "udpin" | "udpout" | "tcp" | "serial"
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = DEFAULT_BAUD
+
+
+def parse_url(url: str) -> Endpoint:
+    """Parse a connection string (see module doc). Raises InputError naming the URL."""
+    u = url.strip()
+    if u.startswith("/dev/"):
+        dev, sep, baud = u.rpartition(":")
+        if not sep or not baud.isdigit():
+            dev, baud = u, ""
+        return Endpoint("serial", device=dev, baud=_baud(baud, url))
+    kind, sep, rest = u.partition(":")
+    if not sep:
+        raise InputError(f"--url {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                         "serial:DEVICE[:BAUD] or /dev/DEVICE")
+    kind = kind.lower()
+    if kind in ("udpin", "udpout", "tcp", "udp"):
+        if rest.startswith("//"):
+            rest = rest[2:]
+        host, sep, port_s = rest.rpartition(":")
+        if not sep:
+            raise InputError(f"--url {url!r}: missing :PORT")
+        try:
+            port = int(port_s)
+        except ValueError:
+            raise InputError(f"--url {url!r}: port {port_s!r} is not a number") from None
+        if not 0 <= port <= 65535:
+            raise InputError(f"--url {url!r}: port {port} outside 0..65535")
+        return Endpoint("udpin" if kind == "udp" else kind, host=host or "0.0.0.0", port=port)
+    if kind == "serial":
+        if rest.startswith("//"):
+            rest = rest[2:]
+        dev, sep, baud = rest.rpartition(":")
+        if not sep or not baud.isdigit():
+            dev, baud = rest, ""
+        if not dev:
+            raise InputError(f"--url {url!r}: missing serial device")
+        return Endpoint("serial", device=dev, baud=_baud(baud, url))
+    raise InputError(f"--url {url!r}: unknown connection type {kind!r} (udpin, udpout, tcp, serial)")
+
+
+def _baud(s: str, url: str) -> int:
+    if not s:
+        return DEFAULT_BAUD
+    try:
+        return int(s)
+    except ValueError:
+        raise InputError(f"--url {url!r}: baud rate {s!r} is not a number") from None
+
+
+def load_signing_key(path: str | os.PathLike[str]) -> bytes:
+    """A MAVLink 2 signing key file: 32 raw bytes, or 64 hexadecimal characters (whitespace ignored)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read signing key: {exc.strerror}") from None
+    if len(data) == 32:
+        return data
+    txt = data.decode("ascii", "replace").strip()
+    if len(txt) == 64:
+        try:
+            return bytes.fromhex(txt)
+        except ValueError:
+            pass
+    raise InputError(f"{p}: signing key must be 32 raw bytes or 64 hex characters, got {len(data)} bytes")
+
+
+# --------------------------------------------------------------------------------------------------------
+# transports: read(timeout_s) -> bytes, write(bytes), close()
+
+
+class _UdpIn:
+    def __init__(self, host: str, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"udpin:{host}:{port}: cannot bind: {exc.strerror}") from None
+        self.peer: tuple[str, int] | None = None
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def read(self, timeout_s: float) -> bytes:
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        if not r:
+            return b""
+        data, addr = self.sock.recvfrom(65535)
+        self.peer = addr
+        return data
+
+    def write(self, data: bytes) -> None:
+        if self.peer is not None:
+            try:
+                self.sock.sendto(data, self.peer)
+            except OSError as exc:
+                raise LinkError(f"send to {self.peer[0]}:{self.peer[1]} failed: {exc.strerror}") from None
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _UdpOut(_UdpIn):
+    def __init__(self, host: str, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        try:
+            self.peer = (socket.gethostbyname(host), port)
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"udpout:{host}:{port}: cannot resolve host: {exc}") from None
+        self._fixed = self.peer
+
+    def read(self, timeout_s: float) -> bytes:
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        if not r:
+            return b""
+        try:
+            data, _addr = self.sock.recvfrom(65535)
+        except ConnectionRefusedError:
+            return b""  # ICMP port unreachable from an earlier send: nobody listens (yet)
+        return data
+
+    def write(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self._fixed)
+        except ConnectionRefusedError:
+            pass
+        except OSError as exc:
+            raise LinkError(f"send to {self._fixed[0]}:{self._fixed[1]} failed: {exc.strerror}") from None
+
+
+class _Tcp:
+    def __init__(self, host: str, port: int, timeout_s: float) -> None:
+        try:
+            self.sock = socket.create_connection((host, port), timeout=timeout_s)
+        except OSError as exc:
+            raise LinkError(f"tcp:{host}:{port}: cannot connect: {exc.strerror or exc}") from None
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.where = f"tcp:{host}:{port}"
+
+    def read(self, timeout_s: float) -> bytes:
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        if not r:
+            return b""
+        try:
+            data = self.sock.recv(65535)
+        except OSError as exc:
+            raise LinkError(f"{self.where}: connection lost: {exc.strerror}") from None
+        if not data:
+            raise LinkError(f"{self.where}: connection closed by the vehicle")
+        return data
+
+    def write(self, data: bytes) -> None:
+        try:
+            self.sock.sendall(data)
+        except OSError as exc:
+            raise LinkError(f"{self.where}: connection lost: {exc.strerror}") from None
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+_BAUDS = {9600: "B9600", 19200: "B19200", 38400: "B38400", 57600: "B57600", 115200: "B115200",
+          230400: "B230400", 460800: "B460800", 500000: "B500000", 921600: "B921600", 1000000: "B1000000",
+          1500000: "B1500000", 2000000: "B2000000", 3000000: "B3000000"}
+
+
+class _Serial:
+    """Raw termios serial port (no pyserial needed). USB CDC ports (Pixhawk /dev/ttyACM0) ignore the baud."""
+
+    def __init__(self, device: str, baud: int) -> None:
+        import termios
+        import tty
+
+        if baud not in _BAUDS:
+            raise InputError(f"serial:{device}:{baud}: unsupported baud rate (use one of {sorted(_BAUDS)})")
+        try:
+            self.fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError as exc:
+            raise LinkError(f"serial:{device}: cannot open: {exc.strerror}") from None
+        self.where = f"serial:{device}"
+        try:
+            tty.setraw(self.fd)
+            attrs = termios.tcgetattr(self.fd)
+            speed = getattr(termios, _BAUDS[baud])
+            attrs[4] = attrs[5] = speed
+            attrs[2] |= termios.CLOCAL | termios.CREAD
+            termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
+        except termios.error:
+            pass  # a pty or an adapter without line settings: raw bytes still flow
+
+    def read(self, timeout_s: float) -> bytes:
+        r, _, _ = select.select([self.fd], [], [], max(0.0, timeout_s))
+        if not r:
+            return b""
+        try:
+            data = os.read(self.fd, 4096)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            raise LinkError(f"{self.where}: read failed (unplugged?): {exc.strerror}") from None
+        return data
+
+    def write(self, data: bytes) -> None:
+        view = memoryview(data)
+        deadline = time.monotonic() + 1.0
+        while view:
+            try:
+                n = os.write(self.fd, view)
+                view = view[n:]
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise LinkError(f"{self.where}: write blocked for 1 s") from None
+                select.select([], [self.fd], [], 0.05)
+            except OSError as exc:
+                raise LinkError(f"{self.where}: write failed: {exc.strerror}") from None
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+# --------------------------------------------------------------------------------------------------------
+
+
+class Link:
+    """A MAVLink 2 connection to one vehicle component. Create it with :func:`open_link`.
+
+    Attributes: ``target_system``, ``target_component`` (the vehicle), ``autopilot`` and ``vehicle_type``
+    (from its HEARTBEAT), ``url``, ``codec`` (:class:`~tricopter_gcs.link.param_wire.ParamCodec`),
+    ``last_heartbeat`` (message), ``last_rx_s`` (monotonic time of the last frame from the target).
+    """
+
+    def __init__(self, transport: Any, codec: ParamCodec, url: str) -> None:
+        self._t = transport
+        self.codec = codec
+        self.url = url
+        self.target_system = 0
+        self.target_component = 0
+        self.autopilot = 0
+        self.vehicle_type = 0
+        self.last_heartbeat: Any = None
+        self.last_heartbeat_s = 0.0
+        self.last_rx_s = time.monotonic()
+        self._queue: collections.deque = collections.deque()
+        self._next_hb_s = 0.0
+        self._closed = False
+        self.frames_sent = 0
+        self.rtt_s: float | None = None  # smoothed request/answer round trip (set by the parameter protocol)
+
+    # -- sending -------------------------------------------------------------------------------------
+    def send(self, name: str, **fields: Any) -> None:
+        """Send message ``name`` (e.g. ``"PARAM_SET"``); PARAM_SET / PARAM_VALUE accept ``param_value_raw``
+        (4 bytes) instead of ``param_value`` for exact INT32 bits."""
+        self.send_bytes(self.codec.encode(name, **fields))
+
+    def send_bytes(self, frame: bytes) -> None:
+        self._t.write(frame)
+        self.frames_sent += 1
+
+    def _heartbeat_tick(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_hb_s:
+            self._next_hb_s = now + GCS_HEARTBEAT_PERIOD_S
+            self.send("HEARTBEAT", type=MAV_TYPE_GCS, autopilot=MAV_AUTOPILOT_INVALID, base_mode=0,
+                      custom_mode=0, system_status=4, mavlink_version=3)
+
+    # -- receiving -----------------------------------------------------------------------------------
+    def _pump(self, timeout_s: float) -> None:
+        data = self._t.read(timeout_s)
+        if data:
+            for m in self.codec.parse(data):
+                self._queue.append(m)
+
+    def _accept(self, m: Any) -> bool:
+        """Book-keeping for every message; True if it comes from the target."""
+        if self.target_system and m.get_srcSystem() != self.target_system:
+            return False
+        if self.target_component and m.get_srcComponent() != self.target_component and \
+                m.get_type() in ("HEARTBEAT",):
+            return False
+        self.last_rx_s = time.monotonic()
+        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == self.target_component:
+            self.last_heartbeat = m
+            self.last_heartbeat_s = self.last_rx_s
+        return True
+
+    def recv(self, types: Iterable[str] | None = None, timeout_s: float = 1.0) -> Any:
+        """Next message from the target system (of one of ``types`` if given), or None after ``timeout_s``.
+        Messages of other types are consumed (book-keeping only)."""
+        want = None if types is None else {t.upper() for t in ([types] if isinstance(types, str) else types)}
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            while self._queue:
+                m = self._queue.popleft()
+                if not self._accept(m):
+                    continue
+                if want is None or m.get_type() in want:
+                    return m
+            self._heartbeat_tick()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            self._pump(min(left, GCS_HEARTBEAT_PERIOD_S))
+
+    @property
+    def armed(self) -> bool:
+        """True if the vehicle's last HEARTBEAT had MAV_MODE_FLAG_SAFETY_ARMED."""
+        hb = self.last_heartbeat
+        return bool(hb is not None and hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def wait_heartbeat(self, timeout_s: float = HEARTBEAT_TIMEOUT_S, after_s: float | None = None) -> Any:
+        """Wait for a HEARTBEAT from the target newer than ``after_s`` (monotonic); LinkError on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise LinkError(f"{self.url}: no heartbeat from vehicle {self.target_system} within {timeout_s:g} s")
+            m = self.recv(types={"HEARTBEAT"}, timeout_s=left)
+            if m is not None and m.get_srcComponent() == self.target_component and \
+                    (after_s is None or self.last_heartbeat_s > after_s):
+                return m
+
+    def request_autopilot_version(self, timeout_s: float = 1.5) -> Any:
+        """AUTOPILOT_VERSION via MAV_CMD_REQUEST_MESSAGE (512, param1 = 148); None if the vehicle is silent."""
+        deadline = time.monotonic() + timeout_s
+        next_send = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() >= next_send:
+                self.send("COMMAND_LONG", target_system=self.target_system,
+                          target_component=self.target_component, command=512, confirmation=0,
+                          param1=148, param2=0, param3=0, param4=0, param5=0, param6=0, param7=0)
+                next_send = time.monotonic() + 0.5
+            m = self.recv(types={"AUTOPILOT_VERSION"}, timeout_s=min(0.1, max(0.0, deadline - time.monotonic())))
+            if m is not None:
+                return m
+        return None
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._t.close()
+
+    def __enter__(self) -> "Link":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def open_link(
+    url: str = DEFAULT_URL,
+    *,
+    source_system: int = 255,
+    source_component: int = 190,
+    signing_key_file: str | os.PathLike[str] | None = None,
+    target_system: int | None = None,
+    target_component: int | None = None,
+    heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
+) -> Link:
+    """Open ``url``, wait up to ``heartbeat_timeout_s`` for a vehicle HEARTBEAT and return the :class:`Link`.
+
+    The target is the first heartbeat from an autopilot (autopilot field not MAV_AUTOPILOT_INVALID), or the
+    given ``target_system`` / ``target_component``. Raises LinkError (exit 3) when no vehicle answers and
+    InputError (exit 2) for a bad URL or key file.
+    """
+    ep = parse_url(url)
+    key = load_signing_key(signing_key_file) if signing_key_file is not None else None
+    codec = ParamCodec(source_system=source_system, source_component=source_component, signing_key=key)
+    if ep.kind == "udpin":
+        t: Any = _UdpIn(ep.host, ep.port)
+    elif ep.kind == "udpout":
+        t = _UdpOut(ep.host, ep.port)
+    elif ep.kind == "tcp":
+        t = _Tcp(ep.host, ep.port, heartbeat_timeout_s)
+    else:
+        t = _Serial(ep.device, ep.baud)
+    link = Link(t, codec, url)
+    try:
+        deadline = time.monotonic() + heartbeat_timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                who = "" if target_system is None else f" {target_system}"
+                raise LinkError(f"{url}: no heartbeat from vehicle{who} within {heartbeat_timeout_s:g} s")
+            m = link.recv(types={"HEARTBEAT"}, timeout_s=left)
+            if m is None:
+                continue
+            if target_system is not None and m.get_srcSystem() != target_system:
+                continue
+            if target_component is not None and m.get_srcComponent() != target_component:
+                continue
+            if target_component is None and m.autopilot == MAV_AUTOPILOT_INVALID:
+                continue  # a GCS or companion, not the autopilot
+            link.target_system = m.get_srcSystem()
+            link.target_component = m.get_srcComponent()
+            link.autopilot = m.autopilot
+            link.vehicle_type = m.type
+            link.last_heartbeat = m
+            link.last_heartbeat_s = time.monotonic()
+            link.last_rx_s = link.last_heartbeat_s
+            log.info("%s: vehicle %d component %d (autopilot %d, type %d)", url, link.target_system,
+                     link.target_component, m.autopilot, m.type)
+            return link
+    except BaseException:
+        link.close()
+        raise
