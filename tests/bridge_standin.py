@@ -174,3 +174,39 @@ class SerialPx4StandIn(Px4StandIn):
             self.rx.replies_sent += 1
             return False
         return super()._handle(m)
+
+
+# ------------------------------------------------------------------------------------------- helpers
+from contextlib import contextmanager  # noqa: E402
+
+
+@contextmanager
+def running_bridge(vehicle, **config):
+    """A Bridge serving in a thread on an OS-assigned port (``config`` = BridgeConfig fields)."""
+    from sitl_bridge.bridge import Bridge, BridgeConfig
+
+    bridge = Bridge(vehicle, BridgeConfig(port=0, **config))
+    handle = bridge.run_in_thread()
+    try:
+        yield bridge, handle
+    finally:
+        handle.stop()
+
+
+def hover_spawn(vehicle, height_m: float = 1.0, vel_ned_m_s=(0.0, 0.0, 0.0)):
+    """A SpawnState in the exact hover trim of the model (rotors and tilt at trim, trim roll)."""
+    from sitl_bridge.bridge import SpawnState
+    from tricopter_gcs.model.allocation import hover_trim
+
+    tr = hover_trim(vehicle)
+    return SpawnState(pos_ned_m=(0.0, 0.0, -height_m), vel_ned_m_s=tuple(vel_ned_m_s), euler_rad=(tr.roll_rad, 0.0, 0.0),
+                      omega_rad_s=tr.omega_rad_s, alpha_rad=tr.alpha_rad)
+
+
+def euler_of(state_msg):
+    """(roll, pitch, yaw) rad of a HIL_STATE_QUATERNION."""
+    import numpy as np
+
+    from tricopter_gcs.model.frames import quat_to_euler
+
+    return quat_to_euler(np.asarray(state_msg.attitude_quaternion, dtype=float))
