@@ -648,6 +648,7 @@ class Bridge:
         freewheel = True
         ready = False
         next_wall = wall0
+        mask_checked = False
         try:
             # first sensor message right away: PX4 blocks its boot until it gets one
             self._send_sensors(tr, codec, t_us, hitl)
@@ -667,6 +668,9 @@ class Bridge:
                         kind = msg.get_type()
                         if kind == "HIL_ACTUATOR_CONTROLS":
                             cmd = hil_codec.actuator_command(msg, hitl=hitl)
+                            if hitl and cmd.motor_mask and not mask_checked:
+                                mask_checked = True
+                                self._check_motor_mask(cmd)
                             self._controls = cmd.controls
                             self._armed = cmd.armed
                             self.plant.set_controls(cmd.controls)
@@ -765,6 +769,14 @@ class Bridge:
         hint = HITL_HINT if c.serial_device else NO_ACTUATORS_HINT
         self._warn(f"no HIL_ACTUATOR_CONTROLS for {c.actuator_timeout_s:g} s {where} (session {session}, "
                    f"sim time {t_us * 1e-6:.3f} s): {hint}")
+
+    def _check_motor_mask(self, cmd: hil_codec.ActuatorCommand) -> None:
+        # HITL: flags = bitmask of the channels PX4 drives with a motor function (HIL_ACT_FUNCn)
+        px4_motors = set(cmd.motor_channels())
+        ours = set(self.plant.actuator_map.config.motor_channels)
+        if px4_motors != ours:
+            self._warn(f"PX4 reports motors on channels {sorted(px4_motors)} (HIL_ACTUATOR_CONTROLS.flags), but the "
+                       f"bridge maps motors to channels {sorted(ours)}: check HIL_ACT_FUNCn or use --px4-params")
 
     def _handle_command(self, msg: Any) -> None:
         if int(msg.command) == MAV_CMD_SET_MESSAGE_INTERVAL and int(msg.param1) == MSG_ID_HIL_STATE_QUATERNION:

@@ -1,0 +1,79 @@
+"""`tricopter-gcs sitl bridge` as a user runs it: a real process, a real port, a PX4 stand-in."""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import time
+
+import pytest
+
+from bridge_standin import Px4StandIn
+from tricopter_gcs.cli.main import main
+
+
+def _start(args, timeout_s=60.0):
+    proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "bridge", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + timeout_s
+    line = ""
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        m = re.search(r"tcp 127\.0\.0\.1:(\d+)", line)
+        if m:
+            return proc, int(m.group(1)), line
+        if proc.poll() is not None:
+            break
+    proc.kill()
+    raise AssertionError(f"bridge did not start: {line!r}")
+
+
+def test_cli_bridge_serves_one_session_and_writes_the_log(tmp_path):
+    log = tmp_path / "truth.csv"
+    proc, port, banner = _start(["--port", "0", "--sessions", "1", "--log", str(log), "--json", "--seed", "3",
+                                 "--faults", "noise_scale=2"])
+    try:
+        assert "motors on channels 0,1,2, tilt servo on channel 3" in banner
+        px4 = Px4StandIn(port).connect(timeout_s=10.0)
+        try:
+            rx = px4.run(until_sim_s=0.5)
+        finally:
+            px4.close()
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["sessions"] == 1 and summary["steps"] > 50
+    assert summary["log_files"] == [str(log)]
+    assert log.read_text().startswith("t_s,x_m,y_m,z_m")
+    assert len(rx.sensors) >= 125
+
+
+def test_cli_bridge_px4_params_file_sets_channel_map(tmp_path):
+    params = tmp_path / "tri.params"
+    params.write_text(
+        "# Onboard parameters for Vehicle 1\n"
+        "1\t1\tPWM_MAIN_FUNC1\t101\t6\n1\t1\tPWM_MAIN_FUNC2\t102\t6\n1\t1\tPWM_MAIN_FUNC3\t103\t6\n"
+        "1\t1\tPWM_MAIN_FUNC5\t201\t6\n1\t1\tCA_SV_TL0_MINA\t-90\t9\n1\t1\tCA_SV_TL0_MAXA\t90\t9\n"
+        "1\t1\tCA_SV_TL0_TD\t270\t6\n1\t1\tTHR_MDL_FAC\t1\t9\n"
+    )
+    proc, port, banner = _start(["--port", "0", "--px4-params", str(params), "--accept-timeout-s", "0.2"])
+    out, err = proc.communicate(timeout=30)
+    assert "tilt servo on channel 4 (tilt -90..90 deg towards 270)" in banner
+    assert proc.returncode == 3  # nobody connected
+    assert "no autopilot connected" in err
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--faults", "motor_failed=7"], "motor_failed"),
+    (["--speed", "fast-ish"], "--speed"),
+    (["--wind", "1,2"], "--wind"),
+    (["--px4-params", "/nonexistent/x.params"], "cannot read"),
+])
+def test_cli_bridge_bad_input_exits_2(argv, needle, capsys):
+    assert main(["sitl", "bridge", "--port", "0", *argv]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
