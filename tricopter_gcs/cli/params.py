@@ -1,0 +1,343 @@
+"""`tricopter-gcs params pull | diff | push`: PX4 parameters over MAVLink, verified and reversible.
+
+Exit codes: 0 done, 1 verification failed (and rolled back), 2 bad input (or vehicle armed), 3 no vehicle
+or link lost. Progress bars go to stderr, results to stdout (``--json``: one JSON object).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import logging
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from tricopter_gcs.cli.main import add_json_option, emit_json
+from tricopter_gcs.errors import InputError, VerificationError
+
+__all__ = ["register", "run"]
+
+log = logging.getLogger(__name__)
+
+VEHICLE = "vehicle"
+
+
+def _add_link_options(p: argparse.ArgumentParser) -> None:
+    from tricopter_gcs.link.connection import DEFAULT_URL
+
+    p.add_argument("--url", default=DEFAULT_URL,
+                   help=f"vehicle connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                        f"serial:DEVICE[:BAUD] or /dev/DEVICE (default {DEFAULT_URL})")
+    p.add_argument("--target-system", type=int, default=None, metavar="ID",
+                   help="vehicle system id (default: the first autopilot heard)")
+    p.add_argument("--target-component", type=int, default=None, metavar="ID",
+                   help="vehicle component id (default: the autopilot's)")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (32 bytes or 64 hex characters)")
+    p.add_argument("--heartbeat-timeout-s", type=float, default=5.0, metavar="S",
+                   help="how long to wait for the vehicle's heartbeat (default 5)")
+    add_json_option(p)
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("params", help="pull, diff and push PX4 parameters over MAVLink",
+                              description="PX4 parameters over MAVLink: pull to a QGC .params file, diff files "
+                                          "or the vehicle, push a file as a verified, reversible transaction.")
+    sub = p.add_subparsers(dest="params_command", metavar="ACTION", required=True)
+
+    pp = sub.add_parser("pull", help="download every parameter to a QGC .params file")
+    pp.add_argument("-o", "--output", default=None, metavar="FILE",
+                    help="write the .params file here (default: stdout)")
+    _add_link_options(pp)
+    pp.set_defaults(func=run)
+
+    pd = sub.add_parser("diff", help="compare two parameter sets (files or the word 'vehicle')")
+    pd.add_argument("a", metavar="A", help="a .params / NSH file, or 'vehicle'")
+    pd.add_argument("b", metavar="B", help="a .params / NSH file, or 'vehicle'")
+    _add_link_options(pd)
+    pd.set_defaults(func=run)
+
+    pu = sub.add_parser("push", help="upload a parameter file: plan, backup, apply, verify, roll back on failure")
+    pu.add_argument("file", metavar="FILE", help="QGC .params file or PX4 NSH script (param set NAME VALUE)")
+    pu.add_argument("--dry-run", action="store_true", help="show the plan, change nothing")
+    pu.add_argument("--force", action="store_true", help="push even while the vehicle is armed")
+    pu.add_argument("--reboot", action="store_true",
+                    help="reboot the vehicle when a changed parameter needs it, wait for it and verify again")
+    pu.add_argument("--backup-dir", default=None, metavar="DIR",
+                    help="where the backup .params file goes (default: beside FILE)")
+    _add_link_options(pu)
+    pu.set_defaults(func=run)
+
+
+# --------------------------------------------------------------------------------------------------------
+
+
+def _read_param_file(path: str):
+    from tricopter_gcs.px4.param_file import parse_param_text
+
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{p}: file not found") from None
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    return parse_param_text(text, str(p))
+
+
+def _open(args: argparse.Namespace):
+    from tricopter_gcs.link.connection import open_link
+
+    return open_link(args.url, signing_key_file=args.signing_key, target_system=args.target_system,
+                     target_component=args.target_component, heartbeat_timeout_s=args.heartbeat_timeout_s)
+
+
+class _Bars:
+    """tqdm bars on stderr, one per phase (shown only on a terminal)."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.bars: dict[str, Any] = {}
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        bar = self.bars.get(phase)
+        if bar is None:
+            bar = self.bars[phase] = tqdm(total=total, desc=f"{phase:<8}", unit="param", file=sys.stderr,
+                                          disable=None, leave=True)
+        if total and bar.total != total:
+            bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    def close(self) -> None:
+        for b in self.bars.values():
+            b.close()
+        self.bars.clear()
+
+
+def _header_for(info: Any):
+    from tricopter_gcs.link.param_protocol import vehicle_type_name
+    from tricopter_gcs.px4.param_file import QgcHeader
+
+    return QgcHeader(vehicle_id=info.system_id, component_id=info.component_id,
+                     stack="PX4 Pro" if info.autopilot == 12 else f"autopilot {info.autopilot}",
+                     vehicle_type=vehicle_type_name(info.vehicle_type), version=info.version_string or "unknown",
+                     git_revision="unknown")
+
+
+def _reboot_predicate(version: str | None) -> tuple[Callable[[str], bool], str | None]:
+    """Which parameters need a reboot, from the project's PX4 metadata table (lazy import)."""
+    try:
+        from tricopter_gcs.px4.metadata import param_table
+    except ImportError:
+        return (lambda _n: False), "PX4 metadata table unavailable: cannot tell which parameters need a reboot"
+    try:
+        table = param_table(version or "1.16")
+        note = None
+    except Exception:
+        table = param_table("1.16")
+        note = f"no PX4 metadata for version {version}; reboot flags from the v1.16 table"
+    return (lambda n: bool(n in table and table[n].reboot_required)), note
+
+
+def _fmt(v: Any) -> str:
+    from tricopter_gcs.px4.param_file import format_float32
+
+    return str(v) if isinstance(v, int) else format_float32(v)
+
+
+def run(args: argparse.Namespace) -> int:
+    cmd = args.params_command
+    if cmd == "pull":
+        return _pull(args)
+    if cmd == "diff":
+        return _diff(args)
+    return _push(args)
+
+
+# -- pull ------------------------------------------------------------------------------------------------
+def _pull(args: argparse.Namespace) -> int:
+    from tricopter_gcs.io import write_text_atomic
+    from tricopter_gcs.link.param_protocol import pull, vehicle_info
+    from tricopter_gcs.px4.param_file import format_qgc_params
+
+    bars = _Bars()
+    with _open(args) as link:
+        info = vehicle_info(link)
+        try:
+            rep = pull(link, progress=bars)
+        finally:
+            bars.close()
+    text = format_qgc_params(rep.params, _header_for(info))
+    if args.output:
+        write_text_atomic(args.output, text)
+    if args.json:
+        out = {"command": "params pull", "vehicle": info.to_dict(), "pull": rep.to_dict(),
+               "n_params": len(rep.params), "output": args.output}
+        if not args.output:
+            out["params"] = {p.name: {"value": p.value, "type": p.type.name} for p in rep.params.sorted()}
+        emit_json(out)
+    elif args.output:
+        sys.stdout.write(f"{len(rep.params)} parameters from vehicle {info.system_id} "
+                         f"(PX4 {info.version_string or 'unknown version'}) in {rep.duration_s:.2f} s "
+                         f"({rep.n_rerequested} re-requested) -> {args.output}\n")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+# -- diff ------------------------------------------------------------------------------------------------
+def _diff(args: argparse.Namespace) -> int:
+    from tricopter_gcs.link.param_protocol import pull, vehicle_info
+    from tricopter_gcs.px4.params import diff
+
+    sides: dict[str, Any] = {}
+    headers: dict[str, Any] = {}
+    for key in ("a", "b"):
+        spec = getattr(args, key)
+        if spec != VEHICLE:
+            sides[key], headers[key] = _read_param_file(spec)
+    vehicle_hdr = None
+    if VEHICLE in (args.a, args.b):
+        bars = _Bars()
+        with _open(args) as link:
+            info = vehicle_info(link)
+            try:
+                rep = pull(link, progress=bars)
+            finally:
+                bars.close()
+        vehicle_hdr = _header_for(info)
+        for key in ("a", "b"):
+            if getattr(args, key) == VEHICLE:
+                sides[key], headers[key] = rep.params, vehicle_hdr
+    d = diff(sides["a"], sides["b"])
+    warnings = _header_warnings(args.a, args.b, sides, headers)
+    for w in warnings:
+        sys.stderr.write(f"warning: {w}\n")
+    if args.json:
+        emit_json({"command": "params diff", "a": args.a, "b": args.b, **d.to_dict(), "warnings": warnings})
+        return 0
+    out = sys.stdout
+    for pa, pb in d.changed:
+        out.write(f"changed        {pa.name:<16} {_fmt(pa.value)} -> {_fmt(pb.value)}\n")
+    for pa, pb in d.type_mismatch:
+        out.write(f"type mismatch  {pa.name:<16} {pa.type.name} {_fmt(pa.value)} / {pb.type.name} {_fmt(pb.value)}\n")
+    for p in d.only_in_a:
+        out.write(f"only in A      {p.name:<16} {_fmt(p.value)}\n")
+    for p in d.only_in_b:
+        out.write(f"only in B      {p.name:<16} {_fmt(p.value)}\n")
+    out.write(f"{len(d.changed)} changed, {len(d.only_in_a)} only in A ({args.a}), {len(d.only_in_b)} only in B "
+              f"({args.b}), {len(d.type_mismatch)} type mismatch, {d.n_equal} equal\n")
+    return 0
+
+
+def _header_warnings(a: str, b: str, sides: dict, headers: dict) -> list[str]:
+    out = []
+    ha, hb = headers.get("a"), headers.get("b")
+    if ha is not None and hb is not None:
+        if ha.vehicle_id != hb.vehicle_id:
+            out.append(f"{a} is for vehicle {ha.vehicle_id}, {b} for vehicle {hb.vehicle_id}")
+        if ha.vehicle_type and hb.vehicle_type and ha.vehicle_type != hb.vehicle_type:
+            out.append(f"{a} is for a {ha.vehicle_type}, {b} for a {hb.vehicle_type}")
+    sa, sb = sides["a"].get("SYS_AUTOSTART"), sides["b"].get("SYS_AUTOSTART")
+    if sa is not None and sb is not None and sa.value != sb.value:
+        out.append(f"different airframes: SYS_AUTOSTART {sa.value} in {a}, {sb.value} in {b}")
+    return out
+
+
+# -- push ------------------------------------------------------------------------------------------------
+def _push(args: argparse.Namespace) -> int:
+    from tricopter_gcs.io import write_text_atomic
+    from tricopter_gcs.link.param_protocol import push, vehicle_info
+    from tricopter_gcs.px4.param_file import format_qgc_params
+
+    desired, file_hdr = _read_param_file(args.file)  # bad input: exit 2 before anything is sent
+    warnings: list[str] = []
+    if file_hdr is not None and file_hdr.other_components:
+        comps = ", ".join(str(c) for c in file_hdr.other_components)
+        warnings.append(f"{args.file}: rows for component(s) {comps} are not pushed (autopilot component only)")
+    backup_dir = Path(args.backup_dir) if args.backup_dir else Path(args.file).resolve().parent
+    bars = _Bars()
+    with _open(args) as link:
+        info = vehicle_info(link)
+        if file_hdr is not None and file_hdr.vehicle_id != info.system_id:
+            warnings.append(f"{args.file} was written for vehicle {file_hdr.vehicle_id}; connected to vehicle "
+                            f"{info.system_id}")
+        reboot_pred, note = _reboot_predicate(info.px4_version)
+        if note:
+            warnings.append(note)
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+        backup_path = backup_dir / f"params-backup-vehicle{info.system_id}-{stamp}.params"
+        header = _header_for(info)
+
+        def write_backup(values: Any) -> str:
+            write_text_atomic(backup_path, format_qgc_params(values, header))
+            return str(backup_path)
+
+        try:
+            rep = push(link, desired, backup=write_backup, force=args.force, dry_run=args.dry_run,
+                       reboot=args.reboot, reboot_required=reboot_pred, progress=bars)
+        finally:
+            bars.close()
+    warnings.extend(rep.warnings)
+    for w in warnings:
+        sys.stderr.write(f"warning: {w}\n")
+    if args.json:
+        emit_json({"command": "params push", "file": args.file, "vehicle": info.to_dict(), **rep.to_dict(),
+                   "warnings": warnings})
+    else:
+        _print_push(rep, args)
+    if rep.status == "rolled_back":
+        raise VerificationError(f"verification failed for {', '.join(rep.failed[:8])}; rolled back to the backup "
+                                f"{rep.backup} (vehicle verified unchanged)")
+    if rep.status == "rollback_failed":
+        raise VerificationError(f"verification failed for {', '.join(rep.failed[:8])} and the ROLLBACK FAILED for "
+                                f"{', '.join(rep.rollback.failed[:8])}: the vehicle differs from the backup "
+                                f"{rep.backup}; push that file again")
+    return 0
+
+
+def _print_push(rep: Any, args: argparse.Namespace) -> None:
+    out = sys.stdout
+    plan = rep.plan
+    if rep.status in ("dry_run", "nothing_to_do") or args.dry_run:
+        for c in plan.changes:
+            flag = "  (reboot)" if c.reboot_required else ""
+            out.write(f"set   {c.name:<16} {_fmt(c.current)} -> {_fmt(c.target)}{flag}\n")
+        for p in plan.not_on_vehicle:
+            out.write(f"skip  {p.name:<16} not on the vehicle (may appear after other changes)\n")
+    if rep.status == "dry_run":
+        out.write(f"dry run: {len(plan.changes)} to change, {len(plan.unchanged)} already equal, "
+                  f"{len(plan.not_on_vehicle)} not on the vehicle; nothing sent\n")
+        return
+    if rep.status == "nothing_to_do":
+        out.write(f"nothing to do: {len(plan.unchanged)} parameters already equal\n")
+        return
+    if rep.status == "done":
+        out.write(f"pushed and verified {len(rep.verified)} parameters in {rep.duration_s:.2f} s "
+                  f"({rep.n_sets_sent} sets, {rep.n_retries} retries, {len(rep.stages)} stage(s)); "
+                  f"backup: {rep.backup}\n")
+        if rep.appeared:
+            out.write(f"appeared after earlier changes and pushed: {', '.join(rep.appeared)}\n")
+        if rep.unknown:
+            out.write(f"not on the vehicle, not set: {', '.join(rep.unknown)}\n")
+        if rep.reboot_required:
+            if rep.rebooted:
+                out.write(f"rebooted; {len(rep.reboot_required)} reboot parameter(s) verified after the reboot\n")
+            else:
+                out.write(f"reboot required for: {', '.join(rep.reboot_required)} (use --reboot, or reboot the "
+                          "vehicle)\n")
+        return
+    for n, mm in rep.mismatches.items():
+        out.write(f"FAILED {n:<16} target {mm['target']} vehicle {mm['vehicle']}\n")
+    rb = rep.rollback
+    if rb is not None:
+        out.write(f"rollback: {len(rb.restored)} restored, {len(rb.gone)} gone again, {len(rb.failed)} failed\n")
