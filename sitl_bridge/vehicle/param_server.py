@@ -120,6 +120,8 @@ class PX4ParamServer:
         self.armed = False
         self.accept_sets = True
         self._fault_after: int | None = None
+        self._resume_after: int | None = None
+        self._ignore_left: int | None = None
         self.sets_accepted = 0
         self.sets_ignored = 0
         self.reboot_requested = False
@@ -188,16 +190,25 @@ class PX4ParamServer:
         return skipped
 
     # -- fault switches ----------------------------------------------------------------------------
-    def stop_accepting_sets_after(self, n_sets: int | None) -> None:
-        """After ``n_sets`` more accepted sets, ignore every further set silently (None: no fault)."""
+    def stop_accepting_sets_after(self, n_sets: int | None, resume_after_ignored: int | None = None) -> None:
+        """After ``n_sets`` more accepted sets, ignore further sets silently (``n_sets`` None: no fault).
+        With ``resume_after_ignored`` = k the vehicle accepts sets again after ignoring k of them (a vehicle
+        that was busy for a while); without it the fault lasts until :attr:`accept_sets` is set True."""
         self._fault_after = None if n_sets is None else self.sets_accepted + int(n_sets)
+        self._resume_after = resume_after_ignored
 
     def _sets_blocked(self) -> bool:
-        if not self.accept_sets:
-            return True
         if self._fault_after is not None and self.sets_accepted >= self._fault_after:
             self.accept_sets = False
             self._fault_after = None
+            self._ignore_left = self._resume_after
+        if not self.accept_sets:
+            if self._ignore_left is not None:
+                if self._ignore_left <= 0:
+                    self.accept_sets = True
+                    self._ignore_left = None
+                    return False
+                self._ignore_left -= 1
             return True
         return False
 

@@ -1,0 +1,203 @@
+"""Parameter protocol over real loopback UDP against the PX4-semantics vehicle: pull, push, verify,
+rollback, lossy links, quirks (duplicate echoes, type mismatch, unknown names), reboot and persistence."""
+from __future__ import annotations
+
+import pytest
+
+from param_vehicle import link_to, lossy, snapshot_raw, vehicle
+from sitl_bridge.vehicle.param_defaults import default_px4_params
+from tricopter_gcs.errors import InputError
+from tricopter_gcs.link.param_protocol import (
+    ProtocolOptions, VehicleArmedError, pull, push, read_params, vehicle_info,
+)
+from tricopter_gcs.px4.param_codec import encode_bits
+from tricopter_gcs.px4.param_file import format_qgc_params, parse_qgc_params
+from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType
+
+I, F = ParamType.INT32, ParamType.REAL32
+DEFAULTS = default_px4_params()
+
+
+def _hundred(offset: float = 1.0) -> ParamSet:
+    """100 parameters to change: 80 REAL32 and 20 INT32 (all used with the default quad airframe)."""
+    floats = [p for p in DEFAULTS.values() if p.type is F and not p.name.startswith("CA_")][:80]
+    ints = [p for p in DEFAULTS.values() if p.type is I and not p.name.startswith(("CA_", "SYS_", "MAV_"))][:20]
+    return ParamSet([p.with_value(p.value + offset) for p in floats] +
+                    [p.with_value(p.value + int(offset) + 1) for p in ints])
+
+
+def _assert_on_vehicle(r, desired: ParamSet) -> None:
+    for n, p in desired.items():
+        assert r.server.raw(n) == encode_bits(p.value, p.type), n  # bit for bit
+
+
+def test_pull_is_complete_and_exact():
+    with vehicle() as r, link_to(r.url) as link:
+        info = vehicle_info(link)
+        assert info.version_string == "1.16.0 official" and info.bytewise
+        rep = pull(link)
+        assert rep.params == r.server.params()  # every used parameter, values bit-exact
+        assert rep.param_count == r.server.param_count == len(rep.params) >= 1000
+        assert rep.hash_check == r.server.hash_check() and rep.n_rerequested == 0
+
+
+def test_push_100_parameters_verified_bit_for_bit():
+    desired = _hundred()
+    backups = []
+    with vehicle() as r, link_to(r.url) as link:
+        before = snapshot_raw(r)
+        rep = push(link, desired, backup=lambda s: backups.append(s) or "b")
+        assert rep.status == "done" and sorted(rep.verified) == sorted(desired)
+        assert not rep.failed and not rep.unknown and rep.rollback is None
+        _assert_on_vehicle(r, desired)
+        changed = {n for n, raw in snapshot_raw(r).items() if raw != before[n]}
+        assert changed == set(desired)  # nothing else touched
+        # the backup was taken first and holds the old values of exactly the touched parameters
+        assert len(backups) == 1 and set(backups[0]) == set(desired)
+        assert all(backups[0][n] == DEFAULTS[n] for n in desired)
+        # pushing again: nothing to do
+        again = push(link, desired)
+        assert again.status == "nothing_to_do" and again.n_sets_sent == 0
+
+
+@pytest.mark.parametrize("name, value", [
+    ("SYS_AUTOSTART", 14001), ("CA_ROTOR_COUNT", 3), ("EKF2_OF_CTRL", 1), ("COM_FLTMODE1", -1),
+    ("UXRCE_DDS_AG_IP", 2**31 - 1), ("SDLOG_UTC_OFFSET", -2**31),
+    ("CBRK_IO_SAFETY", 2139095041),  # bit pattern of a signalling NaN float
+])
+def test_int32_values_that_float_encoding_would_corrupt_round_trip(name, value):
+    with vehicle() as r, link_to(r.url) as link:
+        assert DEFAULTS[name].type is I
+        if r.server.value(name) == value:
+            with r.lock:
+                r.server.set_local(name, 0)
+        rep = push(link, ParamSet([PX4Param(name, value, I)]))
+        assert rep.status == "done" and rep.verified == (name,)
+        assert r.server.value(name) == value and r.server.raw(name) == encode_bits(value, I)
+        got, _ = read_params(link, [name])
+        assert got[name].value == value
+        assert pull(link).params[name].value == value
+
+
+def test_type_comes_from_the_vehicle():
+    # the file says REAL32 3.0 for the INT32 CA_ROTOR_COUNT: sent as INT32 3 (bytewise), not as float bits
+    with vehicle() as r, link_to(r.url) as link:
+        rep = push(link, ParamSet([PX4Param("CA_ROTOR_COUNT", 3.0, F), PX4Param("MC_ROLL_P", 7, I)]))
+        assert rep.status == "done" and set(rep.plan.converted) == {"CA_ROTOR_COUNT", "MC_ROLL_P"}
+        assert r.server.value("CA_ROTOR_COUNT") == 3 and r.server.value("MC_ROLL_P") == 7.0
+        with pytest.raises(InputError, match="do not fit"):
+            push(link, ParamSet([PX4Param("CA_ROTOR_COUNT", 3.5, F)]))
+        assert r.server.value("CA_ROTOR_COUNT") == 3
+
+
+def test_unknown_name_reported_not_retried_forever():
+    opts = ProtocolOptions(name_probe_attempts=4)
+    with vehicle() as r, link_to(r.url) as link:
+        rep = push(link, ParamSet([PX4Param("NO_SUCH_PARAM", 1, I), PX4Param("MC_ROLL_P", 7.0, F)]), opts=opts)
+        assert rep.status == "done" and rep.unknown == ("NO_SUCH_PARAM",) and rep.verified == ("MC_ROLL_P",)
+        assert any("NO_SUCH_PARAM" in w for w in rep.warnings)
+        reads = r.received.get("PARAM_REQUEST_READ", 0)
+        assert reads <= 2 * opts.name_probe_attempts + 1  # bounded probing
+        assert r.received.get("PARAM_SET", 0) == 1  # never sent a set for the unknown name
+
+
+def test_parameters_that_appear_later_are_pushed_after_a_relist():
+    desired = ParamSet([PX4Param("CA_ROTOR_COUNT", 6, I), PX4Param("CA_ROTOR4_PX", -0.3, F),
+                        PX4Param("CA_ROTOR5_PY", 0.4, F)])
+    with vehicle() as r, link_to(r.url) as link:
+        assert "CA_ROTOR5_PY" not in r.server.used_names()
+        rep = push(link, desired, opts=ProtocolOptions(name_probe_attempts=3))
+        assert rep.status == "done" and len(rep.stages) == 2
+        assert rep.appeared == ("CA_ROTOR4_PX", "CA_ROTOR5_PY") and not rep.unknown
+        _assert_on_vehicle(r, desired)
+
+
+def test_lossy_link_pull_and_push_100_all_verified():
+    desired = _hundred(2.0)
+    with vehicle() as r, lossy(r.port, drop=0.3, duplicate=0.05, reorder=0.05, seed=11) as px, \
+            link_to(px.url) as link:
+        rep = pull(link)
+        assert rep.params == r.server.params() and rep.n_rerequested > 0
+        pr = push(link, desired)
+        assert pr.status == "done" and sorted(pr.verified) == sorted(desired)
+        assert pr.n_retries > 0
+        _assert_on_vehicle(r, desired)
+        assert px.stats["dropped"] > 0.2 * (px.stats["up"] + px.stats["down"])
+        assert px.stats["duplicated"] > 0 and px.stats["reordered"] > 0
+
+
+def test_failure_half_way_rolls_back_exactly_to_the_backup(tmp_path):
+    desired = _hundred(3.0)
+    opts = ProtocolOptions(window=8, set_attempts=4)
+    backup_file = tmp_path / "backup.params"
+
+    def write_backup(s):
+        backup_file.write_text(format_qgc_params(s))
+        return backup_file
+
+    with vehicle() as r, link_to(r.url) as link:
+        before = snapshot_raw(r)
+        with r.lock:
+            # 50 sets are accepted, then the vehicle ignores sets long enough that at least one parameter
+            # exhausts its attempts (pigeonhole over the window), then accepts again (for the rollback)
+            r.server.stop_accepting_sets_after(50, resume_after_ignored=opts.window * (opts.set_attempts - 1) + 1)
+        rep = push(link, desired, backup=write_backup, opts=opts)
+        assert rep.status == "rolled_back" and rep.failed
+        assert rep.rollback.ok and not rep.rollback.failed
+        assert snapshot_raw(r) == before  # the vehicle is exactly as before
+        saved, _ = parse_qgc_params(backup_file.read_text(), str(backup_file))
+        assert set(saved) == set(desired) and all(r.server.param(n) == p for n, p in saved.items())
+
+
+def test_permanent_fault_reports_rollback_failed():
+    desired = _hundred(4.0)
+    opts = ProtocolOptions(set_attempts=3, rollback_attempts=3, max_timeout_s=0.1)
+    with vehicle() as r, link_to(r.url) as link:
+        r.server.stop_accepting_sets_after(30)
+        rep = push(link, desired, opts=opts)
+        assert rep.status == "rollback_failed" and rep.rollback.failed
+        assert all(r.server.param(n) != DEFAULTS[n] for n in rep.rollback.failed)
+
+
+def test_refuses_while_armed_unless_forced():
+    desired = ParamSet([PX4Param("MC_ROLL_P", 7.5, F)])
+    with vehicle() as r:
+        r.server.armed = True
+        with link_to(r.url) as link:
+            assert link.armed
+            with pytest.raises(VehicleArmedError, match="armed"):
+                push(link, desired)
+            assert r.received.get("PARAM_SET", 0) == 0 and r.received.get("PARAM_REQUEST_READ", 0) == 0
+            rep = push(link, desired, force=True)
+            assert rep.status == "done" and r.server.value("MC_ROLL_P") == 7.5
+
+
+def test_dry_run_touches_nothing():
+    backups = []
+    with vehicle() as r, link_to(r.url) as link:
+        before = snapshot_raw(r)
+        rep = push(link, _hundred(), dry_run=True, backup=backups.append)
+        assert rep.status == "dry_run" and len(rep.plan.changes) == 100
+        assert r.received.get("PARAM_SET", 0) == 0 and not backups and snapshot_raw(r) == before
+
+
+def test_reboot_required_reboot_wait_and_verify_with_persistence(tmp_path):
+    store = tmp_path / "parameters.params"
+    desired = ParamSet([PX4Param("SYS_AUTOSTART", 14001, I), PX4Param("MC_ROLL_P", 6.0, F)])
+    with vehicle(persist_path=store) as r, link_to(r.url) as link:
+        rep = push(link, desired, reboot=True, reboot_required={"SYS_AUTOSTART"})
+        assert rep.status == "done" and rep.reboot_required == ("SYS_AUTOSTART",)
+        assert rep.rebooted and rep.verified_after_reboot is True and r.reboots == 1
+        assert r.server.value("SYS_AUTOSTART") == 14001
+    # a fresh vehicle process on the same store keeps the values (PX4's parameters.bson)
+    with vehicle(persist_path=store) as r2, link_to(r2.url) as link:
+        got, _ = read_params(link, ["SYS_AUTOSTART", "MC_ROLL_P"])
+        assert got["SYS_AUTOSTART"].value == 14001 and got["MC_ROLL_P"].value == 6.0
+
+
+def test_reboot_without_persistence_fails_verification_and_rolls_back():
+    desired = ParamSet([PX4Param("SYS_AUTOSTART", 14001, I)])
+    with vehicle() as r, link_to(r.url) as link:  # this vehicle forgets everything on reboot
+        rep = push(link, desired, reboot=True, reboot_required={"SYS_AUTOSTART"})
+        assert rep.status == "rolled_back" and rep.verified_after_reboot is False
+        assert r.server.value("SYS_AUTOSTART") == 10016
