@@ -68,6 +68,8 @@ MAV_TYPE_TRICOPTER = 15
 MAV_AUTOPILOT_PX4 = 12
 MAV_SENSOR_ROTATION_PITCH_270 = 25
 CONNECT_RETRY_S = 0.05
+#: the ground links are read every this many lockstep steps (20 ms of vehicle time at 250 Hz)
+LINK_POLL_STEPS = 5
 PARAMS_FILE = "parameters.params"
 
 # MAV_CMD handled by the link layer (the rest go to the commander)
@@ -294,6 +296,7 @@ class ReferenceVehicle:
                 continue
             s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self.sim_sock = s
+            self._sim_rx = b""
             log.info("Simulator connected on TCP port %d", self.sim_port)
             self._sim_send("HEARTBEAT", type=0, autopilot=MAV_AUTOPILOT_PX4, base_mode=0, custom_mode=0,
                            system_status=0, mavlink_version=3)
@@ -301,6 +304,34 @@ class ReferenceVehicle:
                            confirmation=0, param1=115, param2=5000, param3=0, param4=0, param5=0, param6=0,
                            param7=0)
             return
+
+    def _filter_sim_frames(self, data: bytes) -> bytes:
+        """Drop HIL_STATE_QUATERNION frames (id 115, 200 Hz) before decoding unless flying on ground truth:
+        PX4 asks for them and only logs them, and decoding them costs a tenth of the step budget. Frames are
+        split on the MAVLink 2 header (TCP delivers them intact and in order); anything that does not look
+        like a MAVLink 2 frame is passed through to the full parser."""
+        if self.cfg_ground_truth:
+            return data
+        buf = self._sim_rx + data
+        out = bytearray()
+        i, n = 0, len(buf)
+        while i < n:
+            if buf[i] != 0xFD:
+                out += buf[i:]
+                i = n
+                break
+            if i + 10 > n:
+                break
+            ln = buf[i + 1]
+            flen = 12 + ln + (13 if buf[i + 2] & 1 else 0)
+            if i + flen > n:
+                break
+            msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+            if msgid != 115:
+                out += buf[i:i + flen]
+            i += flen
+        self._sim_rx = buf[i:]
+        return bytes(out)
 
     def _sim_send(self, name: str, **fields: Any) -> None:
         assert self.sim_sock is not None
@@ -345,7 +376,7 @@ class ReferenceVehicle:
                 if not data:
                     log.warning("simulator disconnected")
                     break
-                for m in self.sim_codec.parse(data):
+                for m in self.sim_codec.parse(self._filter_sim_frames(data)):
                     self._sim_message(m)
             else:
                 self._service_links()
@@ -457,7 +488,8 @@ class ReferenceVehicle:
             self._statustext(sev, text)
         self.param_server.armed = self.commander.armed
         self._telemetry(e)
-        self._service_links()
+        if self.steps % LINK_POLL_STEPS == 0:
+            self._service_links()
         if self._params_dirty and not self.commander.armed and t_s - self._t_params_save > 0.3:
             self._t_params_save = t_s
             self.save_params()
@@ -698,23 +730,23 @@ class ReferenceVehicle:
         self._log_counter += 1
         w = fl.write
         m = self._last_sensor
-        # 250 Hz: rates, torque/thrust set-points, actuators, sensor_combined
+        raw = out.raw
+        # 250 Hz: sensor_combined; 50 Hz (PX4's default 20 ms interval) everything else
         w(enc.data("sensor_combined", t, (m.xgyro, m.ygyro, m.zgyro), 4000, 0, (m.xacc, m.yacc, m.zacc), 4000,
                    0, 0, 0, 0))
-        w(enc.data("vehicle_angular_velocity", t, t, e.rates_frd_rad_s, e.rates_derivative_rad_s2))
-        raw = out.raw
-        w(enc.data("vehicle_rates_setpoint", t, raw[12], raw[13], raw[14], out.thrust_norm_frd, False))
-        w(enc.data("vehicle_torque_setpoint", t, t, out.torque_norm_frd))
-        w(enc.data("vehicle_thrust_setpoint", t, t, out.thrust_norm_frd))
-        motors = [float(controls[0]), float(controls[1]), float(controls[2])] + [float("nan")] * 9
-        if not self.commander.armed:
-            motors[:3] = [float("nan")] * 3
-        w(enc.data("actuator_motors", t, t, 0, motors))
-        w(enc.data("actuator_servos", t, t, [float(controls[3])] + [float("nan")] * 7))
-        w(enc.data("tricopter_cascade", t, raw[0], raw[1], raw[2], raw[3], raw[4:7], raw[7], bool(raw[8] > 0.5),
-                   raw[9], raw[10], raw[11], raw[12], raw[13], raw[14], raw[15], raw[16], self.fc.st[0],
-                   bool(sp.freeze_integrators)))
-        if k % 5 == 0:  # 50 Hz
+        if k % 5 == 0:
+            w(enc.data("vehicle_angular_velocity", t, t, e.rates_frd_rad_s, e.rates_derivative_rad_s2))
+            w(enc.data("vehicle_rates_setpoint", t, raw[12], raw[13], raw[14], out.thrust_norm_frd, False))
+            w(enc.data("vehicle_torque_setpoint", t, t, out.torque_norm_frd))
+            w(enc.data("vehicle_thrust_setpoint", t, t, out.thrust_norm_frd))
+            motors = [float(controls[0]), float(controls[1]), float(controls[2])] + [float("nan")] * 9
+            if not self.commander.armed:
+                motors[:3] = [float("nan")] * 3
+            w(enc.data("actuator_motors", t, t, 0, motors))
+            w(enc.data("actuator_servos", t, t, [float(controls[3])] + [float("nan")] * 7))
+            w(enc.data("tricopter_cascade", t, raw[0], raw[1], raw[2], raw[3], raw[4:7], raw[7], bool(raw[8] > 0.5),
+                       raw[9], raw[10], raw[11], raw[12], raw[13], raw[14], raw[15], raw[16], self.fc.st[0],
+                       bool(sp.freeze_integrators)))
             w(enc.data("vehicle_attitude", t, t, e.q, (0.0, 0.0, 0.0, 0.0), 0))
             from sitl_bridge.vehicle.estimator import quat_from_euler
             qd = quat_from_euler(raw[9], raw[10], raw[11])

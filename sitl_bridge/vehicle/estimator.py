@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 __all__ = ["EstimatorConfig", "Estimate", "Estimator", "quat_from_euler", "euler_from_quat", "rot_from_quat"]
 
@@ -125,6 +126,7 @@ class Estimator:
         self._flow_ok_sample = False
         self._prev_rates = np.zeros(3)
         self._acc_bias_ned = np.zeros(2)  # horizontal specific-force bias (NED), learnt from the flow
+        self._kout = np.zeros(6)
         self.flow_fault_injected = False
         self.range_fault_injected = False
         #: set by the vehicle while it is landed: zero-velocity updates, as EKF2 does at rest
@@ -133,8 +135,8 @@ class Estimator:
     # ------------------------------------------------------------------ inputs
     def imu(self, t_s: float, acc_frd_m_s2: np.ndarray, gyro_frd_rad_s: np.ndarray) -> None:
         e = self.est
-        acc = np.asarray(acc_frd_m_s2, float)
-        gyro = np.asarray(gyro_frd_rad_s, float)
+        acc = np.array(acc_frd_m_s2, dtype=np.float64)
+        gyro = np.array(gyro_frd_rad_s, dtype=np.float64)
         self._acc_frd = acc
         if not e.attitude_valid:
             if self._mag_frd is None:
@@ -147,35 +149,16 @@ class Estimator:
         if dt <= 0.0 or dt > 0.1:
             e.rates_frd_rad_s = gyro.copy()
             return
-        w = gyro.copy()
-        # Mahony corrections
-        q = e.q
-        rot = rot_from_quat(q)
-        an = np.linalg.norm(acc)
-        if 0.5 * G_M_S2 < an < 1.5 * G_M_S2:
-            a_hat = -acc / an                  # measured "down" in body
-            d_hat = rot[2, :]                  # predicted down (R^T e_z)
-            w += self.cfg.k_acc_rad_s * np.cross(a_hat, d_hat)
-        if self._mag_frd is not None:
-            yaw_m = self._mag_yaw(rot)
-            if yaw_m is not None:
-                _, _, yaw = euler_from_quat(q)
-                err = _wrap(yaw_m - yaw)
-                w += self.cfg.k_mag_rad_s * err * rot[2, :]
-        qd = 0.5 * _qmul(q, np.array([0.0, *w]))
-        q = q + qd * dt
-        e.q = q / np.linalg.norm(q)
-        e.euler_rad = euler_from_quat(e.q)
+        m = self._mag_frd
+        have_mag = m is not None and bool(np.all(np.isfinite(m)))
+        _imu_kernel(e.q, gyro, acc, m if have_mag else _ZERO3, have_mag, self.cfg.k_acc_rad_s, self.cfg.k_mag_rad_s,
+                    self.cfg.mag_decl_rad, dt, self._acc_bias_ned, e.vel_ned_m_s, e.pos_ned_m, self._kout)
+        k = self._kout
+        e.euler_rad = (float(k[0]), float(k[1]), float(k[2]))
+        e.acc_ned_m_s2 = k[3:6].copy()
         e.rates_derivative_rad_s2 = (gyro - self._prev_rates) / dt
-        self._prev_rates = gyro.copy()
-        e.rates_frd_rad_s = gyro.copy()
-        rot = rot_from_quat(e.q)
-        a_ned = rot @ acc + np.array([0.0, 0.0, G_M_S2])
-        a_ned[0:2] -= self._acc_bias_ned
-        e.acc_ned_m_s2 = a_ned
-        # propagate
-        e.vel_ned_m_s = e.vel_ned_m_s + a_ned * dt
-        e.pos_ned_m = e.pos_ned_m + e.vel_ned_m_s * dt
+        self._prev_rates = gyro
+        e.rates_frd_rad_s = gyro
         self._update_health(t_s)
         self._correct_height(t_s)
         if self.on_ground:
@@ -317,6 +300,67 @@ class Estimator:
         err = z_meas - e.pos_ned_m[2]
         e.pos_ned_m[2] += min(1.0, 2 * z * w * dt) * err
         e.vel_ned_m_s[2] += w * w * dt * err
+
+
+_ZERO3 = np.zeros(3)
+
+
+@njit(cache=True)
+def _imu_kernel(q, gyro, acc, mag, have_mag, k_acc, k_mag, decl, dt, acc_bias, vel, pos, out):
+    """Mahony attitude update (in place on q), NED specific force + g, velocity/position propagation.
+    out = [roll, pitch, yaw, a_n, a_e, a_d]."""
+    w0, w1, w2 = gyro[0], gyro[1], gyro[2]
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    # predicted down in body = third row of R (FRD -> NED)
+    d0 = 2 * (qx * qz - qw * qy)
+    d1 = 2 * (qy * qz + qw * qx)
+    d2 = 1 - 2 * (qx * qx + qy * qy)
+    an = math.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
+    if 0.5 * G_M_S2 < an < 1.5 * G_M_S2:
+        a0, a1, a2 = -acc[0] / an, -acc[1] / an, -acc[2] / an
+        w0 += k_acc * (a1 * d2 - a2 * d1)
+        w1 += k_acc * (a2 * d0 - a0 * d2)
+        w2 += k_acc * (a0 * d1 - a1 * d0)
+    if have_mag:
+        roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+        sp_ = 2 * (qw * qy - qz * qx)
+        pitch = math.asin(max(-1.0, min(1.0, sp_)))
+        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        cr, sr, cp, spp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        mx = cp * mag[0] + spp * sr * mag[1] + spp * cr * mag[2]
+        my = cr * mag[1] - sr * mag[2]
+        if mx * mx + my * my > 1e-12:
+            yaw_m = math.atan2(-my, mx) + decl
+            err = (yaw_m - yaw + math.pi) % (2 * math.pi) - math.pi
+            w0 += k_mag * err * d0
+            w1 += k_mag * err * d1
+            w2 += k_mag * err * d2
+    # q += 0.5 q x [0, w] dt
+    nw = qw + 0.5 * dt * (-qx * w0 - qy * w1 - qz * w2)
+    nx = qx + 0.5 * dt * (qw * w0 + qy * w2 - qz * w1)
+    ny = qy + 0.5 * dt * (qw * w1 - qx * w2 + qz * w0)
+    nz = qz + 0.5 * dt * (qw * w2 + qx * w1 - qy * w0)
+    n = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    qw, qx, qy, qz = nw / n, nx / n, ny / n, nz / n
+    q[0], q[1], q[2], q[3] = qw, qx, qy, qz
+    out[0] = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+    out[1] = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
+    out[2] = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+    out[3] = r00 * acc[0] + r01 * acc[1] + r02 * acc[2] - acc_bias[0]
+    out[4] = r10 * acc[0] + r11 * acc[1] + r12 * acc[2] - acc_bias[1]
+    out[5] = r20 * acc[0] + r21 * acc[1] + r22 * acc[2] + G_M_S2
+    for i in range(3):
+        vel[i] += out[3 + i] * dt
+        pos[i] += vel[i] * dt
 
 
 def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -1,0 +1,146 @@
+"""`tricopter-gcs sitl vehicle` and `tricopter-gcs sitl up`: the reference vehicle, alone or with the bridge.
+
+Registered into the ``sitl`` command by :mod:`tricopter_gcs.cli.sitl` (``register(sitl_subparsers)``).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tricopter_gcs.errors import InputError, LinkError
+
+__all__ = ["register", "run_vehicle", "run_up"]
+
+BRIDGE_START_TIMEOUT_S = 30.0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--instance", type=int, default=0,
+                   help="instance N: simulator TCP 4560+N, GCS UDP 18570+N -> 14550+N, API UDP 14580+N -> 14540+N")
+    p.add_argument("--gains", default="tuned", metavar="paper|tuned|FILE",
+                   help="gain set whose values are the TRI_* parameter defaults (default tuned)")
+    p.add_argument("--vehicle", default="paper", metavar="FILE", help="vehicle TOML (default: the paper's)")
+    p.add_argument("--rootfs", metavar="DIR",
+                   help="working directory for parameters.params and log/ (default ./vehicle_rootfs/<instance>)")
+    p.add_argument("--ground-truth", action="store_true",
+                   help="debugging: fly on the simulator's HIL_STATE_QUATERNION instead of the estimator")
+
+
+def register(sitl_sub: Any) -> None:
+    v = sitl_sub.add_parser(
+        "vehicle", help="run the PX4-compatible reference vehicle against a running bridge",
+        description="The paper's controller as a PX4 SITL stand-in: connects to the simulator on TCP "
+                    "4560+instance (like PX4's simulator_mavlink) and serves PX4's UDP ports. Ctrl-C to stop.")
+    _common(v)
+    v.add_argument("--bridge-host", default="127.0.0.1", help="simulator host (default 127.0.0.1)")
+    v.add_argument("--bridge-port", type=int, default=None, help="simulator TCP port (default 4560 + instance)")
+    v.add_argument("--connect-timeout-s", type=float, default=None,
+                   help="give up if no simulator accepts within this time (default: retry forever, as PX4)")
+    v.set_defaults(func=run_vehicle)
+
+    u = sitl_sub.add_parser(
+        "up", help="start the whole loop: bridge plus reference vehicle, until interrupted",
+        description="Start the lockstep bridge (a child process) and the reference vehicle. Real time by "
+                    "default, like PX4 SITL (QGroundControl can connect on UDP 14550+instance); --speed "
+                    "runs it faster.")
+    _common(u)
+    u.add_argument("--speed", default="1", metavar="FACTOR|max",
+                   help="times real time, or 'max' = lockstep as fast as possible (default 1)")
+    u.add_argument("--seed", type=int, default=0, help="sensor noise seed of the bridge (default 0)")
+    u.add_argument("--faults", default="", metavar="SPEC", help="bridge faults at start (see sitl bridge --help)")
+    u.set_defaults(func=run_up)
+
+
+def _config(args: argparse.Namespace, bridge_port: int | None = None):
+    from sitl_bridge.vehicle.app import VehicleConfig
+
+    if not 0 <= args.instance <= 1000:
+        raise InputError(f"--instance {args.instance}: expected 0..1000")
+    return VehicleConfig(
+        instance=args.instance, bridge_host=getattr(args, "bridge_host", "127.0.0.1"),
+        bridge_port=bridge_port if bridge_port is not None else getattr(args, "bridge_port", None),
+        gains=args.gains, vehicle=None if args.vehicle == "paper" else args.vehicle,
+        rootfs=Path(args.rootfs) if args.rootfs else None, ground_truth=bool(args.ground_truth),
+        connect_timeout_s=getattr(args, "connect_timeout_s", None),
+    )
+
+
+def _serve(cfg: Any) -> int:
+    from sitl_bridge.vehicle.app import ReferenceVehicle
+
+    veh = ReferenceVehicle(cfg)
+
+    def _term(_sig: int, _frm: Any) -> None:
+        veh.stop()
+
+    old = signal.signal(signal.SIGTERM, _term)
+    try:
+        try:
+            veh.open()
+        except OSError as exc:
+            raise LinkError(str(exc)) from None
+        g, a = veh.links
+        sys.stderr.write(
+            f"sitl vehicle: instance {cfg.instance}, simulator tcp {cfg.bridge_host}:{veh.sim_port}; GCS udp "
+            f"{g.bind_port} -> {g.remote_port}, API udp {a.bind_port} -> {a.remote_port}; gains "
+            f"'{veh.gains.name}'; rootfs {veh.rootfs}; Ctrl-C to stop\n")
+        sys.stderr.flush()
+        try:
+            veh.run()
+        except KeyboardInterrupt:
+            pass
+    finally:
+        veh.close()
+        signal.signal(signal.SIGTERM, old)
+    sys.stdout.write(f"sitl vehicle: {veh.steps} lockstep steps, {veh.t_us * 1e-6:.2f} s simulated, "
+                     f"{len(veh.completed_logs)} flight log(s)\n")
+    for p in veh.completed_logs:
+        sys.stdout.write(f"flight log: {p}\n")
+    return 0
+
+
+def run_vehicle(args: argparse.Namespace) -> int:
+    return _serve(_config(args))
+
+
+def _speed_arg(text: str) -> str:
+    s = str(text).strip().lower()
+    if s in ("max", "inf", "fast"):
+        return "max"
+    try:
+        v = float(s)
+    except ValueError:
+        raise InputError(f"--speed {text!r}: expected a positive factor or 'max'") from None
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(f"--speed {text!r}: expected a positive factor or 'max'")
+    return repr(v)
+
+
+def run_up(args: argparse.Namespace) -> int:
+    speed = _speed_arg(args.speed)
+    cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "bridge", "--instance", str(args.instance),
+           "--speed", speed, "--seed", str(args.seed), "--vehicle", args.vehicle, "--sessions", "1"]
+    if args.faults:
+        cmd += ["--faults", args.faults]
+    bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, start_new_session=True)
+    cfg = _config(args)
+    cfg.connect_timeout_s = BRIDGE_START_TIMEOUT_S
+    try:
+        if bridge.poll() is not None:
+            raise LinkError(f"the bridge exited at start (exit code {bridge.returncode})")
+        return _serve(cfg)
+    finally:
+        if bridge.poll() is None:
+            bridge.send_signal(signal.SIGINT)
+            try:
+                bridge.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                bridge.kill()
+                bridge.wait(timeout=5.0)

@@ -1,0 +1,160 @@
+"""Download flight logs over the MAVLink log protocol (LOG_REQUEST_LIST / LOG_ENTRY / LOG_REQUEST_DATA /
+LOG_DATA / LOG_REQUEST_END), as QGroundControl and MAVSDK do with PX4.
+
+- :func:`list_logs` asks for the whole list and returns :class:`LogEntry` records (id, size, UTC time);
+- :func:`download_log` requests the whole file, places every 90-byte LOG_DATA chunk at its offset, and
+  re-requests each missing range (a gap, or silence for ``chunk_timeout_s``) until every byte is there; it
+  verifies the size against LOG_ENTRY and writes the file atomically (temp file + rename).
+
+Every wait has a deadline; a vehicle that stops answering raises :class:`~tricopter_gcs.errors.LinkError`.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tricopter_gcs.errors import LinkError, VerificationError
+from tricopter_gcs.io import write_bytes_atomic
+
+__all__ = ["LogEntry", "DownloadResult", "list_logs", "download_log", "erase_logs", "LOG_DATA_CHUNK"]
+
+log = logging.getLogger(__name__)
+
+LOG_DATA_CHUNK = 90
+LIST_TIMEOUT_S = 3.0
+CHUNK_TIMEOUT_S = 0.3
+DOWNLOAD_TIMEOUT_S = 120.0
+#: bytes asked for in one re-request at most (a long gap is fetched in pieces)
+REREQUEST_MAX_BYTES = 90 * 512
+
+
+@dataclass(frozen=True)
+class LogEntry:
+    id: int
+    size_bytes: int
+    time_utc_s: int
+    num_logs: int
+
+
+@dataclass(frozen=True)
+class DownloadResult:
+    path: Path
+    size_bytes: int
+    requests: int
+    chunks_received: int
+    duplicate_chunks: int
+    duration_s: float
+
+    @property
+    def rate_bytes_s(self) -> float:
+        return self.size_bytes / self.duration_s if self.duration_s > 0 else float("inf")
+
+
+def _targets(link: Any) -> dict[str, int]:
+    return dict(target_system=link.target_system, target_component=link.target_component)
+
+
+def list_logs(link: Any, timeout_s: float = LIST_TIMEOUT_S, retries: int = 3) -> list[LogEntry]:
+    """All logs on the vehicle (empty list if it has none). LinkError if it never answers."""
+    for attempt in range(retries):
+        link.send("LOG_REQUEST_LIST", start=0, end=0xFFFF, **_targets(link))
+        entries: dict[int, LogEntry] = {}
+        expected: int | None = None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = link.recv(types={"LOG_ENTRY"}, timeout_s=max(0.0, min(0.5, deadline - time.monotonic())))
+            if m is None:
+                if expected is not None:
+                    break  # some entries lost: ask again
+                continue
+            expected = int(m.num_logs)
+            if expected == 0:
+                return []
+            entries[int(m.id)] = LogEntry(int(m.id), int(m.size), int(m.time_utc), int(m.num_logs))
+            if len(entries) >= expected:
+                return [entries[k] for k in sorted(entries)]
+        log.debug("log list incomplete (attempt %d): %d of %s entries", attempt + 1, len(entries), expected)
+    raise LinkError(f"{getattr(link, 'url', 'link')}: no complete LOG_ENTRY list within {retries} x {timeout_s:g} s")
+
+
+def erase_logs(link: Any) -> None:
+    link.send("LOG_ERASE", **_targets(link))
+
+
+def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: float = DOWNLOAD_TIMEOUT_S,
+                 chunk_timeout_s: float = CHUNK_TIMEOUT_S) -> DownloadResult:
+    """Download log ``entry`` to ``path`` (atomic). Raises LinkError on timeout, VerificationError if the
+    bytes do not add up to the size the vehicle announced."""
+    size = int(entry.size_bytes)
+    n_chunks = (size + LOG_DATA_CHUNK - 1) // LOG_DATA_CHUNK
+    buf = bytearray(size)
+    have = bytearray(n_chunks)
+    missing = n_chunks
+    requests = 0
+    received = 0
+    dups = 0
+    t0 = time.monotonic()
+    deadline = t0 + timeout_s
+
+    req_end = [size]
+
+    def request(ofs: int, count: int) -> None:
+        nonlocal requests
+        requests += 1
+        req_end[0] = min(size, ofs + count)
+        link.send("LOG_REQUEST_DATA", id=entry.id, ofs=ofs, count=count, **_targets(link))
+
+    def first_gap() -> tuple[int, int] | None:
+        try:
+            i = have.index(0)
+        except ValueError:
+            return None
+        j = i
+        while j < n_chunks and not have[j] and (j - i) * LOG_DATA_CHUNK < REREQUEST_MAX_BYTES:
+            j += 1
+        return i * LOG_DATA_CHUNK, min(size, j * LOG_DATA_CHUNK) - i * LOG_DATA_CHUNK
+
+    if size > 0:
+        request(0, 0xFFFFFFFF)
+    last_rx = time.monotonic()
+    while missing > 0:
+        now = time.monotonic()
+        if now > deadline:
+            link.send("LOG_REQUEST_END", **_targets(link))
+            raise LinkError(f"log {entry.id}: {missing} of {n_chunks} chunks still missing after {timeout_s:g} s")
+        m = link.recv(types={"LOG_DATA"}, timeout_s=chunk_timeout_s)
+        if m is None or int(m.id) != entry.id:
+            if m is None or time.monotonic() - last_rx > chunk_timeout_s:
+                gap = first_gap()
+                if gap is not None:
+                    request(*gap)
+                    last_rx = time.monotonic()
+            continue
+        last_rx = time.monotonic()
+        ofs, count = int(m.ofs), int(m.count)
+        if ofs % LOG_DATA_CHUNK or ofs + count > size or (count < LOG_DATA_CHUNK and ofs + count != size):
+            if count == 0 and ofs >= size:
+                continue
+            raise VerificationError(f"log {entry.id}: LOG_DATA at offset {ofs} with {count} bytes does not fit a "
+                                    f"{size}-byte log")
+        k = ofs // LOG_DATA_CHUNK
+        if have[k]:
+            dups += 1
+            continue
+        buf[ofs:ofs + count] = bytes(m.data[:count])
+        have[k] = 1
+        missing -= 1
+        received += 1
+        # the end of the current request (or of the file) with holes left: ask for the first gap
+        if ofs + count >= req_end[0] or count < LOG_DATA_CHUNK:
+            gap = first_gap()
+            if gap is not None:
+                request(*gap)
+    link.send("LOG_REQUEST_END", **_targets(link))
+    if len(buf) != size:
+        raise VerificationError(f"log {entry.id}: got {len(buf)} bytes, the vehicle announced {size}")
+    out = write_bytes_atomic(path, bytes(buf))
+    return DownloadResult(Path(out), size, requests, received, dups, time.monotonic() - t0)
