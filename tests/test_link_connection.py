@@ -1,0 +1,211 @@
+"""The connection layer: URL forms, heartbeat wait, target choice, MAVLink 2 on the wire, signing, and every
+transport against a PX4-semantics vehicle (UDP both ways, TCP, a serial pty)."""
+from __future__ import annotations
+
+import os
+import select
+import socket
+import threading
+import time
+
+import pytest
+
+from param_vehicle import link_to, vehicle
+from sitl_bridge.vehicle.param_server import PX4ParamServer
+from sitl_bridge.vehicle.param_defaults import default_px4_params
+from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.link.connection import Endpoint, load_signing_key, open_link, parse_url
+from tricopter_gcs.link.param_protocol import read_params
+from tricopter_gcs.link.param_wire import ParamCodec, param_value_raw
+
+PARAMS = default_px4_params()
+
+
+@pytest.mark.parametrize("url, ep", [
+    ("udpin:0.0.0.0:14550", Endpoint("udpin", "0.0.0.0", 14550)),
+    ("udpout:127.0.0.1:18570", Endpoint("udpout", "127.0.0.1", 18570)),
+    ("tcp:localhost:5760", Endpoint("tcp", "localhost", 5760)),
+    ("serial:/dev/ttyACM0:57600", Endpoint("serial", device="/dev/ttyACM0", baud=57600)),
+    ("serial:/dev/ttyUSB0", Endpoint("serial", device="/dev/ttyUSB0", baud=57600)),
+    ("/dev/ttyACM0", Endpoint("serial", device="/dev/ttyACM0", baud=57600)),
+    ("/dev/ttyACM0:921600", Endpoint("serial", device="/dev/ttyACM0", baud=921600)),
+])
+def test_parse_url(url, ep):
+    assert parse_url(url) == ep
+
+
+@pytest.mark.parametrize("bad", ["udpin:0.0.0.0", "udpin:0.0.0.0:port", "ftp:host:1", "14550", "udpout:h:70000"])
+def test_parse_url_rejects(bad):
+    with pytest.raises(InputError, match="--url"):
+        parse_url(bad)
+
+
+def test_no_vehicle_is_a_link_error_after_the_timeout():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))  # a port where nobody answers
+    port = s.getsockname()[1]
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(LinkError, match="no heartbeat"):
+            open_link(f"udpout:127.0.0.1:{port}", heartbeat_timeout_s=0.3)
+        assert 0.25 < time.monotonic() - t0 < 3.0
+    finally:
+        s.close()
+
+
+def test_udpin_waits_for_the_vehicle_and_speaks_mavlink2():
+    # the GCS listens (PX4 sends to 14550); a raw socket plays the vehicle and records what comes back
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    veh = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    veh.bind(("127.0.0.1", 0))
+    codec = ParamCodec(7, 1)
+    gcs_hb = ParamCodec(200, 190).encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0,
+                                         system_status=4, mavlink_version=3)
+    stop = threading.Event()
+
+    def beat():
+        while not stop.is_set():
+            veh.sendto(gcs_hb, ("127.0.0.1", port))  # another GCS on the network: must not be picked
+            veh.sendto(codec.encode("HEARTBEAT", type=15, autopilot=12, base_mode=29, custom_mode=0,
+                                    system_status=3, mavlink_version=3), ("127.0.0.1", port))
+            time.sleep(0.05)
+
+    th = threading.Thread(target=beat, daemon=True)
+    th.start()
+    try:
+        with open_link(f"udpin:127.0.0.1:{port}", heartbeat_timeout_s=3) as link:
+            assert (link.target_system, link.target_component, link.autopilot, link.vehicle_type) == (7, 1, 12, 15)
+            link.send("PARAM_REQUEST_LIST", target_system=7, target_component=1)
+            frames = []
+            deadline = time.monotonic() + 2
+            while time.monotonic() < deadline and len(frames) < 1:
+                r, _, _ = select.select([veh], [], [], 0.1)
+                if r:
+                    data = veh.recv(65535)
+                    frames.append(data)
+            assert frames and all(f[0] == 0xFD for f in frames)  # MAVLink 2, whatever MAVLINK20 says
+            msgs = ParamCodec(7, 1).parse(b"".join(frames))
+            assert {m.get_srcSystem() for m in msgs} == {255} and {m.get_srcComponent() for m in msgs} == {190}
+    finally:
+        stop.set()
+        th.join()
+        veh.close()
+
+
+def test_target_system_option_picks_the_right_vehicle():
+    with vehicle(system_id=1) as a, vehicle(system_id=2) as b:
+        with link_to(b.url, target_system=2) as link:
+            assert link.target_system == 2
+        with pytest.raises(LinkError):
+            open_link(a.url, target_system=2, heartbeat_timeout_s=0.3)
+
+
+class _StreamVehicle:
+    """The parameter server behind a byte stream (TCP socket or the master side of a pty)."""
+
+    def __init__(self, read, write):
+        self.read, self.write = read, write
+        self.server = PX4ParamServer(PARAMS)
+        self.codec = ParamCodec(1, 1)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        t0 = time.monotonic()
+        next_hb = 0.0
+        while not self.stop.is_set():
+            data = self.read(0.01)
+            now = time.monotonic() - t0
+            out = []
+            for m in self.codec.parse(data) if data else []:
+                raw = param_value_raw(m) if m.get_type() == "PARAM_SET" else None
+                out += self.server.handle(m, now, raw_value=raw)
+            out += self.server.poll(now)
+            if now >= next_hb:
+                next_hb = now + 0.05
+                self.write(self.codec.encode("HEARTBEAT", type=2, autopilot=12, base_mode=29, custom_mode=0,
+                                             system_status=3, mavlink_version=3))
+            for o in out:
+                self.write(self.codec.encode(o.name, **o.fields))
+
+
+def test_tcp_transport():
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    port = srv.getsockname()[1]
+    holder = {}
+
+    def accept():
+        conn, _ = srv.accept()
+        holder["conn"] = conn
+
+        def read(t):
+            r, _, _ = select.select([conn], [], [], t)
+            return conn.recv(65535) if r else b""
+
+        v = _StreamVehicle(read, conn.sendall)
+        holder["v"] = v
+        v._run()
+
+    th = threading.Thread(target=accept, daemon=True)
+    th.start()
+    try:
+        with link_to(f"tcp:127.0.0.1:{port}") as link:
+            got, missing = read_params(link, ["SYS_AUTOSTART", "MC_ROLLRATE_P"])
+            assert got["SYS_AUTOSTART"].value == 10016 and not missing
+    finally:
+        if "v" in holder:
+            holder["v"].stop.set()
+        th.join(timeout=5)
+        holder.get("conn") and holder["conn"].close()
+        srv.close()
+
+
+def test_serial_transport_over_a_pty():
+    master, slave = os.openpty()
+    dev = os.ttyname(slave)
+
+    def read(t):
+        r, _, _ = select.select([master], [], [], t)
+        return os.read(master, 4096) if r else b""
+
+    v = _StreamVehicle(read, lambda b: os.write(master, b))
+    v.thread.start()
+    try:
+        with link_to(f"serial:{dev}:115200") as link:
+            got, _ = read_params(link, ["CA_ROTOR_COUNT"])
+            assert got["CA_ROTOR_COUNT"].value == 4
+        with link_to(dev) as link:  # bare device path, default baud
+            assert link.target_system == 1
+    finally:
+        v.stop.set()
+        v.thread.join(timeout=5)
+        os.close(master)
+        os.close(slave)
+
+
+def test_signing(tmp_path):
+    key = bytes(range(32))
+    key_file = tmp_path / "key.hex"
+    key_file.write_text(key.hex() + "\n")
+    assert load_signing_key(key_file) == key
+    (tmp_path / "raw.key").write_bytes(key)
+    assert load_signing_key(tmp_path / "raw.key") == key
+    (tmp_path / "short.key").write_bytes(b"123")
+    with pytest.raises(InputError, match="32 raw bytes"):
+        load_signing_key(tmp_path / "short.key")
+    with vehicle(signing_key=key) as r:
+        with link_to(r.url, signing_key_file=key_file) as link:
+            got, _ = read_params(link, ["SYS_AUTOSTART"])
+            assert got["SYS_AUTOSTART"].value == 10016
+        wrong = tmp_path / "wrong.key"
+        wrong.write_bytes(bytes(32))
+        with pytest.raises(LinkError, match="no heartbeat"):  # the vehicle's signatures do not verify
+            open_link(r.url, signing_key_file=wrong, heartbeat_timeout_s=0.3)
+        with link_to(r.url) as link:  # unsigned: heartbeats are heard, but the vehicle refuses our requests
+            got, missing = read_params(link, ["SYS_AUTOSTART"], attempts=2)
+            assert not got and missing == ("SYS_AUTOSTART",)
