@@ -53,11 +53,14 @@ class StepComparison:
 
 @dataclass(frozen=True)
 class HoverCheck:
-    """Hover hold in PX4's structure: the yaw rate must settle to zero with the yaw-rate integrator holding the
-    tilt trim inside MC_YR_INT_LIM."""
+    """Hover hold in PX4's structure: the yaw rate must settle to zero and the heading to its set-point, with
+    the yaw-rate integrator holding the tilt trim inside MC_YR_INT_LIM. A trim beyond the limit leaves a
+    steady heading error (the attitude P loop supplies the rest of the servo command) or, when the yaw is
+    rate-controlled (MC_YAW_P = 0, as with the yaw stick held), a steady rotation."""
 
     yaw_rate_final_rad_s: float
     yaw_drift_rad_s: float  # mean yaw rate over the last 5 s
+    yaw_error_rad: float  # heading error at the end (set-point 0)
     yaw_integrator: float
     yaw_trim: float
     yaw_int_limit: float
@@ -134,5 +137,7 @@ def hover_check(v: TricopterParams, fp: Px4FlightParams, trim: Px4HoverTrim, dur
     drift = float(np.mean(r[tail])) if not div else math.inf
     yint = float(lf[-1, cf["int_yaw"]])
     lim = float(fp.k[K_YIL])
-    settled = (not div) and abs(drift) < 1e-3 and abs(yint) < lim - 1e-6
-    return HoverCheck(float(r[-1]), drift, yint, trim.control[2], lim, float(lf[-1, cf["servo"]]), settled)
+    yaw_err = float(lf[-1, cf["yaw_rad"]]) if not div else math.inf
+    settled = (not div) and abs(drift) < 1e-3 and abs(yaw_err) < 0.01 and abs(yint) < lim - 1e-6
+    return HoverCheck(float(r[-1]), drift, yaw_err, yint, trim.control[2], lim, float(lf[-1, cf["servo"]]),
+                      settled)
