@@ -38,7 +38,7 @@ class Loop:
     """Bridge + vehicle process + client. Use as a context manager."""
 
     def __init__(self, tmp: Path, instance: int, speed: float | None = None, seed: int = 0,
-                 extra_args: list[str] | None = None, link_port_base: int = 14550) -> None:
+                 extra_args: list[str] | None = None, link_port_base: int = 14550, open_client: bool = True) -> None:
         assert 70 <= instance <= 89
         self.instance = instance
         self.rootfs = tmp / f"rootfs{instance}"
@@ -54,8 +54,14 @@ class Loop:
         self.link_port = link_port_base + instance
         self.statustexts: list[str] = []
         self.last: dict[str, Any] = {}
+        self.open_client = open_client
 
     def __enter__(self) -> "Loop":
+        if not self.open_client:
+            if not self.bridge.wait_session(VEHICLE_START_TIMEOUT_S):
+                self.close()
+                raise TimeoutError(f"the vehicle did not connect to the bridge within {VEHICLE_START_TIMEOUT_S} s")
+            return self
         try:
             self.link = open_link(f"udpin:127.0.0.1:{self.link_port}", heartbeat_timeout_s=VEHICLE_START_TIMEOUT_S)
         except Exception:

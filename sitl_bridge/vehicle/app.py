@@ -387,7 +387,10 @@ class ReferenceVehicle:
     def _service_links(self) -> None:
         for l in self.links:
             for m in l.recv_all():
-                self._gcs_message(l, m)
+                try:
+                    self._gcs_message(l, m)
+                except Exception:  # a malformed request must never stop the vehicle
+                    log.exception("error handling %s from the %s link", m.get_type(), l.name)
         now_s = self.t_us * 1e-6
         for o in self.param_server.poll(now_s):
             self._param_out(o)
@@ -579,15 +582,17 @@ class ReferenceVehicle:
 
     def _command(self, link: GcsLink, m: Any, cmd: int, p: list[float]) -> None:
         if cmd == CMD_SET_MESSAGE_INTERVAL:
-            ok = link.set_interval(int(p[0]), int(p[1]))
+            ok = math.isfinite(p[0]) and math.isfinite(p[1]) and link.set_interval(int(p[0]), int(p[1]))
             self._ack(link, m, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED)
             return
         if cmd == CMD_GET_MESSAGE_INTERVAL:
             self._ack(link, m, MAV_RESULT_ACCEPTED)
-            link.send("MESSAGE_INTERVAL", message_id=int(p[0]), interval_us=link.interval_us(int(p[0])))
+            mid = int(p[0]) if math.isfinite(p[0]) else 0
+            link.send("MESSAGE_INTERVAL", message_id=mid, interval_us=link.interval_us(mid))
             return
         if cmd in (CMD_REQUEST_MESSAGE, CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            msg_id = MSG_IDS["AUTOPILOT_VERSION"] if cmd == CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(p[0])
+            msg_id = MSG_IDS["AUTOPILOT_VERSION"] if cmd == CMD_REQUEST_AUTOPILOT_CAPABILITIES else \
+                (int(p[0]) if math.isfinite(p[0]) else -1)
             name = {v: k for k, v in MSG_IDS.items()}.get(msg_id)
             fields = self._build(name, self._estimate()) if name else None
             if fields is None:

@@ -69,6 +69,11 @@ class LandedState(IntEnum):
     LANDING = 4
 
 
+def _i(v: float) -> int:
+    """A command parameter as an integer (NaN, which MAVSDK sends for unused parameters, is 0)."""
+    return int(round(v)) if math.isfinite(v) else 0
+
+
 def custom_mode_of(main: int, sub: int = 0) -> int:
     return (int(main) << 16) | (int(sub) << 24)
 
@@ -181,20 +186,20 @@ class Commander:
     def command(self, cmd: int, p: list[float]) -> int:
         """Handle one COMMAND_LONG/COMMAND_INT (params p[0..6]); returns the MAV_RESULT."""
         if cmd == CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) == FORCE_MAGIC
-            return self.arm(force) if p[0] >= 0.5 else self.disarm(force)
+            force = _i(p[1]) == FORCE_MAGIC
+            return self.arm(force) if _i(p[0]) == 1 else self.disarm(force)
         if cmd == CMD_NAV_TAKEOFF:
             return self.takeoff(p[6])
         if cmd == CMD_NAV_LAND:
             return self.set_mode(MainMode.AUTO, SubMode.LAND)
         if cmd == CMD_DO_SET_MODE:
-            if not (int(p[0]) & 1):
+            if not (_i(p[0]) & 1):
                 return MAV_RESULT_UNSUPPORTED
-            return self.set_mode(int(p[1]), int(p[2]))
+            return self.set_mode(_i(p[1]), _i(p[2]))
         if cmd == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
-            if int(p[0]) not in (1, 3):
+            if _i(p[0]) not in (1, 3):
                 return MAV_RESULT_UNSUPPORTED
-            if self.armed and int(round(p[5])) != 20190226:
+            if self.armed and _i(p[5]) != 20190226:
                 self._say(SEV_CRITICAL, "Reboot denied: vehicle is armed")
                 return MAV_RESULT_DENIED
             self.reboot_requested = True
@@ -203,7 +208,7 @@ class Commander:
             if int(self.param("SYS_FAILURE_EN")) != 1:
                 self._say(SEV_CRITICAL, "Failure injection disabled (SYS_FAILURE_EN)")
                 return MAV_RESULT_DENIED
-            unit, ftype = int(p[0]), int(p[1])
+            unit, ftype = _i(p[0]), _i(p[1])
             if ftype not in (FAILURE_TYPE_OK, FAILURE_TYPE_OFF):
                 return MAV_RESULT_UNSUPPORTED
             if unit == FAILURE_UNIT_SENSOR_OPTICAL_FLOW:

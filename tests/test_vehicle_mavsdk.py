@@ -1,0 +1,75 @@
+"""MAVSDK (PyPI ``mavsdk`` 4.1, the native binding) as a real third-party client of the reference vehicle on
+its API/offboard port: it sees a PX4 tricopter, reads and sets a parameter, arms, takes off, flies an
+offboard position set-point and lands. The sim runs in lockstep at 4x real time (MAVSDK streams offboard
+set-points at 20 Hz of wall time, i.e. 5 Hz of vehicle time, well inside COM_OF_LOSS_T)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from vehicle_loop import Loop
+
+mavsdk = pytest.importorskip("mavsdk")
+
+INSTANCE = 81
+WAIT_S = 20.0
+
+
+def _wait(pred, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def test_mavsdk_flies_the_reference_vehicle(tmp_path):
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.offboard import Offboard, PositionNedYaw
+    from mavsdk.plugins.param import Param
+    from mavsdk.plugins.telemetry import FlightMode, Telemetry
+
+    with Loop(tmp_path, INSTANCE, speed=4.0, open_client=False) as lp:
+        m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            m.add_any_connection(f"udpin://127.0.0.1:{14540 + INSTANCE}")
+            system = m.first_autopilot(WAIT_S)
+            assert system is not None, "MAVSDK found no autopilot"
+            assert int(system.autopilot_type()) == int(mavsdk.Autopilot.PX4)
+            par, act, off, tel = Param(system), Action(system), Offboard(system), Telemetry(system)
+            # parameters: PX4 types, bytewise INT32, set + read back
+            assert par.get_param_int("SYS_AUTOSTART") == 14001
+            assert par.get_param_int("MAV_TYPE") == 15
+            assert par.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(2.5)
+            par.set_param_float("MIS_TAKEOFF_ALT", 0.45)
+            assert par.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(0.45, abs=1e-6)
+            # arm and take off (MAVSDK sends NAV_TAKEOFF without an altitude: MIS_TAKEOFF_ALT)
+            _wait(lambda: lp.sim_s() > 3.0, WAIT_S, "sensors to settle")
+            act.arm()
+            _wait(tel.armed, WAIT_S, "armed telemetry")
+            act.takeoff()
+            _wait(lambda: tel.flight_mode() == FlightMode.HOLD and lp.bridge.truth().pos_ned_m[2] < -0.4,
+                  WAIT_S, "take-off to complete (HOLD at 0.45 m)")
+            z_hold = lp.bridge.truth().pos_ned_m[2]
+            assert -0.56 < z_hold < -0.35
+            # offboard position set-point 0.2 m north
+            x0 = lp.bridge.truth().pos_ned_m[0]
+            off.set_position_ned(PositionNedYaw(x0 + 0.2, 0.0, -0.45, 0.0))
+            off.start()
+            _wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, WAIT_S, "OFFBOARD mode")
+            t_sim = lp.sim_s()
+            _wait(lambda: lp.sim_s() > t_sim + 6.0, WAIT_S, "6 s of offboard flight")
+            pos = lp.bridge.truth().pos_ned_m
+            assert abs(pos[0] - (x0 + 0.2)) < 0.06, pos
+            assert abs(pos[2] + 0.45) < 0.1, pos
+            act.land()
+            _wait(lambda: not tel.armed(), 3 * WAIT_S, "landing and auto-disarm")
+            t = lp.bridge.truth()
+            assert t.landed
+            assert np.all(np.abs(t.pos_ned_m[:2] - np.array([x0 + 0.2, 0.0])) < 0.15)
+        finally:
+            m.destroy()
