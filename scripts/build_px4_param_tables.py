@@ -54,22 +54,32 @@ def hardware_pwm() -> dict[str, dict]:
 
 # Differences of older releases, applied on top of the v1.16 entries (version -> name -> change; None
 # removes the parameter). Sources: PX4 docs/en/releases/1.15.md and 1.16.md, the module yaml history.
+_WO_GPS_OLD = {"values": {"0": "Require GPS lock to arm", "1": "Allow arming without GPS"},
+               "description": "Arming without GPS"}
+
 VERSION_CHANGES: dict[str, dict[str, dict | None]] = {
     "1.15": {
-        # v1.16 enabled optical-flow aiding by default (EKF2_OF_CTRL 0 -> 1) together with the
-        # "flow is used whenever a flow sensor is present" change (release notes 1.16).
+        # "ekf2: Optical flow enabled by default" (PX4-Autopilot#23436, release notes 1.16): 0 -> 1 in v1.16.
         "EKF2_OF_CTRL": {"default": 0},
-        # MC_YAW_TQ_CUTOFF: "yaw torque low pass filter" added in v1.16 (#24173, release notes 1.16).
+        # "[Multirotor] add yaw torque low pass filter" (#24173, release notes 1.16).
         "MC_YAW_TQ_CUTOFF": None,
-        # EKF2_OF_GYR_SRC (flow gyro source) was added for v1.16.
+        # "Optical flow scaling factor - SENS_FLOW_SCALE" (#23936, release notes 1.16).
+        "SENS_FLOW_SCALE": None,
+        # flow gyro source selection: first seen with v1.16 (UNCONFIRMED for v1.15).
         "EKF2_OF_GYR_SRC": None,
+        # px4-reference.md G/F: before v1.16 COM_ARM_WO_GPS is 0 = require GPS, 1 = allow.
+        "COM_ARM_WO_GPS": _WO_GPS_OLD,
     },
     "1.14": {
         "EKF2_OF_CTRL": {"default": 0},
         "MC_YAW_TQ_CUTOFF": None,
+        "SENS_FLOW_SCALE": None,
         "EKF2_OF_GYR_SRC": None,
-        # EKF2_RNG_FOG (fog detection) arrived with v1.15.
+        "COM_ARM_WO_GPS": _WO_GPS_OLD,
+        # EKF2_RNG_FOG (fog detection) arrived with v1.15 (UNCONFIRMED).
         "EKF2_RNG_FOG": None,
+        # mag type "Init" (6) is new in v1.15 (release notes 1.15, Estimation/Mag).
+        "EKF2_MAG_TYPE": {"values": {"0": "Automatic", "1": "Magnetic heading", "5": "None"}},
     },
 }
 
@@ -115,7 +125,8 @@ def main(argv: list[str]) -> int:
             "*_params.c; docs.px4.io parameter reference); PWM_MAIN_DIS/MIN/MAX/TIM from "
             "src/drivers/pwm_out/module.yaml"
             + ("" if v == "1.16" else f"; v{v} differences applied by scripts/build_px4_param_tables.py"),
-            "notes": {k: (c if c is not None else "absent in this version") for k, c in VERSION_CHANGES.get(v, {}).items()},
+            "notes": {k: (f"changed: {sorted(c)}" if c is not None else "absent in this version")
+                      for k, c in VERSION_CHANGES.get(v, {}).items()},
             "parameters": t,
         }
         (OUT / f"params-v{v}.json").write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")

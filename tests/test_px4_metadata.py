@@ -87,3 +87,16 @@ def test_v116_table_matches_px4_metadata(shared_data):
         assert m.max == p.get("max"), name
         assert m.reboot_required == bool(p.get("rebootRequired", False)), name
     assert compared > 250
+
+
+def test_enumerations_and_older_versions():
+    check_params({"CA_AIRFRAME": 8, "EKF2_MAG_TYPE": 6}, "1.16")
+    with pytest.raises(InputError, match=r"CA_SV_TL0_CT = 7: not one of PX4's values"):
+        check_params({"CA_SV_TL0_CT": 7}, "1.16")
+    with pytest.raises(InputError, match="EKF2_MAG_TYPE = 6"):
+        check_params({"EKF2_MAG_TYPE": 6}, "1.14")  # "Init" is new in v1.15
+    with pytest.raises(InputError, match="COM_ARM_WO_GPS = 2"):
+        check_params({"COM_ARM_WO_GPS": 2}, "1.15")
+    check_params({"COM_ARM_WO_GPS": 2}, "1.16")
+    with pytest.raises(InputError, match="SENS_FLOW_SCALE"):
+        check_params({"SENS_FLOW_SCALE": 1.0}, "1.15")

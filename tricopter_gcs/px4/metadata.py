@@ -60,6 +60,8 @@ class ParamMeta:
     unit: str
     reboot_required: bool
     description: str
+    #: allowed values of an enumeration parameter (None: any value in [min, max])
+    values: tuple[int, ...] | None = None
 
     def check(self, value: float | int) -> None:
         """Raise :class:`InputError` naming this parameter and ``value`` if the value does not fit."""
@@ -85,6 +87,10 @@ class ParamMeta:
         if hi is not None and value > hi + tol:
             raise InputError(
                 f"parameter {self.name} = {value!r}: above PX4's maximum {hi}{_u(self.unit)}"
+            )
+        if self.values is not None and lo is None and hi is None and int(value) not in self.values:
+            raise InputError(
+                f"parameter {self.name} = {value!r}: not one of PX4's values {list(self.values)}"
             )
 
 
@@ -121,6 +127,7 @@ def _load_table(key: str) -> tuple[dict[str, ParamMeta], str]:
             unit=e.get("unit", ""),
             reboot_required=bool(e.get("reboot_required", False)),
             description=e.get("description", ""),
+            values=tuple(sorted(int(k) for k in e["values"])) if e.get("values") else None,
         )
     return table, str(doc.get("source", ""))
 
