@@ -10,24 +10,32 @@ param set CA_ROTOR_COUNT 3
 param set CA_ROTOR0_PX 0.08125
 param set CA_ROTOR0_PY 0.140729
 param set CA_ROTOR0_PZ 0.0
+# CA_ROTOR0_CT: kt omega_max^2 = 1.591e-06 N/(rad/s)^2 * (1639 rad/s)^2 [N]
 param set CA_ROTOR0_CT 4.2739
+# CA_ROTOR0_KM: -kd/kt = -2.354e-08 / 1.591e-06 [m] (reaction torque -kd w^2 about z: CW)
 param set CA_ROTOR0_KM -0.014796
 param set CA_ROTOR1_PX 0.08125
 param set CA_ROTOR1_PY -0.140729
 param set CA_ROTOR1_PZ 0.0
+# CA_ROTOR1_CT: kt omega_max^2 = 1.591e-06 N/(rad/s)^2 * (1639 rad/s)^2 [N]
 param set CA_ROTOR1_CT 4.2739
+# CA_ROTOR1_KM: -kd/kt = -2.354e-08 / 1.591e-06 [m] (reaction torque -kd w^2 about z: CW)
 param set CA_ROTOR1_KM -0.014796
 param set CA_ROTOR2_PX -0.1625
 param set CA_ROTOR2_PY 0.0
 param set CA_ROTOR2_PZ 0.0
+# CA_ROTOR2_CT: kt omega_max^2 = 1.591e-06 N/(rad/s)^2 * (1639 rad/s)^2 [N]
 param set CA_ROTOR2_CT 4.2739
+# CA_ROTOR2_KM: -kd/kt = -2.354e-08 / 1.591e-06 [m] (reaction torque -kd w^2 about z: CW)
 param set CA_ROTOR2_KM -0.014796
 param set CA_ROTOR2_TILT 1
 param set CA_SV_TL_COUNT 1
 param set CA_SV_TL0_CT 1
 param set CA_SV_TL0_MINA -90.0
 param set CA_SV_TL0_MAXA 90.0
+# CA_SV_TL0_TD: 270 (towards MAXA = left): PX4 tilt angle = paper alpha
 param set CA_SV_TL0_TD 270
+# THR_MDL_FAC: 1: w = m omega_max, F = CT m^2
 param set THR_MDL_FAC 1.0
 param set PWM_MAIN_FUNC1 101
 param set PWM_MAIN_MIN1 1000
@@ -47,38 +55,72 @@ param set PWM_MAIN_MAX5 2000
 param set PWM_MAIN_DIS5 1500
 param set PWM_MAIN_TIM2 50
 param set MC_AIRMODE 0
+# MC_ROLLRATE_K: [1] K = P_raw / clamp(P_raw, P_min, P_max) (1 when P_raw is in range)
 param set MC_ROLLRATE_K 1.0
+# MC_ROLLRATE_P: [norm/(rad/s)] kp_rate (1 + kd_att) / (K G_roll) = 0.03495 * 1 / (1 * 0.8506 N m)
 param set MC_ROLLRATE_P 0.041088
+# MC_ROLLRATE_I: [norm/rad] ki_rate (1 + kd_att) / (K G_roll) = 0.1311 * 1 / (1 * 0.8506 N m)
 param set MC_ROLLRATE_I 0.15413
+# MC_ROLLRATE_D: [norm/(rad/s^2)] kd_rate / (K G_roll) = 0 / (1 * 0.8506 N m)
 param set MC_ROLLRATE_D 0.0
+# MC_ROLL_P: [1/s] kp_att / (1 + kd_att) = 7.5 / 1
 param set MC_ROLL_P 7.5
+# MC_RR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * |hover roll trim 0.0000|)
 param set MC_RR_INT_LIM 0.3
+# MC_PITCHRATE_K: [1] K = P_raw / clamp(P_raw, P_min, P_max) (1 when P_raw is in range)
 param set MC_PITCHRATE_K 1.0
+# MC_PITCHRATE_P: [norm/(rad/s)] kp_rate (1 + kd_att) / (K G_pitch) = 0.04065 * 1 / (1 * 0.84374 N m)
 param set MC_PITCHRATE_P 0.048179
+# MC_PITCHRATE_I: [norm/rad] ki_rate (1 + kd_att) / (K G_pitch) = 0.1524 * 1 / (1 * 0.84374 N m)
 param set MC_PITCHRATE_I 0.18063
+# MC_PITCHRATE_D: [norm/(rad/s^2)] kd_rate / (K G_pitch) = 0 / (1 * 0.84374 N m)
 param set MC_PITCHRATE_D 0.0
+# MC_PITCH_P: [1/s] kp_att / (1 + kd_att) = 7.5 / 1
 param set MC_PITCH_P 7.5
+# MC_PR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * |hover pitch trim 0.0057|)
 param set MC_PR_INT_LIM 0.3
+# MC_YAWRATE_K: [1] K = P_raw / clamp(P_raw, P_min, P_max) (1 when P_raw is in range)
 param set MC_YAWRATE_K 1.0
+# MC_YAWRATE_P: [norm/(rad/s)] kp_rate (1 + kd_att) / (K G_yaw) = 0.0654 * 1 / (1 * 0.61875 N m)
 param set MC_YAWRATE_P 0.1057
+# MC_YAWRATE_I: [norm/rad] ki_rate (1 + kd_att) / (K G_yaw) = 0.2452 * 1 / (1 * 0.61875 N m)
 param set MC_YAWRATE_I 0.39628
+# MC_YAWRATE_D: [norm/(rad/s^2)] kd_rate / (K G_yaw) = 0 / (1 * 0.61875 N m)
 param set MC_YAWRATE_D 0.0
+# MC_YAW_P: [1/s] kp_att / (1 + kd_att) = 7.5 / 1 (PX4 maximum 5.0: 7.5 clamped)
 param set MC_YAW_P 5.0
+# MC_YR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * |hover yaw trim 0.1725|)
 param set MC_YR_INT_LIM 0.3
+# MPC_XY_VEL_P_ACC: [(m/s^2)/(m/s)] g * mean(kp_vx, kp_vy) = 9.8 * mean(0.3827, 0.3827) rad/(m/s)
 param set MPC_XY_VEL_P_ACC 3.7505
+# MPC_XY_VEL_I_ACC: [(m/s^2)/m] g * mean(ki_vx, ki_vy) = 9.8 * mean(0.287, 0.287) rad/(m/s)
 param set MPC_XY_VEL_I_ACC 2.8126
+# MPC_XY_VEL_D_ACC: [(m/s^2)/(m/s^2)] g * mean(kd_vx, kd_vy) = 9.8 * mean(0, 0) rad/(m/s) (PX4 minimum 0.1: 0 clamped)
 param set MPC_XY_VEL_D_ACC 0.1
+# MPC_XY_P: [1/s] mean(kp_x, kp_y) = mean(1.875, 1.875) (m/s)/m
 param set MPC_XY_P 1.875
+# MPC_Z_P: [1/s] root of kd Pp^2 - kp Pp + ki = 0 (larger): kp=8.868 N/m, ki=5.912 N/(m s), kd=4.434 N s/m (kp^2 < 4 kd ki: no exact PX4 equivalent, Pp = kp/(2 kd))
 param set MPC_Z_P 1.0
+# MPC_Z_VEL_P_ACC: [(m/s^2)/(m/s)] kd / m = 4.434 / 0.739 kg
 param set MPC_Z_VEL_P_ACC 6.0
+# MPC_Z_VEL_I_ACC: [(m/s^2)/m] ki / (m Pp) = 5.912 / (0.739 * 1) (PX4 maximum 3.0: 8 clamped)
 param set MPC_Z_VEL_I_ACC 3.0
+# MPC_Z_VEL_D_ACC: [(m/s^2)/(m/s^2)] 0 (the paper's z loop has no acceleration feedback)
 param set MPC_Z_VEL_D_ACC 0.0
+# MPC_THR_HOVER: [norm] -Tz of the hover trim (weight 7.242 N / G_T 12.67 N per unit, at roll 5.20 deg)
 param set MPC_THR_HOVER 0.56949
+# MC_ROLLRATE_MAX: [deg/s] max_rate_deg_s of the gain set
 param set MC_ROLLRATE_MAX 220.0
+# MC_PITCHRATE_MAX: [deg/s] max_rate_deg_s of the gain set
 param set MC_PITCHRATE_MAX 220.0
+# MC_YAWRATE_MAX: [deg/s] max_yaw_rate_deg_s of the gain set
 param set MC_YAWRATE_MAX 200.0
+# MPC_TILTMAX_AIR: [deg] max_tilt_deg of the gain set
 param set MPC_TILTMAX_AIR 35.0
+# MPC_XY_VEL_MAX: [m/s] max_speed_xy_m_s of the gain set
 param set MPC_XY_VEL_MAX 0.15
+# MPC_Z_VEL_MAX_UP: [m/s] max_speed_z_m_s of the gain set
 param set MPC_Z_VEL_MAX_UP 1.0
+# MPC_Z_VEL_MAX_DN: [m/s] max_speed_z_m_s of the gain set
 param set MPC_Z_VEL_MAX_DN 1.0
 # reboot required for: PWM_MAIN_TIM2

@@ -100,6 +100,30 @@ def _typed(params: dict[str, int | float], version: str) -> list[PX4Param]:
     return out
 
 
+def _with_comments(params_text: str, comments: dict[str, str]) -> str:
+    """Insert ``# NAME: formula`` lines before the rows of a QGC .params text (QGC skips # lines)."""
+    out = []
+    for line in params_text.splitlines():
+        cols = line.split("\t")
+        if len(cols) == 5 and cols[2] in comments:
+            out.append(f"# {cols[2]}: {comments[cols[2]]}")
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def _comments(v: TricopterParams, conv) -> dict[str, str]:
+    kt, kd, wmax = v.kt_n_per_rad2_s2, v.kd_nm_per_rad2_s2, v.omega_max_rad_s
+    c: dict[str, str] = {}
+    for i in range(3):
+        c[f"CA_ROTOR{i}_CT"] = f"kt omega_max^2 = {kt:g} N/(rad/s)^2 * ({wmax:g} rad/s)^2 [N]"
+        c[f"CA_ROTOR{i}_KM"] = f"-kd/kt = -{kd:g} / {kt:g} [m] (reaction torque -kd w^2 about z: CW)"
+    c["THR_MDL_FAC"] = "1: w = m omega_max, F = CT m^2"
+    c["CA_SV_TL0_TD"] = "270 (towards MAXA = left): PX4 tilt angle = paper alpha"
+    for r in conv.rows:
+        c[r.param] = f"[{r.unit}] {r.formula}" + (f" ({r.note})" if r.note else "")
+    return c
+
+
 def _matrix_md(m: np.ndarray, rows: list[str], cols: list[str], fmt: str = "{:+.4f}") -> str:
     out = ["| | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for r, name in zip(m, rows):
@@ -209,18 +233,21 @@ def generate(
         af.append(f"param set-default {n} {_fmt(val, table[n].type)}")
     af.append("")
     files[f"mixer/{veh}.airframe"] = "\n".join(af)
-    files[f"mixer/{veh}.ca.params"] = hm + "\n" + format_qgc_params(_typed(frame, ver), QgcHeader(
-        stack="PX4 Pro", vehicle_type="Multi-Rotor", version=f"{ver}.0"))
+    comments = _comments(v, conv)
+    files[f"mixer/{veh}.ca.params"] = hm + "\n" + _with_comments(format_qgc_params(_typed(frame, ver), QgcHeader(
+        stack="PX4 Pro", vehicle_type="Multi-Rotor", version=f"{ver}.0")), comments)
     files[f"mixer/{veh}.main.mix"] = mix_text
     files[f"mixer/{veh}.config.txt"] = legacy_config_txt(hm, mixer_name)
     files[f"mixer/{veh}.legacy.airframe"] = legacy_airframe(hm, mixer_name, v.name, {}, opts.servo_output)
     files[f"mixer/{veh}.effectiveness.md"] = _effectiveness_md(v, mix, trim, ver, prov)
     # px4_params/
     stem = f"px4_params/{veh}-{gname}"
-    files[f"{stem}.params"] = hp + "\n" + format_qgc_params(_typed(full, ver), QgcHeader(
-        stack="PX4 Pro", vehicle_type="Multi-Rotor", version=f"{ver}.0"))
+    files[f"{stem}.params"] = hp + "\n" + _with_comments(format_qgc_params(_typed(full, ver), QgcHeader(
+        stack="PX4 Pro", vehicle_type="Multi-Rotor", version=f"{ver}.0")), comments)
     nsh = [hp, "# Run in the MAVLink shell (or put in /fs/microsd/etc/config.txt); values persist (autosave).", ""]
     for n, val in full.items():
+        if n in comments:
+            nsh.append(f"# {n}: {comments[n]}")
         nsh.append(f"param set {n} {_fmt(val, table[n].type)}")
     reboot = sorted(n for n in full if table[n].reboot_required)
     if reboot:
