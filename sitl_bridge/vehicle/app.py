@@ -101,7 +101,12 @@ def resolve_gains(spec: str | None) -> CascadeGains:
 
 def vehicle_params(vehicle: TricopterParams, gains: CascadeGains) -> list[PX4Param]:
     """The vehicle's parameter table: PX4 v1.16 parameters with the tricopter airframe's values set as
-    defaults (as airframe 14001's ``param set-default`` lines do) plus the ``TRI_*`` controller gains."""
+    defaults (as airframe 14001's ``param set-default`` lines do) plus the ``TRI_*`` controller gains.
+
+    One airframe default differs from PX4's own default on purpose: EKF2_NOAID_TOUT = 1 s (PX4: 5 s). The
+    simulated vehicle has no drag, so 5 s of inertial dead reckoning after a flow loss lets a gyro-bias
+    tilt error build up a velocity that nothing brakes; after 1 s the position is declared invalid and
+    the land failsafe starts, as PX4 does after its timeout."""
     base = {p.name: p for p in default_px4_params("1.16").values()}
     for name, (t, v) in _EXTRA.items():
         base.setdefault(name, PX4Param(name, v, t))
@@ -111,7 +116,7 @@ def vehicle_params(vehicle: TricopterParams, gains: CascadeGains) -> list[PX4Par
         "CA_ROTOR2_TILT": 1, "CA_SV_TL_COUNT": 1, "CA_SV_TL0_MINA": -45.0, "CA_SV_TL0_MAXA": 45.0,
         "CA_SV_TL0_TD": 90.0, "CA_SV_TL0_CT": 1, "PWM_MAIN_FUNC1": 101, "PWM_MAIN_FUNC2": 102,
         "PWM_MAIN_FUNC3": 103, "PWM_MAIN_FUNC4": 201, "EKF2_GPS_CTRL": 0, "EKF2_OF_CTRL": 1, "EKF2_HGT_REF": 2,
-        "EKF2_RNG_CTRL": 2, "SYS_HAS_GPS": 0, "SYS_HAS_NUM_DIST": 1, "SYS_HAS_NUM_OF": 1, "COM_ARM_WO_GPS": 1,
+        "EKF2_RNG_CTRL": 2, "EKF2_NOAID_TOUT": 1000000, "SYS_HAS_GPS": 0, "SYS_HAS_NUM_DIST": 1, "SYS_HAS_NUM_OF": 1, "COM_ARM_WO_GPS": 1,
     }
     for i in range(3):
         airframe[f"CA_ROTOR{i}_PX"] = float(pos[i, 0])

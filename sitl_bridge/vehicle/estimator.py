@@ -61,7 +61,17 @@ def rot_from_quat(q: np.ndarray) -> np.ndarray:
 
 @dataclass
 class EstimatorConfig:
-    k_acc_rad_s: float = 0.5          # roll/pitch correction gain toward the accelerometer
+    k_acc_rad_s: float = 1.0          # roll/pitch correction gain toward the accelerometer, at rest
+    #: in flight the accelerometer measures the rotor force, not gravity (no drag in the model): its
+    #: direction says nothing about tilt while accelerating, so it only corrects very slowly
+    k_acc_air_rad_s: float = 0.02
+    k_gyro_bias_per_s2: float = 0.2   # gyro-bias learning (Mahony integral) at rest
+    k_gyro_bias_air_per_s2: float = 0.05  # ... and in flight from the flow-velocity tilt correction
+    #: tilt correction from the flow-velocity innovation (what EKF2's velocity fusion does): a velocity
+    #: error growing at a (m/s^2) means a tilt error of a / g
+    k_tilt_per_s: float = 1.0
+    #: horizontal accelerometer-bias learning from the flow (0: off; the tilt correction absorbs a bias)
+    k_acc_bias_per_s2: float = 0.0
     k_mag_rad_s: float = 0.3          # heading correction gain toward the magnetometer
     mag_decl_rad: float = 0.0         # EKF2_MAG_DECL
     z_omega_rad_s: float = 6.0        # vertical filter bandwidth
@@ -127,6 +137,8 @@ class Estimator:
         self._prev_rates = np.zeros(3)
         self._acc_bias_ned = np.zeros(2)  # horizontal specific-force bias (NED), learnt from the flow
         self._kout = np.zeros(6)
+        self.gyro_bias = np.zeros(3)
+        self._tilt_corr_ned = np.zeros(3)  # rad/s, world frame, set by each flow sample
         self.flow_fault_injected = False
         self.range_fault_injected = False
         #: set by the vehicle while it is landed: zero-velocity updates, as EKF2 does at rest
@@ -151,8 +163,15 @@ class Estimator:
             return
         m = self._mag_frd
         have_mag = m is not None and bool(np.all(np.isfinite(m)))
-        _imu_kernel(e.q, gyro, acc, m if have_mag else _ZERO3, have_mag, self.cfg.k_acc_rad_s, self.cfg.k_mag_rad_s,
-                    self.cfg.mag_decl_rad, dt, self._acc_bias_ned, e.vel_ned_m_s, e.pos_ned_m, self._kout)
+        c = self.cfg
+        k_acc = c.k_acc_rad_s if self.on_ground else c.k_acc_air_rad_s
+        k_bias = c.k_gyro_bias_per_s2 if self.on_ground else c.k_gyro_bias_air_per_s2
+        if not e.flow_healthy or self.on_ground:
+            self._tilt_corr_ned[:] = 0.0
+        _imu_kernel(e.q, gyro, acc, m if have_mag else _ZERO3, have_mag, k_acc, c.k_mag_rad_s, c.mag_decl_rad, dt,
+                    self._acc_bias_ned, e.vel_ned_m_s, e.pos_ned_m, self._kout, self.gyro_bias, k_bias,
+                    self._tilt_corr_ned)
+        gyro = gyro - self.gyro_bias
         k = self._kout
         e.euler_rad = (float(k[0]), float(k[1]), float(k[2]))
         e.acc_ned_m_s2 = k[3:6].copy()
@@ -224,10 +243,16 @@ class Estimator:
         vn = cy * vbx - sy * vby
         ve = sy * vbx + cy * vby
         k = min(1.0, self.cfg.vxy_k_per_s * dt)
-        ki = 0.25 * self.cfg.vxy_k_per_s ** 2 * dt
+        ki = self.cfg.k_acc_bias_per_s2 * dt
         innov_n, innov_e = vn - e.vel_ned_m_s[0], ve - e.vel_ned_m_s[1]
         e.vel_ned_m_s[0] += k * innov_n
         e.vel_ned_m_s[1] += k * innov_e
+        if not self.on_ground and h >= self.cfg.flow_min_height_m:
+            # rotate the estimate so that its specific force explains the velocity error: a rotation
+            # (dx, dy) about N, E changes the NED specific force by (-g dy, g dx)
+            kt = self.cfg.k_tilt_per_s / G_M_S2
+            self._tilt_corr_ned[0] = kt * innov_e
+            self._tilt_corr_ned[1] = -kt * innov_n
         if not self.on_ground and h >= self.cfg.flow_min_height_m:
             # integral action: the accelerometer bias (and attitude error) would otherwise leave a steady
             # velocity error of bias / k, i.e. a slow drift of the vehicle while the estimate holds still
@@ -306,10 +331,12 @@ _ZERO3 = np.zeros(3)
 
 
 @njit(cache=True)
-def _imu_kernel(q, gyro, acc, mag, have_mag, k_acc, k_mag, decl, dt, acc_bias, vel, pos, out):
-    """Mahony attitude update (in place on q), NED specific force + g, velocity/position propagation.
-    out = [roll, pitch, yaw, a_n, a_e, a_d]."""
-    w0, w1, w2 = gyro[0], gyro[1], gyro[2]
+def _imu_kernel(q, gyro, acc, mag, have_mag, k_acc, k_mag, decl, dt, acc_bias, vel, pos, out, gbias, k_bias,
+                tilt_ned):
+    """Mahony attitude update (in place on q; gyro bias ``gbias`` learnt with ``k_bias``), NED specific
+    force + g, velocity/position propagation. out = [roll, pitch, yaw, a_n, a_e, a_d]."""
+    w0, w1, w2 = gyro[0] - gbias[0], gyro[1] - gbias[1], gyro[2] - gbias[2]
+    e0 = e1 = e2 = 0.0
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     # predicted down in body = third row of R (FRD -> NED)
     d0 = 2 * (qx * qz - qw * qy)
@@ -318,9 +345,12 @@ def _imu_kernel(q, gyro, acc, mag, have_mag, k_acc, k_mag, decl, dt, acc_bias, v
     an = math.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
     if 0.5 * G_M_S2 < an < 1.5 * G_M_S2:
         a0, a1, a2 = -acc[0] / an, -acc[1] / an, -acc[2] / an
-        w0 += k_acc * (a1 * d2 - a2 * d1)
-        w1 += k_acc * (a2 * d0 - a0 * d2)
-        w2 += k_acc * (a0 * d1 - a1 * d0)
+        e0 = a1 * d2 - a2 * d1
+        e1 = a2 * d0 - a0 * d2
+        e2 = a0 * d1 - a1 * d0
+        w0 += k_acc * e0
+        w1 += k_acc * e1
+        w2 += k_acc * e2
     if have_mag:
         roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
         sp_ = 2 * (qw * qy - qz * qx)
@@ -335,6 +365,25 @@ def _imu_kernel(q, gyro, acc, mag, have_mag, k_acc, k_mag, decl, dt, acc_bias, v
             w0 += k_mag * err * d0
             w1 += k_mag * err * d1
             w2 += k_mag * err * d2
+            e0 += err * d0
+            e1 += err * d1
+            e2 += err * d2
+    # world-frame tilt correction (from the flow velocity) in body axes: R^T tilt_ned
+    if tilt_ned[0] != 0.0 or tilt_ned[1] != 0.0:
+        # R^T v for v = (tilt_n, tilt_e, 0): columns 0 and 1 of R
+        b0 = (1 - 2 * (qy * qy + qz * qz)) * tilt_ned[0] + 2 * (qx * qy + qw * qz) * tilt_ned[1]
+        b1 = 2 * (qx * qy - qw * qz) * tilt_ned[0] + (1 - 2 * (qx * qx + qz * qz)) * tilt_ned[1]
+        b2 = 2 * (qx * qz + qw * qy) * tilt_ned[0] + 2 * (qy * qz - qw * qx) * tilt_ned[1]
+        w0 += b0
+        w1 += b1
+        w2 += b2
+        e0 += b0
+        e1 += b1
+        e2 += b2
+    if k_bias > 0.0:
+        gbias[0] -= k_bias * e0 * dt
+        gbias[1] -= k_bias * e1 * dt
+        gbias[2] -= k_bias * e2 * dt
     # q += 0.5 q x [0, w] dt
     nw = qw + 0.5 * dt * (-qx * w0 - qy * w1 - qz * w2)
     nx = qx + 0.5 * dt * (qw * w0 + qy * w2 - qz * w1)

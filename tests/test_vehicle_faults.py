@@ -1,0 +1,126 @@
+"""Faults and PX4 behaviours of the reference vehicle over real UDP, in lockstep faster than real time:
+preflight refusal without flow, auto-disarm when armed and not taking off (COM_DISARM_PRFLT), optical flow
+dropping out in flight (it lands instead of flying away), a lost offboard stream (it leaves offboard per
+COM_OBL_RC_ACT), parameters persisting across a restart and a reboot. Every test ends disarmed."""
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from vehicle_loop import (
+    MAIN_AUTO, MAIN_OFFBOARD, MAIN_POSCTL, MAV_RESULT_ACCEPTED, SUB_LAND, SUB_LOITER, Loop,
+)
+
+MAV_RESULT_DENIED = 2
+
+
+def _takeoff(lp: Loop, alt_m: float = 0.45) -> None:
+    lp.run_for(2.0)
+    assert lp.command(400, 1) == MAV_RESULT_ACCEPTED
+    assert lp.command(22, 0, 0, 0, math.nan, 0, 0, alt_m) == MAV_RESULT_ACCEPTED
+    assert lp.run_for(15.0, until=lambda: lp.mode() == (MAIN_AUTO, SUB_LOITER)), "take-off did not complete"
+    lp.run_for(2.0)
+
+
+def _offboard(lp: Loop, x: float, y: float, z: float, sim_s: float) -> None:
+    lp.run_for(0.5, each=lambda: lp.setpoint(x, y, z))
+    assert lp.command(176, 1, MAIN_OFFBOARD, 0) == MAV_RESULT_ACCEPTED
+    lp.run_for(sim_s, each=lambda: lp.setpoint(x, y, z))
+    assert lp.mode() == (MAIN_OFFBOARD, 0)
+
+
+def _land_and_disarm(lp: Loop) -> None:
+    if lp.armed():
+        assert lp.command(21) == MAV_RESULT_ACCEPTED
+        assert lp.run_for(25.0, until=lambda: not lp.armed()), "did not disarm after landing"
+    assert not lp.armed()
+
+
+def test_preflight_refuses_to_arm_without_flow_and_says_why(tmp_path):
+    with Loop(tmp_path, 82) as lp:
+        lp.bridge.set_faults(flow_dropout=True)
+        lp.run_for(2.0)
+        assert lp.command(400, 1) == MAV_RESULT_DENIED
+        lp.run_for(0.3)
+        assert any("optical flow" in t for t in lp.statustexts), lp.statustexts
+        assert not lp.armed()
+        # flow back: arming works, and with no take-off PX4 disarms after COM_DISARM_PRFLT (10 s)
+        lp.bridge.set_faults(flow_dropout=False)
+        lp.run_for(1.0)
+        assert lp.command(400, 1) == MAV_RESULT_ACCEPTED
+        t_arm = lp.sim_s()
+        lp.run_for(1.5)
+        assert lp.armed()
+        assert lp.run_for(12.0, until=lambda: not lp.armed())
+        assert 9.5 < lp.sim_s() - t_arm < 11.5
+        assert lp.bridge.truth().landed
+
+
+def test_flow_dropout_in_flight_lands_instead_of_flying_away(tmp_path):
+    with Loop(tmp_path, 83) as lp:
+        _takeoff(lp)
+        p0 = lp.bridge.truth().pos_ned_m.copy()
+        lp.bridge.set_faults(flow_dropout=True)
+        track = []
+        landed = lp.run_for(30.0, each=lambda: track.append(lp.bridge.truth().pos_ned_m.copy()), every_sim_s=0.1,
+                            until=lambda: not lp.armed())
+        track = np.array(track)
+        assert landed, "did not land and disarm after losing flow"
+        assert any("Failsafe" in t for t in lp.statustexts), lp.statustexts
+        assert np.max(np.hypot(track[:, 0] - p0[0], track[:, 1] - p0[1])) < 0.5, "flew away"
+        assert lp.bridge.truth().landed
+
+
+@pytest.mark.parametrize("obl_act,expect", [(0, (MAIN_POSCTL, 0)), (4, (MAIN_AUTO, SUB_LAND))])
+def test_lost_offboard_stream_leaves_offboard(tmp_path, obl_act, expect):
+    with Loop(tmp_path, 84 + obl_act // 4) as lp:
+        if obl_act:
+            echo = lp.param_set("COM_OBL_RC_ACT", obl_act, 6)
+            assert struct.unpack("<i", struct.pack("<f", echo.param_value))[0] == obl_act
+        _takeoff(lp)
+        hold = lp.bridge.truth().pos_ned_m.copy()
+        _offboard(lp, hold[0] + 0.1, hold[1], -0.45, 3.0)
+        t_stop = lp.sim_s()
+        left = lp.run_for(5.0, until=lambda: lp.mode() != (MAIN_OFFBOARD, 0))
+        assert left, "still in offboard 5 s after the set-points stopped"
+        dt = lp.sim_s() - t_stop
+        assert 0.9 < dt < 2.0, dt  # COM_OF_LOSS_T = 1 s
+        lp.run_for(0.5)
+        assert lp.mode() == expect
+        assert any("offboard" in t.lower() for t in lp.statustexts)
+        if expect[0] == MAIN_POSCTL:
+            lp.run_for(3.0)
+            pos = lp.bridge.truth().pos_ned_m
+            assert abs(pos[2] + 0.45) < 0.1 and math.hypot(pos[0] - hold[0] - 0.1, pos[1] - hold[1]) < 0.15
+        _land_and_disarm(lp)
+
+
+def test_parameters_persist_across_restart_and_reboot(tmp_path):
+    with Loop(tmp_path, 86) as lp:
+        echo = lp.param_set("TRI_PZ_P", 7.25, 9)
+        assert echo.param_value == pytest.approx(7.25)
+        echo = lp.param_set("COM_DISARM_PRFLT", 4.0, 9)
+        lp.run_for(1.0)  # the vehicle saves changed parameters after 0.3 s
+    # restart the vehicle with the same rootfs
+    with Loop(tmp_path, 86) as lp:
+        lp.link.send("PARAM_REQUEST_READ", target_system=1, target_component=1, param_id="TRI_PZ_P", param_index=-1)
+        m = lp.link.recv(types={"PARAM_VALUE"}, timeout_s=5.0)
+        assert m is not None and m.param_value == pytest.approx(7.25)
+        # the changed COM_DISARM_PRFLT is in force: armed without take-off it disarms after 4 s
+        lp.run_for(2.0)
+        assert lp.command(400, 1) == MAV_RESULT_ACCEPTED
+        t_arm = lp.sim_s()
+        lp.run_for(1.5)  # HEARTBEAT is 1 Hz
+        assert lp.armed()
+        assert lp.run_for(8.0, until=lambda: not lp.armed())
+        assert 3.5 < lp.sim_s() - t_arm < 5.5
+        # reboot (disarmed: accepted) keeps the parameters
+        assert lp.command(246, 1) == MAV_RESULT_ACCEPTED
+        lp.run_for(1.0)
+        lp.link.send("PARAM_REQUEST_READ", target_system=1, target_component=1, param_id="TRI_PZ_P", param_index=-1)
+        m = lp.link.recv(types={"PARAM_VALUE"}, timeout_s=5.0)
+        assert m is not None and m.param_value == pytest.approx(7.25)
+        assert not lp.armed()
