@@ -4,7 +4,7 @@ The loops follow PX4 (v1.14-v1.16 source, read through the search tool):
 
 * ``PositionControl`` (mc_pos_control): P position -> velocity set-point (|v_xy| <= MPC_XY_VEL_MAX,
   v_z in [-MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN]); PID velocity -> acceleration with D on the filtered
-  velocity derivative (MPC_VELD_LP), vertical integrator clamped to +-g; ``_accelerationControl`` with
+  velocity derivative (MPC_VELD_LP), vertical integrator clamped to +-g after each update; ``_accelerationControl`` with
   MPC_ACC_DECOUPLE = 1 (body z from (-a_x, -a_y, g), tilt limited to MPC_TILTMAX_AIR, collective thrust
   (a_z THR_HOVER / g - THR_HOVER) / cos, at most -MPC_THR_MIN); vertical priority with the
   MPC_THR_XY_MARG horizontal margin; tracking anti-windup on x/y (gain 2 / MPC_XY_VEL_P_ACC); vertical
@@ -297,7 +297,6 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
             vsp[2] = _clamp(vsp[2], -k[K_VZ_UP], k[K_VZ_DN])
             vel_sp[:] = vsp
             # --- velocity control
-            vel_int[2] = _clamp(vel_int[2], -G0, G0)
             verr = vsp - vel
             acc_sp = verr * gvp + vel_int - vel_dot * gvd
             # acceleration control (MPC_ACC_DECOUPLE = 1)
@@ -339,6 +338,7 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
             verr[0] -= arw * (acc_sp[0] - lx)
             verr[1] -= arw * (acc_sp[1] - ly)
             vel_int += verr * gvi * dtc
+            vel_int[2] = _clamp(vel_int[2], -G0, G0)  # limit thrust integral
             # --- thrust -> attitude set-point (ControlMath::thrustToAttitude)
             body_z = -thr_sp
             nb = math.sqrt(body_z[0] ** 2 + body_z[1] ** 2 + body_z[2] ** 2)
