@@ -77,8 +77,9 @@ class OutputOptions:
     servo_pwm_max_us: int = 2000
     servo_pwm_disarmed_us: int = 1500
     #: PWM_MAIN_TIM<n> of the servo's timer group (None: leave all timers at PX4's 400 Hz default).
-    #: Pixhawk boards with an IO processor group MAIN 1-2, 3-4, 5-8 as TIM0, TIM1, TIM2, so MAIN5 is alone
-    #: with no motor on TIM2. Board-specific: check your board's timer groups in QGC's Actuators page.
+    #: Pixhawk boards with an IO processor (boards/px4/io-v2/src/timer_config.cpp: io timer 0 = TIM2 on MAIN
+    #: 1-2, 1 = TIM4 on MAIN 3-4, 2 = TIM3 on MAIN 5-8) drive MAIN5-8 from PWM_MAIN_TIM2, so the servo on MAIN5
+    #: shares no timer with a motor. Board-specific: check your board's groups in QGC's Actuators page.
     servo_timer_group: int | None = 2
     servo_rate_hz: int = 50
     #: integrator-limit margin over the hover trim: limit = max(PX4 default, margin * |trim|)
