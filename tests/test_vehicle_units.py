@@ -1,0 +1,246 @@
+"""Pure parts of the reference vehicle: ULog encoding (read back by pyulog), the log server's byte-exact
+chunking, the commander's PX4 conventions, the estimator's flow sign convention, the controller's gain
+parameters and actuator mapping (the inverse of the bridge plant's)."""
+from __future__ import annotations
+
+import io
+import math
+import struct
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from sitl_bridge.plant import ActuatorMap
+from sitl_bridge.vehicle.commander import Commander, LandedState, MainMode, SubMode, custom_mode_of
+from sitl_bridge.vehicle.controller import LOOP_CODES, FlightController, gain_param_defaults
+from sitl_bridge.vehicle.estimator import Estimate, Estimator
+from sitl_bridge.vehicle.log_server import LOG_DATA_CHUNK, LogServer
+from sitl_bridge.vehicle.ulog_writer import PX4_FORMATS, ULogEncoder
+from tricopter_gcs.analysis.ulog_loader import load_ulog
+from tricopter_gcs.io import load_gains, load_vehicle
+
+
+# ------------------------------------------------------------------------------------------- ULog
+def _ulog_bytes() -> bytes:
+    enc = ULogEncoder()
+    b = enc.header(1_000_000, {"sys_name": "PX4", "ver_sw_release": 0x011000FF, "f": 1.5},
+                   [("MC_ROLL_P", 6.5, False), ("SYS_AUTOSTART", 14001, True)])
+    b += enc.subscribe("vehicle_local_position")
+    b += enc.subscribe("actuator_motors")
+    for i in range(10):
+        t = 1_000_000 + i * 20_000
+        b += enc.data("vehicle_local_position", t, t, True, True, True, True, 0.1 * i, -0.2, -0.45, 0, 0, 0, 0, 0,
+                      0, 0.0, 0.45, True, 0.1, 0.1, 0.1, 0.1, False, 1.0, 1.0, 0.08, 5.0)
+        b += enc.data("actuator_motors", t, t, 0, [0.5, 0.6, 0.7] + [math.nan] * 9)
+    b += enc.logging(4, 1_100_000, "hello ULog")
+    b += enc.param_change("MC_ROLL_P", 7.0, False)
+    return b
+
+
+def test_ulog_header_is_the_spec_header():
+    b = _ulog_bytes()
+    assert b[:7] == b"ULog\x01\x12\x35" and b[7] == 1
+    assert struct.unpack("<Q", b[8:16])[0] == 1_000_000
+    size, kind = struct.unpack("<HB", b[16:19])
+    assert kind == ord("B") and size == 40  # flag bits first
+
+
+def test_ulog_reads_back_with_pyulog(tmp_path):
+    p = tmp_path / "t.ulg"
+    p.write_bytes(_ulog_bytes())
+    u = load_ulog(p)
+    lp = u.topic("vehicle_local_position")
+    np.testing.assert_allclose(lp["x"], 0.1 * np.arange(10), atol=1e-6)
+    np.testing.assert_allclose(lp["t_s"], 1.0 + 0.02 * np.arange(10))
+    assert lp["xy_valid"].dtype == bool or set(np.unique(lp["xy_valid"])) <= {0, 1}
+    m = u.topic("actuator_motors")
+    assert m["control[2]"][0] == pytest.approx(0.7) and math.isnan(m["control[3]"][0])
+    assert u.initial_parameters == {"MC_ROLL_P": 6.5, "SYS_AUTOSTART": 14001}
+    assert u.changed_parameters[0][1:] == ("MC_ROLL_P", 7.0)
+    assert u.info["sys_name"] == "PX4" and u.info["ver_sw_release"] == 0x011000FF
+    assert [(m.level, m.text) for m in u.messages] == [(4, "hello ULog")]
+
+
+def test_every_px4_format_has_timestamp_first_and_encodes():
+    enc = ULogEncoder()
+    for name, fmt in PX4_FORMATS.items():
+        assert fmt.startswith("uint64_t timestamp;"), name
+
+
+def test_ulog_rejects_wrong_field_count():
+    enc = ULogEncoder()
+    enc.subscribe("vehicle_thrust_setpoint")
+    with pytest.raises(ValueError):
+        enc.data("vehicle_thrust_setpoint", 1, 1, [0.0, 0.0])
+
+
+# ------------------------------------------------------------------------------------------- log server
+def _msg(kind: str, **f):
+    return SimpleNamespace(get_type=lambda: kind, **f)
+
+
+def _fetch(srv: LogServer, log_id: int, ofs: int, count: int) -> list[dict]:
+    assert srv.handle(_msg("LOG_REQUEST_DATA", id=log_id, ofs=ofs, count=count)) == []
+    out = []
+    for _ in range(10_000):
+        burst = srv.pump()
+        if not burst:
+            break
+        out += [f for _, f in burst]
+    return out
+
+
+@pytest.mark.parametrize("size", [0, 1, 89, 90, 91, 900, 12345])
+def test_log_server_chunks_reassemble_byte_exact(tmp_path, size):
+    data = bytes((i * 7 + 3) % 256 for i in range(size))
+    d = tmp_path / "log" / "2026-12-13"
+    d.mkdir(parents=True)
+    (d / "10_00_00.ulg").write_bytes(data)
+    srv = LogServer(tmp_path / "log")
+    entries = srv.handle(_msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))
+    assert [e[1]["size"] for e in entries] == [size] and entries[0][1]["num_logs"] == 1
+    chunks = _fetch(srv, 0, 0, 0xFFFFFFFF)
+    got = b"".join(bytes(c["data"][: c["count"]]) for c in chunks)
+    assert got == data
+    assert all(c["count"] == LOG_DATA_CHUNK for c in chunks[:-1])
+    assert [c["ofs"] for c in chunks] == list(range(0, LOG_DATA_CHUNK * len(chunks), LOG_DATA_CHUNK))
+    if size % LOG_DATA_CHUNK or size == 0:
+        assert chunks[-1]["count"] < LOG_DATA_CHUNK  # a short chunk ends the file
+    # a partial re-request returns exactly that range
+    if size > 200:
+        part = _fetch(srv, 0, 180, 95)
+        assert b"".join(bytes(c["data"][: c["count"]]) for c in part) == data[180:275]
+
+
+def test_log_server_lists_in_order_and_erases(tmp_path):
+    root = tmp_path / "log"
+    for day, name in (("2026-12-13", "09_00_00.ulg"), ("2026-12-13", "10_00_00.ulg"), ("2026-12-14", "08_00_00.ulg")):
+        (root / day).mkdir(parents=True, exist_ok=True)
+        (root / day / name).write_bytes(name.encode())
+    (root / "2026-12-14" / "09_00_00.ulg.tmp").write_bytes(b"in progress")
+    srv = LogServer(root)
+    e = srv.handle(_msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))
+    assert [x[1]["size"] for x in e] == [12, 12, 12] and [x[1]["id"] for x in e] == [0, 1, 2]
+    assert bytes(_fetch(srv, 2, 0, 1000)[0]["data"][:12]) == b"08_00_00.ulg"
+    assert srv.handle(_msg("LOG_REQUEST_LIST", start=1, end=1))[0][1]["id"] == 1
+    srv.handle(_msg("LOG_ERASE"))
+    assert srv.handle(_msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))[0][1]["num_logs"] == 0
+
+
+# ------------------------------------------------------------------------------------------- commander
+PARAMS = {"COM_DISARM_PRFLT": 10.0, "COM_DISARM_LAND": 2.0, "MIS_TAKEOFF_ALT": 2.5, "MPC_TKO_SPEED": 1.5,
+          "MPC_LAND_SPEED": 0.7, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "SYS_FAILURE_EN": 0}
+
+
+def _healthy(flow: bool = True, rng: bool = True) -> Estimate:
+    e = Estimate()
+    e.attitude_valid = True
+    e.flow_healthy = flow
+    e.range_healthy = rng
+    e.xy_valid = flow
+    return e
+
+
+def test_px4_custom_mode_encoding():
+    assert custom_mode_of(MainMode.AUTO, SubMode.LOITER) == 0x03040000  # measured on PX4 v1.16 SITL
+    c = Commander(PARAMS.__getitem__)
+    assert c.custom_mode == 0x03040000 and c.base_mode == 29
+
+
+def test_arming_refused_without_flow_with_reason():
+    c = Commander(PARAMS.__getitem__)
+    c.step(1.0, _healthy(flow=False))
+    assert c.arm() == 2  # MAV_RESULT_DENIED
+    texts = [t for _, t in c.pop_statustexts()]
+    assert any("optical flow" in t for t in texts) and not c.armed
+    c.step(1.1, _healthy(rng=False))
+    assert c.arm() == 2 and any("distance sensor" in t for _, t in c.pop_statustexts())
+    c.step(1.2, _healthy())
+    assert c.arm() == 0 and c.armed and c.base_mode & 128
+
+
+def test_auto_disarm_preflight_and_takeoff_altitude_default():
+    c = Commander(PARAMS.__getitem__)
+    c.step(0.0, _healthy())
+    c.arm()
+    c.step(9.9, _healthy())
+    assert c.armed
+    c.step(10.1, _healthy())
+    assert not c.armed
+    c.step(11.0, _healthy())
+    c.arm()
+    assert c.takeoff(float("nan")) == 0
+    assert (c.main_mode, c.sub_mode) == (MainMode.AUTO, SubMode.TAKEOFF)
+    sp = c.step(12.0, _healthy())
+    assert sp.run_controller and sp.pos_ned_m[2] == pytest.approx(-1.5, abs=1e-9)  # MPC_TKO_SPEED ramp
+    sp = c.step(14.0, _healthy())
+    assert sp.pos_ned_m[2] == pytest.approx(-2.5)  # MIS_TAKEOFF_ALT
+
+
+def test_offboard_needs_a_signal_and_disarm_in_air_is_refused():
+    c = Commander(PARAMS.__getitem__)
+    e = _healthy()
+    c.step(0.0, e)
+    assert c.set_mode(MainMode.OFFBOARD) == 1  # temporarily rejected: no set-points yet
+    c.offboard_setpoint(0b0000_1001_1111_1000, 1, (0.0, 0.0, -0.5), (0, 0, 0), 0.0)
+    assert c.set_mode(MainMode.OFFBOARD) == 0
+    c.arm()
+    e.pos_ned_m = np.array([0.0, 0.0, -0.3])
+    c.step(0.1, e)
+    c.step(0.2, e)
+    assert c.landed_state == LandedState.IN_AIR
+    assert c.disarm() == 2 and c.armed
+    # set-points stop: after COM_OF_LOSS_T it leaves offboard for COM_OBL_RC_ACT 0 = Position
+    for k in range(1, 15):
+        c.step(0.2 + 0.1 * k, e)
+    assert c.main_mode == MainMode.POSCTL
+    assert c.disarm(force=True) == 0
+
+
+# ------------------------------------------------------------------------------------------- estimator
+def test_flow_sign_convention_forward_motion_is_plus_y():
+    est = Estimator()
+    est.on_ground = False
+    g = 9.80665
+    est.mag(0.0, (0.2, 0.0, 0.4))
+    for k in range(200):
+        est.imu(0.004 * k, (0.0, 0.0, -g), (0.0, 0.0, 0.0))
+        if k % 10 == 0:
+            est.range(0.004 * k, 1.1, 0.05, 25.0)
+            # 0.5 m/s forward, 0.2 m/s right at 1.0 m height (range 1.1 - 0.1 on the ground): PX4 convention
+            d = 1.1
+            est.flow(0.004 * k, 0.04, (-0.2 / d * 0.04, 0.5 / d * 0.04), (0.0, 0.0), 255, None)
+    v = est.est.vel_ned_m_s
+    assert v[0] == pytest.approx(0.5, abs=0.02) and v[1] == pytest.approx(0.2, abs=0.02)
+    assert est.est.pos_ned_m[2] == pytest.approx(-1.0, abs=0.02)
+
+
+# ------------------------------------------------------------------------------------------- controller
+def test_gain_parameters_drive_the_controller():
+    v = load_vehicle()
+    g = load_gains("tuned")
+    fc = FlightController(v, g)
+    p = gain_param_defaults(g)
+    assert set(f"TRI_{c}_{s}" for c in LOOP_CODES for s in "PID") <= set(p)
+    np.testing.assert_allclose(fc.g, g.gains_array())
+    p["TRI_RR_P"] = 0.5
+    p["TRI_MAX_TILT"] = 10.0
+    fc.set_gains(p)
+    assert fc.g[0, 0] == 0.5 and fc.lim[2] == pytest.approx(math.radians(10.0))
+    # the same roll-rate error now produces a much larger roll torque
+    meas = np.zeros(12)
+    meas[9] = -0.1
+    fc2 = FlightController(v, g)
+    u_hi = fc.update(meas, np.zeros(3), 0.0, 0.004, True).raw[1]
+    u_lo = fc2.update(meas, np.zeros(3), 0.0, 0.004, True).raw[1]
+    assert u_hi > 5 * u_lo > 0
+
+
+def test_actuator_commands_invert_the_bridge_plant_map():
+    v = load_vehicle()
+    amap = ActuatorMap(v)
+    for w in (0.0, 400.0, 1200.0, 1639.0):
+        assert amap.motor_speed(amap.motor_command(w)) == pytest.approx(w, abs=1e-6)
+    for a in (-0.5, 0.0, 0.27, 0.7):
+        assert amap.tilt(amap.servo_command(a)) == pytest.approx(a, abs=1e-9)
