@@ -113,3 +113,30 @@ def test_sign_conventions(paper_vehicle):
         c[axis] = 0.05
         w = wrench(*actuators_to_rotors(allocate(m, c), v, geom), p)
         assert w[row] - w0[row] > 1e-3, (axis, w - w0)
+
+
+# PX4's own unit tests (ControlAllocationSequentialDesaturationTest.cpp): quad-x at (+-1, +-1), CT 1,
+# KM +-0.05, raw pseudo-inverse (UPDATE_NORMALIZATION_SCALE false), airmode disabled.
+def _px4_quad_alloc(c):
+    from tricopter_gcs.px4.allocation import CAGeometry, Rotor, allocate_kernel, effectiveness_matrix
+
+    geom = CAGeometry((Rotor(1, 1, 0, 1, 0.05), Rotor(-1, -1, 0, 1, 0.05), Rotor(1, -1, 0, 1, -0.05),
+                       Rotor(-1, 1, 0, 1, -0.05)), ())
+    mix = np.linalg.pinv(effectiveness_matrix(geom))
+    return allocate_kernel(mix, np.zeros(4), np.zeros(4), np.ones(4), np.asarray(c, float), 0)
+
+
+@pytest.mark.parametrize(
+    "name, c, expected",
+    [
+        ("OnlyYaw", [0, 0, 1, 0, 0, 0], [0, 0, 0, 0]),
+        ("ThrustZ", [0, 0, 0, 0, 0, -0.75], [0.1875] * 4),
+        ("ThrustAndYaw", [0, 0, 0.02, 0, 0, -0.75], [0.2875, 0.2875, 0.0875, 0.0875]),
+        ("ThrustAndSaturatedYaw", [0, 0, 0.25, 0, 0, -0.75], [0.375, 0.375, 0.0, 0.0]),
+        ("ThrustAndPitch", [0, 0.1, 0, 0, 0, -0.75], [0.2125, 0.1625, 0.2125, 0.1625]),
+        ("ReducedThrustAndYaw", [0, 0, 1, 0, 0, -3.2], [1.0, 1.0, 0.3, 0.3]),
+        ("ReducedThrustAndPitch", [0, 2, 0, 0, 0, -3.0], [1.0, 0.0, 1.0, 0.0]),
+    ],
+)
+def test_sequential_desaturation_matches_px4_unit_tests(name, c, expected):
+    np.testing.assert_allclose(_px4_quad_alloc(c), expected, atol=1e-4, err_msg=name)
