@@ -110,3 +110,11 @@ def test_options_file(tmp_path, capsys):
     opts.write_text("[px4_output]\nservo_pin = 4\n")
     rc, out, err = _run(capsys, "--options", str(opts), "--out", str(tmp_path / "q"), "--no-sim")
     assert rc == 2 and "unknown key 'px4_output.servo_pin'" in err
+
+
+def test_out_that_is_a_file_fails_before_writing(tmp_path, capsys):
+    blocker = tmp_path / "out"
+    blocker.write_text("not a folder")
+    rc, stdout, err = _run(capsys, "--out", str(blocker), "--no-sim")
+    assert rc == 2 and "exists and is not a folder" in err
+    assert blocker.read_text() == "not a folder"

@@ -86,9 +86,22 @@ def run(args: argparse.Namespace) -> int:
     result = generate(vehicle, gains, version, opts, prov, simulate=not args.no_sim)
 
     out = Path(args.out)
+    # the output folders must be usable before the first file is written
+    for rel in {str(Path(r).parent) for r in result.files}:
+        d = out / rel
+        for parent in [d, *d.parents]:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise InputError(f"--out {out}: {parent} exists and is not a folder")
+                if not os.access(parent, os.W_OK | os.X_OK):
+                    raise InputError(f"--out {out}: {parent} is not writable")
+                break
     written = []
     for rel, text in result.files.items():
-        written.append(str(write_text_atomic(out / rel, text)))
+        try:
+            written.append(str(write_text_atomic(out / rel, text)))
+        except OSError as exc:
+            raise InputError(f"{out / rel}: cannot write: {exc.strerror} ({len(written)} files written before)") from None
 
     if args.json:
         from tricopter_gcs.cli.main import emit_json
