@@ -129,3 +129,23 @@ def test_step_responses_px4_structure_tuned(paper_vehicle):
         assert abs(s.px4.final_error) < (0.01 if "yaw" in s.step else 0.005), s
         assert s.px4.overshoot_pct < 25.0, s
         assert s.px4.settling_s < 10.0, s
+
+
+@pytest.mark.parametrize("gains_name", ["paper", "tuned"])
+def test_px4_structure_with_actuator_lag(paper_vehicle, gains_name):
+    """With the motor lag (motor_time_constant_s) and the servo lag and rate limit of the vehicle file, PX4's
+    structure with the converted parameters still reaches a 0.25 m x/y step within 5 mm."""
+    from tricopter_gcs.io import load_gains
+    from tricopter_gcs.px4.flight_sim import FLIGHT_LOG_COLUMNS, simulate_px4
+
+    v = paper_vehicle
+    _, trim, conv, params, fp = _setup(v, load_gains(gains_name))
+    col = {c: i for i, c in enumerate(FLIGHT_LOG_COLUMNS)}
+    x0 = np.zeros(12)
+    x0[2] = -0.45
+    x0[6] = trim.roll_rad
+    for sp, k in (((0.25, 0.0, -0.45, 0.0), "x_m"), ((0.0, 0.25, -0.45, 0.0), "y_m")):
+        log, div = simulate_px4(v, fp, sp, 20.0, x0, actuator_lag=True)
+        assert not div
+        assert log[-1, col[k]] == pytest.approx(0.25, abs=5e-3)
+        assert abs(log[-1, col["r_rad_s"]]) < 1e-3
