@@ -65,7 +65,7 @@ param set MC_ROLLRATE_I 0.15413
 param set MC_ROLLRATE_D 0.0
 # MC_ROLL_P: [1/s] kp_att / (1 + kd_att) = 7.5 / 1
 param set MC_ROLL_P 7.5
-# MC_RR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * |hover roll trim 0.0000|)
+# MC_RR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * abs(hover roll trim 0.0000))
 param set MC_RR_INT_LIM 0.3
 # MC_PITCHRATE_K: [1] K = P_raw / clamp(P_raw, P_min, P_max) (1 when P_raw is in range)
 param set MC_PITCHRATE_K 1.0
@@ -77,7 +77,7 @@ param set MC_PITCHRATE_I 0.18063
 param set MC_PITCHRATE_D 0.0
 # MC_PITCH_P: [1/s] kp_att / (1 + kd_att) = 7.5 / 1
 param set MC_PITCH_P 7.5
-# MC_PR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * |hover pitch trim 0.0057|)
+# MC_PR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * abs(hover pitch trim 0.0057))
 param set MC_PR_INT_LIM 0.3
 # MC_YAWRATE_K: [1] K = P_raw / clamp(P_raw, P_min, P_max) (1 when P_raw is in range)
 param set MC_YAWRATE_K 1.0
@@ -89,7 +89,7 @@ param set MC_YAWRATE_I 0.39628
 param set MC_YAWRATE_D 0.0
 # MC_YAW_P: [1/s] kp_att / (1 + kd_att) = 7.5 / 1 (PX4 maximum 5.0: 7.5 clamped)
 param set MC_YAW_P 5.0
-# MC_YR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * |hover yaw trim 0.1725|)
+# MC_YR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * abs(hover yaw trim 0.1725))
 param set MC_YR_INT_LIM 0.3
 # MPC_XY_VEL_P_ACC: [(m/s^2)/(m/s)] g * mean(kp_vx, kp_vy) = 9.8 * mean(0.3827, 0.3827) rad/(m/s)
 param set MPC_XY_VEL_P_ACC 3.7505

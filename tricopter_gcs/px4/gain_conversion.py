@@ -178,7 +178,7 @@ def convert_gains(
         dflt = float(table[lim_name].default)
         need = opts.trim_margin * abs(trim_c)
         b.add(lim_name, max(dflt, math.ceil(need * 100) / 100), "norm",
-              f"max(PX4 default {dflt:g}, {opts.trim_margin:g} * |hover {ax} trim {abs(trim_c):.4f}|)", digits=3)
+              f"max(PX4 default {dflt:g}, {opts.trim_margin:g} * abs(hover {ax} trim {abs(trim_c):.4f}))", digits=3)
 
     # --- position / velocity
     vx, vy = g.pid("velocity", "x"), g.pid("velocity", "y")
