@@ -120,7 +120,7 @@ def test_verification_failure_exit_1_and_rolled_back(tmp_path, capsys):
                        if r.server.param(n).type == 9)
         f.write_text(rows)
         before = snapshot_raw(r)
-        r.server.stop_accepting_sets_after(10, resume_after_ignored=16 * 7 + 1)
+        r.server.stop_accepting_sets_after(10, untouched_only=True)  # takes no new parameters after 10
         assert main(["params", "push", str(f), "--url", r.url]) == 1
         err = capsys.readouterr().err
         assert "rolled back" in err and "verification failed" in err

@@ -91,7 +91,7 @@ def test_type_comes_from_the_vehicle():
 
 
 def test_unknown_name_reported_not_retried_forever():
-    opts = ProtocolOptions(name_probe_attempts=4)
+    opts = ProtocolOptions(name_probe_attempts=4, min_total_s=0.0)
     with vehicle() as r, link_to(r.url) as link:
         rep = push(link, ParamSet([PX4Param("NO_SUCH_PARAM", 1, I), PX4Param("MC_ROLL_P", 7.0, F)]), opts=opts)
         assert rep.status == "done" and rep.unknown == ("NO_SUCH_PARAM",) and rep.verified == ("MC_ROLL_P",)
@@ -128,7 +128,7 @@ def test_lossy_link_pull_and_push_100_all_verified():
 
 def test_failure_half_way_rolls_back_exactly_to_the_backup(tmp_path):
     desired = _hundred(3.0)
-    opts = ProtocolOptions(window=8, set_attempts=4)
+    opts = ProtocolOptions(window=8, set_attempts=4, min_total_s=0.0)  # attempts alone decide (deterministic)
     backup_file = tmp_path / "backup.params"
 
     def write_backup(s):
@@ -149,9 +149,19 @@ def test_failure_half_way_rolls_back_exactly_to_the_backup(tmp_path):
         assert set(saved) == set(desired) and all(r.server.param(n) == p for n, p in saved.items())
 
 
+def test_vehicle_that_stops_taking_new_parameters_is_rolled_back(tmp_path):
+    desired = _hundred(5.0)
+    with vehicle() as r, link_to(r.url) as link:
+        before = snapshot_raw(r)
+        r.server.stop_accepting_sets_after(40, untouched_only=True)
+        rep = push(link, desired)
+        assert rep.status == "rolled_back" and rep.rollback.ok and len(rep.verified) >= 40
+        assert snapshot_raw(r) == before
+
+
 def test_permanent_fault_reports_rollback_failed():
     desired = _hundred(4.0)
-    opts = ProtocolOptions(set_attempts=3, rollback_attempts=3, max_timeout_s=0.1)
+    opts = ProtocolOptions(set_attempts=3, rollback_attempts=3, max_timeout_s=0.1, min_total_s=0.2)
     with vehicle() as r, link_to(r.url) as link:
         r.server.stop_accepting_sets_after(30)
         rep = push(link, desired, opts=opts)

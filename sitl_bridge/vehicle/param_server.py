@@ -122,6 +122,8 @@ class PX4ParamServer:
         self._fault_after: int | None = None
         self._resume_after: int | None = None
         self._ignore_left: int | None = None
+        self._untouched_only = False
+        self._touched = set()
         self.sets_accepted = 0
         self.sets_ignored = 0
         self.reboot_requested = False
@@ -190,19 +192,27 @@ class PX4ParamServer:
         return skipped
 
     # -- fault switches ----------------------------------------------------------------------------
-    def stop_accepting_sets_after(self, n_sets: int | None, resume_after_ignored: int | None = None) -> None:
+    def stop_accepting_sets_after(self, n_sets: int | None, resume_after_ignored: int | None = None,
+                                  untouched_only: bool = False) -> None:
         """After ``n_sets`` more accepted sets, ignore further sets silently (``n_sets`` None: no fault).
-        With ``resume_after_ignored`` = k the vehicle accepts sets again after ignoring k of them (a vehicle
-        that was busy for a while); without it the fault lasts until :attr:`accept_sets` is set True."""
+
+        ``resume_after_ignored`` = k: accept sets again after ignoring k of them (a vehicle busy for a while);
+        ``untouched_only``: keep accepting sets of parameters changed before the fault (so a rollback of them
+        works) and ignore the others for good. Without either the fault lasts until :attr:`accept_sets` is
+        set True again."""
         self._fault_after = None if n_sets is None else self.sets_accepted + int(n_sets)
         self._resume_after = resume_after_ignored
+        self._untouched_only = untouched_only
+        self._touched: set[str] = set()
 
-    def _sets_blocked(self) -> bool:
+    def _sets_blocked(self, name: str) -> bool:
         if self._fault_after is not None and self.sets_accepted >= self._fault_after:
             self.accept_sets = False
             self._fault_after = None
             self._ignore_left = self._resume_after
         if not self.accept_sets:
+            if self._untouched_only and name in self._touched:
+                return False
             if self._ignore_left is not None:
                 if self._ignore_left <= 0:
                     self.accept_sets = True
@@ -309,10 +319,12 @@ class PX4ParamServer:
         if ptype != int(self._types[name]):
             self.sets_ignored += 1
             return  # PX4: "param types mismatch" on its console only
-        if self._sets_blocked():
+        if self._sets_blocked(name):
             self.sets_ignored += 1
             return
         self.sets_accepted += 1
+        if self.accept_sets:
+            self._touched.add(name)
         old = self._raw[name]
         self._raw[name] = raw
         if old != raw and any(name == c for c, _ in self._groups):

@@ -81,9 +81,18 @@ class ProtocolOptions:
     max_stages: int = 3  # re-list rounds for parameters that appear later
     reboot_timeout_s: float = 30.0
 
+    min_total_s: float = 1.5  # a request fails only after its attempts AND this long (a busy or starved host)
+
     def attempt_timeout_s(self, attempt: int, rtt_s: float | None = None) -> float:
-        base = self.timeout_s if rtt_s is None else min(self.timeout_s, max(self.min_timeout_s, 4 * rtt_s + 0.01))
-        return min(self.max_timeout_s, base * self.backoff ** max(0, attempt))
+        """Timeout of attempt ``attempt`` (0-based): 4 x smoothed round trip + 10 ms (within
+        [min_timeout_s, timeout_s]) grown by ``backoff`` per attempt, capped at 10 x the round trip (at least
+        0.2 s) and at ``max_timeout_s``."""
+        if rtt_s is None:
+            base, cap = self.timeout_s, self.max_timeout_s
+        else:
+            base = min(self.timeout_s, max(self.min_timeout_s, 4 * rtt_s + 0.01))
+            cap = min(self.max_timeout_s, max(0.2, 10 * rtt_s))
+        return min(cap, base * self.backoff ** max(0, attempt))
 
 
 DEFAULT_OPTIONS = ProtocolOptions()
@@ -117,6 +126,7 @@ class _Req:
     attempts: int = 0
     deadline: float = 0.0
     sent_s: float = 0.0
+    first_s: float = 0.0
 
 
 
@@ -179,7 +189,7 @@ class _Window:
             now = time.monotonic()
             for k, r in list(inflight.items()):
                 if r.deadline <= now:
-                    if r.attempts >= self.attempts:
+                    if r.attempts >= self.attempts and now - r.first_s >= self.opts.min_total_s:
                         del inflight[k]
                         self.failed.append(k)
                         self._tick()
@@ -201,6 +211,8 @@ class _Window:
         self.n_sent += 1
         r.deadline = now + self.opts.attempt_timeout_s(r.attempts, getattr(self.link, "rtt_s", None))
         r.sent_s = now
+        if r.attempts == 0:
+            r.first_s = now
         r.attempts += 1
 
     def _tick(self) -> None:
@@ -628,8 +640,13 @@ def push(
                               reboot_required=tuple(n for s in stages for n in s.reboot_required))
         if not remaining or stage == opts.max_stages or not stage_plan.changes:
             break
-        # parameters that were missing may exist now (CA_* after CA_ROTOR_COUNT): re-list and push the rest
-        listed = pull(link, opts, progress=None).params
+        # parameters that were missing may exist now (CA_* after CA_ROTOR_COUNT): first ask for them by name
+        # (cheap; also recovers a name whose read replies were all lost), then re-list for the rest
+        probed, _ = read_params(link, remaining.keys(), opts, attempts=opts.name_probe_attempts,
+                                what="re-read missing")
+        listed = probed
+        if len(probed) < len(remaining):
+            listed = pull(link, opts, progress=None).params
         now_there = {n: p for n, p in remaining.items() if n in listed}
         if not now_there:
             break
