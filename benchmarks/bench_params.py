@@ -75,15 +75,19 @@ def bench_push(loss: float, repeat: int, rate: float) -> list[float]:
     return times
 
 
-def bench_pull(repeat: int, rate: float) -> list[float]:
+def bench_pull(repeat: int, rate: float, loss: float = 0.0) -> list[float]:
     ps = thousand()
     times = []
     with ParamResponder(params=ps, heartbeat_period_s=0.1, list_rate_hz=rate) as r:
-        for _ in range(repeat):
-            with open_link(r.url, heartbeat_timeout_s=5) as link:
+        for k in range(repeat):
+            proxy = LossyUdpProxy(r.port, drop=loss, seed=200 + k).start() if loss > 0 else None
+            url = proxy.url if proxy is not None else r.url
+            with open_link(url, heartbeat_timeout_s=5) as link:
                 t0 = time.perf_counter()
                 rep = pull(link)
                 dt = time.perf_counter() - t0
+            if proxy is not None:
+                proxy.close()
             assert rep.params == r.server.params() and len(rep.params) == 1000
             times.append(dt)
     return times
@@ -109,7 +113,8 @@ def mavproxy_exe() -> tuple[Path | None, str]:
 def bench_mavproxy(exe: Path, repeat: int, rate: float) -> tuple[list[float], list[int], str]:
     ps = thousand()
     times, counts = [], []
-    version = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=60).stdout.strip()
+    out = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=60).stdout
+    version = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if "Version" in ln), "?")
     for _ in range(repeat):
         with ParamResponder(params=ps, heartbeat_period_s=0.1, list_rate_hz=rate) as r:
             cmd = [str(exe), f"--master=udpout:127.0.0.1:{r.port}", "--mav20", "--non-interactive", "--no-state",
@@ -160,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"push+verify 100 params, 30 % loss  : {fmt(t)}   target < 5 s   {'OK' if max(t) < 5 else 'MISSED'}")
     t = bench_pull(a.repeat, a.list_rate_hz)
     print(f"pull 1000 params, clean link        : {fmt(t)}   target < 2 s   {'OK' if max(t) < 2 else 'MISSED'}")
+    t = bench_pull(1, a.list_rate_hz, loss=0.3)
+    print(f"pull 1000 params, 30 % loss         : {fmt(t)}   (no target; re-requests by index)")
+    t = bench_pull(1, 230.0)
+    print(f"pull 1000 params, vehicle at 230/s  : {fmt(t)}   (PX4 v1.16.0 SITL's measured list rate)")
     if a.no_mavproxy:
         print("MAVProxy: skipped (--no-mavproxy)")
         return 0
@@ -171,8 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     if not mt:
         print(f"MAVProxy {version}: no 'Received N parameters' line within 60 s")
     else:
-        print(f"MAVProxy {version} 'param fetch' of the same 1000 (heartbeat seen -> 'Received {counts[-1]} "
-              f"parameters'): {fmt(mt)}")
+        print(f"MAVProxy {version} 'param fetch', same 1000, same vehicle (heartbeat seen -> 'Received "
+              f"{counts[-1]} parameters'): {fmt(mt)}")
     return 0
 
 

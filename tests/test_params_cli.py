@@ -152,3 +152,26 @@ def test_no_vehicle_exit_3(tmp_path, capsys):
 def test_missing_file_exit_2(tmp_path, capsys):
     assert main(["params", "push", str(tmp_path / "nope.params"), "--url", "udpout:127.0.0.1:9"]) == 2
     assert "file not found" in capsys.readouterr().err
+
+
+def test_link_lost_mid_push_exit_3_names_the_backup(tmp_path, capsys):
+    import threading
+    import time
+
+    f = tmp_path / "many.params"
+    with vehicle() as r:
+        names = [n for n in r.server.used_names() if r.server.param(n).type == 9][:100]
+        f.write_text("".join(f"1\t1\t{n}\t{float(r.server.value(n)) + 0.25}\t9\n" for n in names))
+
+        def cut():
+            deadline = time.monotonic() + 10
+            while r.server.sets_accepted < 30 and time.monotonic() < deadline:
+                time.sleep(0.0005)
+            r.go_silent(30.0)
+
+        th = threading.Thread(target=cut, daemon=True)
+        th.start()
+        assert main(["params", "push", str(f), "--url", r.url, "--link-timeout-s", "0.5"]) == 3
+        th.join()
+        err = capsys.readouterr().err
+        assert "link lost" in err and "params-backup-vehicle1-" in err and "restore it with" in err

@@ -114,6 +114,10 @@ class ParamResponder:
             self._dirty = False
         write_text_atomic(self.persist_path, format_qgc_params(snap, QgcHeader(version="1.16.0 official")))
 
+    def go_silent(self, duration_s: float) -> None:
+        """Stop answering and sending anything for ``duration_s`` (a lost link, from the client's view)."""
+        self._silent_until = time.monotonic() + duration_s
+
     def start(self) -> "ParamResponder":
         self._thread.start()
         return self

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from tricopter_gcs.cli.main import add_json_option, emit_json
-from tricopter_gcs.errors import InputError, VerificationError
+from tricopter_gcs.errors import InputError, LinkError, VerificationError
 
 __all__ = ["register", "run"]
 
@@ -36,6 +36,8 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
                    help="MAVLink 2 signing key file (32 bytes or 64 hex characters)")
     p.add_argument("--heartbeat-timeout-s", type=float, default=5.0, metavar="S",
                    help="how long to wait for the vehicle's heartbeat (default 5)")
+    p.add_argument("--link-timeout-s", type=float, default=5.0, metavar="S",
+                   help="the link counts as lost after this long without any message (default 5)")
     add_json_option(p)
 
 
@@ -123,6 +125,14 @@ class _Bars:
         self.bars.clear()
 
 
+def _opts(args: argparse.Namespace):
+    from tricopter_gcs.link.param_protocol import ProtocolOptions
+
+    if args.link_timeout_s <= 0:
+        raise InputError(f"--link-timeout-s {args.link_timeout_s}: must be positive")
+    return ProtocolOptions(link_timeout_s=args.link_timeout_s)
+
+
 def _header_for(info: Any):
     from tricopter_gcs.link.param_protocol import vehicle_type_name
     from tricopter_gcs.px4.param_file import QgcHeader
@@ -173,7 +183,7 @@ def _pull(args: argparse.Namespace) -> int:
     with _open(args) as link:
         info = vehicle_info(link)
         try:
-            rep = pull(link, progress=bars)
+            rep = pull(link, _opts(args), progress=bars)
         finally:
             bars.close()
     text = format_qgc_params(rep.params, _header_for(info))
@@ -211,7 +221,7 @@ def _diff(args: argparse.Namespace) -> int:
         with _open(args) as link:
             info = vehicle_info(link)
             try:
-                rep = pull(link, progress=bars)
+                rep = pull(link, _opts(args), progress=bars)
             finally:
                 bars.close()
         vehicle_hdr = _header_for(info)
@@ -278,13 +288,21 @@ def _push(args: argparse.Namespace) -> int:
         backup_path = backup_dir / f"params-backup-vehicle{info.system_id}-{stamp}.params"
         header = _header_for(info)
 
+        written: list[str] = []
+
         def write_backup(values: Any) -> str:
             write_text_atomic(backup_path, format_qgc_params(values, header))
+            written.append(str(backup_path))
             return str(backup_path)
 
         try:
             rep = push(link, desired, backup=write_backup, force=args.force, dry_run=args.dry_run,
-                       reboot=args.reboot, reboot_required=reboot_pred, progress=bars)
+                       reboot=args.reboot, reboot_required=reboot_pred, opts=_opts(args), progress=bars)
+        except LinkError as exc:
+            if not written:
+                raise
+            raise LinkError(f"{exc}; the vehicle may be partly changed: restore it with "
+                            f"'tricopter-gcs params push {written[-1]}'") from None
         finally:
             bars.close()
     warnings.extend(rep.warnings)
