@@ -247,13 +247,18 @@ class BridgeStats:
     log_files: list[str] = field(default_factory=list)
     #: wall time the bridge spent per lockstep step (parse, physics, sensors, encode, send, log), us
     cost_us: list[float] = field(default_factory=list, repr=False)
+    #: the same in CPU time of the bridge thread (excludes waiting for a CPU on a busy machine), us
+    cpu_cost_us: list[float] = field(default_factory=list, repr=False)
 
     def cost_summary(self) -> dict[str, float]:
         if not self.cost_us:
             return {"n": 0}
         a = np.asarray(self.cost_us)
+        c = np.asarray(self.cpu_cost_us) if self.cpu_cost_us else np.zeros(1)
         return {"n": int(a.size), "mean_us": float(a.mean()), "p50_us": float(np.percentile(a, 50)),
-                "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
+                "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max()),
+                "cpu_mean_us": float(c.mean()), "cpu_p50_us": float(np.percentile(c, 50)),
+                "cpu_p99_us": float(np.percentile(c, 99))}
 
 
 # ============================================================================================ transports
@@ -507,13 +512,13 @@ class Bridge:
     def stats(self) -> BridgeStats:
         with self._lock:
             s = replace(self._stats, warnings=list(self._stats.warnings), log_files=list(self._stats.log_files),
-                        cost_us=list(self._stats.cost_us))
+                        cost_us=list(self._stats.cost_us), cpu_cost_us=list(self._stats.cpu_cost_us))
         return s
 
     def truth(self) -> PlantState:
         """The latest ground truth (thread-safe snapshot)."""
-        with self._lock:
-            t_s, x, act, sf, acc, landed = self._truth_raw
+        t_s, v, landed = self._truth_raw
+        x, act, sf, acc = v[0:13], v[13:17], v[17:20], v[20:23]
         return PlantState(t_s=t_s, pos_ned_m=x[0:3].copy(), vel_ned_m_s=x[3:6].copy(), q_frd_to_ned=x[6:10].copy(),
                           rates_frd_rad_s=x[10:13].copy(), euler_rad=quat_to_euler(x[6:10]),
                           omega_rad_s=act[:3].copy(), alpha_rad=float(act[3]), specific_force_frd_m_s2=sf,
@@ -662,6 +667,7 @@ class Bridge:
                     wait = _POLL_S
                 data = tr.recv(wait)
                 t_rx = time.perf_counter()
+                t_rx_cpu = time.thread_time()
                 got_reply = False
                 if data:
                     for msg in codec.parse(data):
@@ -714,6 +720,7 @@ class Bridge:
                         cost = (time.perf_counter() - t_rx) * 1e6
                         if len(self._stats.cost_us) < _MAX_COST_SAMPLES:
                             self._stats.cost_us.append(cost)
+                            self._stats.cpu_cost_us.append((time.thread_time() - t_rx_cpu) * 1e6)
                         continue
                     if not freewheel and now - last_act_wall > c.actuator_timeout_s:
                         self._timeout(tr, c, session, t_us)
@@ -822,9 +829,8 @@ class Bridge:
 
     def _store_truth(self) -> None:
         p = self.plant
-        raw = (p.t_s, p.x.copy(), p.act.copy(), p.sf.copy(), p.acc.copy(), p.landed)
-        with self._lock:
-            self._truth_raw = raw
+        raw = (p.t_s, np.concatenate((p.x, p.act, p.sf, p.acc)), p.landed)
+        self._truth_raw = raw  # one reference assignment: atomic for readers
 
     def _log_row(self, gt_log: _GroundTruthLog) -> None:
         amap = self.plant.actuator_map.config

@@ -208,9 +208,16 @@ def actuator_command(msg: Any, hitl: bool = False) -> ActuatorCommand:
     SITL: ``flags`` bit 0 = lockstep. HITL: ``flags`` = motor channel bitmask (no lockstep). Non-finite
     controls (PX4 uses NaN for a stopped output) become 0."""
     get = msg.get if isinstance(msg, Mapping) else (lambda k, d=None: getattr(msg, k, d))
-    raw = list(get("controls", []) or [])
-    controls = tuple(float(c) if (c is not None and math.isfinite(float(c))) else 0.0 for c in raw[:16])
-    controls = controls + (0.0,) * (16 - len(controls))
+    raw = get("controls", None) or ()
+    controls = tuple(raw[:16])
+    if len(controls) < 16:
+        controls = controls + (0.0,) * (16 - len(controls))
+    try:
+        finite = math.isfinite(math.fsum(controls))  # NaN/inf anywhere makes the sum non-finite
+    except (TypeError, ValueError, OverflowError):
+        finite = False
+    if not finite:
+        controls = tuple(float(c) if (c is not None and math.isfinite(float(c))) else 0.0 for c in controls)
     mode = int(get("mode", 0) or 0)
     flags = int(get("flags", 0) or 0)
     return ActuatorCommand(

@@ -242,6 +242,7 @@ class SensorSuite:
         self.flow_dropout = False
         self.range_dropout = False
         self._b_ned = earth_field_ned_gauss(self.config.earth)
+        self._cos_range_tilt = math.cos(math.radians(self.config.range_max_tilt_deg))
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -313,16 +314,19 @@ class SensorSuite:
 
         # distance from the sensor to the floor along the body z axis (flat floor)
         cos_tilt = float(r[2, 2])
+        vx, vy, vz = float(x[3]), float(x[4]), float(x[5])
         h_sensor = height_m + c.range_offset_m
         d_axis = h_sensor / cos_tilt if cos_tilt > 1e-3 else math.inf
 
         # optical flow: integrate every IMU step, emit at the flow rate
         if dt > 0.0:
-            vb = r.T @ x[3:6]
+            # body velocity: R^T v_ned
+            vbx = float(r[0, 0]) * vx + float(r[1, 0]) * vy + float(r[2, 0]) * vz
+            vby = float(r[0, 1]) * vx + float(r[1, 1]) * vy + float(r[2, 1]) * vz
             fa = self._flow_acc
             if math.isfinite(d_axis) and d_axis > 1e-3:
-                fx = p - float(vb[1]) / d_axis
-                fy = q + float(vb[0]) / d_axis
+                fx = p - vby / d_axis
+                fy = q + vbx / d_axis
             else:
                 fx, fy = p, q
             fn = c.flow_noise_rad_s * s
@@ -355,7 +359,7 @@ class SensorSuite:
                 flow = None
 
         if self._range.due(time_us):
-            tilt_ok = cos_tilt >= math.cos(math.radians(c.range_max_tilt_deg))
+            tilt_ok = cos_tilt >= self._cos_range_tilt
             meas = d_axis + c.range_noise_m * s * n() if math.isfinite(d_axis) else c.range_max_m + 1.0
             valid = tilt_ok and (c.range_min_m <= meas <= c.range_max_m)
             rng = RangeSample(meas, valid, c.range_min_m, c.range_max_m, c.range_noise_m * s)

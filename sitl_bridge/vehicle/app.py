@@ -54,6 +54,23 @@ from tricopter_gcs.model.vehicle import TricopterParams
 from tricopter_gcs.px4.param_file import QgcHeader, format_qgc_params, parse_qgc_params
 from tricopter_gcs.px4.params import PX4Param, ParamType
 
+def _fast_table() -> dict[int, tuple[struct.Struct, Any]]:
+    """msgid -> (payload Struct, namedtuple class with pymavlink's field names and ``get_type()``)."""
+    from collections import namedtuple
+
+    from tricopter_gcs.link.codec import mavlink2
+
+    out = {}
+    for name in ("HIL_SENSOR", "HIL_OPTICAL_FLOW"):
+        cls = getattr(mavlink2, f"MAVLink_{name.lower()}_message")
+        base = namedtuple(f"Fast{cls.msgname.title().replace('_', '')}", cls.ordered_fieldnames)
+        fast = type(base.__name__, (base,), {"__slots__": (), "get_type": (lambda self, _n=name: _n)})
+        out[cls.id] = (struct.Struct(cls.unpacker.format), fast)
+    return out
+
+
+_FAST = _fast_table()
+
 __all__ = ["VehicleConfig", "ReferenceVehicle", "vehicle_params", "BOOT_SENSOR_COUNT", "SIM_BASE_PORT",
            "PX4_SW_VERSION", "CAPABILITIES", "resolve_gains"]
 
@@ -310,19 +327,20 @@ class ReferenceVehicle:
                            param7=0)
             return
 
-    def _filter_sim_frames(self, data: bytes) -> bytes:
-        """Drop HIL_STATE_QUATERNION frames (id 115, 200 Hz) before decoding unless flying on ground truth:
-        PX4 asks for them and only logs them, and decoding them costs a tenth of the step budget. Frames are
-        split on the MAVLink 2 header (TCP delivers them intact and in order); anything that does not look
-        like a MAVLink 2 frame is passed through to the full parser."""
-        if self.cfg_ground_truth:
-            return data
+    def _sim_receive(self, data: bytes) -> None:
+        """Split the simulator's byte stream into MAVLink 2 frames and dispatch them in order.
+
+        HIL_SENSOR (250 Hz) and HIL_OPTICAL_FLOW are decoded here with ``struct`` from pymavlink's own
+        message layouts (trailing-zero truncation undone); this fast path checks the frame's magic, length
+        and id but not its CRC: the simulator link is a TCP stream on loopback, which already guarantees
+        integrity and order. HIL_STATE_QUATERNION (200 Hz; PX4 asks for it and only logs it) is skipped
+        unless the vehicle flies on ground truth. Every other frame goes through :class:`MavCodec`."""
         buf = self._sim_rx + data
-        out = bytearray()
+        pending = bytearray()
         i, n = 0, len(buf)
         while i < n:
             if buf[i] != 0xFD:
-                out += buf[i:]
+                pending += buf[i:]
                 i = n
                 break
             if i + 10 > n:
@@ -332,11 +350,32 @@ class ReferenceVehicle:
             if i + flen > n:
                 break
             msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
-            if msgid != 115:
-                out += buf[i:i + flen]
+            fast = _FAST.get(msgid)
+            if msgid == 115 and not self.cfg_ground_truth:
+                pass
+            elif fast is not None and ln <= fast[0].size:
+                if pending:
+                    self._sim_dispatch_bytes(bytes(pending))
+                    pending = bytearray()
+                payload = buf[i + 10:i + 10 + ln]
+                if ln < fast[0].size:
+                    payload = payload + bytes(fast[0].size - ln)
+                msg = fast[1]._make(fast[0].unpack(payload))
+                if msgid == 107:
+                    if msg.id == 0:
+                        self._sensor(msg)
+                else:
+                    self._flow_message(msg)
+            else:
+                pending += buf[i:i + flen]
             i += flen
         self._sim_rx = buf[i:]
-        return bytes(out)
+        if pending:
+            self._sim_dispatch_bytes(bytes(pending))
+
+    def _sim_dispatch_bytes(self, data: bytes) -> None:
+        for m in self.sim_codec.parse(data):
+            self._sim_message(m)
 
     def _sim_send(self, name: str, **fields: Any) -> None:
         assert self.sim_sock is not None
@@ -381,8 +420,7 @@ class ReferenceVehicle:
                 if not data:
                     log.warning("simulator disconnected")
                     break
-                for m in self.sim_codec.parse(self._filter_sim_frames(data)):
-                    self._sim_message(m)
+                self._sim_receive(data)
             else:
                 self._service_links()
             if self.logs.busy and self._log_link is not None:
@@ -408,17 +446,7 @@ class ReferenceVehicle:
                 return
             self._sensor(m)
         elif t == "HIL_OPTICAL_FLOW":
-            self._last_flow = m
-            if self.commander.flow_failure_injected:
-                return
-            e = self.estimator
-            e.cfg.flow_min_quality = int(self.param("EKF2_OF_QMIN_GND")) if self._on_ground() \
-                else int(self.param("EKF2_OF_QMIN"))
-            gx, gy = float(m.integrated_xgyro), float(m.integrated_ygyro)
-            e.flow(self.t_us * 1e-6, m.integration_time_us * 1e-6, (m.integrated_x, m.integrated_y),
-                   (gx, gy), int(m.quality), float(m.distance) if m.distance >= 0 else None)
-            if self._flight is not None:
-                self._log_flow(m)
+            self._flow_message(m)
         elif t == "DISTANCE_SENSOR":
             if int(m.orientation) != MAV_SENSOR_ROTATION_PITCH_270:
                 return
@@ -432,6 +460,19 @@ class ReferenceVehicle:
                 self._log_range(m)
         elif t == "HIL_STATE_QUATERNION":
             self._hil_state = m
+
+    def _flow_message(self, m: Any) -> None:
+        self._last_flow = m
+        if self.commander.flow_failure_injected:
+            return
+        e = self.estimator
+        e.cfg.flow_min_quality = int(self.param("EKF2_OF_QMIN_GND")) if self._on_ground() \
+            else int(self.param("EKF2_OF_QMIN"))
+        gx, gy = float(m.integrated_xgyro), float(m.integrated_ygyro)
+        e.flow(self.t_us * 1e-6, m.integration_time_us * 1e-6, (m.integrated_x, m.integrated_y),
+               (gx, gy), int(m.quality), float(m.distance) if m.distance >= 0 else None)
+        if self._flight is not None:
+            self._log_flow(m)
 
     def _on_ground(self) -> bool:
         return self.commander.landed_state == LandedState.ON_GROUND or not self.commander.armed

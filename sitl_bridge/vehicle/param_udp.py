@@ -315,3 +315,32 @@ class LossyUdpProxy:
                     sock.sendto(data, dest)
                 except OSError:
                     pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sitl_bridge.vehicle.param_udp``: a stand-alone PX4 parameter vehicle on loopback, bound
+    to 127.0.0.1:18570 and sending to 127.0.0.1:14550 like PX4 SITL (try ``tricopter-gcs params pull``)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m sitl_bridge.vehicle.param_udp", description=main.__doc__)
+    ap.add_argument("--port", type=int, default=18570, help="UDP port to bind on 127.0.0.1 (default 18570)")
+    ap.add_argument("--gcs-port", type=int, default=14550, help="send to 127.0.0.1:PORT from the start (14550)")
+    ap.add_argument("--persist", default=None, metavar="FILE", help="keep changed values in this .params file")
+    ap.add_argument("--armed", action="store_true", help="report armed in the heartbeat")
+    ap.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until Ctrl-C)")
+    a = ap.parse_args(argv)
+    with ParamResponder(a.port, gcs_port=a.gcs_port, persist_path=a.persist) as r:
+        r.server.armed = a.armed
+        print(f"PX4 parameter vehicle: {r.server.param_count} parameters on 127.0.0.1:{r.port}, "
+              f"sending to 127.0.0.1:{a.gcs_port}", flush=True)
+        try:
+            t_end = time.monotonic() + a.duration_s if a.duration_s > 0 else None
+            while t_end is None or time.monotonic() < t_end:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
