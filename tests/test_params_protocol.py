@@ -97,7 +97,7 @@ def test_unknown_name_reported_not_retried_forever():
         assert rep.status == "done" and rep.unknown == ("NO_SUCH_PARAM",) and rep.verified == ("MC_ROLL_P",)
         assert any("NO_SUCH_PARAM" in w for w in rep.warnings)
         reads = r.received.get("PARAM_REQUEST_READ", 0)
-        assert reads <= 2 * opts.name_probe_attempts + 1  # bounded probing
+        assert reads <= 4 * opts.name_probe_attempts + 1  # bounded: plan read + re-read, then after apply
         assert r.received.get("PARAM_SET", 0) == 1  # never sent a set for the unknown name
 
 

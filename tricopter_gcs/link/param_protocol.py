@@ -575,8 +575,11 @@ def push(
         raise VehicleArmedError(f"vehicle {link.target_system} is armed: refusing to change parameters "
                                 "(disarm, or use --force)")
     want = ParamSet(desired.values()) if not isinstance(desired, ParamSet) else desired
-    current, _absent = read_params(link, want.keys(), opts, attempts=opts.name_probe_attempts, progress=progress,
-                                   what="plan")
+    current, absent = read_params(link, want.keys(), opts, attempts=opts.name_probe_attempts, progress=progress,
+                                  what="plan")
+    if absent:  # unknown names get no reply at all; on a lossy link a real one may have lost every reply
+        more, _ = read_params(link, absent, opts, attempts=opts.name_probe_attempts, what="plan (re-read)")
+        current = current.updated(more.values())
     plan = plan_upload(want, current, reboot_required)
     if plan.type_conflicts:
         d, v = plan.type_conflicts[0]
