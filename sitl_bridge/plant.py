@@ -86,17 +86,21 @@ class ActuatorMapConfig:
 
     @classmethod
     def from_px4_params(cls, params: Mapping[str, float], base: "ActuatorMapConfig | None" = None,
-                        prefix: str = "PWM_MAIN") -> "ActuatorMapConfig":
+                        prefix: str | tuple[str, ...] = "PWM_MAIN") -> "ActuatorMapConfig":
         """The map PX4 will use with these parameter values (name -> number): motor channels from
         ``<prefix>_FUNCn`` = 101..103, the servo channel from ``_FUNCn`` = 201 (channel index n - 1, the
         order of HIL_ACTUATOR_CONTROLS.controls), tilt from CA_SV_TL0_MINA/MAXA/TD, THR_MDL_FAC.
-        Missing values keep ``base`` (default: this class's defaults). Use ``prefix="HIL_ACT"`` for HITL."""
+        Missing values keep ``base`` (default: this class's defaults). SITL uses ``PWM_MAIN`` (pwm_out_sim),
+        HITL ``HIL_ACT``; with a tuple of prefixes the first one that assigns any function is used."""
         b = base or cls()
         chans: dict[int, int] = {}
-        for n in range(1, 17):
-            v = params.get(f"{prefix}_FUNC{n}")
-            if v is not None and int(v) in (101, 102, 103, 201):
-                chans[int(v)] = n - 1
+        for pre in ((prefix,) if isinstance(prefix, str) else prefix):
+            for n in range(1, 17):
+                v = params.get(f"{pre}_FUNC{n}")
+                if v is not None and int(v) in (101, 102, 103, 201):
+                    chans[int(v)] = n - 1
+            if chans:
+                break
         motors = tuple(chans.get(101 + i, b.motor_channels[i]) for i in range(3))
         servo = chans.get(201, b.servo_channel)
         fac = params.get("THR_MDL_FAC")

@@ -207,3 +207,11 @@ def test_motor_failed_fault(paper_vehicle):
         p.step(DT)
     assert p.act[2] < 0.01 * tr.omega_rad_s[2]
     assert p.x[11] > 0.5  # rear thrust gone: nose pitches up (tau_y = l2 kt (w1^2 + w2^2) > 0)
+
+
+def test_actuator_map_hitl_prefix_falls_back_to_pwm_main():
+    both = {"HIL_ACT_FUNC1": 101, "HIL_ACT_FUNC2": 102, "HIL_ACT_FUNC3": 103, "HIL_ACT_FUNC7": 201,
+            "PWM_MAIN_FUNC5": 201}
+    assert ActuatorMapConfig.from_px4_params(both, prefix=("HIL_ACT", "PWM_MAIN")).servo_channel == 6
+    only_main = {"PWM_MAIN_FUNC1": 101, "PWM_MAIN_FUNC2": 102, "PWM_MAIN_FUNC3": 103, "PWM_MAIN_FUNC5": 201}
+    assert ActuatorMapConfig.from_px4_params(only_main, prefix=("HIL_ACT", "PWM_MAIN")).servo_channel == 4

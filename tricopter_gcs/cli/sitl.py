@@ -134,7 +134,7 @@ def build_bridge_config(args: argparse.Namespace, vehicle: Any):
         params, _ = parse_param_text(text, source=args.px4_params)
         values = {name: p.value for name, p in params.items()}
         try:
-            amap = ActuatorMapConfig.from_px4_params(values, prefix="HIL_ACT" if args.serial else "PWM_MAIN")
+            amap = ActuatorMapConfig.from_px4_params(values, prefix=("HIL_ACT", "PWM_MAIN") if args.serial else "PWM_MAIN")
         except ValueError as exc:
             raise InputError(f"{args.px4_params}: {exc}") from None
     elif args.actuators == "toolkit":
