@@ -112,6 +112,9 @@ class Loop:
         wall_end = time.monotonic() + wall_timeout_s
         next_each = 0.0
         while self.sim_s() < t_end:
+            if self.proc.poll() is not None:
+                _, err = self.proc.communicate(timeout=10)
+                raise RuntimeError(f"the vehicle process exited with {self.proc.returncode}: {err[-2000:]}")
             if time.monotonic() > wall_end:
                 raise TimeoutError(f"simulation did not advance {sim_s} s within {wall_timeout_s} s of wall time "
                                    f"(vehicle alive: {self.proc.poll() is None})")
