@@ -211,3 +211,15 @@ def test_reboot_without_persistence_fails_verification_and_rolls_back():
         rep = push(link, desired, reboot=True, reboot_required={"SYS_AUTOSTART"})
         assert rep.status == "rolled_back" and rep.verified_after_reboot is False
         assert r.server.value("SYS_AUTOSTART") == 10016
+
+
+def test_late_duplicate_of_an_older_value_is_not_an_answer():
+    # PX4 sends a duplicate PARAM_VALUE after each accepted set; here it comes 150-200 ms later, i.e. during the
+    # next push of the same parameter: "the next PARAM_VALUE" would be the old value
+    with vehicle(duplicate_delay_s=(0.15, 0.2)) as r, link_to(r.url) as link:
+        first = push(link, ParamSet([PX4Param("MC_ROLL_P", 7.0, F)]))
+        second = push(link, ParamSet([PX4Param("MC_ROLL_P", 8.0, F)]))
+        assert first.status == second.status == "done"
+        assert r.server.value("MC_ROLL_P") == 8.0
+        got, _ = read_params(link, ["MC_ROLL_P"])
+        assert got["MC_ROLL_P"].value == 8.0

@@ -69,9 +69,11 @@ class ParamResponder:
         vehicle_type: int = MAV_TYPE_QUADROTOR,
         signing_key: bytes | None = None,
         seed: int = 0,
+        duplicate_delay_s: tuple[float, float] = (0.010, 0.020),
     ) -> None:
         self._params = params if params is not None else default_px4_params()
-        self._kw = dict(system_id=system_id, component_id=component_id, list_rate_hz=list_rate_hz, seed=seed)
+        self._kw = dict(system_id=system_id, component_id=component_id, list_rate_hz=list_rate_hz, seed=seed,
+                        duplicate_delay_s=duplicate_delay_s)
         self.persist_path = Path(persist_path) if persist_path is not None else None
         self.heartbeat_period_s = heartbeat_period_s
         self.reboot_s = reboot_s

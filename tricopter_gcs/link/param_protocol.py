@@ -165,6 +165,8 @@ class _Window:
                 inflight[r.key] = r
             wait = min(r.deadline for r in inflight.values()) - time.monotonic() if inflight else 0.0
             m = self.link.recv(types=("PARAM_VALUE", "STATUSTEXT"), timeout_s=max(0.0, min(wait, 0.05)))
+            if m is not None and m.get_srcComponent() != self.link.target_component:
+                m = None  # another component of the vehicle (camera, gimbal): not an answer to us
             if m is not None:
                 if m.get_type() == "STATUSTEXT":
                     text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
@@ -331,7 +333,7 @@ def pull(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS, progress: Progress 
             first_deadline = now + opts.list_first_timeout_s
             last_new = now
         m = link.recv(types=("PARAM_VALUE",), timeout_s=0.05)
-        if m is not None and take(m):
+        if m is not None and m.get_srcComponent() == tc and take(m):
             last_new = time.monotonic()
             if progress is not None:
                 progress("pull", len(by_index), count or 0)

@@ -180,7 +180,11 @@ def parse_qgc_params(text: str, source: str = "<text>") -> tuple[ParamSet, QgcHe
 
 
 def _format_value(p: PX4Param) -> str:
-    return str(int(p.value)) if p.type is ParamType.INT32 else format_float32(p.value)
+    if p.type is ParamType.INT32:
+        return str(int(p.value))
+    if not math.isfinite(p.value):  # a vehicle may hold one; written as is (the reader rejects it on input)
+        return "nan" if math.isnan(p.value) else ("inf" if p.value > 0 else "-inf")
+    return format_float32(p.value)
 
 
 def format_qgc_params(params: Mapping[str, PX4Param] | Iterable[PX4Param], header: QgcHeader | None = None) -> str:
