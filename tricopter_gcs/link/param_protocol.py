@@ -660,11 +660,11 @@ def push(
             del remaining[n]
         stage_plan = plan_upload(ParamSet(now_there.values()), listed, reboot_required)
         if stage_plan.type_conflicts:
-            d, v = stage_plan.type_conflicts[0]
-            warnings.append(f"{d.name}: file type {d.type.name} does not fit the vehicle's {v.type.name}; skipped")
+            for d, v in stage_plan.type_conflicts:
+                warnings.append(f"{d.name}: value {d.value!r} does not fit the vehicle's type {v.type.name}; "
+                                "not set")
+                remaining[d.name] = d  # reported with the parameters that were not set
             stage_plan = UploadPlan(stage_plan.changes, stage_plan.unchanged, (), (), stage_plan.converted)
-            # conflicts of a later stage are reported as unknown rather than sent
-            remaining.update({d.name: d for d, _ in stage_plan.type_conflicts})
     all_reboot = tuple(n for s in stages for n in s.reboot_required)
     rebooted = False
     verified_after: bool | None = None
