@@ -124,3 +124,43 @@ def test_parameters_persist_across_restart_and_reboot(tmp_path):
         m = lp.link.recv(types={"PARAM_VALUE"}, timeout_s=5.0)
         assert m is not None and m.param_value == pytest.approx(7.25)
         assert not lp.armed()
+
+
+def test_parameter_push_changes_how_it_flies(tmp_path):
+    """TRI_MAX_VXY (the position loop's speed limit) pushed over MAVLink slows the 0.25 m offboard step."""
+    with Loop(tmp_path, 78) as lp:
+        echo = lp.param_set("TRI_MAX_VXY", 0.05, 9)
+        assert echo.param_value == pytest.approx(0.05)
+        _takeoff(lp)
+        x0 = lp.bridge.truth().pos_ned_m[0]
+        hold = lp.last["LOCAL_POSITION_NED"]
+        track = []
+
+        def send():
+            lp.setpoint(hold.x + 0.25, hold.y, -0.45)
+            track.append((lp.sim_s(), lp.bridge.truth().pos_ned_m[0] - x0))
+
+        _offboard(lp, hold.x + 0.25, hold.y, -0.45, 0.5)
+        lp.run_for(2.5, each=send)
+        t = np.array(track)
+        speed = np.polyfit(t[:, 0], t[:, 1], 1)[0]
+        assert 0.035 < speed < 0.06, f"x speed {speed:.3f} m/s with TRI_MAX_VXY 0.05 (default limit 0.15)"
+        _land_and_disarm(lp)
+
+
+def test_generated_px4_parameter_file_matches_the_vehicle_table():
+    """Every parameter `tricopter-gcs generate` writes for PX4 v1.16 exists on the vehicle with PX4's type."""
+    from pathlib import Path
+
+    from sitl_bridge.vehicle.app import vehicle_params
+    from tricopter_gcs.io import load_gains, load_vehicle
+    from tricopter_gcs.px4.param_file import parse_qgc_params
+
+    path = Path(__file__).resolve().parents[1] / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+    if not path.exists():
+        pytest.skip(f"{path} not generated in this tree")
+    ps, _ = parse_qgc_params(path.read_text("utf-8"), str(path))
+    table = {p.name: p for p in vehicle_params(load_vehicle(), load_gains("tuned"))}
+    assert len(ps) > 20
+    assert [n for n in ps if n not in table] == []
+    assert [n for n in ps if table[n].type != ps[n].type] == []
