@@ -175,10 +175,8 @@ def run_bridge(args: argparse.Namespace) -> int:
     else:
         where = f"serial {config.serial_device} at {config.baud} baud (HITL, real time)"
     mode = "lockstep, as fast as possible" if config.speed is None else f"lockstep, {config.speed:g}x real time"
-    if config.serial_device:
-        mode = "HITL"
     sys.stderr.write(
-        f"sitl bridge: {where}, {mode}; vehicle '{vehicle.name}'; motors on channels "
+        f"sitl bridge: {where}{'' if config.serial_device else ', ' + mode}; vehicle '{vehicle.name}'; motors on channels "
         f"{','.join(map(str, amap.motor_channels))}, tilt servo on channel {amap.servo_channel} "
         f"(tilt {amap.tilt_min_deg:g}..{amap.tilt_max_deg:g} deg towards {amap.tilt_direction_deg:g}); Ctrl-C to stop\n"
     )
