@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import struct
 
-from tricopter_gcs.px4.params import ParamType, float32
+from tricopter_gcs.px4.params import ParamType
 
 __all__ = [
     "BYTEWISE",
@@ -109,6 +109,3 @@ def is_signalling_nan_bits(value: int) -> bool:
     u = _check_int32(value) & 0xFFFFFFFF
     return (u & 0x7F800000) == 0x7F800000 and (u & 0x00400000) == 0 and (u & 0x003FFFFF) != 0
 
-
-# keep float32 importable from here too: the codec and the value model agree on one rounding
-float32 = float32
