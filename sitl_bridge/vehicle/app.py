@@ -653,9 +653,10 @@ class ReferenceVehicle:
             self._statustext(sev, text)
 
     def _telemetry(self, e: Any) -> None:
+        built: dict[str, Any] = {}
         for l in self.links:
             for name in l.due_streams(self.t_us):
-                fields = self._build(name, e)
+                fields = built[name] if name in built else built.setdefault(name, self._build(name, e))
                 if fields is not None:
                     l.send(name, **fields)
 

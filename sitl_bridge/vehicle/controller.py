@@ -76,8 +76,8 @@ def tilt_of_command(s: float, v: TricopterParams) -> float:
 
 @dataclass
 class ControlOutput:
-    motors: np.ndarray          # [0, 1] x 3
-    servo: float                # [-1, 1]
+    motors: np.ndarray          # rotor speed / omega_max x 3 (channel values come from the actuator map)
+    servo: float                # unused by the runtime (tilt is out.raw[C.ALPHA])
     raw: np.ndarray             # cascade output vector (layout C), zeros when not running
     thrust_norm_frd: np.ndarray  # PX4 vehicle_thrust_setpoint.xyz
     torque_norm_frd: np.ndarray  # PX4 vehicle_torque_setpoint.xyz
@@ -127,7 +127,11 @@ class FlightController:
         self.st[3, 1] = 1.0 if freeze_integrators else 0.0
         out = cascade_step(np.asarray(meas12, float), sp4, self.g, self.lim, self.ulim, self.st, dt_s, self.p,
                            self.minv)
-        motors, servo = actuator_commands(out[C.W1:C.W3 + 1], out[C.ALPHA], self.v)
+        # (the runtime maps rotor speeds and tilt to channel values with the bridge's actuator map;
+        # motors/servo here are the linear-in-speed view for callers without one)
+        wmax = self.v.omega_max_rad_s
+        motors = out[C.W1:C.W3 + 1] / wmax
+        servo = 0.0
         thrust = np.array([0.0, 0.0, out[C.U_Z] / self._thrust_max_n])
         torque = out[C.U_PHI:C.U_PSI + 1] / self._torque_max
         return ControlOutput(motors, servo, out, thrust, torque, True)

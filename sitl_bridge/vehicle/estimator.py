@@ -126,6 +126,7 @@ class Estimator:
         self._t_imu: float | None = None
         self._acc_frd = np.array([0.0, 0.0, -G_M_S2])
         self._mag_frd: np.ndarray | None = None
+        self._mag_ok = False
         self._baro_alt_m: float | None = None
         self._baro_ref_m: float | None = None
         self._t_range = -1e9
@@ -162,7 +163,7 @@ class Estimator:
             e.rates_frd_rad_s = gyro.copy()
             return
         m = self._mag_frd
-        have_mag = m is not None and bool(np.all(np.isfinite(m)))
+        have_mag = self._mag_ok
         c = self.cfg
         k_acc = c.k_acc_rad_s if self.on_ground else c.k_acc_air_rad_s
         k_bias = c.k_gyro_bias_per_s2 if self.on_ground else c.k_gyro_bias_air_per_s2
@@ -190,7 +191,8 @@ class Estimator:
         e.z_valid = e.range_healthy or self._baro_ref_m is not None
 
     def mag(self, t_s: float, mag_frd: np.ndarray) -> None:
-        self._mag_frd = np.asarray(mag_frd, float)
+        self._mag_frd = np.array(mag_frd, dtype=np.float64)
+        self._mag_ok = all(math.isfinite(v) for v in mag_frd)
 
     def baro(self, t_s: float, pressure_alt_m: float) -> None:
         self._baro_alt_m = float(pressure_alt_m)

@@ -122,6 +122,8 @@ class ULogEncoder:
             self._structs[name] = struct.Struct(codes)
             self._arrays[name] = arr
         self._msg_ids: dict[str, int] = {}
+        #: topic -> (payload Struct, array lengths or None when the topic has no array field, 5-byte prefix)
+        self._fast: dict[str, tuple[struct.Struct, list[int] | None, bytes]] = {}
 
     def header(self, start_us: int, info: Mapping[str, str | int | float],
                params: Iterable[tuple[str, int | float, bool]]) -> bytes:
@@ -157,25 +159,34 @@ class ULogEncoder:
             raise KeyError(f"no ULog format for topic {topic!r}")
         msg_id = len(self._msg_ids)
         self._msg_ids[topic] = msg_id
+        st = self._structs[topic]
+        arrays = self._arrays[topic]
+        self._fast[topic] = (st, arrays if any(arrays) else None,
+                             struct.pack("<HBH", 2 + st.size, ord("D"), msg_id))
         return _msg(b"A", struct.pack("<BH", multi_id, msg_id) + topic.encode())
 
     def is_subscribed(self, topic: str) -> bool:
         return topic in self._msg_ids
 
     def data(self, topic: str, *values: object) -> bytes:
-        flat: list[object] = []
-        for n, v in zip(self._arrays[topic], values):
-            if n:
-                seq = list(v)  # type: ignore[arg-type]
-                if len(seq) != n:
-                    raise ValueError(f"{topic}: array field needs {n} values, got {len(seq)}")
-                flat.extend(seq)
-            else:
-                flat.append(v)
-        if len(values) != len(self._arrays[topic]):
-            raise ValueError(f"{topic}: {len(self._arrays[topic])} fields, got {len(values)} values")
-        payload = struct.pack("<H", self._msg_ids[topic]) + self._structs[topic].pack(*flat)
-        return _msg(b"D", payload)
+        st, arrays, prefix = self._fast[topic]
+        try:
+            if arrays is None:
+                return prefix + st.pack(*values)
+            if len(values) != len(arrays):
+                raise ValueError(f"{topic}: {len(arrays)} fields, got {len(values)} values")
+            flat: list[object] = []
+            for n, v in zip(arrays, values):
+                if n:
+                    seq = list(v)  # type: ignore[call-overload]
+                    if len(seq) != n:
+                        raise ValueError(f"{topic}: array field needs {n} values, got {len(seq)}")
+                    flat.extend(seq)
+                else:
+                    flat.append(v)
+            return prefix + st.pack(*flat)
+        except struct.error as exc:
+            raise ValueError(f"{topic}: {exc}") from None
 
     @staticmethod
     def logging(level: int, t_us: int, text: str) -> bytes:
