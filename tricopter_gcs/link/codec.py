@@ -59,8 +59,11 @@ class MavCodec:
         return cls(**fields)
 
     def encode(self, name: str, **fields: Any) -> bytes:
-        """Bytes of one MAVLink 2 frame of message ``name`` (e.g. ``"HIL_SENSOR"``) with the given fields."""
-        return self.message(name, **fields).pack(self._enc)
+        """Bytes of one MAVLink 2 frame of message ``name`` (e.g. ``"HIL_SENSOR"``) with the given fields.
+        Each call advances the frame sequence number, as MAVLink's send does."""
+        data = self.message(name, **fields).pack(self._enc)
+        self._enc.seq = (self._enc.seq + 1) % 256
+        return data
 
     def parse(self, data: bytes) -> list[Any]:
         """All complete messages in ``data`` (partial frames are kept for the next call). Corrupt frames are

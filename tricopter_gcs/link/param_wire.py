@@ -58,8 +58,8 @@ def param_value_raw(msg: Any) -> bytes:
 
 
 class ParamCodec(MavCodec):
-    """:class:`MavCodec` that increments the sequence number per frame and packs ``param_value`` from raw
-    bytes: ``encode("PARAM_SET", ..., param_value_raw=b"...")`` / ``encode("PARAM_VALUE", ...)``."""
+    """:class:`MavCodec` that packs ``param_value`` from raw
+    bytes (every frame advances the sequence number): ``encode("PARAM_SET", ..., param_value_raw=b"...")`` / ``encode("PARAM_VALUE", ...)``."""
 
     def _next_seq(self) -> None:
         self._enc.seq = (self._enc.seq + 1) % 256
@@ -89,9 +89,7 @@ class ParamCodec(MavCodec):
         for k in ("param_id",):
             if k in fields and isinstance(fields[k], str):
                 fields[k] = fields[k].encode("ascii")
-        out = super().encode(name, **fields)
-        self._next_seq()
-        return out
+        return super().encode(name, **fields)  # the base class advances the sequence number
 
     def _encode_raw(self, name: str, raw: bytes, tail: bytes, fields: dict) -> bytes:
         f = dict(fields)
