@@ -240,6 +240,8 @@ class BridgeStats:
     unknown_messages: int = 0
     heartbeats_received: int = 0
     timeouts: int = 0
+    #: simulation time (s) of the session's first lockstep step (end of the boot free-wheeling)
+    lockstep_start_s: float = -1.0
     armed: bool = False
     sim_time_s: float = 0.0
     last_warning: str = ""
@@ -623,6 +625,7 @@ class Bridge:
         codec = MavCodec(source_system=c.source_system, source_component=c.source_component)
         with self._lock:
             self._stats.sessions += 1
+            self._stats.lockstep_start_s = -1.0
             self._stats.connected = True
             self._stats.peer = tr.peer
             session = self._stats.sessions
@@ -697,7 +700,8 @@ class Bridge:
                 now = time.monotonic()
                 if lockstep:
                     if got_reply:
-                        if freewheel:
+                        if freewheel and self._stats.lockstep_start_s < 0:
+                            self._stats.lockstep_start_s = t_us * 1e-6
                             log.info("session %d: first HIL_ACTUATOR_CONTROLS at t=%.3f s: lockstep", session, t_us * 1e-6)
                         freewheel = False
                         ready = True

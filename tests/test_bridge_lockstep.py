@@ -307,17 +307,22 @@ def test_noise_scale_fault(paper_vehicle):
 def test_deterministic_with_a_seed(paper_vehicle):
     def flight(seed):
         def script(t, s):
+            # nothing commanded during the boot window: how many sensors the bridge free-wheels before the
+            # first reply depends on the machine's load, and a reply that comes late only takes effect a
+            # step later; from the first lockstep step on, every step waits for its reply
+            if t < 0.3:
+                return [0.0] * 16
             tr = hover_trim(paper_vehicle)
-            k = 1.2 if t > 0.2 else 0.0
-            return amap.controls_for([k * w for w in tr.omega_rad_s], tr.alpha_rad + 0.1 * math.sin(5 * t))
+            return amap.controls_for([1.2 * w for w in tr.omega_rad_s], tr.alpha_rad + 0.1 * math.sin(5 * t))
 
         with running_bridge(paper_vehicle, seed=seed) as (bridge, h):
             amap = bridge.plant.actuator_map
             px4 = Px4StandIn(h.port, controller=script).connect()
             try:
-                rx = px4.run(until_sim_s=0.8)
+                rx = px4.run(until_sim_s=0.9)
             finally:
                 px4.close()
+            assert 0.0 < bridge.stats().lockstep_start_s < 0.3
         sens = [(m.time_usec, m.xacc, m.yacc, m.zacc, m.xgyro, m.zgyro, m.xmag, m.abs_pressure) for m in rx.sensors]
         states = [(s.time_usec, tuple(s.attitude_quaternion), s.alt, s.vz) for s in rx.states]
         return sens, states
