@@ -359,3 +359,43 @@ def test_ground_truth_log(paper_vehicle, tmp_path):
     assert np.all(np.diff(rows[:, 0]) == pytest.approx(0.004))
     assert rows[:, 3] == pytest.approx(-1.0, abs=0.003)
     assert not list(tmp_path.glob("gt/.*tmp"))  # no temporary left behind
+
+
+def test_gps_option_sends_hil_gps_in_px4_units(paper_vehicle):
+    from dataclasses import replace
+
+    from sitl_bridge.sensors import SensorConfig
+
+    spawn = hover_spawn(paper_vehicle, 2.0, vel_ned_m_s=(0.0, 1.0, 0.0))
+    with running_bridge(paper_vehicle, spawn=spawn, sensors=replace(SensorConfig(), gps_enabled=True)) as (bridge, h):
+        ctl = trim_controls(bridge)
+        px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
+        try:
+            rx = px4.run(until_sim_s=1.0)
+        finally:
+            px4.close()
+    sc = bridge.config.sensors
+    assert len(rx.gps) == pytest.approx(10, abs=1)  # 10 Hz
+    g = rx.gps[-1]
+    assert g.fix_type == 3 and g.satellites_visible >= 6
+    assert g.lat == pytest.approx(sc.home_lat_deg * 1e7, abs=100)  # degE7, within ~1 m
+    assert g.lon == pytest.approx(sc.home_lon_deg * 1e7, abs=300)
+    assert g.alt == pytest.approx((sc.home_alt_msl_m + 2.0) * 1000, abs=1500)  # mm MSL
+    assert g.ve == pytest.approx(100, abs=5) and abs(g.vn) <= 5  # cm/s: flying east at 1 m/s
+    assert g.cog == pytest.approx(9000, abs=500)  # cdeg
+    assert 0 < g.eph < 200  # cm
+
+
+def test_fault_spec_parsing_and_validation(paper_vehicle):
+    from sitl_bridge.bridge import Bridge, BridgeConfig, FaultConfig, parse_faults
+
+    f = parse_faults("flow_dropout, motor_failed=2,noise_scale=0.5,servo_stuck_deg=10")
+    assert f == FaultConfig(flow_dropout=True, motor_failed=2, noise_scale=0.5, servo_stuck=True, servo_stuck_deg=10.0)
+    assert parse_faults("none", base=f) == FaultConfig()
+    for bad in ("motor_failed=4", "noise_scale=-1", "wobble", "flow_dropout=maybe"):
+        with pytest.raises(ValueError):
+            parse_faults(bad)
+    b = Bridge(paper_vehicle, BridgeConfig(port=0))
+    with pytest.raises(ValueError):
+        b.set_faults(motor_failed=0)
+    assert b.set_faults(range_dropout=True).range_dropout
