@@ -90,6 +90,8 @@ def test_hold_10s_within_10cm_on_flow_and_range(flight):
     assert flight["hold_duration_s"] >= HOLD_S - 0.01
     assert len(hold) >= 70  # sampled every 0.1 s of sim time (at the granularity of the client loop)
     # the vehicle took off from the origin and holds its (estimated) take-off point at 0.45 m
+    print(f"hold: max |z + 0.45| {np.max(np.abs(hold[:, 2] + TAKEOFF_ALT_M)):.3f} m, max horizontal "
+          f"{np.max(np.hypot(hold[:, 0], hold[:, 1])):.3f} m over {flight['hold_duration_s']:.1f} s")
     assert np.all(np.abs(hold[:, 2] + TAKEOFF_ALT_M) < TOL_M), f"height error max {np.max(np.abs(hold[:, 2] + 0.45))}"
     assert np.all(np.abs(hold[:, 0]) < TOL_M) and np.all(np.abs(hold[:, 1]) < TOL_M), \
         f"horizontal error max {np.max(np.hypot(hold[:, 0], hold[:, 1]))}"

@@ -56,20 +56,24 @@ def test_mavsdk_flies_the_reference_vehicle(tmp_path):
                   WAIT_S, "take-off to complete (HOLD at 0.45 m)")
             z_hold = lp.bridge.truth().pos_ned_m[2]
             assert -0.56 < z_hold < -0.35
-            # offboard position set-point 0.2 m north
+            # offboard position set-point 0.2 m north of where the vehicle thinks it is (its local frame,
+            # read through MAVSDK's telemetry); the ground truth must move by the same 0.2 m
+            lp_ned = tel.position_velocity_ned().position
+            assert abs(lp_ned.down_m + 0.45) < 0.1
             x0 = lp.bridge.truth().pos_ned_m[0]
-            off.set_position_ned(PositionNedYaw(x0 + 0.2, 0.0, -0.45, 0.0))
+            y0 = lp.bridge.truth().pos_ned_m[1]
+            off.set_position_ned(PositionNedYaw(lp_ned.north_m + 0.2, lp_ned.east_m, -0.45, 0.0))
             off.start()
             _wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, WAIT_S, "OFFBOARD mode")
             t_sim = lp.sim_s()
             _wait(lambda: lp.sim_s() > t_sim + 6.0, WAIT_S, "6 s of offboard flight")
             pos = lp.bridge.truth().pos_ned_m
-            assert abs(pos[0] - (x0 + 0.2)) < 0.06, pos
+            assert abs(pos[0] - (x0 + 0.2)) < 0.05 and abs(pos[1] - y0) < 0.05, (pos, x0, y0)
             assert abs(pos[2] + 0.45) < 0.1, pos
             act.land()
             _wait(lambda: not tel.armed(), 3 * WAIT_S, "landing and auto-disarm")
             t = lp.bridge.truth()
             assert t.landed
-            assert np.all(np.abs(t.pos_ned_m[:2] - np.array([x0 + 0.2, 0.0])) < 0.15)
+            assert np.all(np.abs(t.pos_ned_m[:2] - np.array([x0 + 0.2, y0])) < 0.15)
         finally:
             m.destroy()

@@ -99,6 +99,9 @@ IN_AIR_HEIGHT_M = 0.10
 LANDED_HEIGHT_M = 0.06
 LANDED_SPEED_M_S = 0.15
 LANDED_TIME_S = 0.3
+#: take-off set-point: slows down to TAKEOFF_APPROACH_PER_S x the remaining height near the target
+TAKEOFF_APPROACH_PER_S = 2.0
+TAKEOFF_MIN_SPEED_M_S = 0.1
 
 
 @dataclass
@@ -389,7 +392,11 @@ class Commander:
         yaw = self._hold_yaw
         if self.main_mode == MainMode.AUTO and self.sub_mode == SubMode.TAKEOFF:
             target = -self._target_alt_m
-            self._sp_z = max(target, self._sp_z - float(self.param("MPC_TKO_SPEED")) * dt)
+            # climb at MPC_TKO_SPEED, slowing down on the last part (PX4's take-off follows a smooth
+            # trajectory rather than a ramp that stops dead at the target)
+            remaining = self._sp_z - target
+            v_up = min(float(self.param("MPC_TKO_SPEED")), max(TAKEOFF_MIN_SPEED_M_S, TAKEOFF_APPROACH_PER_S * remaining))
+            self._sp_z = max(target, self._sp_z - v_up * dt)
             pos[2] = self._sp_z
             if abs(est.pos_ned_m[2] - target) < 0.05 and self._sp_z == target:
                 self._say(SEV_INFO, "Takeoff detected" if not self._taken_off else "Takeoff complete")
@@ -421,7 +428,11 @@ class Commander:
         if self.main_mode == MainMode.OFFBOARD and self.landed_state == LandedState.ON_GROUND and flying_mode:
             self.landed_state = LandedState.TAKEOFF
         sp.run_controller = flying_mode
-        sp.freeze_integrators = self.landed_state in (LandedState.ON_GROUND, LandedState.TAKEOFF) and h < IN_AIR_HEIGHT_M
+        # integrators frozen on the ground (PX4 does) and during the take-off climb: the position PID has no
+        # velocity feed-forward, so the climb's tracking error would wind the z integrator into an overshoot
+        sp.freeze_integrators = (self.landed_state in (LandedState.ON_GROUND, LandedState.TAKEOFF) and
+                                 h < IN_AIR_HEIGHT_M) or (self.main_mode == MainMode.AUTO and
+                                                          self.sub_mode == SubMode.TAKEOFF)
         sp.reset_controller = self._new_flight
         self._new_flight = False
         return sp

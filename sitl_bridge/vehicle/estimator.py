@@ -66,10 +66,10 @@ class EstimatorConfig:
     #: direction says nothing about tilt while accelerating, so it only corrects very slowly
     k_acc_air_rad_s: float = 0.02
     k_gyro_bias_per_s2: float = 0.2   # gyro-bias learning (Mahony integral) at rest
-    k_gyro_bias_air_per_s2: float = 0.05  # ... and in flight from the flow-velocity tilt correction
+    k_gyro_bias_air_per_s2: float = 0.3  # ... and in flight from the flow-velocity tilt correction
     #: tilt correction from the flow-velocity innovation (what EKF2's velocity fusion does): a velocity
     #: error growing at a (m/s^2) means a tilt error of a / g
-    k_tilt_per_s: float = 1.0
+    k_tilt_per_s: float = 2.0
     #: horizontal accelerometer-bias learning from the flow (0: off; the tilt correction absorbs a bias)
     k_acc_bias_per_s2: float = 0.0
     k_mag_rad_s: float = 0.3          # heading correction gain toward the magnetometer
@@ -241,9 +241,22 @@ class Estimator:
         e.flow_vel_body_m_s = np.array([vbx, vby])
         if h < self.cfg.flow_min_height_m:
             vbx = vby = 0.0  # on the ground: at rest
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        vn = cy * vbx - sy * vby
-        ve = sy * vbx + cy * vby
+        # the flow measures the body-frame velocity (x, y) over the distance along the sensor axis; with the
+        # vertical velocity known from the height filter, solve R^T v = v_body for the horizontal NED
+        # components (a tilted sensor sees part of the climb rate as lateral motion)
+        r = rot_from_quat(e.q)
+        vd = float(e.vel_ned_m_s[2]) if h >= self.cfg.flow_min_height_m else 0.0
+        a00, a01, a10, a11 = r[0, 0], r[1, 0], r[0, 1], r[1, 1]
+        b0 = vbx - r[2, 0] * vd
+        b1 = vby - r[2, 1] * vd
+        det = a00 * a11 - a01 * a10
+        if abs(det) > 0.25:
+            vn = (b0 * a11 - a01 * b1) / det
+            ve = (a00 * b1 - a10 * b0) / det
+        else:  # beyond ~60 deg of tilt: heading rotation only
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            vn = cy * vbx - sy * vby
+            ve = sy * vbx + cy * vby
         k = min(1.0, self.cfg.vxy_k_per_s * dt)
         ki = self.cfg.k_acc_bias_per_s2 * dt
         innov_n, innov_e = vn - e.vel_ned_m_s[0], ve - e.vel_ned_m_s[1]
