@@ -59,18 +59,23 @@ def test_preflight_refuses_to_arm_without_flow_and_says_why(tmp_path):
         assert lp.bridge.truth().landed
 
 
-def test_flow_dropout_in_flight_lands_instead_of_flying_away(tmp_path):
-    with Loop(tmp_path, 83) as lp:
+@pytest.mark.parametrize("fault,instance", [("flow_dropout", 83), ("range_dropout", 77)])
+def test_sensor_dropout_in_flight_lands_instead_of_flying_away(tmp_path, fault, instance):
+    """Without flow, or without the range finder the flow needs, there is no position aiding: after
+    EKF2_NOAID_TOUT the vehicle lands (height from the barometer when the range finder is gone)."""
+    with Loop(tmp_path, instance) as lp:
         _takeoff(lp)
         p0 = lp.bridge.truth().pos_ned_m.copy()
-        lp.bridge.set_faults(flow_dropout=True)
+        lp.bridge.set_faults(**{fault: True})
         track = []
         landed = lp.run_for(30.0, each=lambda: track.append(lp.bridge.truth().pos_ned_m.copy()), every_sim_s=0.1,
                             until=lambda: not lp.armed())
         track = np.array(track)
         assert landed, "did not land and disarm after losing flow"
         assert any("Failsafe" in t for t in lp.statustexts), lp.statustexts
-        assert np.max(np.hypot(track[:, 0] - p0[0], track[:, 1] - p0[1])) < 0.5, "flew away"
+        excursion = np.max(np.hypot(track[:, 0] - p0[0], track[:, 1] - p0[1]))
+        print(f"{fault}: largest horizontal excursion {excursion:.3f} m before landing")
+        assert excursion < 0.3, "flew away"
         assert lp.bridge.truth().landed
 
 
