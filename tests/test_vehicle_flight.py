@@ -14,7 +14,9 @@ import pytest
 from vehicle_loop import (
     MAIN_AUTO, MAIN_OFFBOARD, MAV_RESULT_ACCEPTED, SUB_LOITER, Loop, horizontal_error_m,
 )
+from sitl_bridge.vehicle.param_udp import LossyUdpProxy
 from tricopter_gcs.analysis.ulog_loader import load_ulog
+from tricopter_gcs.link.connection import open_link
 from tricopter_gcs.link.log_download import download_log, list_logs
 
 INSTANCE = 80
@@ -69,6 +71,16 @@ def flight(tmp_path_factory):
         entries = list_logs(lp.link)
         rec["entries"] = entries
         rec["download"] = download_log(lp.link, entries[-1], tmp / "downloaded.ulg", timeout_s=90)
+        # again over the API link through a proxy that drops 10 % of the datagrams (both ways),
+        # duplicates and reorders some: the client must re-request what is missing
+        with LossyUdpProxy(14580 + INSTANCE, drop=0.1, duplicate=0.05, reorder=0.05, seed=3) as px:
+            lossy = open_link(px.url, heartbeat_timeout_s=10)
+            try:
+                rec["lossy_download"] = download_log(lossy, entries[-1], tmp / "lossy.ulg", timeout_s=90,
+                                                     chunk_timeout_s=0.05)
+            finally:
+                lossy.close()
+            rec["lossy_stats"] = dict(px.stats)
         rec["statustexts"] = list(lp.statustexts)
     rec["disk_logs"] = sorted((lp.rootfs / "log").glob("*/*.ulg"))
     rec["stdout"] = lp.stdout
@@ -142,3 +154,14 @@ def test_log_download_byte_identical_and_readable(flight):
     motors = ul.topic("actuator_motors")
     assert np.nanmax(motors["control[0]"]) > 0.3
     assert any("Takeoff" in m.text for m in ul.messages)
+
+
+def test_log_download_survives_a_lossy_link(flight):
+    res = flight["lossy_download"]
+    stats = flight["lossy_stats"]
+    assert stats["dropped"] > 100, stats
+    assert res.requests > 1  # missing chunks were re-requested
+    assert res.path.read_bytes() == flight["disk_logs"][0].read_bytes()
+    print(f"lossy download: {res.size_bytes} bytes, {res.requests} requests, {res.duplicate_chunks} duplicates, "
+          f"{res.duration_s:.2f} s ({res.rate_bytes_s / 1e3:.0f} kB/s); clean: "
+          f"{flight['download'].duration_s:.2f} s ({flight['download'].rate_bytes_s / 1e3:.0f} kB/s)")

@@ -27,8 +27,8 @@ LOG_DATA_CHUNK = 90
 LIST_TIMEOUT_S = 3.0
 CHUNK_TIMEOUT_S = 0.3
 DOWNLOAD_TIMEOUT_S = 120.0
-#: bytes asked for in one re-request at most (a long gap is fetched in pieces)
-REREQUEST_MAX_BYTES = 90 * 512
+#: chunks one re-request spans at most
+REREQUEST_WINDOW = 128
 
 
 @dataclass(frozen=True)
@@ -108,14 +108,18 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
         link.send("LOG_REQUEST_DATA", id=entry.id, ofs=ofs, count=count, **_targets(link))
 
     def first_gap() -> tuple[int, int] | None:
+        """(ofs, count) from the first missing chunk to the last missing one within REREQUEST_WINDOW
+        chunks: one request recovers every hole of the window (chunks already there are dropped as
+        duplicates), as MAVSDK's 128-bin tables do."""
         try:
             i = have.index(0)
         except ValueError:
             return None
-        j = i
-        while j < n_chunks and not have[j] and (j - i) * LOG_DATA_CHUNK < REREQUEST_MAX_BYTES:
-            j += 1
-        return i * LOG_DATA_CHUNK, min(size, j * LOG_DATA_CHUNK) - i * LOG_DATA_CHUNK
+        end = min(n_chunks, i + REREQUEST_WINDOW)
+        j = end - 1
+        while j > i and have[j]:
+            j -= 1
+        return i * LOG_DATA_CHUNK, min(size, (j + 1) * LOG_DATA_CHUNK) - i * LOG_DATA_CHUNK
 
     if size > 0:
         request(0, 0xFFFFFFFF)
