@@ -244,3 +244,24 @@ def test_actuator_commands_invert_the_bridge_plant_map():
         assert amap.motor_speed(amap.motor_command(w)) == pytest.approx(w, abs=1e-6)
     for a in (-0.5, 0.0, 0.27, 0.7):
         assert amap.tilt(amap.servo_command(a)) == pytest.approx(a, abs=1e-9)
+
+
+def test_offboard_velocity_setpoint_moves_the_target():
+    c = Commander(PARAMS.__getitem__)
+    e = _healthy()
+    e.pos_ned_m = np.array([0.0, 0.0, -0.5])
+    c.step(0.0, e)
+    # velocity only (position bits ignored): 0.2 m/s north, yaw ignored
+    mask = 0b0000_0100_0000_0111 | 1024
+    c.offboard_setpoint(mask, 1, (0.0, 0.0, 0.0), (0.2, 0.0, 0.0), 0.0)
+    assert c.arm() == 0 and c.set_mode(MainMode.OFFBOARD) == 0
+    sp = None
+    for k in range(1, 11):
+        c.offboard_setpoint(mask, 1, (0.0, 0.0, 0.0), (0.2, 0.0, 0.0), 0.0)
+        sp = c.step(0.1 * k, e)
+    assert sp.pos_ned_m[0] == pytest.approx(0.2, abs=1e-9) and sp.pos_ned_m[2] == pytest.approx(-0.5)
+    # a frame other than LOCAL_NED is ignored (no set-point): the offboard signal times out
+    c.offboard_setpoint(mask, 8, (0.0, 0.0, 0.0), (5.0, 0.0, 0.0), 0.0)
+    for k in range(11, 40):
+        c.step(0.1 * k, e)
+    assert c.main_mode != MainMode.OFFBOARD
