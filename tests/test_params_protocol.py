@@ -223,3 +223,35 @@ def test_late_duplicate_of_an_older_value_is_not_an_answer():
         assert r.server.value("MC_ROLL_P") == 8.0
         got, _ = read_params(link, ["MC_ROLL_P"])
         assert got["MC_ROLL_P"].value == 8.0
+
+
+
+def test_value_changed_after_its_echo_is_caught_and_rolled_back():
+    """A set that lands after its echo (a delayed duplicate of an older PARAM_SET, or another GCS) changes a
+    parameter the push had verified: the final read-back after the settle time catches it."""
+    import threading
+    import time
+
+    desired = _hundred(9.0)
+    victim = next(n for n in sorted(desired) if desired[n].type is F)
+    with vehicle() as r, link_to(r.url) as link:
+        before = snapshot_raw(r)
+        stop = threading.Event()
+
+        def meddle():
+            while not stop.is_set():
+                with r.lock:
+                    if r.server.raw(victim) == encode_bits(desired[victim].value, desired[victim].type):
+                        r.server.set_local(victim, DEFAULTS[victim].value + 0.5)
+                        return
+                time.sleep(0.002)
+
+        t = threading.Thread(target=meddle, daemon=True)
+        t.start()
+        try:
+            rep = push(link, desired)
+        finally:
+            stop.set()
+            t.join(2.0)
+        assert rep.status == "rolled_back" and victim in rep.failed
+        assert rep.rollback.ok and snapshot_raw(r) == before

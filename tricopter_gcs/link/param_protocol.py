@@ -80,6 +80,9 @@ class ProtocolOptions:
     link_timeout_s: float = 5.0  # nothing at all from the vehicle for this long: link lost
     max_stages: int = 3  # re-list rounds for parameters that appear later
     reboot_timeout_s: float = 30.0
+    #: after the last PARAM_SET of a push or a rollback, wait this long for any delayed (retried or duplicated)
+    #: set still on its way, then read every touched parameter back once more
+    settle_s: float = 0.3
 
     min_total_s: float = 1.5  # a request fails only after its attempts AND this long (a busy or starved host)
 
@@ -528,12 +531,41 @@ class PushReport:
         }
 
 
+def _settle(link: Any, opts: ProtocolOptions) -> None:
+    """Let late frames arrive (and be discarded) for ``opts.settle_s``."""
+    deadline = time.monotonic() + opts.settle_s
+    while (left := deadline - time.monotonic()) > 0:
+        link.recv(timeout_s=min(left, 0.05))
+
+
+def settled_mismatches(link: Any, expected: Mapping[str, PX4Param], opts: ProtocolOptions = DEFAULT_OPTIONS,
+                       what: str = "final read-back") -> list[str]:
+    """Wait ``opts.settle_s`` for delayed sets, then read every name of ``expected`` once more: the names whose
+    value on the vehicle now differs (a name that does not answer is not counted: its echo was verified)."""
+    if not expected:
+        return []
+    _settle(link, opts)
+    found, _ = read_params(link, expected.keys(), opts, what=what)
+    return [n for n, p in expected.items() if n in found and not found[n].same_value(p)]
+
+
 def _rollback(link: Any, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
               opts: ProtocolOptions, progress: Progress | None) -> RollbackReport:
-    """Set every touched parameter back (latest stage first) and verify by reading back."""
+    """Set every touched parameter back (latest stage first), verify the echoes, then settle and read back."""
     targets = [backup[n] for n in order if n in backup]
     res = _set_and_verify(link, targets, opts, opts.rollback_attempts, "rollback", progress, stop_on_failure=False)
     restored = set(res.verified)
+    # a delayed set of the push may land after its rollback was echoed: read back, set again what moved
+    for _ in range(3):
+        moved = settled_mismatches(link, {n: backup[n] for n in restored}, opts, what="rollback read-back")
+        if not moved:
+            break
+        again = _set_and_verify(link, [backup[n] for n in moved], opts, opts.rollback_attempts, "rollback",
+                                progress, stop_on_failure=False)
+        restored.difference_update(set(moved) - set(again.verified))
+    else:
+        restored.difference_update(
+            settled_mismatches(link, {n: backup[n] for n in restored}, opts, what="rollback read-back"))
     # parameters that appeared during the push vanish again when their count is restored: that is "as before"
     missing = [n for n in order if n in backup and n not in restored]
     gone: list[str] = []
@@ -684,6 +716,19 @@ def push(
                           verified=tuple(verified), failed=tuple(bad), appeared=tuple(sorted(appeared)),
                           unknown=tuple(sorted(remaining)), rollback=rb, backup=backup_ref, n_sets_sent=n_sent,
                           n_retries=n_retries, rebooted=True, verified_after_reboot=False, mismatches=mismatches,
+                          reboot_required=all_reboot)
+    if not rebooted:
+        # a delayed set may still land after its echo was verified: settle, read everything back once more
+        final = {c.name: c.target_param for s in stages for c in s.changes if c.name in set(verified)}
+        moved = settled_mismatches(link, final, opts)
+        if moved:
+            for n in moved:
+                mismatches[n] = {"target": final[n].value, "vehicle": "changed after its echo"}
+            rb = _rollback(link, backup_values, list(reversed(order)), appeared, opts, progress)
+            return report("rolled_back" if rb.ok else "rollback_failed", stages=tuple(stages),
+                          verified=tuple(n for n in verified if n not in moved), failed=tuple(moved),
+                          appeared=tuple(sorted(appeared)), unknown=tuple(sorted(remaining)), rollback=rb,
+                          backup=backup_ref, n_sets_sent=n_sent, n_retries=n_retries, mismatches=mismatches,
                           reboot_required=all_reboot)
     if remaining:
         warnings.append(f"{len(remaining)} parameter(s) not on the vehicle, not set: {', '.join(sorted(remaining)[:8])}")
