@@ -202,6 +202,8 @@ class BridgeConfig:
     #: wall-clock pace of the free-wheeling phase, as a multiple of real time (None: same as ``speed``,
     #: real time when ``speed`` is None)
     freewheel_speed: float | None = None
+    #: UDP port of the control channel on ``host`` (fault specs at run time); None = off, 0 = any free port
+    control_port: int | None = None
 
     @property
     def listen_port(self) -> int:
@@ -216,6 +218,8 @@ class BridgeConfig:
             raise ValueError(f"sensor_period_us must be in [500, 100000], got {self.sensor_period_us!r}")
         if not self.actuator_timeout_s > 0:
             raise ValueError(f"actuator_timeout_s must be > 0, got {self.actuator_timeout_s!r}")
+        if self.control_port is not None and not 0 <= self.control_port <= 65535:
+            raise ValueError(f"control_port must be a UDP port (0..65535), got {self.control_port!r}")
         if self.baud <= 0:
             raise ValueError(f"baud must be positive, got {self.baud!r}")
         self.faults.validate()
@@ -433,6 +437,8 @@ class Bridge:
         self._faults_dirty = True
         self._listener: socket.socket | None = None
         self._port: int | None = None
+        self._control: socket.socket | None = None
+        self._control_port: int | None = None
         self._listening = threading.Event()
         self._session_started = threading.Event()
         self._truth_raw: tuple = ()
@@ -465,6 +471,12 @@ class Bridge:
         return self._port  # type: ignore[return-value]
 
     def close(self) -> None:
+        if self._control is not None:
+            try:
+                self._control.close()
+            except OSError:
+                pass
+            self._control = None
         if self._listener is not None:
             try:
                 self._listener.close()
@@ -476,20 +488,93 @@ class Bridge:
         """Serve sessions until ``stop_event`` is set, ``max_sessions`` are done or the accept timeout
         passes. Blocks; returns the final stats."""
         stop = stop_event or threading.Event()
+        control_stop = threading.Event()
+        control = None
+        if self.config.control_port is not None:
+            self.open_control()
+            control = threading.Thread(target=self._control_loop, args=(control_stop,), daemon=True,
+                                       name="sitl-bridge-control")
+            control.start()
         try:
             if self.config.serial_device:
                 self._serve_serial(stop)
             else:
                 self._serve_tcp(stop)
         finally:
+            control_stop.set()
+            if control is not None:
+                control.join(2.0)
             self.close()
         return self.stats()
+
+    # ------------------------------------------------------------------ control channel
+    @property
+    def control_port(self) -> int | None:
+        """The UDP port of the control channel (after :meth:`open_control`), or None."""
+        return self._control_port
+
+    def open_control(self) -> int:
+        """Bind the control channel's UDP socket (idempotent). Each datagram is a command:
+        a fault spec (``motor_failed=3``, see :func:`parse_faults`, applied on top of the current faults),
+        ``faults SPEC`` (the same), or ``status``; the reply is one JSON object."""
+        if self._control is None:
+            u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                u.bind((self.config.host, self.config.control_port or 0))
+            except OSError:
+                u.close()
+                raise
+            self._control = u
+            self._control_port = u.getsockname()[1]
+        return self._control_port  # type: ignore[return-value]
+
+    def control_command(self, text: str) -> dict[str, Any]:
+        """Execute one control-channel command (also usable directly); returns the reply object."""
+        cmd = text.strip()
+        try:
+            if cmd in ("status", ""):
+                pass
+            else:
+                if cmd.startswith("faults"):
+                    cmd = cmd[len("faults"):].strip()
+                self.set_faults(parse_faults(cmd, base=self._faults))
+        except ValueError as exc:
+            return {"ok": False, "error": str(exc)}
+        st = self.stats()
+        t = self.truth()
+        return {"ok": True, "faults": asdict(self._faults), "sessions": st.sessions, "connected": st.connected,
+                "steps": st.steps, "sim_time_s": round(st.sim_time_s, 6), "armed": st.armed, "landed": t.landed,
+                "pos_ned_m": [round(float(v), 4) for v in t.pos_ned_m]}
+
+    def _control_loop(self, stop: threading.Event) -> None:
+        import json
+
+        u = self._control
+        assert u is not None
+        while not stop.is_set():
+            r, _, _ = select.select([u], [], [], _POLL_S)
+            if not r:
+                continue
+            try:
+                data, addr = u.recvfrom(4096)
+            except OSError:
+                continue
+            try:
+                reply = self.control_command(data.decode("utf-8", "replace"))
+            except Exception as exc:  # never let a bad datagram end the channel
+                reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+            try:
+                u.sendto(json.dumps(reply).encode(), addr)
+            except OSError:
+                pass
 
     def run_in_thread(self, listen_timeout_s: float = 5.0) -> "BridgeThread":
         """Start :meth:`serve` in a daemon thread; returns once the bridge listens (TCP) or has started
         (serial)."""
         if not self.config.serial_device:
             self.listen()
+        if self.config.control_port is not None:
+            self.open_control()
         handle = BridgeThread(self)
         handle.start()
         if self.config.serial_device and not self._listening.wait(listen_timeout_s):

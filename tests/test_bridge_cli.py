@@ -32,9 +32,11 @@ def _start(args, timeout_s=60.0):
 def test_cli_bridge_serves_one_session_and_writes_the_log(tmp_path):
     log = tmp_path / "truth.csv"
     proc, port, banner = _start(["--port", "0", "--sessions", "1", "--log", str(log), "--json", "--seed", "3",
-                                 "--faults", "noise_scale=2"])
+                                 "--faults", "noise_scale=2", "--control-port", "0"])
     try:
         assert "motors on channels 0,1,2, tilt servo on channel 3" in banner
+        cport = int(re.search(r"control: udp 127\.0\.0\.1:(\d+)", banner).group(1))
+        assert main(["sitl", "fault", "status", "--control-port", str(cport)]) == 0
         px4 = Px4StandIn(port).connect(timeout_s=10.0)
         try:
             rx = px4.run(until_sim_s=0.5)
@@ -77,3 +79,23 @@ def test_cli_bridge_bad_input_exits_2(argv, needle, capsys):
     assert main(["sitl", "bridge", "--port", "0", *argv]) == 2
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
+
+
+def test_cli_fault_command_changes_a_running_bridge(capsys):
+    from bridge_standin import running_bridge
+    from tricopter_gcs.io import load_vehicle
+
+    with running_bridge(load_vehicle(), control_port=0) as (bridge, h):
+        port = str(bridge.control_port)
+        assert main(["sitl", "fault", "motor_failed=3,flow_dropout", "--control-port", port]) == 0
+        out = capsys.readouterr().out
+        assert "motor_failed=3" in out and "flow_dropout" in out and "landed" in out
+        assert bridge.faults.motor_failed == 3 and bridge.faults.flow_dropout
+        assert main(["sitl", "fault", "flow_dropout=false", "--control-port", port, "--json"]) == 0
+        reply = json.loads(capsys.readouterr().out)
+        assert reply["faults"]["motor_failed"] == 3 and reply["faults"]["flow_dropout"] is False
+        assert main(["sitl", "fault", "motor_failed=9", "--control-port", port]) == 2
+        assert "motor_failed" in capsys.readouterr().err
+        assert bridge.faults.motor_failed == 3
+    # nobody there any more: a clear link error, exit 3
+    assert main(["sitl", "fault", "status", "--control-port", port, "--timeout-s", "0.3"]) == 3

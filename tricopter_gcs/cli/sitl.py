@@ -31,6 +31,7 @@ def register(subparsers: Any) -> None:
     )
     sitl_sub = p.add_subparsers(dest="sitl_command", metavar="SITL_COMMAND", required=True)
     _register_bridge(sitl_sub)
+    _register_fault(sitl_sub)
     try:
         spec = importlib.util.find_spec(VEHICLE_CLI_MODULE)
     except ModuleNotFoundError:  # sitl_bridge.vehicle itself absent
@@ -81,8 +82,56 @@ def _register_bridge(sitl_sub: Any) -> None:
     b.add_argument("--sessions", type=int, default=None, help="exit after this many autopilot sessions")
     b.add_argument("--accept-timeout-s", type=float, default=None,
                    help="exit if no autopilot connects within this time (default: wait)")
+    b.add_argument("--control-port", type=int, default=None, metavar="UDP_PORT",
+                   help="open a UDP control channel on HOST:UDP_PORT for 'tricopter-gcs sitl fault' (default: off)")
     add_json_option(b)
     b.set_defaults(func=run_bridge)
+
+
+def _register_fault(sitl_sub: Any) -> None:
+    f = sitl_sub.add_parser(
+        "fault",
+        help="change the faults of a running bridge (its --control-port), or ask its status",
+        description="Send a fault spec to a running 'sitl bridge --control-port PORT' and print its reply. "
+                    "SPEC: comma list of flow_dropout[=false], range_dropout[=false], motor_failed=1..3|none, "
+                    "servo_stuck[=false], servo_stuck_deg=X, noise_scale=K, none (clear all); or 'status'.",
+    )
+    f.add_argument("spec", metavar="SPEC", help="fault spec, or 'status'")
+    f.add_argument("--control-port", type=int, required=True, metavar="UDP_PORT")
+    f.add_argument("--host", default="127.0.0.1")
+    f.add_argument("--timeout-s", type=float, default=2.0, help="wait this long for the reply (default 2)")
+    add_json_option(f)
+    f.set_defaults(func=run_fault)
+
+
+def run_fault(args: argparse.Namespace) -> int:
+    import json
+    import select
+    import socket
+
+    u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        u.sendto(args.spec.encode("utf-8"), (args.host, args.control_port))
+        r, _, _ = select.select([u], [], [], args.timeout_s)
+        if not r:
+            raise LinkError(f"no reply from the bridge's control channel udp {args.host}:{args.control_port} within "
+                            f"{args.timeout_s:g} s: is 'tricopter-gcs sitl bridge --control-port {args.control_port}' running?")
+        data, _ = u.recvfrom(65536)
+    except ConnectionRefusedError:
+        raise LinkError(f"udp {args.host}:{args.control_port} refused: no bridge control channel there") from None
+    finally:
+        u.close()
+    reply = json.loads(data.decode("utf-8"))
+    if not reply.get("ok"):
+        raise InputError(f"bridge refused {args.spec!r}: {reply.get('error')}")
+    if getattr(args, "json", False):
+        emit_json(reply)
+    else:
+        active = {k: v for k, v in reply["faults"].items() if v not in (False, None) and not (k == "noise_scale" and v == 1.0)}
+        txt = ", ".join(f"{k}={v}" if v is not True else k for k, v in active.items()) or "none"
+        sys.stdout.write(f"faults: {txt}; session {reply['sessions']} {'connected' if reply['connected'] else 'idle'}, "
+                         f"{reply['sim_time_s']:.2f} s simulated, {'landed' if reply['landed'] else 'flying'}\n")
+    return 0
 
 
 def _parse_speed(args: argparse.Namespace) -> float | None:
@@ -152,7 +201,7 @@ def build_bridge_config(args: argparse.Namespace, vehicle: Any):
             host=args.host, port=args.port, instance=args.instance, speed=speed, serial_device=args.serial,
             baud=args.baud, actuator_timeout_s=args.timeout_s, max_sessions=args.sessions,
             accept_timeout_s=args.accept_timeout_s, seed=args.seed, log_path=args.log, faults=faults,
-            plant=plant, sensors=sensors,
+            plant=plant, sensors=sensors, control_port=args.control_port,
         ).validate()
     except ValueError as exc:
         raise InputError(str(exc)) from None
@@ -174,6 +223,12 @@ def run_bridge(args: argparse.Namespace) -> int:
         where = f"tcp {config.host}:{port}"
     else:
         where = f"serial {config.serial_device} at {config.baud} baud (HITL, real time)"
+    if config.control_port is not None:
+        try:
+            cport = bridge.open_control()
+        except OSError as exc:
+            raise LinkError(f"cannot open the control channel udp {config.host}:{config.control_port}: {exc.strerror}") from None
+        where += f" (control: udp {config.host}:{cport})"
     mode = "lockstep, as fast as possible" if config.speed is None else f"lockstep, {config.speed:g}x real time"
     sys.stderr.write(
         f"sitl bridge: {where}{'' if config.serial_device else ', ' + mode}; vehicle '{vehicle.name}'; motors on channels "
