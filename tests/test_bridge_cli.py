@@ -62,7 +62,7 @@ def test_cli_bridge_px4_params_file_sets_channel_map(tmp_path):
         "1\t1\tPWM_MAIN_FUNC5\t201\t6\n1\t1\tCA_SV_TL0_MINA\t-90\t9\n1\t1\tCA_SV_TL0_MAXA\t90\t9\n"
         "1\t1\tCA_SV_TL0_TD\t270\t6\n1\t1\tTHR_MDL_FAC\t1\t9\n"
     )
-    proc, port, banner = _start(["--port", "0", "--px4-params", str(params), "--accept-timeout-s", "0.2"])
+    proc, port, banner = _start(["--port", "0", "--px4-params", str(params), "--accept-timeout-s", "0.2", "--no-log"])
     out, err = proc.communicate(timeout=30)
     assert "tilt servo on channel 4 (tilt -90..90 deg towards 270)" in banner
     assert proc.returncode == 3  # nobody connected

@@ -64,7 +64,11 @@ def _register_bridge(sitl_sub: Any) -> None:
     b.add_argument("--faults", default="", metavar="SPEC",
                    help="faults at start: comma list of flow_dropout, range_dropout, motor_failed=N, servo_stuck, "
                         "servo_stuck_deg=X, noise_scale=K")
-    b.add_argument("--log", metavar="FILE", help="ground-truth CSV (session k > 1: FILE_k)")
+    lg = b.add_mutually_exclusive_group()
+    lg.add_argument("--log", metavar="FILE",
+                    help="ground-truth CSV of each session (session k > 1: FILE_k; default: "
+                         "sitl-groundtruth-<UTC time>.csv in the current folder)")
+    lg.add_argument("--no-log", action="store_true", help="do not write a ground-truth log")
     b.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     act = b.add_mutually_exclusive_group()
     act.add_argument("--px4-params", metavar="FILE",
@@ -168,6 +172,11 @@ def build_bridge_config(args: argparse.Namespace, vehicle: Any):
     from sitl_bridge.sensors import SensorConfig
 
     speed = _parse_speed(args)
+    log_path = None if args.no_log else args.log
+    if log_path is None and not args.no_log:
+        import datetime
+
+        log_path = f"sitl-groundtruth-{datetime.datetime.now(datetime.timezone.utc):%Y%m%dT%H%M%SZ}.csv"
     try:
         faults = parse_faults(args.faults or "")
     except ValueError as exc:
@@ -200,7 +209,7 @@ def build_bridge_config(args: argparse.Namespace, vehicle: Any):
         return BridgeConfig(
             host=args.host, port=args.port, instance=args.instance, speed=speed, serial_device=args.serial,
             baud=args.baud, actuator_timeout_s=args.timeout_s, max_sessions=args.sessions,
-            accept_timeout_s=args.accept_timeout_s, seed=args.seed, log_path=args.log, faults=faults,
+            accept_timeout_s=args.accept_timeout_s, seed=args.seed, log_path=log_path, faults=faults,
             plant=plant, sensors=sensors, control_port=args.control_port,
         ).validate()
     except ValueError as exc:
