@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from vehicle_loop import (
-    MAIN_AUTO, MAIN_OFFBOARD, MAV_RESULT_ACCEPTED, SUB_LOITER, Loop, horizontal_error_m,
+    MAIN_AUTO, MAIN_OFFBOARD, MAV_RESULT_ACCEPTED, SUB_LOITER, Loop,
 )
 from sitl_bridge.vehicle.param_udp import LossyUdpProxy
 from tricopter_gcs.analysis.ulog_loader import load_ulog

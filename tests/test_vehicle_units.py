@@ -3,7 +3,6 @@ chunking, the commander's PX4 conventions, the estimator's flow sign convention,
 parameters and actuator mapping (the inverse of the bridge plant's)."""
 from __future__ import annotations
 
-import io
 import math
 import struct
 from types import SimpleNamespace

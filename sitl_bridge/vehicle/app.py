@@ -26,7 +26,7 @@ import select
 import socket
 import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -37,7 +37,7 @@ from sitl_bridge.vehicle.commander import (
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, Commander, LandedState, MainMode, SubMode,
 )
 from sitl_bridge.vehicle.controller import IDLE_MOTOR_COMMAND, FlightController, gain_param_defaults
-from sitl_bridge.vehicle.estimator import Estimator, EstimatorConfig, euler_from_quat
+from sitl_bridge.vehicle.estimator import Estimator, EstimatorConfig, quat_from_euler
 from sitl_bridge.vehicle.gcs import (
     API_BIND_BASE, API_REMOTE_BASE, GCS_BIND_BASE, GCS_REMOTE_BASE, MSG_IDS, GcsLink,
 )
@@ -548,9 +548,8 @@ class ReferenceVehicle:
             self.on_step(self)
 
     def _estimate(self):
-        e = self.estimator.est
-        # the estimator's z is relative to the range finder's ground reading (EKF2_MIN_RNG)
-        return e
+        """The current estimate (z = 0 with the vehicle standing on the ground, EKF2_MIN_RNG)."""
+        return self.estimator.est
 
     def _apply_ground_truth(self, t_s: float) -> None:
         h = self._hil_state
@@ -763,16 +762,9 @@ class ReferenceVehicle:
             return
         fl = self._flight
         self._flight = None
-        try:
-            self._log_status()  # not written: flight is closed; keep simple
-        except Exception:  # pragma: no cover
-            pass
         path = fl.close()
         self.completed_logs.append(path)
         log.info("flight log %s (%d bytes)", path, path.stat().st_size)
-
-    def _log_status(self) -> None:
-        pass
 
     def _log_step(self, e: Any, sp: Any, out: Any, controls: list[float]) -> None:
         fl = self._flight
@@ -800,7 +792,6 @@ class ReferenceVehicle:
                        raw[9], raw[10], raw[11], raw[12], raw[13], raw[14], raw[15], raw[16], self.fc.st[0],
                        bool(sp.freeze_integrators)))
             w(enc.data("vehicle_attitude", t, t, e.q, (0.0, 0.0, 0.0, 0.0), 0))
-            from sitl_bridge.vehicle.estimator import quat_from_euler
             qd = quat_from_euler(raw[9], raw[10], raw[11])
             w(enc.data("vehicle_attitude_setpoint", t, raw[9], raw[10], raw[11], 0.0, qd, out.thrust_norm_frd, False))
             p, v, a = e.pos_ned_m, e.vel_ned_m_s, e.acc_ned_m_s2
@@ -812,7 +803,7 @@ class ReferenceVehicle:
         if k % 25 == 0:  # 10 Hz
             c = self.commander
             ls = c.landed_state
-            w(enc.data("vehicle_status", t, c._t_armed and int(c._t_armed * 1e6), 0, 2 if c.armed else 1, 0, 0,
+            w(enc.data("vehicle_status", t, int(c._t_armed * 1e6), 0, 2 if c.armed else 1, 0, 0,
                        _NAV_STATE.get((c.main_mode, c.sub_mode if c.main_mode == MainMode.AUTO else SubMode.NONE), 0),
                        0, 2, bool(c.failsafe_reason), MAV_TYPE_TRICOPTER, self.cfg.system_id, self.cfg.component_id,
                        False, True, not c.preflight_failures()))
