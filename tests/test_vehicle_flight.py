@@ -81,6 +81,7 @@ def flight(tmp_path_factory):
                 lossy.close()
             rec["lossy_stats"] = dict(px.stats)
         rec["statustexts"] = list(lp.statustexts)
+        rec["bridge_stats"] = lp.bridge.stats()
     rec["disk_logs"] = sorted((lp.rootfs / "log").glob("*/*.ulg"))
     rec["stdout"] = lp.stdout
     return rec
@@ -164,3 +165,13 @@ def test_log_download_survives_a_lossy_link(flight):
     print(f"lossy download: {res.size_bytes} bytes, {res.requests} requests, {res.duplicate_chunks} duplicates, "
           f"{res.duration_s:.2f} s ({res.rate_bytes_s / 1e3:.0f} kB/s); clean: "
           f"{flight['download'].duration_s:.2f} s ({flight['download'].rate_bytes_s / 1e3:.0f} kB/s)")
+
+
+def test_bridge_sees_a_well_behaved_px4(flight):
+    """Toward the simulator the vehicle behaves as PX4 SITL: one HIL_ACTUATOR_CONTROLS per HIL_SENSOR after
+    boot, nothing the bridge cannot parse, never a lockstep timeout."""
+    st = flight["bridge_stats"]
+    assert st.sessions == 1 and st.timeouts == 0 and st.bad_frames == 0 and st.unknown_messages == 0
+    assert st.steps > 10_000
+    # the first 14 HIL_SENSOR (boot) get no reply, every later one exactly one (the last may be in flight)
+    assert 0 <= (st.sensor_messages - 14) - st.actuator_messages <= 1, (st.sensor_messages, st.actuator_messages)
