@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import re
+import select
 import subprocess
 import sys
 import time
@@ -18,7 +19,13 @@ def _start(args, timeout_s=60.0):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + timeout_s
     line = ""
-    while time.monotonic() < deadline:
+    while (left := deadline - time.monotonic()) > 0:
+        # never block past the deadline on a bridge that prints nothing
+        ready, _, _ = select.select([proc.stderr], [], [], min(left, 1.0))
+        if not ready:
+            if proc.poll() is not None:
+                break
+            continue
         line = proc.stderr.readline()
         m = re.search(r"tcp 127\.0\.0\.1:(\d+)", line)
         if m:
