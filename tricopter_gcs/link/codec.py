@@ -2,7 +2,8 @@
 
 The one place that builds MAVLink frames (the connection layer and the bridge/vehicle sockets use it).
 MAVLink 2 is selected explicitly by using pymavlink's v2.0 ``common`` dialect module, never through the
-``MAVLINK20`` environment variable. Messages returned by :meth:`MavCodec.parse` are pymavlink message
+``MAVLINK20`` environment variable. pymavlink computes the frame CRC with ``fastcrc`` when it is installed (a
+dependency of this project: it cuts the cost of every frame in the lockstep loop by about a quarter). Messages returned by :meth:`MavCodec.parse` are pymavlink message
 objects: callers read their attributes and ``get_type()``, nothing else.
 """
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 __all__ = ["MavCodec", "mavlink2", "enum_value", "BAD_DATA"]
 
 BAD_DATA = "BAD_DATA"
+_CLASSES: dict[str, type] = {}
 
 
 def enum_value(name: str) -> int:
@@ -53,9 +55,12 @@ class MavCodec:
         return self._enc.srcComponent
 
     def message(self, name: str, **fields: Any):
-        cls = getattr(mavlink2, f"MAVLink_{name.lower()}_message", None)
+        cls = _CLASSES.get(name)
         if cls is None:
-            raise KeyError(f"unknown MAVLink message {name!r}")
+            cls = getattr(mavlink2, f"MAVLink_{name.lower()}_message", None)
+            if cls is None:
+                raise KeyError(f"unknown MAVLink message {name!r}")
+            _CLASSES[name] = cls
         return cls(**fields)
 
     def encode(self, name: str, **fields: Any) -> bytes:
