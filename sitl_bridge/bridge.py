@@ -410,6 +410,7 @@ class _GroundTruthLog:
             os.fsync(self.fh.fileno())
             self.fh.close()
             os.replace(self.tmp, self.path)
+            log.info("ground truth written to %s", self.path)
         except OSError as exc:
             log.error("cannot write the ground-truth log %s: %s", self.path, exc)
 

@@ -9,6 +9,7 @@ import math
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from tricopter_gcs.errors import InputError, LinkError
 
 __all__ = ["register", "run_vehicle", "run_up"]
 
+BRIDGE_EXIT_TIMEOUT_S = 10.0
 BRIDGE_START_TIMEOUT_S = 30.0
 
 
@@ -127,18 +129,25 @@ def run_up(args: argparse.Namespace) -> int:
            "--speed", speed, "--seed", str(args.seed), "--vehicle", args.vehicle, "--sessions", "1"]
     if args.faults:
         cmd += ["--faults", args.faults]
-    bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, start_new_session=True)
     cfg = _config(args)
+    # the bridge's ground truth goes beside the vehicle's own logs, not into the current folder
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    cmd += ["--log", str(cfg.resolved_rootfs() / "groundtruth" / f"{stamp}.csv")]
+    bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, start_new_session=True)
     cfg.connect_timeout_s = BRIDGE_START_TIMEOUT_S
     try:
         if bridge.poll() is not None:
             raise LinkError(f"the bridge exited at start (exit code {bridge.returncode})")
         return _serve(cfg)
     finally:
-        if bridge.poll() is None:
+        # the vehicle has closed its simulator socket: the bridge (--sessions 1) ends its session, renames its
+        # ground-truth log into place and exits by itself; only then is it asked, and at last forced, to stop
+        try:
+            bridge.wait(timeout=BRIDGE_EXIT_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
             bridge.send_signal(signal.SIGINT)
             try:
-                bridge.wait(timeout=5.0)
+                bridge.wait(timeout=BRIDGE_EXIT_TIMEOUT_S)
             except subprocess.TimeoutExpired:
                 bridge.kill()
                 bridge.wait(timeout=5.0)

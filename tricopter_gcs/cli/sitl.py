@@ -10,6 +10,7 @@ import importlib
 import importlib.util
 import logging
 import math
+import signal
 import sys
 from typing import Any
 
@@ -246,12 +247,19 @@ def run_bridge(args: argparse.Namespace) -> int:
     )
     sys.stderr.flush()
     handle = bridge.run_in_thread()
+
+    def _term(_signum, _frame):  # SIGTERM stops like Ctrl-C: the session ends and its log is renamed into place
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, _term)
     try:
         while handle.is_alive():
             handle.join(0.5)
     except KeyboardInterrupt:
         sys.stderr.write("sitl bridge: stopping\n")
         handle.stop()
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     stats = bridge.stats()
     cost = stats.cost_summary()
     summary = {
