@@ -31,6 +31,8 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="working directory for parameters.params and log/ (default ./vehicle_rootfs/<instance>)")
     p.add_argument("--ground-truth", action="store_true",
                    help="debugging: fly on the simulator's HIL_STATE_QUATERNION instead of the estimator")
+    p.add_argument("--json", action="store_true",
+                   help="at the end, print one JSON object (steps, simulated time, flight logs) on stdout")
 
 
 def register(sitl_sub: Any) -> None:
@@ -72,7 +74,7 @@ def _config(args: argparse.Namespace, bridge_port: int | None = None):
     )
 
 
-def _serve(cfg: Any) -> int:
+def _serve(cfg: Any, as_json: bool = False) -> int:
     from sitl_bridge.vehicle.app import ReferenceVehicle
 
     veh = ReferenceVehicle(cfg)
@@ -99,6 +101,12 @@ def _serve(cfg: Any) -> int:
     finally:
         veh.close()
         signal.signal(signal.SIGTERM, old)
+    if as_json:
+        from tricopter_gcs.cli.main import emit_json
+
+        emit_json({"instance": cfg.instance, "steps": veh.steps, "sim_time_s": veh.t_us * 1e-6,
+                   "rootfs": str(veh.rootfs), "flight_logs": [str(p) for p in veh.completed_logs]})
+        return 0
     sys.stdout.write(f"sitl vehicle: {veh.steps} lockstep steps, {veh.t_us * 1e-6:.2f} s simulated, "
                      f"{len(veh.completed_logs)} flight log(s)\n")
     for p in veh.completed_logs:
@@ -107,7 +115,7 @@ def _serve(cfg: Any) -> int:
 
 
 def run_vehicle(args: argparse.Namespace) -> int:
-    return _serve(_config(args))
+    return _serve(_config(args), as_json=args.json)
 
 
 def _speed_arg(text: str) -> str:
@@ -133,12 +141,13 @@ def run_up(args: argparse.Namespace) -> int:
     # the bridge's ground truth goes beside the vehicle's own logs, not into the current folder
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     cmd += ["--log", str(cfg.resolved_rootfs() / "groundtruth" / f"{stamp}.csv")]
-    bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, start_new_session=True)
+    # the bridge reports on stderr: stdout carries only the vehicle's result (one JSON object with --json)
+    bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=sys.stderr, start_new_session=True)
     cfg.connect_timeout_s = BRIDGE_START_TIMEOUT_S
     try:
         if bridge.poll() is not None:
             raise LinkError(f"the bridge exited at start (exit code {bridge.returncode})")
-        return _serve(cfg)
+        return _serve(cfg, as_json=args.json)
     finally:
         # the vehicle has closed its simulator socket: the bridge (--sessions 1) ends its session, renames its
         # ground-truth log into place and exits by itself; only then is it asked, and at last forced, to stop
