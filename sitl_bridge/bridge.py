@@ -36,7 +36,6 @@ Use from Python::
 """
 from __future__ import annotations
 
-import errno
 import logging
 import math
 import os
@@ -53,6 +52,7 @@ import numpy as np
 from sitl_bridge import hil_codec
 from sitl_bridge.plant import Plant, PlantConfig, PlantState
 from sitl_bridge.sensors import SensorConfig, SensorSuite
+from tricopter_gcs.link import serial_port
 from tricopter_gcs.link.codec import MavCodec
 from tricopter_gcs.model.frames import quat_to_euler
 from tricopter_gcs.model.vehicle import TricopterParams
@@ -320,64 +320,29 @@ class _TcpTransport:
             pass
 
 
-_BAUDS = {9600: "B9600", 19200: "B19200", 38400: "B38400", 57600: "B57600", 115200: "B115200",
-          230400: "B230400", 460800: "B460800", 500000: "B500000", 576000: "B576000", 921600: "B921600",
-          1000000: "B1000000", 1500000: "B1500000", 2000000: "B2000000", 3000000: "B3000000"}
-
-
 class _SerialTransport:
-    """A tty opened with os.open and set to raw mode with termios (no pyserial)."""
+    """A tty in raw mode (:mod:`tricopter_gcs.link.serial_port`, no pyserial)."""
 
     def __init__(self, device: str, baud: int) -> None:
-        import termios
-        import tty
-
-        name = _BAUDS.get(int(baud))
-        if name is None or not hasattr(termios, name):
-            raise ValueError(f"unsupported baud rate {baud} (supported: {', '.join(map(str, sorted(_BAUDS)))})")
         self.peer = device
-        self.fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        try:
-            tty.setraw(self.fd)
-            attrs = termios.tcgetattr(self.fd)
-            speed = getattr(termios, name)
-            attrs[4] = speed  # ispeed
-            attrs[5] = speed  # ospeed
-            attrs[2] |= termios.CLOCAL | termios.CREAD
-            termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
-        except Exception:
-            os.close(self.fd)
-            raise
+        self.fd = serial_port.open_raw(device, baud)
 
     def recv(self, timeout_s: float) -> bytes:
         try:
-            r, _, _ = select.select([self.fd], [], [], max(0.0, timeout_s))
-            if not r:
-                return b""
-            data = os.read(self.fd, 65536)
-        except BlockingIOError:
-            return b""
+            data = serial_port.read_some(self.fd, timeout_s)
         except OSError as exc:
             raise _Closed(f"{self.peer}: {exc.strerror}") from None
-        if not data:
+        if data is None:
             raise _Closed(f"{self.peer}: end of file")
         return data
 
     def send(self, data: bytes) -> None:
-        view = memoryview(data)
-        deadline = time.monotonic() + 2.0
-        while view:
-            try:
-                n = os.write(self.fd, view)
-                view = view[n:]
-            except BlockingIOError:
-                if time.monotonic() > deadline:
-                    raise _Closed(f"{self.peer}: write blocked for 2 s") from None
-                select.select([], [self.fd], [], 0.05)
-            except OSError as exc:
-                if exc.errno == errno.EAGAIN:
-                    continue
-                raise _Closed(f"{self.peer}: {exc.strerror}") from None
+        try:
+            serial_port.write_all(self.fd, data, 2.0)
+        except TimeoutError:
+            raise _Closed(f"{self.peer}: write blocked for 2 s") from None
+        except OSError as exc:
+            raise _Closed(f"{self.peer}: {exc.strerror}") from None
 
     def close(self) -> None:
         try:

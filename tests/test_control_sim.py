@@ -1,7 +1,6 @@
 """The cascaded PID, the paper scenario, the Section 5 claims and the tuning procedure."""
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np

@@ -1,7 +1,6 @@
 """The vehicle file: every Table 1 value, strict validation with one-line errors."""
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 

@@ -65,6 +65,9 @@ def test_every_px4_format_has_timestamp_first_and_encodes():
     enc = ULogEncoder()
     for name, fmt in PX4_FORMATS.items():
         assert fmt.startswith("uint64_t timestamp;"), name
+        sub = enc.subscribe(name)  # ADD_LOGGED_MSG 'A': msg_id (uint16), then the topic name
+        assert sub[2:3] == b"A" and sub.endswith(name.encode())
+        assert enc.is_subscribed(name)
 
 
 def test_ulog_rejects_wrong_field_count():

@@ -14,6 +14,7 @@ from typing import Any, Mapping
 from tricopter_gcs.errors import InputError
 
 __all__ = [
+    "read_text",
     "read_toml",
     "write_text_atomic",
     "write_bytes_atomic",
@@ -31,18 +32,28 @@ def builtin_path(kind: str, name: str) -> Path:
     return Path(str(resources.files("tricopter_gcs").joinpath(kind, f"{name}.toml")))
 
 
-def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+def read_text(path: str | os.PathLike[str]) -> str:
+    """A UTF-8 text file (a leading byte-order mark is dropped); one-line InputError when it cannot be read."""
     p = Path(path)
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{p}: file not found") from None
+    except IsADirectoryError:
+        raise InputError(f"{p}: is a folder, not a file") from None
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror}") from None
     try:
-        return tomllib.loads(raw.decode("utf-8"))
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise InputError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    p = Path(path)
+    text = read_text(p)
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{p}: invalid TOML: {exc}") from None
 

@@ -19,17 +19,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tricopter_gcs.errors import InputError
+    from tricopter_gcs.io import read_text
     from tricopter_gcs.model.thrust_fit import fit_thrust, parse_thrust_csv
 
     path = Path(args.csv)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read: {exc}") from None
-    fit = fit_thrust(parse_thrust_csv(text, str(path)))
+    fit = fit_thrust(parse_thrust_csv(read_text(path), str(path)))
     d = fit.to_dict()
     if args.plot:
         from tricopter_gcs import report

@@ -75,20 +75,10 @@ def register(subparsers: Any) -> None:
 
 
 def _read_param_file(path: str):
+    from tricopter_gcs.io import read_text
     from tricopter_gcs.px4.param_file import parse_param_text
 
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{p}: file not found") from None
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{p}: not UTF-8 text (byte {exc.start})") from None
-    return parse_param_text(text, str(p))
+    return parse_param_text(read_text(path), str(Path(path)))
 
 
 def _open(args: argparse.Namespace):

@@ -12,7 +12,6 @@ drives the angle that eq. (12) allows (x: theta with sign -1, y: phi), so both r
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

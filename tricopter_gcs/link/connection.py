@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.link import serial_port
 from tricopter_gcs.link.param_wire import ParamCodec
 
 __all__ = ["Link", "open_link", "parse_url", "Endpoint", "load_signing_key", "DEFAULT_URL", "DEFAULT_BAUD",
@@ -220,60 +221,33 @@ class _Tcp:
         self.sock.close()
 
 
-_BAUDS = {9600: "B9600", 19200: "B19200", 38400: "B38400", 57600: "B57600", 115200: "B115200",
-          230400: "B230400", 460800: "B460800", 500000: "B500000", 921600: "B921600", 1000000: "B1000000",
-          1500000: "B1500000", 2000000: "B2000000", 3000000: "B3000000"}
-
-
 class _Serial:
-    """Raw termios serial port (no pyserial needed). USB CDC ports (Pixhawk /dev/ttyACM0) ignore the baud."""
+    """Raw termios serial port (:mod:`tricopter_gcs.link.serial_port`). USB CDC ports (a Pixhawk's
+    /dev/ttyACM0) ignore the baud."""
 
     def __init__(self, device: str, baud: int) -> None:
-        import termios
-        import tty
-
-        if baud not in _BAUDS:
-            raise InputError(f"serial:{device}:{baud}: unsupported baud rate (use one of {sorted(_BAUDS)})")
+        if baud not in serial_port.BAUDS:
+            raise InputError(f"serial:{device}:{baud}: unsupported baud rate (use one of {sorted(serial_port.BAUDS)})")
         try:
-            self.fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            self.fd = serial_port.open_raw(device, baud)
         except OSError as exc:
             raise LinkError(f"serial:{device}: cannot open: {exc.strerror}") from None
         self.where = f"serial:{device}"
-        try:
-            tty.setraw(self.fd)
-            attrs = termios.tcgetattr(self.fd)
-            speed = getattr(termios, _BAUDS[baud])
-            attrs[4] = attrs[5] = speed
-            attrs[2] |= termios.CLOCAL | termios.CREAD
-            termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
-        except termios.error:
-            pass  # a pty or an adapter without line settings: raw bytes still flow
 
     def read(self, timeout_s: float) -> bytes:
-        r, _, _ = select.select([self.fd], [], [], max(0.0, timeout_s))
-        if not r:
-            return b""
         try:
-            data = os.read(self.fd, 4096)
-        except BlockingIOError:
-            return b""
+            data = serial_port.read_some(self.fd, timeout_s, 4096)
         except OSError as exc:
             raise LinkError(f"{self.where}: read failed (unplugged?): {exc.strerror}") from None
-        return data
+        return data or b""
 
     def write(self, data: bytes) -> None:
-        view = memoryview(data)
-        deadline = time.monotonic() + 1.0
-        while view:
-            try:
-                n = os.write(self.fd, view)
-                view = view[n:]
-            except BlockingIOError:
-                if time.monotonic() > deadline:
-                    raise LinkError(f"{self.where}: write blocked for 1 s") from None
-                select.select([], [self.fd], [], 0.05)
-            except OSError as exc:
-                raise LinkError(f"{self.where}: write failed: {exc.strerror}") from None
+        try:
+            serial_port.write_all(self.fd, data, 1.0)
+        except TimeoutError:
+            raise LinkError(f"{self.where}: write blocked for 1 s") from None
+        except OSError as exc:
+            raise LinkError(f"{self.where}: write failed: {exc.strerror}") from None
 
     def close(self) -> None:
         os.close(self.fd)

@@ -25,10 +25,10 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Hashable, Iterable, Mapping
 
-from tricopter_gcs.errors import InputError, LinkError, VerificationError
+from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link.param_wire import param_id_str, param_value_raw
 from tricopter_gcs.px4.param_codec import decode_bits, encode_bits
-from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType, PlannedChange, UploadPlan, plan_upload
+from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType, UploadPlan, plan_upload
 
 __all__ = [
     "ProtocolOptions",

@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit, prange
 
 from tricopter_gcs.control.cascade import N_CTRL_OUT, cascade_step
-from tricopter_gcs.model.dynamics import OK, SINGULAR, rk4_step_euler, wrench
+from tricopter_gcs.model.dynamics import OK, rk4_step_euler, wrench
 
 __all__ = ["LOG_COLUMNS", "run_closed_loop", "run_batch", "STATUS_OK", "STATUS_SINGULAR", "STATUS_DIVERGED"]
 
