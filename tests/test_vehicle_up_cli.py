@@ -33,3 +33,58 @@ def test_sitl_up_runs_faster_than_real_time_and_stops_cleanly(tmp_path):
     lines = gt[0].read_text().splitlines()
     assert len(lines) > 1000 and lines[0].startswith("t_s")
     assert not list(tmp_path.glob("sitl-groundtruth-*.csv"))  # nothing dropped into the current folder
+
+
+def test_generated_px4_configuration_flies_in_the_loop(tmp_path):
+    """`generate` -> the committed px4_params file (servo on MAIN5, tilt -90..90 deg towards 270, THR_MDL_FAC 1)
+    loaded into both the reference vehicle and the bridge: the loop hovers at MIS_TAKEOFF_ALT with a steady
+    heading. A mismatch of output mapping between the two (e.g. the servo on the wrong channel) crashes it."""
+    import math
+    from pathlib import Path
+
+    from tricopter_gcs.link.connection import open_link
+
+    repo = Path(__file__).resolve().parents[1]
+    params = repo / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+    inst = 38  # ports 4598, 14588, 18608, 14578, 14618
+    proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(inst),
+                             "--speed", "max", "--rootfs", str(tmp_path / "rf"), "--px4-params", str(params)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        with open_link(f"udpin:127.0.0.1:{14550 + inst}", heartbeat_timeout_s=60) as link:
+            def sim_s():
+                m = link.recv(types={"ATTITUDE"}, timeout_s=5.0)
+                assert m is not None, "no ATTITUDE from the vehicle"
+                return m.time_boot_ms * 1e-3, m
+
+            def wait_sim(dt):
+                t0, m = sim_s()
+                while True:
+                    t, m = sim_s()
+                    if t - t0 >= dt:
+                        return m
+
+            def command(cmd, *p):
+                p = list(p) + [0.0] * (7 - len(p))
+                link.send("COMMAND_LONG", target_system=1, target_component=1, command=cmd, confirmation=0,
+                          **{f"param{i + 1}": float(p[i]) for i in range(7)})
+                deadline = time.monotonic() + 10.0
+                while time.monotonic() < deadline:
+                    a = link.recv(types={"COMMAND_ACK"}, timeout_s=0.5)
+                    if a is not None and a.command == cmd:
+                        return a.result
+                raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+            wait_sim(3.0)
+            assert command(400, 1.0) == 0  # arm
+            assert command(22, 0, 0, 0, math.nan, math.nan, math.nan, 0.45) == 0  # take off to 0.45 m
+            wait_sim(12.0)
+            yaws = [wait_sim(0.1).yaw for _ in range(30)]  # 3 s of hover
+            lp = link.recv(types={"LOCAL_POSITION_NED"}, timeout_s=5.0)
+            assert lp is not None and abs(lp.z + 0.45) < 0.05
+            assert max(yaws) - min(yaws) < 0.02  # no slow turn: the yaw trim is covered
+            command(21)  # land
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    assert "tilt servo on channel 4 (tilt -90..90 deg towards 270)" in err

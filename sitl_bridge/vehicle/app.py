@@ -28,7 +28,7 @@ import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -165,6 +165,9 @@ class VehicleConfig:
     gcs_remote_port: int | None = None
     api_bind_port: int | None = None
     api_remote_port: int | None = None
+    #: values set at every boot on top of the saved ones (like PX4's PX4_PARAM_<NAME> overrides), e.g. the
+    #: generated px4_params/*.params, so the vehicle and a bridge started with the same file agree
+    initial_params: Mapping[str, PX4Param] | None = None
 
     def resolved_rootfs(self) -> Path:
         return Path(self.rootfs) if self.rootfs is not None else Path.cwd() / "vehicle_rootfs" / str(self.instance)
@@ -232,6 +235,10 @@ class ReferenceVehicle:
                     log.warning("saved parameters not applied (unknown or other type): %s", ", ".join(skipped))
             except InputError as exc:
                 log.warning("ignoring unreadable parameter file: %s", exc)
+        if self.cfg.initial_params:
+            skipped = self.param_server.load_snapshot(self.cfg.initial_params)
+            if skipped:
+                log.warning("start-up parameters not applied (unknown or other type): %s", ", ".join(skipped))
         self._params_dirty = False
         self._t_params_save = 0.0
         self.param = self.param_server.value
@@ -249,6 +256,7 @@ class ReferenceVehicle:
         self._last_range: Any = None
         self._last_sensor: Any = None
         self._out = None
+        self._motor_cmd, self._servo_cmd = [0.0, 0.0, 0.0], 0.0
         self._sp = None
         self._flight: _FlightLog | None = None
         self._log_counter = 0
@@ -266,10 +274,14 @@ class ReferenceVehicle:
         ec.range_ground_m = float(p("EKF2_MIN_RNG"))
         ec.noaid_timeout_s = float(p("EKF2_NOAID_TOUT")) * 1e-6 if "EKF2_NOAID_TOUT" in self.param_server.used_names() \
             else 5.0
-        self.actuators = ActuatorMap(self.vehicle, ActuatorMapConfig(
-            tilt_min_deg=float(p("CA_SV_TL0_MINA")), tilt_max_deg=float(p("CA_SV_TL0_MAXA")),
-            tilt_direction_deg=float(p("CA_SV_TL0_TD")),
-            thr_mdl_fac=float(p("THR_MDL_FAC")) if "THR_MDL_FAC" in self.param_server.used_names() else 0.0))
+        # the output mapping as PX4 derives it from its parameters (output functions, tilt servo, thrust model):
+        # the bridge builds the same ActuatorMapConfig from the same values (its --px4-params)
+        used = set(self.param_server.used_names())
+        names = [f"PWM_MAIN_FUNC{n}" for n in range(1, 17)] + ["CA_SV_TL0_MINA", "CA_SV_TL0_MAXA", "CA_SV_TL0_TD",
+                                                                "THR_MDL_FAC"]
+        values = {n: float(p(n)) for n in names if n in used}
+        values.setdefault("THR_MDL_FAC", 0.0)
+        self.actuators = ActuatorMap(self.vehicle, ActuatorMapConfig.from_px4_params(values))
         self.cfg_ground_truth = self.cfg.ground_truth or int(p("TRI_USE_GT")) == 1
 
     def _param_changed(self, prm: PX4Param) -> None:
@@ -512,16 +524,23 @@ class ReferenceVehicle:
         else:
             out = self.fc.idle(self.commander.armed)
         self._out, self._sp = out, sp
-        controls = [0.0] * 16
+        motor_cmd = [0.0, 0.0, 0.0]
+        servo_cmd = 0.0
         if self.commander.armed:
             if out.running:
                 w = out.raw[4:7]
-                for k in range(3):
-                    controls[k] = self.actuators.motor_command(float(w[k]))
-                controls[3] = self.actuators.servo_command(float(out.raw[7]))
+                motor_cmd = [self.actuators.motor_command(float(w[k])) for k in range(3)]
+                servo_cmd = self.actuators.servo_command(float(out.raw[7]))
             else:
-                controls[0] = controls[1] = controls[2] = IDLE_MOTOR_COMMAND
+                motor_cmd = [IDLE_MOTOR_COMMAND] * 3
+        # channel order = the output functions (PWM_MAIN_FUNCn), as PX4's pwm_out_sim fills controls[]
+        amap = self.actuators.config
+        controls = [0.0] * 16
+        for k, ch in enumerate(amap.motor_channels):
+            controls[ch] = motor_cmd[k]
+        controls[amap.servo_channel] = servo_cmd
         self._controls = controls
+        self._motor_cmd, self._servo_cmd = motor_cmd, servo_cmd
         mode = 1 | (128 if self.commander.armed else 0)
         self._sim_send("HIL_ACTUATOR_CONTROLS", time_usec=t_us, controls=controls, mode=mode, flags=1)
         self.actuator_replies += 1
@@ -783,11 +802,11 @@ class ReferenceVehicle:
             w(enc.data("vehicle_rates_setpoint", t, raw[12], raw[13], raw[14], out.thrust_norm_frd, False))
             w(enc.data("vehicle_torque_setpoint", t, t, out.torque_norm_frd))
             w(enc.data("vehicle_thrust_setpoint", t, t, out.thrust_norm_frd))
-            motors = [float(controls[0]), float(controls[1]), float(controls[2])] + [float("nan")] * 9
+            motors = [float(c) for c in self._motor_cmd] + [float("nan")] * 9
             if not self.commander.armed:
                 motors[:3] = [float("nan")] * 3
             w(enc.data("actuator_motors", t, t, 0, motors))
-            w(enc.data("actuator_servos", t, t, [float(controls[3])] + [float("nan")] * 7))
+            w(enc.data("actuator_servos", t, t, [float(self._servo_cmd)] + [float("nan")] * 7))
             w(enc.data("tricopter_cascade", t, raw[0], raw[1], raw[2], raw[3], raw[4:7], raw[7], bool(raw[8] > 0.5),
                        raw[9], raw[10], raw[11], raw[12], raw[13], raw[14], raw[15], raw[16], self.fc.st[0],
                        bool(sp.freeze_integrators)))

@@ -31,6 +31,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="working directory for parameters.params and log/ (default ./vehicle_rootfs/<instance>)")
     p.add_argument("--ground-truth", action="store_true",
                    help="debugging: fly on the simulator's HIL_STATE_QUATERNION instead of the estimator")
+    p.add_argument("--px4-params", metavar="FILE",
+                   help="PX4 parameters (.params or NSH) applied at every boot over the saved ones, e.g. the generated "
+                        "px4_params/*.params; sitl up also starts the bridge with the same output mapping")
     p.add_argument("--json", action="store_true",
                    help="at the end, print one JSON object (steps, simulated time, flight logs) on stdout")
 
@@ -65,12 +68,18 @@ def _config(args: argparse.Namespace, bridge_port: int | None = None):
 
     if not 0 <= args.instance <= 1000:
         raise InputError(f"--instance {args.instance}: expected 0..1000")
+    initial = None
+    if args.px4_params:
+        from tricopter_gcs.io import read_text
+        from tricopter_gcs.px4.param_file import parse_param_text
+
+        initial, _ = parse_param_text(read_text(args.px4_params), source=args.px4_params)
     return VehicleConfig(
         instance=args.instance, bridge_host=getattr(args, "bridge_host", "127.0.0.1"),
         bridge_port=bridge_port if bridge_port is not None else getattr(args, "bridge_port", None),
         gains=args.gains, vehicle=None if args.vehicle == "paper" else args.vehicle,
         rootfs=Path(args.rootfs) if args.rootfs else None, ground_truth=bool(args.ground_truth),
-        connect_timeout_s=getattr(args, "connect_timeout_s", None),
+        connect_timeout_s=getattr(args, "connect_timeout_s", None), initial_params=initial,
     )
 
 
@@ -137,7 +146,9 @@ def run_up(args: argparse.Namespace) -> int:
            "--speed", speed, "--seed", str(args.seed), "--vehicle", args.vehicle, "--sessions", "1"]
     if args.faults:
         cmd += ["--faults", args.faults]
-    cfg = _config(args)
+    cfg = _config(args)  # reads --px4-params first: a bad file stops here, before the bridge starts
+    if args.px4_params:
+        cmd += ["--px4-params", args.px4_params]
     # the bridge's ground truth goes beside the vehicle's own logs, not into the current folder
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     cmd += ["--log", str(cfg.resolved_rootfs() / "groundtruth" / f"{stamp}.csv")]

@@ -183,14 +183,10 @@ def build_bridge_config(args: argparse.Namespace, vehicle: Any):
     except ValueError as exc:
         raise InputError(f"--faults {args.faults!r}: {exc}") from None
     if args.px4_params:
+        from tricopter_gcs.io import read_text
         from tricopter_gcs.px4.param_file import parse_param_text
 
-        try:
-            with open(args.px4_params, encoding="utf-8") as fh:
-                text = fh.read()
-        except OSError as exc:
-            raise InputError(f"{args.px4_params}: cannot read: {exc.strerror}") from None
-        params, _ = parse_param_text(text, source=args.px4_params)
+        params, _ = parse_param_text(read_text(args.px4_params), source=args.px4_params)
         values = {name: p.value for name, p in params.items()}
         try:
             amap = ActuatorMapConfig.from_px4_params(values, prefix=("HIL_ACT", "PWM_MAIN") if args.serial else "PWM_MAIN")
