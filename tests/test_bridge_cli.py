@@ -80,7 +80,7 @@ def test_cli_bridge_px4_params_file_sets_channel_map(tmp_path):
     (["--faults", "motor_failed=7"], "motor_failed"),
     (["--speed", "fast-ish"], "--speed"),
     (["--wind", "1,2"], "--wind"),
-    (["--px4-params", "/nonexistent/x.params"], "cannot read"),
+    (["--px4-params", "/nonexistent/x.params"], "x.params: file not found"),
 ])
 def test_cli_bridge_bad_input_exits_2(argv, needle, capsys):
     assert main(["sitl", "bridge", "--port", "0", *argv]) == 2
