@@ -57,11 +57,12 @@ def main() -> int:
     ap.add_argument("--instance", type=int, default=88)
     ap.add_argument("--ground-s", type=float, default=10.0)
     ap.add_argument("--hover-s", type=float, default=30.0)
+    ap.add_argument("--cpu", default="auto", help="passed to sitl up --cpu (auto: bridge and vehicle on one CPU)")
     args = ap.parse_args()
     tmp = tempfile.mkdtemp(prefix="bench_loop_")
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--speed", "max",
-                             "--instance", str(args.instance), "--rootfs", tmp], env=env,
+                             "--instance", str(args.instance), "--rootfs", tmp, "--cpu", args.cpu], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         link = open_link(f"udpin:127.0.0.1:{14550 + args.instance}", heartbeat_timeout_s=60.0)
@@ -75,7 +76,8 @@ def main() -> int:
     finally:
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
-    print(f"whole loop (bridge + vehicle, 2 processes, lockstep, 250 Hz sensors) on {os.cpu_count()} cores:")
+    print(f"whole loop (bridge + vehicle, 2 processes, lockstep, 250 Hz sensors) on {os.cpu_count()} cores, "
+          f"sitl up --cpu {args.cpu}:")
     print(f"  on the ground, disarmed: {gs:6.1f} s simulated in {gw:5.2f} s wall = {gs / gw:5.1f}x real time")
     print(f"  hovering, armed, logging: {fs:6.1f} s simulated in {fw:5.2f} s wall = {fs / fw:5.1f}x real time")
     print(f"  per lockstep step in flight: {fw / (fs * 250) * 1e6:6.0f} us (bridge + vehicle + 2 TCP hops)")

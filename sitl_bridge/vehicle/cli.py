@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -60,6 +61,9 @@ def register(sitl_sub: Any) -> None:
                    help="times real time, or 'max' = lockstep as fast as possible (default 1)")
     u.add_argument("--seed", type=int, default=0, help="sensor noise seed of the bridge (default 0)")
     u.add_argument("--faults", default="", metavar="SPEC", help="bridge faults at start (see sitl bridge --help)")
+    u.add_argument("--cpu", default="auto", metavar="auto|none|N",
+                   help="run bridge and vehicle on one CPU: in lockstep they take turns, and one core saves the "
+                        "cross-core wake-ups (auto: the last CPU, with --speed max only; none: no pinning)")
     u.set_defaults(func=run_up)
 
 
@@ -140,8 +144,30 @@ def _speed_arg(text: str) -> str:
     return repr(v)
 
 
+def _pin_cpu(spec: str, speed: str) -> int | None:
+    """Pin this process (and so the bridge it starts) to one CPU; returns it, or None when not pinned."""
+    s = str(spec).strip().lower()
+    if s == "none" or not hasattr(os, "sched_setaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if s == "auto":
+        if speed != "max" or len(cpus) < 2:
+            return None
+        cpu = cpus[-1]
+    else:
+        try:
+            cpu = int(s)
+        except ValueError:
+            raise InputError(f"--cpu {spec!r}: expected auto, none or a CPU number") from None
+        if cpu not in cpus:
+            raise InputError(f"--cpu {cpu}: not one of this process's CPUs {cpus}")
+    os.sched_setaffinity(0, {cpu})
+    return cpu
+
+
 def run_up(args: argparse.Namespace) -> int:
     speed = _speed_arg(args.speed)
+    _pin_cpu(args.cpu, speed)
     cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "bridge", "--instance", str(args.instance),
            "--speed", speed, "--seed", str(args.seed), "--vehicle", args.vehicle, "--sessions", "1"]
     if args.faults:
