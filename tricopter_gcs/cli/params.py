@@ -164,10 +164,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 # -- pull ------------------------------------------------------------------------------------------------
-def _pull(args: argparse.Namespace) -> int:
-    from tricopter_gcs.io import write_text_atomic
+def _pull_vehicle(args: argparse.Namespace):
+    """(vehicle info, pull report) of the vehicle at ``--url``, with a progress bar."""
     from tricopter_gcs.link.param_protocol import pull, vehicle_info
-    from tricopter_gcs.px4.param_file import format_qgc_params
 
     bars = _Bars()
     with _open(args) as link:
@@ -176,6 +175,14 @@ def _pull(args: argparse.Namespace) -> int:
             rep = pull(link, _opts(args), progress=bars)
         finally:
             bars.close()
+    return info, rep
+
+
+def _pull(args: argparse.Namespace) -> int:
+    from tricopter_gcs.io import write_text_atomic
+    from tricopter_gcs.px4.param_file import format_qgc_params
+
+    info, rep = _pull_vehicle(args)
     text = format_qgc_params(rep.params, _header_for(info))
     if args.output:
         write_text_atomic(args.output, text)
@@ -196,7 +203,6 @@ def _pull(args: argparse.Namespace) -> int:
 
 # -- diff ------------------------------------------------------------------------------------------------
 def _diff(args: argparse.Namespace) -> int:
-    from tricopter_gcs.link.param_protocol import pull, vehicle_info
     from tricopter_gcs.px4.params import diff
 
     sides: dict[str, Any] = {}
@@ -207,13 +213,7 @@ def _diff(args: argparse.Namespace) -> int:
             sides[key], headers[key] = _read_param_file(spec)
     vehicle_hdr = None
     if VEHICLE in (args.a, args.b):
-        bars = _Bars()
-        with _open(args) as link:
-            info = vehicle_info(link)
-            try:
-                rep = pull(link, _opts(args), progress=bars)
-            finally:
-                bars.close()
+        info, rep = _pull_vehicle(args)
         vehicle_hdr = _header_for(info)
         for key in ("a", "b"):
             if getattr(args, key) == VEHICLE:
