@@ -23,6 +23,15 @@ def trim_controls(bridge, scale=(1.0, 1.0, 1.0), alpha_offset=0.0):
     return bridge.plant.actuator_map.controls_for(w, tr.alpha_rad + alpha_offset)
 
 
+def fly_constant(port, ctl, until_sim_s):
+    """Connect a PX4 stand-in that answers every sensor message with the controls ``ctl``; what it received."""
+    px4 = Px4StandIn(port, controller=lambda t, s: ctl).connect()
+    try:
+        return px4.run(until_sim_s=until_sim_s)
+    finally:
+        px4.close()
+
+
 def alt_m(state_msg):
     return (state_msg.alt - HOME_ALT_MM) / 1000.0
 
@@ -50,11 +59,7 @@ def test_protocol_freewheel_then_one_step_per_reply(paper_vehicle):
 def test_hover_thrust_holds_altitude(paper_vehicle):
     with running_bridge(paper_vehicle, spawn=hover_spawn(paper_vehicle, 1.0)) as (bridge, h):
         ctl = trim_controls(bridge)
-        px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
-        try:
-            rx = px4.run(until_sim_s=2.0)
-        finally:
-            px4.close()
+        rx = fly_constant(h.port, ctl, 2.0)
     alts = [alt_m(s) for s in rx.states]
     assert alts[0] == pytest.approx(1.0, abs=1e-3)
     assert max(abs(a - 1.0) for a in alts) < 0.003  # the trim through the wire holds within 3 mm over 2 s
@@ -68,11 +73,7 @@ def test_hover_thrust_holds_altitude(paper_vehicle):
 def test_more_thrust_climbs_less_sinks(paper_vehicle, scale, sign):
     with running_bridge(paper_vehicle, spawn=hover_spawn(paper_vehicle, 1.0)) as (bridge, h):
         ctl = trim_controls(bridge, scale=(scale, scale, scale))
-        px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
-        try:
-            rx = px4.run(until_sim_s=0.6)
-        finally:
-            px4.close()
+        rx = fly_constant(h.port, ctl, 0.6)
     assert sign * (alt_m(rx.states[-1]) - 1.0) > 0.05
 
 
@@ -80,11 +81,7 @@ def test_roll_command_rolls_right_way_in_frd(paper_vehicle):
     """More thrust on rotor 2 (front left, -y) than rotor 1 (front right): tau_x > 0, right wing down."""
     with running_bridge(paper_vehicle, spawn=hover_spawn(paper_vehicle, 2.0)) as (bridge, h):
         ctl = trim_controls(bridge, scale=(0.98, 1.02, 1.0))
-        px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
-        try:
-            rx = px4.run(until_sim_s=0.3)
-        finally:
-            px4.close()
+        rx = fly_constant(h.port, ctl, 0.3)
     tr = hover_trim(paper_vehicle)
     assert rx.states[-1].rollspeed > 0.2
     assert euler_of(rx.states[-1])[0] > tr.roll_rad + 0.02
@@ -104,11 +101,7 @@ def test_tail_servo_yaws_the_way_px4_expects(paper_vehicle):
         with running_bridge(paper_vehicle, spawn=hover_spawn(paper_vehicle, 2.0)) as (bridge, h):
             ctl = trim_controls(bridge)
             ctl[3] += servo_per_yaw * c_yaw
-            px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
-            try:
-                rx = px4.run(until_sim_s=0.4)
-            finally:
-                px4.close()
+            rx = fly_constant(h.port, ctl, 0.4)
         assert sign * rx.states[-1].yawspeed > 0.3
         assert sign * rx.sensors[-1].zgyro > 0.3
 
@@ -117,11 +110,7 @@ def test_flow_reports_motion_with_px4_sign(paper_vehicle):
     spawn = hover_spawn(paper_vehicle, 1.5, vel_ned_m_s=(1.0, 0.0, 0.0))
     with running_bridge(paper_vehicle, spawn=spawn) as (bridge, h):
         ctl = trim_controls(bridge)
-        px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
-        try:
-            rx = px4.run(until_sim_s=0.5)
-        finally:
-            px4.close()
+        rx = fly_constant(h.port, ctl, 0.5)
     flows = [f for f in rx.flows if f.time_usec > 100_000]
     assert len(flows) >= 15
     d = 1.5 + bridge.config.sensors.range_offset_m
@@ -136,11 +125,7 @@ def test_flow_reports_motion_with_px4_sign(paper_vehicle):
 def test_range_finder_reads_height_above_ground(paper_vehicle):
     with running_bridge(paper_vehicle, spawn=hover_spawn(paper_vehicle, 1.5)) as (bridge, h):
         ctl = trim_controls(bridge)
-        px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
-        try:
-            rx = px4.run(until_sim_s=0.5)
-        finally:
-            px4.close()
+        rx = fly_constant(h.port, ctl, 0.5)
     tr = hover_trim(paper_vehicle)
     expect_cm = 100 * (1.5 + bridge.config.sensors.range_offset_m) / math.cos(tr.roll_rad)
     assert len(rx.ranges) == pytest.approx(25, abs=1)  # 50 Hz
@@ -369,11 +354,7 @@ def test_gps_option_sends_hil_gps_in_px4_units(paper_vehicle):
     spawn = hover_spawn(paper_vehicle, 2.0, vel_ned_m_s=(0.0, 1.0, 0.0))
     with running_bridge(paper_vehicle, spawn=spawn, sensors=replace(SensorConfig(), gps_enabled=True)) as (bridge, h):
         ctl = trim_controls(bridge)
-        px4 = Px4StandIn(h.port, controller=lambda t, s: ctl).connect()
-        try:
-            rx = px4.run(until_sim_s=1.0)
-        finally:
-            px4.close()
+        rx = fly_constant(h.port, ctl, 1.0)
     sc = bridge.config.sensors
     assert len(rx.gps) == pytest.approx(10, abs=1)  # 10 Hz
     g = rx.gps[-1]
