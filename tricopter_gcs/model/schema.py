@@ -70,6 +70,30 @@ class Section:
             raise InputError(f"{self._source}: key '{self._key(key)}' must be <= {hi}, got {v!r}")
         return v
 
+    def vectors(self, key: str, *, dim: int = 3, min_count: int = 1, max_count: int | None = None,
+                default: list | None = None) -> list[tuple[float, ...]]:
+        """A list of ``dim``-vectors of finite numbers, e.g. ``[[0.1, 0.2, 0.3], [...]]``."""
+        if key not in self._data:
+            if default is not None:
+                self._seen.add(key)
+                return [tuple(float(c) for c in v) for v in default]
+            raise InputError(f"{self._source}: missing key '{self._key(key)}'")
+        self._seen.add(key)
+        v = self._data[key]
+        if not isinstance(v, list):
+            raise InputError(f"{self._source}: key '{self._key(key)}' must be a list of {dim}-vectors, got {v!r}")
+        if len(v) < min_count or (max_count is not None and len(v) > max_count):
+            span = f"{min_count}" if max_count == min_count else f"{min_count} to {max_count}" if max_count else f"at least {min_count}"
+            raise InputError(f"{self._source}: key '{self._key(key)}' must hold {span} vectors, got {len(v)}")
+        out = []
+        for i, item in enumerate(v):
+            ok = isinstance(item, list) and len(item) == dim and all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(float(c)) for c in item)
+            if not ok:
+                raise InputError(f"{self._source}: key '{self._key(key)}[{i}]' must be {dim} finite numbers, got {item!r}")
+            out.append(tuple(float(c) for c in item))
+        return out
+
     def text(self, key: str, default: str | None = None) -> str:
         if key not in self._data:
             if default is not None:

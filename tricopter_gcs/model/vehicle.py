@@ -16,7 +16,7 @@ import numpy as np
 
 from tricopter_gcs.model.schema import Section
 
-__all__ = ["TricopterParams", "P", "N_PARAMS"]
+__all__ = ["TricopterParams", "LandingGear", "P", "N_PARAMS"]
 
 
 class P(IntEnum):
@@ -42,6 +42,127 @@ class P(IntEnum):
 
 
 N_PARAMS = 17
+
+#: defaults of a missing ``[landing_gear]`` (not in the paper; see :meth:`LandingGear.default_for`)
+GEAR_DEPTH_PER_ARM = 0.6
+GEAR_STATIC_DEFLECTION_M = 0.001
+GEAR_FRICTION_STATIC = 0.7
+GEAR_FRICTION_SLIDING = 0.5
+
+
+@dataclass(frozen=True)
+class LandingGear:
+    """The feet the vehicle stands on (vehicle file ``[landing_gear]``; not in the paper).
+
+    Each foot is a contact point at ``feet_frd_m`` (FRD, from the CG, z > 0 below it) with a normal
+    spring-damper against the floor (``stiffness_n_per_m``, ``damping_n_s_per_m``, per foot; the floor only
+    pushes) and Coulomb friction (``friction_static`` to start sliding, ``friction_sliding`` while sliding)."""
+
+    feet_frd_m: tuple[tuple[float, float, float], ...]
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+    friction_static: float
+    friction_sliding: float
+    #: True when the values were derived from the geometry (no ``[landing_gear]`` in the file)
+    derived: bool = field(default=False, compare=False)
+
+    @property
+    def n_feet(self) -> int:
+        return len(self.feet_frd_m)
+
+    def feet_array(self) -> np.ndarray:
+        return np.array(self.feet_frd_m, dtype=float)
+
+    @staticmethod
+    def critical_damping_n_s_per_m(stiffness_n_per_m: float, n_feet: int, mass_kg: float) -> float:
+        """Per-foot damping that makes the vertical bounce of the vehicle on all its feet critically damped:
+        ``c_total = 2 sqrt(k_total m)`` with ``k_total = n k``, shared by the n feet."""
+        return 2.0 * math.sqrt(n_feet * stiffness_n_per_m * mass_kg) / n_feet
+
+    @classmethod
+    def default_for(cls, arm_length_m: float, mass_kg: float, gravity_m_s2: float) -> "LandingGear":
+        """The gear of a vehicle file without ``[landing_gear]``: one foot under each rotor hub
+        ((l/2, +-l sin 60, d) and (-l, 0, d)), at depth ``d = 0.6 l`` below the CG (the CG tips over an edge
+        of the foot triangle, whose inradius is l/2, at atan(0.5 / 0.6) = 39.8 deg); a stiffness giving
+        1 mm of static deflection with the weight shared by the three feet; critical damping; friction
+        0.7 static, 0.5 sliding (hard rubber feet on a floor)."""
+        l = arm_length_m
+        d = GEAR_DEPTH_PER_ARM * l
+        l1, l2 = l * math.sin(math.pi / 3.0), l * math.cos(math.pi / 3.0)
+        feet = ((l2, l1, d), (l2, -l1, d), (-l, 0.0, d))
+        k = mass_kg * gravity_m_s2 / (3 * GEAR_STATIC_DEFLECTION_M)
+        return cls(feet, k, cls.critical_damping_n_s_per_m(k, 3, mass_kg), GEAR_FRICTION_STATIC,
+                   GEAR_FRICTION_SLIDING, derived=True)
+
+    def tipping_angle_rad(self) -> float:
+        """The smallest tilt (about an edge of the support polygon) at which the CG is above that edge:
+        beyond it, the vehicle falls over (no thrust)."""
+        return min(math.atan2(dist, depth) for dist, depth in self._edges())
+
+    def _edges(self) -> list[tuple[float, float]]:
+        # (horizontal distance from the CG to each edge of the convex hull of the feet, depth of that edge)
+        f = self.feet_frd_m
+        hull = _convex_hull([(x, y) for x, y, _ in f])
+        out = []
+        for i in range(len(hull)):
+            (x1, y1), (x2, y2) = hull[i], hull[(i + 1) % len(hull)]
+            ex, ey = x2 - x1, y2 - y1
+            dist = (ex * (0.0 - y1) - ey * (0.0 - x1)) / math.hypot(ex, ey)  # > 0: CG left of the ccw edge
+            z1 = next(z for x, y, z in f if (x, y) == (x1, y1))
+            z2 = next(z for x, y, z in f if (x, y) == (x2, y2))
+            out.append((dist, 0.5 * (z1 + z2)))
+        return out
+
+    @classmethod
+    def from_section(cls, sec: "Section | None", source: str, arm_length_m: float, mass_kg: float,
+                     gravity_m_s2: float) -> "LandingGear":
+        base = cls.default_for(arm_length_m, mass_kg, gravity_m_s2)
+        if sec is None:
+            return base
+        feet = sec.vectors("feet_frd_m", dim=3, min_count=3, max_count=4, default=[list(v) for v in base.feet_frd_m])
+        for i, (_, _, z) in enumerate(feet):
+            if not z > 0.0:
+                raise_key(source, f"landing_gear.feet_frd_m[{i}]", list(feet[i]), "must be below the CG (z > 0, FRD)")
+        n = len(feet)
+        k_default = mass_kg * gravity_m_s2 / (n * GEAR_STATIC_DEFLECTION_M)
+        k = sec.number("stiffness_n_per_m", positive=True, default=k_default)
+        c = sec.number("damping_n_s_per_m", positive=True, default=cls.critical_damping_n_s_per_m(k, n, mass_kg))
+        mu_s = sec.number("friction_static", nonnegative=True, default=GEAR_FRICTION_STATIC)
+        mu_k = sec.number("friction_sliding", nonnegative=True, default=GEAR_FRICTION_SLIDING)
+        sec.done()
+        if mu_k > mu_s:
+            raise_key(source, "landing_gear.friction_sliding", mu_k, f"must be <= friction_static ({mu_s})")
+        gear = cls(tuple(feet), k, c, mu_s, mu_k)  # type: ignore[arg-type]
+        hull = _convex_hull([(x, y) for x, y, _ in feet])
+        if len(hull) != n:
+            raise_key(source, "landing_gear.feet_frd_m", [list(v) for v in feet],
+                      "must be the corners of a convex polygon (no foot inside the others or on a line)")
+        if min(dist for dist, _ in gear._edges()) <= 0.0:
+            raise_key(source, "landing_gear.feet_frd_m", [list(v) for v in feet],
+                      "must surround the CG (x = y = 0): the vehicle could not stand on them")
+        return gear
+
+
+def _convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Counter-clockwise (x right-handed with y) convex hull, collinear points dropped (monotone chain)."""
+    pts = sorted(set(points))
+    if len(pts) < 3:
+        return pts
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list = []
+    for q in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], q) <= 1e-15:
+            lower.pop()
+        lower.append(q)
+    upper: list = []
+    for q in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], q) <= 1e-15:
+            upper.pop()
+        upper.append(q)
+    return lower[:-1] + upper[:-1]
 
 
 @dataclass(frozen=True)
@@ -75,6 +196,15 @@ class TricopterParams:
     servo_rate_max_rad_s: float
     servo_time_constant_s: float
     source: str = field(default="", compare=False)
+    #: the feet (``[landing_gear]``); None = :meth:`LandingGear.default_for` this geometry (see :attr:`gear`)
+    landing_gear: LandingGear | None = None
+
+    @property
+    def gear(self) -> LandingGear:
+        """The landing gear: the file's, or the one derived from the geometry."""
+        if self.landing_gear is not None:
+            return self.landing_gear
+        return LandingGear.default_for(self.arm_length_m, self.mass_kg, self.gravity_m_s2)
 
     # ----------------------------------------------------------------- derived geometry
     @property
@@ -187,6 +317,7 @@ class TricopterParams:
         srate = servo.number("rate_max_deg_s", positive=True)
         stau = servo.number("time_constant_s", positive=True)
         servo.done()
+        gear = LandingGear.from_section(root.section("landing_gear", optional=True), source, arm, mass, g)
         root.done()
 
         if not (jxx + jyy >= jzz and jyy + jzz >= jxx and jxx + jzz >= jyy):
@@ -220,6 +351,7 @@ class TricopterParams:
             servo_rate_max_rad_s=math.radians(srate),
             servo_time_constant_s=stau,
             source=source,
+            landing_gear=gear,
         )
 
 
