@@ -82,9 +82,19 @@ _MAX_COST_SAMPLES = 200_000
 
 _CSV_COLUMNS = (
     "t_s,x_m,y_m,z_m,vn_m_s,ve_m_s,vd_m_s,qw,qx,qy,qz,roll_rad,pitch_rad,yaw_rad,p_rad_s,q_rad_s,r_rad_s,"
-    "w1_rad_s,w2_rad_s,w3_rad_s,alpha_rad,u_motor1,u_motor2,u_motor3,u_servo,armed,landed"
+    "w1_rad_s,w2_rad_s,w3_rad_s,alpha_rad,u_motor1,u_motor2,u_motor3,u_servo,"
+    "{feet}feet_in_contact,armed,landed"
 )
-_CSV_ROW = ",".join(["%.6f"] + ["%.6f"] * 20 + ["%.5f"] * 4 + ["%d", "%d"]) + "\n"
+
+
+def _csv_columns(n_feet: int) -> str:
+    """The ground-truth header: per foot ``foot<i>_normal_force_n`` (the step's mean normal force, N), then
+    how many feet touch, armed, and landed (all feet in contact, at rest: ``PlantState.landed``)."""
+    return _CSV_COLUMNS.format(feet="".join(f"foot{i + 1}_normal_force_n," for i in range(n_feet)))
+
+
+def _csv_row_format(n_feet: int) -> str:
+    return ",".join(["%.6f"] + ["%.6f"] * 20 + ["%.5f"] * 4 + ["%.4f"] * n_feet + ["%d", "%d", "%d"]) + "\n"
 
 
 # ============================================================================================ config
@@ -355,19 +365,20 @@ class _SerialTransport:
 class _GroundTruthLog:
     """CSV of the plant at every step, written to a temporary file and renamed into place on close."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, n_feet: int = 3) -> None:
         self.path = path
         path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         self.fh = open(self.tmp, "w", encoding="utf-8", buffering=1 << 16)
-        self.fh.write(_CSV_COLUMNS + "\n")
+        self.fh.write(_csv_columns(n_feet) + "\n")
+        self._fmt = _csv_row_format(n_feet)
 
     def row(self, t_s: float, x: np.ndarray, act: np.ndarray, u: tuple[float, float, float, float],
-            armed: bool, landed: bool) -> None:
+            armed: bool, landed: bool, foot_forces_n: np.ndarray = (), feet_in_contact: int = 0) -> None:
         e = quat_to_euler(x[6:10])
-        self.fh.write(_CSV_ROW % (t_s, x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], e[0], e[1], e[2],
+        self.fh.write(self._fmt % (t_s, x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], e[0], e[1], e[2],
                                    x[10], x[11], x[12], act[0], act[1], act[2], act[3], u[0], u[1], u[2], u[3],
-                                   armed, landed))
+                                   *foot_forces_n, feet_in_contact, armed, landed))
 
     def close(self) -> None:
         try:
@@ -570,12 +581,12 @@ class Bridge:
 
     def truth(self) -> PlantState:
         """The latest ground truth (thread-safe snapshot)."""
-        t_s, v, landed = self._truth_raw
+        t_s, v, landed, feet = self._truth_raw
         x, act, sf, acc = v[0:13], v[13:17], v[17:20], v[20:23]
         return PlantState(t_s=t_s, pos_ned_m=x[0:3].copy(), vel_ned_m_s=x[3:6].copy(), q_frd_to_ned=x[6:10].copy(),
                           rates_frd_rad_s=x[10:13].copy(), euler_rad=quat_to_euler(x[6:10]),
                           omega_rad_s=act[:3].copy(), alpha_rad=float(act[3]), specific_force_frd_m_s2=sf,
-                          accel_ned_m_s2=acc, landed=landed)
+                          accel_ned_m_s2=acc, landed=landed, feet_in_contact=feet, foot_normal_forces_n=v[23:])
 
     def wait_session(self, timeout_s: float) -> bool:
         """Wait until an autopilot session has started."""
@@ -688,7 +699,7 @@ class Bridge:
             p = Path(c.log_path)
             if session > 1:
                 p = p.with_name(f"{p.stem}_{session}{p.suffix}")
-            gt_log = _GroundTruthLog(p)
+            gt_log = _GroundTruthLog(p, self.plant.n_feet)
         period_us = c.sensor_period_us
         dt_s = period_us * 1e-6
         self._controls = (0.0,) * 16
@@ -884,14 +895,15 @@ class Bridge:
 
     def _store_truth(self) -> None:
         p = self.plant
-        raw = (p.t_s, np.concatenate((p.x, p.act, p.sf, p.acc)), p.landed)
+        raw = (p.t_s, np.concatenate((p.x, p.act, p.sf, p.acc, p.foot_normal_forces_n)), p.landed, p.feet_in_contact)
         self._truth_raw = raw  # one reference assignment: atomic for readers
 
     def _log_row(self, gt_log: _GroundTruthLog) -> None:
         amap = self.plant.actuator_map.config
         ctl = self._controls
         u = (ctl[amap.motor_channels[0]], ctl[amap.motor_channels[1]], ctl[amap.motor_channels[2]], ctl[amap.servo_channel])
-        gt_log.row(self.plant.t_s, self.plant.x, self.plant.act, u, self._armed, self.plant.landed)
+        p = self.plant
+        gt_log.row(p.t_s, p.x, p.act, u, self._armed, p.landed, p.foot_normal_forces_n, p.feet_in_contact)
 
 
 class BridgeThread(threading.Thread):

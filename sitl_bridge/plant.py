@@ -6,10 +6,23 @@ Pure (no I/O). The rigid-body equations are not copied here: every step calls
 
 - first-order rotor-speed dynamics, ``dw/dt = (w_cmd - w) / motor_time_constant_s`` (exact discretisation);
 - the tilt servo: first-order lag (``servo_time_constant_s``) with a rate limit (``servo_rate_max_rad_s``);
-- ground contact: a rigid, inelastic, high-friction floor at ``z = ground_z_m`` (NED, the CG height of the
-  vehicle standing on its legs). On the ground the vehicle is *landed*: at rest, level, at its yaw, with no
-  sinking, bouncing or sliding; it lifts off when the upward rotor force exceeds its weight; on touchdown
-  it comes to rest level at its current yaw;
+- ground contact through the vehicle's landing gear (``TricopterParams.gear``, the vehicle file's
+  ``[landing_gear]``): every foot is a contact point with a normal spring-damper against a flat floor (the
+  floor only pushes: ``F_n = max(0, k d + c d_dot)`` for a penetration d) and Coulomb friction: a foot that
+  sticks is held by a tangential spring-damper (the same k and c) to the point where it touched, until
+  that force exceeds ``friction_static F_n``; then it slides with ``friction_sliding F_n`` against its
+  velocity until it slows below ``STICK_SPEED_M_S`` and sticks again, its spring holding the last sliding
+  force (no creep under a steady push below friction). The rotor hubs and the top of the fuselage are contact
+  points too (same law), so a vehicle that tips over lies on its arms instead of falling through the
+  floor. There is no landed state in the physics: on the ground the rigid body keeps integrating with the
+  feet's forces and torques (it rests at the attitude its feet give, slides when pushed beyond friction,
+  tips over when its CG passes beyond the feet). The floor is placed so that the CG of the vehicle standing
+  level on its feet rests at ``z = ground_z_m`` (exact when the feet are at one depth and share the weight
+  equally, as the default gear does). "Landed" is only reported (:attr:`PlantState.landed`: all feet in
+  contact and at rest). A stiff contact is integrated stably by sub-steps of at most
+  ``contact_substep_s`` (0.25 ms) whenever a contact point can reach the floor within the step;
+- what the IMU needs: the step's mean specific force (FRD: rotor, drag and contact forces over the mass,
+  the touchdown impulse included) and mean kinematic acceleration (NED, ``dv / dt``), and the body rates;
 - optional wind and isotropic linear drag ``F = -c (v - v_wind)`` (NED, N), passed to the model as its
   external force.
 
@@ -65,8 +78,19 @@ __all__ = [
 MOTOR_CURVES = ("thrust", "speed")
 
 # aux array layout of the kernel
-_A_DRAG, _A_WN, _A_WE, _A_WD, _A_GROUND, _A_LIFTOFF = range(6)
-_N_AUX = 6
+_A_DRAG, _A_WN, _A_WE, _A_WD, _A_PN, _A_PE, _A_PD = range(7)
+_N_AUX = 7
+# gear array layout of the kernel: per-foot k, c, friction static / sliding, floor z (NED), stick speed
+_G_K, _G_C, _G_MUS, _G_MUK, _G_FLOOR, _G_VSTICK = range(6)
+_N_GEAR = 6
+# contact state per point: in contact, sliding, anchor north, anchor east (where the sticking foot is held)
+_C_IN, _C_SLIP, _C_AN, _C_AE = range(4)
+
+#: a sliding foot sticks again below this speed (m/s)
+STICK_SPEED_M_S = 0.005
+#: "landed" (ground truth): all feet in contact, speed and body rates below these
+LANDED_SPEED_M_S = 0.01
+LANDED_RATE_RAD_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -232,13 +256,13 @@ class PlantConfig:
     linear_drag_n_per_m_s: float = 0.0
     #: steady wind (NED, m/s); only acts through the drag
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    #: NED z of the CG when the vehicle stands on the ground
+    #: NED z of the CG when the vehicle stands level on its feet (the floor is below, at the feet)
     ground_z_m: float = 0.0
-    #: the longest integration sub-step; longer steps are split
+    #: the longest integration sub-step in the air; longer steps are split
     max_substep_s: float = 0.002
-    #: upward force above the weight needed to lift off (N), so that exact hover thrust on the ground
-    #: does not make the vehicle hop
-    liftoff_margin_n: float = 1e-6
+    #: the longest sub-step while a contact point can touch the floor (the stiff contact's step); the
+    #: plant also keeps it under half the contact's fastest time constant (:attr:`Plant.contact_substep_s`)
+    contact_substep_s: float = 0.0005
 
     def validate(self) -> "PlantConfig":
         self.actuators.validate()
@@ -246,6 +270,8 @@ class PlantConfig:
             raise ValueError(f"linear_drag_n_per_m_s must be >= 0, got {self.linear_drag_n_per_m_s!r}")
         if not 1e-5 <= self.max_substep_s <= 0.01:
             raise ValueError(f"max_substep_s must be in [1e-5, 0.01] s, got {self.max_substep_s!r}")
+        if not 1e-5 <= self.contact_substep_s <= self.max_substep_s:
+            raise ValueError(f"contact_substep_s must be in [1e-5, max_substep_s] s, got {self.contact_substep_s!r}")
         if len(self.wind_ned_m_s) != 3 or not all(math.isfinite(w) for w in self.wind_ned_m_s):
             raise ValueError(f"wind_ned_m_s must be 3 finite numbers, got {self.wind_ned_m_s!r}")
         return self
@@ -265,7 +291,12 @@ class PlantState:
     alpha_rad: float
     specific_force_frd_m_s2: np.ndarray
     accel_ned_m_s2: np.ndarray
+    #: all feet in contact and at rest (speed < LANDED_SPEED_M_S, rates < LANDED_RATE_RAD_S)
     landed: bool
+    #: how many feet touch the floor at the end of the step
+    feet_in_contact: int = 0
+    #: mean normal force of each foot over the step (N)
+    foot_normal_forces_n: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def height_m(self) -> float:
@@ -274,32 +305,135 @@ class PlantState:
 
 
 @njit(cache=True)
-def _level_keep_yaw(x):
-    e = quat_to_euler(x[6:10])
-    q = euler_to_quat(0.0, 0.0, e[2])
-    for i in range(4):
-        x[6 + i] = q[i]
+def _contact_possible(x, pts, floor_z, g, dt):
+    # can any contact point reach the floor within dt? (start state, falling with g, rotating at |w|)
+    r = quat_to_rot_frd_to_ned(x[6:10])
+    wmag = math.sqrt(x[10] * x[10] + x[11] * x[11] + x[12] * x[12])
+    vz = x[5] if x[5] > 0.0 else 0.0
+    for i in range(pts.shape[0]):
+        z = x[2] + r[2, 0] * pts[i, 0] + r[2, 1] * pts[i, 1] + r[2, 2] * pts[i, 2]
+        reach = math.sqrt(pts[i, 0] ** 2 + pts[i, 1] ** 2 + pts[i, 2] ** 2)
+        if z + (vz + wmag * reach) * dt + 0.5 * g * dt * dt + 0.002 >= floor_z:
+            return True
+    return False
 
 
 @njit(cache=True)
-def advance(x, act, cmd, p, aux, dt, nsub, landed, sf_out, acc_out):
-    """Advance the plant by ``dt`` seconds in ``nsub`` equal sub-steps, in place.
+def _contact_wrench(x, pts, gp, cs, f_ned, tau_frd, fn):
+    """Contact forces of all points for the state x (held over the sub-step): adds the NED force to f_ned
+    and the torque about the CG (FRD) to tau_frd, writes the normal forces into fn, updates cs."""
+    r = quat_to_rot_frd_to_ned(x[6:10])
+    k, c = gp[_G_K], gp[_G_C]
+    mus, muk = gp[_G_MUS], gp[_G_MUK]
+    floor_z = gp[_G_FLOOR]
+    w0, w1, w2 = x[10], x[11], x[12]
+    for i in range(pts.shape[0]):
+        rx, ry, rz = pts[i, 0], pts[i, 1], pts[i, 2]
+        oz = r[2, 0] * rx + r[2, 1] * ry + r[2, 2] * rz
+        d = x[2] + oz - floor_z
+        if d <= 0.0:
+            cs[i, _C_IN] = 0.0
+            cs[i, _C_SLIP] = 0.0
+            fn[i] = 0.0
+            continue
+        ox = r[0, 0] * rx + r[0, 1] * ry + r[0, 2] * rz
+        oy = r[1, 0] * rx + r[1, 1] * ry + r[1, 2] * rz
+        # velocity of the point: v + R (w x r)
+        bx = w1 * rz - w2 * ry
+        by = w2 * rx - w0 * rz
+        bz = w0 * ry - w1 * rx
+        vn = x[3] + r[0, 0] * bx + r[0, 1] * by + r[0, 2] * bz
+        ve = x[4] + r[1, 0] * bx + r[1, 1] * by + r[1, 2] * bz
+        vd = x[5] + r[2, 0] * bx + r[2, 1] * by + r[2, 2] * bz
+        f_n = k * d + c * vd
+        if f_n < 0.0:
+            f_n = 0.0  # the floor does not pull
+        pn = x[0] + ox
+        pe = x[1] + oy
+        if cs[i, _C_IN] == 0.0:  # touches: held where it touched
+            cs[i, _C_IN] = 1.0
+            cs[i, _C_SLIP] = 0.0
+            cs[i, _C_AN] = pn
+            cs[i, _C_AE] = pe
+        vt = math.sqrt(vn * vn + ve * ve)
+        ftn = 0.0
+        fte = 0.0
+        if cs[i, _C_SLIP] != 0.0:
+            if vt < gp[_G_VSTICK]:
+                # slowed down: sticks, its spring holding the last sliding force (anchor kept)
+                cs[i, _C_SLIP] = 0.0
+            else:
+                ftn = -muk * f_n * vn / vt
+                fte = -muk * f_n * ve / vt
+                cs[i, _C_AN] = pn + ftn / k
+                cs[i, _C_AE] = pe + fte / k
+        if cs[i, _C_SLIP] == 0.0:
+            ftn = -k * (pn - cs[i, _C_AN]) - c * vn
+            fte = -k * (pe - cs[i, _C_AE]) - c * ve
+            ft = math.sqrt(ftn * ftn + fte * fte)
+            if ft > mus * f_n:  # static friction exceeded: slides
+                cs[i, _C_SLIP] = 1.0
+                s = muk * f_n / ft
+                ftn *= s
+                fte *= s
+                cs[i, _C_AN] = pn + ftn / k
+                cs[i, _C_AE] = pe + fte / k
+        fz = -f_n
+        f_ned[0] += ftn
+        f_ned[1] += fte
+        f_ned[2] += fz
+        # torque about the CG in FRD: r x (R^T F)
+        fx = r[0, 0] * ftn + r[1, 0] * fte + r[2, 0] * fz
+        fy = r[0, 1] * ftn + r[1, 1] * fte + r[2, 1] * fz
+        fzb = r[0, 2] * ftn + r[1, 2] * fte + r[2, 2] * fz
+        tau_frd[0] += ry * fzb - rz * fy
+        tau_frd[1] += rz * fx - rx * fzb
+        tau_frd[2] += rx * fy - ry * fx
+        fn[i] = f_n
+
+
+@njit(cache=True)
+def advance(x, act, cmd, p, aux, dt, nsub_air, h_contact, pts, nfeet, gp, cs, sf_out, acc_out, fn_out):
+    """Advance the plant by ``dt`` seconds, in place: ``nsub_air`` equal sub-steps, or sub-steps of at most
+    ``h_contact`` when a contact point can reach the floor within the step.
 
     x: 13-state (pos NED, vel NED, q_frd_to_ned, rates FRD); act: [w1, w2, w3, alpha] actual actuator
     state; cmd: [w1, w2, w3, alpha] commands; p: ``TricopterParams.to_array()``; aux: [drag, wind n, e, d,
-    ground z, liftoff margin]. Writes the specific force (FRD, m/s^2) and the kinematic acceleration
-    (NED, m/s^2) at the end of the step into sf_out / acc_out. Returns the landed flag (0/1)."""
+    push n, e, d (N, at the CG)];
+    pts: (n, 3) contact points (FRD from the CG; the first ``nfeet`` are the feet); gp: gear array; cs:
+    (n, 4) contact state. Each sub-step holds the rotor wrench and the contact forces of its start state and
+    integrates the model (:func:`rk4_step_quat`). Writes the step's mean specific force (FRD, m/s^2), mean
+    kinematic acceleration (NED, m/s^2) and mean normal force per point (N) into sf_out / acc_out / fn_out.
+    Returns how many feet touch the floor at the end of the step."""
+    m = p[P.MASS]
+    g = p[P.G]
+    npts = pts.shape[0]
+    contact = _contact_possible(x, pts, gp[_G_FLOOR], g, dt)
+    nsub = nsub_air
+    if contact:
+        nc = int(math.ceil(dt / h_contact - 1e-9))
+        if nc > nsub:
+            nsub = nc
+    else:
+        for i in range(npts):
+            cs[i, _C_IN] = 0.0
+            cs[i, _C_SLIP] = 0.0
     h = dt / nsub
     tau_m = p[P.MOTOR_TAU]
     tau_s = p[P.SERVO_TAU]
     km = 1.0 - math.exp(-h / tau_m)
     ks = 1.0 - math.exp(-h / tau_s)
     rate_step = p[P.SERVO_RATE] * h
-    m = p[P.MASS]
-    g = p[P.G]
     drag = aux[_A_DRAG]
     f_ext = np.zeros(3)
-    wr = np.zeros(6)
+    tau_c = np.zeros(3)
+    fn = np.zeros(npts)
+    v0 = np.empty(3)
+    for i in range(3):
+        v0[i] = x[3 + i]
+        sf_out[i] = 0.0
+    for i in range(npts):
+        fn_out[i] = 0.0
     for _ in range(nsub):
         for i in range(3):
             act[i] += km * (cmd[i] - act[i])
@@ -317,39 +451,29 @@ def advance(x, act, cmd, p, aux, dt, nsub, landed, sf_out, acc_out):
             act[3] = p[P.TILT_MAX]
         wr = wrench(act[0], act[1], act[2], act[3], p)
         for i in range(3):
-            f_ext[i] = -drag * (x[3 + i] - aux[_A_WN + i])
-        if landed == 1:
-            r = quat_to_rot_frd_to_ned(x[6:10])
-            fz_ned = r[2, 0] * wr[0] + r[2, 1] * wr[1] + r[2, 2] * wr[2]
-            if fz_ned + m * g < -aux[_A_LIFTOFF]:
-                landed = 0  # net upward force: lift off and integrate this sub-step
-            else:
-                continue
+            f_ext[i] = -drag * (x[3 + i] - aux[_A_WN + i]) + aux[_A_PN + i]
+        if contact:
+            tau_c[:] = 0.0
+            _contact_wrench(x, pts, gp, cs, f_ext, tau_c, fn)
+            for i in range(3):
+                wr[3 + i] += tau_c[i]
+            for i in range(npts):
+                fn_out[i] += fn[i] * h
+        r = quat_to_rot_frd_to_ned(x[6:10])
+        for i in range(3):
+            sf_out[i] += (wr[i] + r[0, i] * f_ext[0] + r[1, i] * f_ext[1] + r[2, i] * f_ext[2]) * h / m
         x[:] = rk4_step_quat(x, wr, f_ext, p, h)
-        if x[2] >= aux[_A_GROUND]:
-            # touchdown: rigid, inelastic, no sliding; comes to rest level at its yaw
-            x[2] = aux[_A_GROUND]
-            for i in range(3, 6):
-                x[i] = 0.0
-            for i in range(10, 13):
-                x[i] = 0.0
-            _level_keep_yaw(x)
-            landed = 1
+    for i in range(3):
+        sf_out[i] /= dt
+        acc_out[i] = (x[3 + i] - v0[i]) / dt
+    for i in range(npts):
+        fn_out[i] /= dt
     r = quat_to_rot_frd_to_ned(x[6:10])
-    if landed == 1:
-        for i in range(3):
-            acc_out[i] = 0.0
-            # specific force = -R^T g_ned with g_ned = (0, 0, g)
-            sf_out[i] = -r[2, i] * g
-    else:
-        for i in range(3):
-            f_ext[i] = -drag * (x[3 + i] - aux[_A_WN + i])
-        for i in range(3):
-            sf_out[i] = (wr[i] + r[0, i] * f_ext[0] + r[1, i] * f_ext[1] + r[2, i] * f_ext[2]) / m
-        for i in range(3):
-            acc_out[i] = r[i, 0] * sf_out[0] + r[i, 1] * sf_out[1] + r[i, 2] * sf_out[2]
-        acc_out[2] += g
-    return landed
+    n_in = 0
+    for i in range(nfeet):
+        if x[2] + r[2, 0] * pts[i, 0] + r[2, 1] * pts[i, 1] + r[2, 2] * pts[i, 2] > gp[_G_FLOOR]:
+            n_in += 1
+    return n_in
 
 
 class Plant:
@@ -367,13 +491,40 @@ class Plant:
         self._aux = np.zeros(_N_AUX)
         self._aux[_A_DRAG] = c.linear_drag_n_per_m_s
         self._aux[_A_WN:_A_WD + 1] = c.wind_ned_m_s
-        self._aux[_A_GROUND] = c.ground_z_m
-        self._aux[_A_LIFTOFF] = c.liftoff_margin_n
+        gear = vehicle.gear
+        self.gear = gear
+        self.n_feet = gear.n_feet
+        feet = gear.feet_array()
+        # body points that touch when it tips over: the rotor hubs and the top of the fuselage
+        body = np.vstack((vehicle.rotor_positions_frd_m(), [[0.0, 0.0, -0.5 * vehicle.fuselage_height_m]]))
+        self.contact_points_frd_m = np.ascontiguousarray(np.vstack((feet, body)))
+        self._gp = np.zeros(_N_GEAR)
+        self._gp[_G_K] = gear.stiffness_n_per_m
+        self._gp[_G_C] = gear.damping_n_s_per_m
+        self._gp[_G_MUS] = gear.friction_static
+        self._gp[_G_MUK] = gear.friction_sliding
+        self._gp[_G_VSTICK] = STICK_SPEED_M_S
+        #: NED z of the floor: the feet are compressed by the weight's equal share when the CG is at ground_z_m
+        self.floor_z_m = c.ground_z_m + float(feet[:, 2].max()) - vehicle.weight_n / (gear.n_feet * gear.stiffness_n_per_m)
+        self._gp[_G_FLOOR] = self.floor_z_m
+        self._cs = np.zeros((self.contact_points_frd_m.shape[0], 4))
+        #: the contact's fastest decay rate (1/s): the feet's damping against the mass and against each
+        #: principal inertia (normal and tangential damping on every foot at once)
+        ft = feet
+        j = (vehicle.jxx_kg_m2, vehicle.jyy_kg_m2, vehicle.jzz_kg_m2)
+        arm2 = (float(np.sum(ft[:, 1] ** 2 + ft[:, 2] ** 2)), float(np.sum(ft[:, 0] ** 2 + ft[:, 2] ** 2)),
+                float(np.sum(ft[:, 0] ** 2 + ft[:, 1] ** 2)))
+        cd = gear.damping_n_s_per_m
+        self.contact_rate_1_s = max([gear.n_feet * cd / vehicle.mass_kg] + [cd * a / ji for a, ji in zip(arm2, j)])
+        #: the contact sub-step used: explicit contact forces are stable for h * rate < 2; this keeps 4x margin
+        self.contact_substep_s = min(c.contact_substep_s, 0.5 / self.contact_rate_1_s)
         self.x = np.zeros(N_STATE_QUAT)
         self.act = np.zeros(4)
         self.cmd = np.zeros(4)
         self.sf = np.zeros(3)
         self.acc = np.zeros(3)
+        self.fn = np.zeros(self.contact_points_frd_m.shape[0])
+        self.feet_in_contact = 0
         self.landed = True
         self.t_s = 0.0
         self.motor_failed: int | None = None
@@ -391,41 +542,56 @@ class Plant:
         alpha_rad: float = 0.0,
         t_s: float = 0.0,
     ) -> None:
-        """Put the vehicle somewhere. Default: at rest on the ground at the origin, level, rotors stopped.
-        A position above the ground (z < ground_z_m) spawns it airborne with the given velocity, attitude,
-        rates and rotor speeds (the commands are set equal, so it starts in the trim it is given)."""
+        """Put the vehicle somewhere. Default: at rest standing on its feet at the origin, level, rotors
+        stopped. A position above the ground (z < ground_z_m) spawns it airborne with the given velocity,
+        attitude, rates and rotor speeds (the commands are set equal, so it starts in the trim it is given);
+        z >= ground_z_m puts it at rest on its feet at the given yaw."""
         z0 = self.config.ground_z_m
         pos = np.array([0.0, 0.0, z0] if pos_ned_m is None else pos_ned_m, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
             raise ValueError(f"pos_ned_m must be 3 finite numbers, got {pos_ned_m!r}")
         self.x[:] = 0.0
         self.x[Q.POS] = pos
-        self.landed = bool(pos[2] >= z0)
-        if self.landed:
+        on_ground = bool(pos[2] >= z0)
+        if on_ground:
             self.x[2] = z0
             self.x[Q.QUAT] = euler_to_quat(0.0, 0.0, float(euler_rad[2]))
         else:
             self.x[Q.VEL] = np.asarray(vel_ned_m_s, dtype=float)
             self.x[Q.QUAT] = euler_to_quat(float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2]))
             self.x[Q.RATE] = np.asarray(rates_frd_rad_s, dtype=float)
+        self._cs[:] = 0.0
         self.act[:3] = np.asarray(omega_rad_s, dtype=float)
         self.act[3] = float(alpha_rad)
         self.cmd[:] = self.act
         self.t_s = float(t_s)
-        self._update_outputs()
+        self._update_outputs(on_ground)
 
-    def _update_outputs(self) -> None:
-        # specific force / acceleration consistent with the current state
+    def _update_outputs(self, on_ground: bool) -> None:
+        # specific force / acceleration / contact consistent with the current state (after a reset)
         r = quat_to_rot_frd_to_ned(self.x[6:10])
         g = self._p[P.G]
-        if self.landed:
+        self.fn[:] = 0.0
+        if on_ground:
+            # at rest on its feet: the floor carries what the rotors do not
             self.sf[:] = -r[2, :] * g
             self.acc[:] = 0.0
+            self.fn[:self.n_feet] = self.vehicle.weight_n / self.n_feet
+            self.feet_in_contact = self.n_feet
         else:
             wr = wrench(self.act[0], self.act[1], self.act[2], self.act[3], self._p)
             f_ext = -self.config.linear_drag_n_per_m_s * (self.x[3:6] - np.asarray(self.config.wind_ned_m_s))
             self.sf[:] = (wr[:3] + r.T @ f_ext) / self._p[P.MASS]
             self.acc[:] = r @ self.sf + np.array([0.0, 0.0, g])
+            self.feet_in_contact = 0
+        self._update_landed()
+
+    def _update_landed(self) -> None:
+        x = self.x
+        self.landed = bool(
+            self.feet_in_contact == self.n_feet
+            and x[3] * x[3] + x[4] * x[4] + x[5] * x[5] < LANDED_SPEED_M_S ** 2
+            and x[10] * x[10] + x[11] * x[11] + x[12] * x[12] < LANDED_RATE_RAD_S ** 2)
 
     # ------------------------------------------------------------------ stepping
     def set_controls(self, controls: Sequence[float]) -> None:
@@ -455,13 +621,29 @@ class Plant:
         self._apply_faults()
 
     def step(self, dt_s: float) -> None:
-        """Advance by ``dt_s`` with the current commands (compiled; sub-stepped to ``max_substep_s``)."""
+        """Advance by ``dt_s`` with the current commands (compiled; sub-stepped to ``max_substep_s``, and to
+        ``contact_substep_s`` near the floor)."""
         if dt_s <= 0.0:
             return
-        nsub = max(1, int(math.ceil(dt_s / self.config.max_substep_s - 1e-9)))
-        self.landed = bool(advance(self.x, self.act, self.cmd, self._p, self._aux, dt_s, nsub,
-                                   1 if self.landed else 0, self.sf, self.acc))
+        c = self.config
+        nsub = max(1, int(math.ceil(dt_s / c.max_substep_s - 1e-9)))
+        self.feet_in_contact = int(advance(self.x, self.act, self.cmd, self._p, self._aux, dt_s, nsub,
+                                           self.contact_substep_s, self.contact_points_frd_m, self.n_feet, self._gp,
+                                           self._cs, self.sf, self.acc, self.fn))
         self.t_s += dt_s
+        self._update_landed()
+
+    def set_push(self, force_ned_n: Sequence[float]) -> None:
+        """An external force at the CG (NED, N), held until changed (e.g. a hand pushing the vehicle)."""
+        f = np.asarray(force_ned_n, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"force_ned_n must be 3 finite numbers, got {force_ned_n!r}")
+        self._aux[_A_PN:_A_PD + 1] = f
+
+    @property
+    def foot_normal_forces_n(self) -> np.ndarray:
+        """Mean normal force of each foot over the last step (N), a view."""
+        return self.fn[:self.n_feet]
 
     # ------------------------------------------------------------------ views
     @property
@@ -481,6 +663,8 @@ class Plant:
             specific_force_frd_m_s2=self.sf.copy(),
             accel_ned_m_s2=self.acc.copy(),
             landed=self.landed,
+            feet_in_contact=self.feet_in_contact,
+            foot_normal_forces_n=self.foot_normal_forces_n.copy(),
         )
 
 

@@ -153,8 +153,10 @@ def test_landed_means_at_rest_then_takeoff_and_land(paper_vehicle):
     assert all(s.vx == s.vy == s.vz == 0 for s in pre)
     assert max(alt_m(s) for s in rx.states) > 0.1  # it flew
     post = [s for s in rx.states if s.time_usec > 3_000_000]
-    assert post and all(s.alt == HOME_ALT_MM for s in post)  # landed: exactly on the ground
-    assert all(s.vx == s.vy == s.vz == 0 and s.rollspeed == s.pitchspeed == s.yawspeed == 0 for s in post)
+    assert post and all(s.alt == HOME_ALT_MM for s in post)  # landed: at rest on its feet
+    # at rest (the feet's spring-damper leaves rates of order 1e-16 rad/s, not an exact zero)
+    assert all(s.vx == s.vy == s.vz == 0 and max(abs(s.rollspeed), abs(s.pitchspeed), abs(s.yawspeed)) < 1e-9
+               for s in post)
     assert len({(s.lat, s.lon) for s in post}) == 1  # no drift
     r, p, _ = euler_of(post[-1])
     assert abs(r) < 1e-6 and abs(p) < 1e-6

@@ -34,18 +34,24 @@ def trim_plant(v, height_m=1.0, **cfg):
 def test_rests_on_ground_without_drift(paper_vehicle):
     p = Plant(paper_vehicle)
     assert p.landed
-    # idle-ish rotors, and thrust just below the weight, asymmetric: it must not move at all
+    # stopped rotors, then half the hover thrust at the trim tilt: it rests on its feet and does not move
+    # beyond their compliance (the feet carry what the rotors do not; friction holds the tail's side force)
     tr = hover_trim(paper_vehicle)
-    for cmd in ([0.0, 0.0, 0.0], [0.98 * w for w in tr.omega_rad_s], [300.0, 900.0, 500.0]):
-        p.set_commands(cmd, 0.4)
+    for scale, moves_m in ((0.0, 1e-12), (math.sqrt(0.5), 0.002)):
+        p.set_commands([scale * w for w in tr.omega_rad_s], tr.alpha_rad if scale else 0.0)
         for _ in range(2500):  # 10 s
             p.step(DT)
-        assert p.landed
-        assert np.array_equal(p.x[0:6], np.zeros(6))
-        assert np.array_equal(p.x[10:13], np.zeros(3))
-        assert p.x[6] == pytest.approx(1.0, abs=1e-15)
-    # at rest the accelerometer sees -g along body z and nothing else
-    assert p.sf == pytest.approx([0.0, 0.0, -paper_vehicle.gravity_m_s2], abs=1e-12)
+        assert p.landed and p.feet_in_contact == 3
+        assert np.abs(p.x[0:3]).max() < moves_m
+        assert np.abs(p.x[3:6]).max() < 1e-9 and np.abs(p.x[10:13]).max() < 1e-9
+        x_rest = p.x[0:3].copy()
+        for _ in range(250):
+            p.step(DT)
+        assert np.abs(p.x[0:3] - x_rest).max() < 1e-9  # no drift
+    # at rest the accelerometer sees -g along its (nearly level) body z, the rest being carried by the feet
+    r = p.rotation_frd_to_ned
+    assert p.sf == pytest.approx(-r.T @ np.array([0.0, 0.0, paper_vehicle.gravity_m_s2]), abs=1e-6)
+    assert p.foot_normal_forces_n.sum() == pytest.approx(0.5 * paper_vehicle.weight_n, rel=0.01)
 
 
 def test_exact_hover_holds_altitude(paper_vehicle):
@@ -64,7 +70,7 @@ def test_liftoff_and_landing_come_to_rest(paper_vehicle):
     p.set_commands([1.15 * w for w in tr.omega_rad_s], tr.alpha_rad)
     for _ in range(200):
         p.step(DT)
-    assert not p.landed and p.x[2] < -0.05
+    assert not p.landed and p.feet_in_contact == 0 and p.x[2] < -0.05
     p.set_commands([0.0, 0.0, 0.0], 0.0)
     heights = []
     for _ in range(1000):
@@ -72,15 +78,17 @@ def test_liftoff_and_landing_come_to_rest(paper_vehicle):
         heights.append(-p.x[2])
     assert p.landed
     k = next(i for i, h in enumerate(heights) if h <= 0.0)
-    # after touchdown: exactly on the ground, no bounce, no sliding, level
-    assert max(heights[k:]) == 0.0
+    # it fell from 1.08 m: touchdown at 3.9 m/s down and 0.78 m/s sideways, on two feet first. After it: no
+    # bounce above 0.05 m (the feet compress by 17 mm and the CG rebounds 8 mm), at rest on its feet, level
+    assert max(heights[k:]) < 0.05
+    assert abs(heights[-1]) < 1e-6
     x_rest = p.x[0:2].copy()
     for _ in range(250):
         p.step(DT)
-    assert np.array_equal(p.x[0:2], x_rest)
-    assert np.array_equal(p.x[3:6], np.zeros(3))
+    assert np.abs(p.x[0:2] - x_rest).max() < 1e-9  # no sliding
+    assert np.abs(p.x[3:6]).max() < 1e-9
     e = p.snapshot().euler_rad
-    assert abs(e[0]) < 1e-12 and abs(e[1]) < 1e-12
+    assert abs(e[0]) < 1e-9 and abs(e[1]) < 1e-9
 
 
 def test_motor_first_order_lag(paper_vehicle):
