@@ -29,6 +29,8 @@ def _offboard(lp: Loop, x: float, y: float, z: float, sim_s: float) -> None:
     lp.run_for(0.5, each=lambda: lp.setpoint(x, y, z))
     assert lp.command(176, 1, MAIN_OFFBOARD, 0) == MAV_RESULT_ACCEPTED
     lp.run_for(sim_s, each=lambda: lp.setpoint(x, y, z))
+    # the mode is read from HEARTBEAT (1 Hz of vehicle time): allow one heartbeat period for it to show
+    lp.run_for(1.1, each=lambda: lp.setpoint(x, y, z), until=lambda: lp.mode() == (MAIN_OFFBOARD, 0))
     assert lp.mode() == (MAIN_OFFBOARD, 0)
 
 
