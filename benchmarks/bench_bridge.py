@@ -12,6 +12,7 @@ send, log), and reported by ``Bridge.stats().cost_summary()``.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import select
 import socket
@@ -90,12 +91,15 @@ def micro() -> None:
     frame = c.encode("HIL_ACTUATOR_CONTROLS", time_usec=1, controls=[0.5] * 16, mode=129, flags=1)
     n = 5000
 
-    def timeit(fn):
+    def timeit_n(fn, k):
         fn()
         t = time.perf_counter()
-        for _ in range(n):
+        for _ in range(k):
             fn()
-        return (time.perf_counter() - t) / n * 1e6
+        return (time.perf_counter() - t) / k * 1e6
+
+    def timeit(fn):
+        return timeit_n(fn, n)
 
     t_us = [4000]
 
@@ -105,7 +109,29 @@ def micro() -> None:
 
     fr = sample()
     print("component costs (us per call, this machine):")
-    print(f"  plant.step(4 ms, 2 sub-steps)      {timeit(lambda: p.step(0.004)):7.1f}")
+    # the plant in the air (2 sub-steps), standing on its feet (contact sub-steps), and a touchdown
+    air = Plant(v)
+
+    def step_air():
+        if air.t_s > 10.0 or air.x[2] > -50.0:
+            air.reset(pos_ned_m=(0.0, 0.0, -500.0))
+        air.step(0.004)
+
+    n_ground = int(math.ceil(0.004 / p.contact_substep_s - 1e-9))
+    drop = Plant(v)
+
+    def touchdown():  # one 0.2 s drop at 1.5 m/s onto the feet (50 steps), per step
+        drop.reset(pos_ned_m=(0.0, 0.0, -0.01), vel_ned_m_s=(0.0, 0.0, 1.5), euler_rad=(0.1, -0.05, 0.0))
+        for _ in range(50):
+            drop.step(0.004)
+
+    t_air = timeit(step_air)
+    t_ground = timeit(lambda: p.step(0.004))
+    t_drop = timeit_n(touchdown, 200) / 50
+    print(f"  plant.step(4 ms) in the air, 2 sub-steps       {t_air:7.1f}")
+    print(f"  plant.step(4 ms) on its feet, {n_ground} contact sub-steps {t_ground:7.1f}")
+    print(f"  plant.step(4 ms) through a touchdown           {t_drop:7.1f}")
+    print(f"  => ground contact costs {t_ground - t_air:+.1f} us per step while on or near the floor")
     print(f"  plant.set_controls                 {timeit(lambda: p.set_controls([0.5] * 16)):7.1f}")
     print(f"  sensors.sample                     {timeit(sample):7.1f}")
     print(f"  encode HIL_SENSOR                  {timeit(lambda: c.encode('HIL_SENSOR', **hil_codec.hil_sensor_fields(fr))):7.1f}")
