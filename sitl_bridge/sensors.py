@@ -5,7 +5,9 @@ Each sensor has its own schedule in simulation time (``*_rate_hz``); :meth:`Sens
 once per IMU step and returns a :class:`SensorFrame` holding whatever is due at that time.
 
 - IMU (every call, PX4 expects 250 Hz): specific force in FRD (``-g`` on z at rest) and body rates, white
-  noise plus a constant turn-on bias per axis drawn from the seed.
+  noise plus a constant turn-on bias per axis drawn from the seed. The specific force is what the plant
+  reports for the step (its mean over the step: rotor, drag and the feet's contact forces over the mass, so
+  a touchdown's impulse appears in it); on the ground as in the air, nothing overrides it.
 - Magnetometer (100 Hz): the Earth field from total intensity, inclination and declination, in gauss, in FRD.
 - Barometer (50 Hz): ISA pressure (hPa) and temperature (degC) from the altitude, noise on the altitude.
 - Optical flow (50 Hz), like a PX4Flow: integrated flow about x and y over the integration time, integrated
