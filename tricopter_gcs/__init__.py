@@ -8,9 +8,36 @@ Pipeline stages, one package each:
 - ``tricopter_gcs.link``: MAVLink (the only user of pymavlink);
 - ``tricopter_gcs.analysis``: ULog analysis (the only user of pyulog);
 - ``sitl_bridge``: the HIL/SITL plant and the PX4-compatible reference vehicle (separate package).
+
+Importing the package points numba's on-disk kernel cache at the user's cache folder (unless the user
+set ``NUMBA_CACHE_DIR``): compiled kernels never go into the installed package, so a read-only install
+works and an upgrade or an editable install over it leaves nothing behind (issue 14).
 """
 from __future__ import annotations
 
+import os
+import sys
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__"]
+__all__ = ["__version__", "kernel_cache_dir"]
+
+
+def kernel_cache_dir() -> str:
+    """The folder for compiled numba kernels: ``$NUMBA_CACHE_DIR`` if set, else the platform's per-user
+    cache folder (``$XDG_CACHE_HOME`` or ``~/.cache`` on Linux, ``~/Library/Caches`` on macOS,
+    ``%LOCALAPPDATA%`` on Windows) plus ``tricopter-gcs/numba-<python version>``."""
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return env
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA") or os.path.join(os.path.expanduser("~"), "AppData", "Local")
+    elif sys.platform == "darwin":
+        base = os.path.join(os.path.expanduser("~"), "Library", "Caches")
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "tricopter-gcs", f"numba-py{sys.version_info[0]}{sys.version_info[1]}")
+
+
+# numba reads NUMBA_CACHE_DIR when it is first imported; every kernel module imports this package first
+os.environ.setdefault("NUMBA_CACHE_DIR", kernel_cache_dir())
