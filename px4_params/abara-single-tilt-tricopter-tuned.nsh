@@ -123,4 +123,24 @@ param set MPC_XY_VEL_MAX 0.15
 param set MPC_Z_VEL_MAX_UP 1.0
 # MPC_Z_VEL_MAX_DN: [m/s] max_speed_z_m_s of the gain set
 param set MPC_Z_VEL_MAX_DN 1.0
-# reboot required for: PWM_MAIN_TIM2
+# SYS_HAS_GPS: indoor flow (PX4 v1.16): no GPS indoors: no GPS pre-flight checks
+param set SYS_HAS_GPS 0
+# COM_ARM_WO_GPS: indoor flow (PX4 v1.16): allow arming without GPS (the origin comes from the ground station)
+param set COM_ARM_WO_GPS 1
+# EKF2_GPS_CTRL: indoor flow (PX4 v1.16): do not fuse GPS
+param set EKF2_GPS_CTRL 0
+# EKF2_OF_CTRL: indoor flow (PX4 v1.16): fuse optical flow (PX4Flow) for horizontal velocity
+param set EKF2_OF_CTRL 1
+# EKF2_RNG_CTRL: indoor flow (PX4 v1.16): fuse the range finder (Lidar-Lite) as a height aid when conditions allow
+param set EKF2_RNG_CTRL 1
+# SDLOG_MODE: indoor flow (PX4 v1.16): log from arming to disarming
+param set SDLOG_MODE 0
+# MIS_TAKEOFF_ALT: indoor flow (PX4 v1.16): take off to the paper's hover height (Section 5); PX4's 2.5 m is too high under a ceiling
+param set MIS_TAKEOFF_ALT 0.45
+# EKF2_HGT_REF: indoor flow (PX4 v1.16): barometer as height reference: with range as reference v1.15-v1.16.0 never start flow fusion without GPS (PX4 #25248, fixed by #26960)
+param set EKF2_HGT_REF 0
+# EKF2_GND_EFF_DZ: indoor flow (PX4 v1.16): no ground-effect dead zone: it zeroes negative baro innovations below EKF2_GND_MAX_HGT, and the estimate walks away from the true height
+param set EKF2_GND_EFF_DZ 0.0
+# EKF2_BARO_NOISE: indoor flow (PX4 v1.16): weight the barometer enough to tie absolute height in a low hover (default 3.5 m)
+param set EKF2_BARO_NOISE 0.2
+# reboot required for: EKF2_HGT_REF, PWM_MAIN_TIM2, SDLOG_MODE, SYS_HAS_GPS

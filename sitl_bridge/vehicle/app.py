@@ -168,6 +168,8 @@ class VehicleConfig:
     #: values set at every boot on top of the saved ones (like PX4's PX4_PARAM_<NAME> overrides), e.g. the
     #: generated px4_params/*.params, so the vehicle and a bridge started with the same file agree
     initial_params: Mapping[str, PX4Param] | None = None
+    #: called once, when the pre-arm checks first pass (``sitl up`` prints its ready line)
+    on_ready: Callable[[], None] | None = None
 
     def resolved_rootfs(self) -> Path:
         return Path(self.rootfs) if self.rootfs is not None else Path.cwd() / "vehicle_rootfs" / str(self.instance)
@@ -516,6 +518,9 @@ class ReferenceVehicle:
         self._last_imu_us = t_us
         was_armed = self.commander.armed
         e = self._estimate()
+        if self.cfg.on_ready is not None and self.steps % 25 == 0 and not self.commander.preflight_failures():
+            cb, self.cfg.on_ready = self.cfg.on_ready, None
+            cb()
         sp = self.commander.step(t_s, e)
         if sp.reset_controller:
             self.fc.reset()

@@ -52,11 +52,21 @@ def register(sitl_sub: Any) -> None:
     v.set_defaults(func=run_vehicle)
 
     u = sitl_sub.add_parser(
-        "up", help="start the whole loop: bridge plus reference vehicle, until interrupted",
-        description="Start the lockstep bridge (a child process) and the reference vehicle. Real time by "
-                    "default, like PX4 SITL (QGroundControl can connect on UDP 14550+instance); --speed "
-                    "runs it faster.")
+        "up", help="start the whole loop: bridge plus autopilot (reference vehicle or real PX4 SITL), until interrupted",
+        description="Start the lockstep bridge (a child process) and an autopilot: the reference vehicle "
+                    "(default), or a real PX4 SITL build (--autopilot px4), which is configured with the generated "
+                    "files (or --px4-params) and the indoor flow estimator, restarted, given an EKF origin and "
+                    "left ready to arm. One line 'sitl up: ready ...' on stderr says when. Real time by default; "
+                    "--speed runs it faster. Ground tools: udpin:127.0.0.1:14550+instance; MAVSDK: "
+                    "udpin://127.0.0.1:14540+instance.")
     _common(u)
+    u.add_argument("--autopilot", choices=("reference", "px4"), default="reference",
+                   help="reference = the toolkit's PX4 stand-in (default); px4 = a real PX4 SITL build")
+    u.add_argument("--px4-dir", metavar="DIR", default=None,
+                   help="PX4 SITL build folder with bin/px4 and etc/ (default: $PX4_SITL_DIR, else "
+                        "../shared/px4-sitl/v1.16.0 when present)")
+    u.add_argument("--control-port", type=int, default=None, metavar="UDP_PORT",
+                   help="open the bridge's run-time fault channel (see 'sitl fault')")
     u.add_argument("--speed", default="1", metavar="FACTOR|max",
                    help="times real time, or 'max' = lockstep as fast as possible (default 1)")
     u.add_argument("--seed", type=int, default=0, help="sensor noise seed of the bridge (default 0)")
@@ -167,11 +177,15 @@ def _pin_cpu(spec: str, speed: str) -> int | None:
 
 def run_up(args: argparse.Namespace) -> int:
     speed = _speed_arg(args.speed)
+    if args.autopilot == "px4":
+        return _run_up_px4(args, speed)
     _pin_cpu(args.cpu, speed)
     cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "bridge", "--instance", str(args.instance),
            "--speed", speed, "--seed", str(args.seed), "--vehicle", args.vehicle, "--sessions", "1"]
     if args.faults:
         cmd += ["--faults", args.faults]
+    if args.control_port is not None:
+        cmd += ["--control-port", str(args.control_port)]
     cfg = _config(args)  # reads --px4-params first: a bad file stops here, before the bridge starts
     if args.px4_params:
         cmd += ["--px4-params", args.px4_params]
@@ -181,6 +195,7 @@ def run_up(args: argparse.Namespace) -> int:
     # the bridge reports on stderr: stdout carries only the vehicle's result (one JSON object with --json)
     bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=sys.stderr, start_new_session=True)
     cfg.connect_timeout_s = BRIDGE_START_TIMEOUT_S
+    cfg.on_ready = lambda: _say_ready(args.instance, "reference")
     try:
         if bridge.poll() is not None:
             raise LinkError(f"the bridge exited at start (exit code {bridge.returncode})")
@@ -197,3 +212,65 @@ def run_up(args: argparse.Namespace) -> int:
             except subprocess.TimeoutExpired:
                 bridge.kill()
                 bridge.wait(timeout=5.0)
+
+
+def _say_ready(instance: int, autopilot: str, extra: str = "") -> None:
+    from sitl_bridge.px4 import api_url, gcs_url
+
+    sys.stderr.write(f"sitl up: ready: {autopilot} autopilot, instance {instance}; ground tools --url "
+                     f"{gcs_url(instance)}; MAVSDK {api_url(instance)}{extra}\n")
+    sys.stderr.flush()
+
+
+def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
+    """The real-PX4 loop (sitl_bridge.px4_loop): start, say ready, serve until SIGINT/SIGTERM or a death."""
+    from sitl_bridge.px4 import find_px4_build
+    from sitl_bridge.px4_loop import Px4Loop, Px4LoopConfig
+
+    if not 0 <= args.instance <= 100:
+        raise InputError(f"--instance {args.instance}: expected 0..100 for PX4")
+    if args.px4_params:
+        from tricopter_gcs.io import read_text
+        from tricopter_gcs.px4.param_file import parse_param_text
+
+        parse_param_text(read_text(args.px4_params), source=args.px4_params)  # bad file: exit 2 before PX4 starts
+    if args.ground_truth:
+        raise InputError("--ground-truth is a reference-vehicle option (PX4 flies on its own estimator)")
+    build = find_px4_build(args.px4_dir)
+    rootfs = Path(args.rootfs) if args.rootfs else Path.cwd() / "px4_rootfs" / str(args.instance)
+    loop = Px4Loop(Px4LoopConfig(build=build, rootfs=rootfs, instance=args.instance, speed=speed,
+                                 vehicle=args.vehicle, gains=args.gains, px4_params=args.px4_params, seed=args.seed,
+                                 faults=args.faults, control_port=args.control_port),
+                   say=lambda s: (sys.stderr.write(f"sitl up: {s}\n"), sys.stderr.flush()))
+    stop = {"now": False}
+
+    def _term(_sig: int, _frm: Any) -> None:
+        stop["now"] = True
+        raise KeyboardInterrupt
+
+    old_int, old_term = signal.signal(signal.SIGINT, _term), signal.signal(signal.SIGTERM, _term)
+    try:
+        try:
+            rep = loop.start()
+            _say_ready(args.instance, f"PX4 {rep.get('px4_version', '')}".strip(),
+                       f"; PX4 pid {rep.get('px4_pid')}, ready at {rep.get('ready_vehicle_time_s')} s vehicle time, "
+                       f"{rep.get('start_wall_s')} s wall")
+            while loop.alive():
+                time.sleep(0.2)
+            if not stop["now"]:
+                raise LinkError("PX4 or the bridge exited unexpectedly; PX4's console: "
+                                f"{loop.px4.console_log if loop.px4 else '?'}")
+        except KeyboardInterrupt:
+            pass
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+        rep = loop.stop()
+    if args.json:
+        from tricopter_gcs.cli.main import emit_json
+
+        emit_json(rep)
+    else:
+        sys.stdout.write(f"sitl up: PX4 stopped after {rep.get('sim_time_s') or 0:.1f} s simulated; "
+                         f"{len(rep['flight_logs'])} flight log(s), ground truth {', '.join(rep['ground_truth']) or 'none'}\n")
+    return 0

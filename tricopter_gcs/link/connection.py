@@ -10,6 +10,10 @@ URL forms
 ---------
 ``udpin:HOST:PORT``     listen (bind) on HOST:PORT; replies go to the address the vehicle sent from
 ``udpout:HOST:PORT``    send to HOST:PORT from an ephemeral port (PX4 replies to the sender)
+``udpout:HOST:PORT?local_port=L``  the same from local UDP port L. PX4 (v1.16.0, measured) keeps the FIRST
+                        sender of a boot as its partner for good: a later client on another ephemeral port
+                        hears nothing. Sending first from the port the ground tools then listen on
+                        (``udpin:...:L``) makes every later tool work (``sitl up --autopilot px4`` does this)
 ``tcp:HOST:PORT``       TCP client
 ``serial:DEVICE[:BAUD]`` or a bare ``/dev/...`` path: a serial port (raw termios, default 57600 baud)
 
@@ -55,6 +59,7 @@ class Endpoint:
     port: int = 0
     device: str = ""
     baud: int = DEFAULT_BAUD
+    local_port: int = 0  # udpout only: the local port to send from (0 = ephemeral)
 
 
 def parse_url(url: str) -> Endpoint:
@@ -73,6 +78,13 @@ def parse_url(url: str) -> Endpoint:
     if kind in ("udpin", "udpout", "tcp", "udp"):
         if rest.startswith("//"):
             rest = rest[2:]
+        local_port = 0
+        rest, qsep, query = rest.partition("?")
+        if qsep:
+            key, _, val = query.partition("=")
+            if kind != "udpout" or key != "local_port" or not val.isdigit() or not 0 < int(val) <= 65535:
+                raise InputError(f"--url {url!r}: the only option is udpout:HOST:PORT?local_port=1..65535")
+            local_port = int(val)
         host, sep, port_s = rest.rpartition(":")
         if not sep:
             raise InputError(f"--url {url!r}: missing :PORT")
@@ -82,7 +94,7 @@ def parse_url(url: str) -> Endpoint:
             raise InputError(f"--url {url!r}: port {port_s!r} is not a number") from None
         if not 0 <= port <= 65535:
             raise InputError(f"--url {url!r}: port {port} outside 0..65535")
-        return Endpoint("udpin" if kind == "udp" else kind, host=host or "0.0.0.0", port=port)
+        return Endpoint("udpin" if kind == "udp" else kind, host=host or "0.0.0.0", port=port, local_port=local_port)
     if kind == "serial":
         if rest.startswith("//"):
             rest = rest[2:]
@@ -161,9 +173,15 @@ class _UdpIn:
 
 
 class _UdpOut(_UdpIn):
-    def __init__(self, host: str, port: int) -> None:
+    def __init__(self, host: str, port: int, local_port: int = 0) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        if local_port:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", local_port))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"udpout:{host}:{port}: cannot bind local port {local_port}: {exc.strerror}") from None
         try:
             self.peer = (socket.gethostbyname(host), port)
         except OSError as exc:
@@ -403,7 +421,7 @@ def open_link(
     if ep.kind == "udpin":
         t: Any = _UdpIn(ep.host, ep.port)
     elif ep.kind == "udpout":
-        t = _UdpOut(ep.host, ep.port)
+        t = _UdpOut(ep.host, ep.port, ep.local_port)
     elif ep.kind == "tcp":
         t = _Tcp(ep.host, ep.port, heartbeat_timeout_s)
     else:

@@ -84,6 +84,8 @@ class OutputOptions:
     servo_rate_hz: int = 50
     #: integrator-limit margin over the hover trim: limit = max(PX4 default, margin * |trim|)
     trim_margin: float = 1.5
+    #: add the indoor optical-flow estimator, arming and logging settings (tricopter_gcs.px4.indoor)
+    indoor_flow: bool = True
     extra: dict[str, float] = field(default_factory=dict)
 
     def check(self, source: str = "<options>") -> None:

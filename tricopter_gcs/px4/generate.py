@@ -11,7 +11,8 @@ Files (``<veh>`` = the vehicle's name, ``<gains>`` = the gain set's name):
 * ``mixer/<veh>.main.mix``, ``mixer/<veh>.config.txt``, ``mixer/<veh>.legacy.airframe``: the legacy mixer for
   PX4 up to v1.13 (SYS_CTRL_ALLOC 0) and the lines that load it;
 * ``mixer/<veh>.effectiveness.md``: effectiveness matrix, PX4's mix and scaling, hover trim;
-* ``px4_params/<veh>-<gains>.params`` and ``.nsh``: the full set (allocation + outputs + gains);
+* ``px4_params/<veh>-<gains>.params`` and ``.nsh``: the full set (allocation + outputs + gains + the indoor
+  optical-flow estimator, arming and logging settings of :mod:`tricopter_gcs.px4.indoor` for the version);
 * ``px4_params/<veh>-<gains>.summary.md``: every gain conversion with its formula, the approximations, the
   step responses of both structures and the hover yaw-trim check.
 
@@ -38,6 +39,7 @@ from tricopter_gcs.px4.airframe import (
 from tricopter_gcs.px4.allocation import AXES, build_mix, geometry_from_params
 from tricopter_gcs.px4.gain_check import compare_steps, hover_check
 from tricopter_gcs.px4.gain_conversion import convert_gains
+from tricopter_gcs.px4.indoor import indoor_flow_settings
 from tricopter_gcs.px4.flight_sim import flight_params
 from tricopter_gcs.px4.metadata import check_params, normalise_version, param_table, table_source
 from tricopter_gcs.px4.mixer_file import (
@@ -169,6 +171,9 @@ def generate(
     conv = convert_gains(g, v, mix, trim, ver, opts)
     full: dict[str, int | float] = dict(frame)
     full.update(conv.params)
+    indoor = indoor_flow_settings(ver) if opts.indoor_flow else ()
+    for s in indoor:
+        full[s.name] = s.value
     check_params(full, ver)
 
     # --- legacy mixer (must pass our own parser)
@@ -234,6 +239,7 @@ def generate(
     af.append("")
     files[f"mixer/{veh}.airframe"] = "\n".join(af)
     comments = _comments(v, conv)
+    comments.update({s.name: f"indoor flow (PX4 v{ver}): {s.reason}" for s in indoor})
     files[f"mixer/{veh}.ca.params"] = hm + "\n" + _with_comments(format_qgc_params(_typed(frame, ver), QgcHeader(
         stack="PX4 Pro", vehicle_type="Multi-Rotor", version=f"{ver}.0")), comments)
     files[f"mixer/{veh}.main.mix"] = mix_text

@@ -1,0 +1,234 @@
+"""The real-PX4 loop behind ``tricopter-gcs sitl up --autopilot px4``: bridge + PX4 SITL, configured from
+the generated files with the toolkit's own parameter push, left ready to arm on flow and range.
+
+Sequence (why: :mod:`sitl_bridge.px4`): boot 1 (bridge without a log) -> push the configuration ->
+stop PX4 -> boot 2 (bridge with the ground-truth log) -> push again (must find nothing to change) ->
+set the EKF origin -> wait for PX4's pre-arm checks. Returns data; the CLI prints.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from sitl_bridge.px4 import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_url, gcs_claim_url, gcs_url,
+                             simulator_port, wait_ready)
+from tricopter_gcs.errors import InputError, LinkError
+
+__all__ = ["Px4LoopConfig", "Px4Loop", "default_configuration"]
+
+BRIDGE_START_TIMEOUT_S = 60.0
+HEARTBEAT_TIMEOUT_S = 120.0  # wall: PX4's boot on a loaded 2-core machine
+
+
+@dataclass
+class Px4LoopConfig:
+    build: Px4Build
+    rootfs: Path
+    instance: int = 0
+    speed: str = "1"  # "max" or a factor, as for the bridge
+    vehicle: str = "paper"
+    gains: str = "tuned"
+    px4_params: str | None = None  # a PX4 parameter file; default: generated for the vehicle and gains
+    seed: int = 0
+    faults: str = ""
+    control_port: int | None = None
+    bridge_extra: list[str] = field(default_factory=list)
+    origin: tuple[float, float, float] = DEFAULT_ORIGIN
+
+
+def default_configuration(vehicle_spec: str, gains_spec: str, version: str) -> tuple[str, str]:
+    """(file name, text) of the QGC .params file ``tricopter-gcs generate`` writes for this vehicle, gain set
+    and PX4 version (frame, allocation, outputs, gains, indoor flow estimator)."""
+    from tricopter_gcs.io import load_gains, load_vehicle
+    from tricopter_gcs.px4.generate import Provenance, generate
+    from tricopter_gcs import __version__
+
+    v, g = load_vehicle(None if vehicle_spec == "paper" else vehicle_spec), load_gains(gains_spec)
+    prov = Provenance(command=f"tricopter-gcs sitl up --autopilot px4 --vehicle {vehicle_spec} --gains {gains_spec}",
+                      tool_version=__version__)
+    res = generate(v, g, version, provenance=prov, simulate=False)
+    name = next(k for k in res.files if k.startswith("px4_params/") and k.endswith(".params"))
+    return Path(name).name, res.files[name]
+
+
+class Px4Loop:
+    def __init__(self, cfg: Px4LoopConfig, say: Callable[[str], None] = lambda _s: None) -> None:
+        self.cfg = cfg
+        self.say = say
+        self.rootfs = Path(cfg.rootfs).resolve()
+        self.px4: Px4Process | None = None
+        self.bridge: subprocess.Popen | None = None
+        self.config_file: Path | None = None
+        self.report: dict[str, Any] = {"instance": cfg.instance, "autopilot": "px4", "px4_dir": cfg.build.label,
+                                       "rootfs": str(self.rootfs), "boots": 0}
+        self.ground_truth: Path | None = None
+        self.bridge_summary: dict[str, Any] = {}
+
+    # -------------------------------------------------------------------- processes
+    def _speed_factor(self) -> float | None:
+        return None if self.cfg.speed == "max" else float(self.cfg.speed)
+
+    def _start_bridge(self, log: Path | None) -> None:
+        cfg = self.cfg
+        cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "bridge", "--instance", str(cfg.instance),
+               "--speed", cfg.speed, "--seed", str(cfg.seed), "--vehicle", cfg.vehicle, "--sessions", "1",
+               "--accept-timeout-s", str(BRIDGE_START_TIMEOUT_S), "--json"]
+        if self.config_file is not None:
+            cmd += ["--px4-params", str(self.config_file)]
+        if cfg.faults:
+            cmd += ["--faults", cfg.faults]
+        if cfg.control_port is not None and log is not None:
+            cmd += ["--control-port", str(cfg.control_port)]
+        cmd += ["--log", str(log)] if log is not None else ["--no-log"]
+        cmd += cfg.bridge_extra
+        self.bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=sys.stderr,
+                                       text=True, start_new_session=True)
+        # the bridge prints its banner once it listens; PX4 retries its connection until then anyway
+        time.sleep(0.2)
+        if self.bridge.poll() is not None:
+            raise LinkError(f"the bridge exited at start (exit code {self.bridge.returncode}); is TCP port "
+                            f"{simulator_port(cfg.instance)} in use?")
+
+    def _stop_bridge(self) -> dict[str, Any]:
+        b, self.bridge = self.bridge, None
+        if b is None:
+            return {}
+        try:  # PX4 gone: the bridge's one session ends and it exits by itself
+            out, _ = b.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            b.send_signal(signal.SIGINT)
+            try:
+                out, _ = b.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                b.kill()
+                out, _ = b.communicate(timeout=5)
+        try:
+            return json.loads(out) if out and out.strip() else {}
+        except ValueError:
+            return {}
+
+    def _boot(self, log: Path | None) -> Any:
+        from tricopter_gcs.link.connection import open_link
+
+        self._start_bridge(log)
+        self.px4 = Px4Process(self.cfg.build, self.rootfs, self.cfg.instance, speed_factor=self._speed_factor())
+        self.px4.start()
+        self.report["boots"] += 1
+        self.report["px4_pid"] = self.px4.pid
+        try:
+            link = open_link(gcs_claim_url(self.cfg.instance), heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S)
+        except LinkError:
+            tail = self.px4.console_tail() if self.px4 else ""
+            raise LinkError(f"PX4 (instance {self.cfg.instance}) sent no heartbeat within {HEARTBEAT_TIMEOUT_S:g} s"
+                            + (f"; its console ends with:\n{tail}" if tail else "")) from None
+        return link
+
+    def _halt_px4(self) -> None:
+        if self.px4 is not None:
+            self.px4.stop()
+
+    # -------------------------------------------------------------------- configuration
+    def _push(self, link: Any, desired: Any, what: str) -> Any:
+        from tricopter_gcs.link.param_protocol import push
+        from tricopter_gcs.px4.metadata import param_table
+
+        table = param_table(self.report.get("px4_version") or "1.16")
+        rep = push(link, desired, reboot_required=lambda n: bool(n in table and table[n].reboot_required))
+        self.report[what] = {"status": rep.status, "sets": rep.n_sets_sent, "verified": len(rep.verified),
+                             "not_on_vehicle": list(rep.unknown), "duration_s": round(rep.duration_s, 3),
+                             "reboot_required": list(rep.reboot_required)}
+        if rep.status not in ("done", "nothing_to_do"):
+            raise LinkError(f"{what}: parameter push ended '{rep.status}' (failed: {', '.join(rep.failed)})")
+        return rep
+
+    def _desired(self, link: Any) -> Any:
+        from tricopter_gcs.io import read_text, write_text_atomic
+        from tricopter_gcs.link.param_protocol import vehicle_info
+        from tricopter_gcs.px4.param_file import parse_param_text
+
+        info = vehicle_info(link)
+        ver = info.px4_version or "1.16"
+        self.report["px4_version"] = ver
+        self.report["px4_version_string"] = info.version_string
+        if self.cfg.px4_params:
+            text, src = read_text(self.cfg.px4_params), self.cfg.px4_params
+        else:
+            major_minor = ".".join(ver.split(".")[:2])
+            try:
+                name, text = default_configuration(self.cfg.vehicle, self.cfg.gains, major_minor)
+            except InputError as exc:
+                raise InputError(f"PX4 {ver}: {exc}") from None
+            src = str(self.rootfs / name)
+        self.config_file = write_text_atomic(self.rootfs / "tricopter-gcs-applied.params", text)
+        self.report["configuration"] = src
+        desired, _ = parse_param_text(text, src)
+        return desired
+
+    # -------------------------------------------------------------------- the whole start
+    def start(self) -> dict[str, Any]:
+        """Boot, configure, reboot, verify, set the origin, wait until PX4 may arm. Returns the report."""
+        from tricopter_gcs.link.commands import set_global_origin
+
+        self.rootfs.mkdir(parents=True, exist_ok=True)
+        t0 = time.monotonic()
+        logs_before = set(self._logs())
+        # boot 1: configure
+        self.say(f"booting PX4 (instance {self.cfg.instance}) to configure it")
+        link = self._boot(None)
+        try:
+            desired = self._desired(link)
+            self._push(link, desired, "configure_push")
+        finally:
+            link.close()
+            self._halt_px4()
+            self._stop_bridge()
+        # the configuration boot's own log (PX4 SITL logs from boot until SDLOG_MODE 0 applies) is no flight
+        for p in self._new_logs(logs_before):
+            p.unlink()
+        # boot 2: fly
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        self.ground_truth = self.rootfs / "groundtruth" / f"{stamp}.csv"
+        self.say("restarting PX4 with its saved configuration")
+        link = self._boot(self.ground_truth)
+        try:
+            self._push(link, desired, "verify_push")
+            if self.report["verify_push"]["status"] != "nothing_to_do":
+                self.report.setdefault("warnings", []).append(
+                    "the configuration changed again after the reboot: " + str(self.report["verify_push"]))
+            if not set_global_origin(link, *self.cfg.origin, timeout_s=30.0):
+                raise LinkError("PX4 did not confirm the EKF origin (no GPS_GLOBAL_ORIGIN reply)")
+            self.report["origin"] = list(self.cfg.origin)
+            st = wait_ready(link)
+            self.report["ready_vehicle_time_s"] = round(st.vehicle_time_s, 2)
+            self.report["estimator_flags_at_ready"] = st.estimator_flags
+        finally:
+            link.close()
+        self.report["start_wall_s"] = round(time.monotonic() - t0, 2)
+        self.report["gcs_url"] = gcs_url(self.cfg.instance)
+        self.report["mavsdk_url"] = api_url(self.cfg.instance)
+        return self.report
+
+    def _logs(self) -> list[Path]:
+        d = self.rootfs / "log"
+        return sorted(d.rglob("*.ulg")) if d.is_dir() else []
+
+    def _new_logs(self, before: set[Path]) -> list[Path]:
+        return [p for p in self._logs() if p not in before]
+
+    def alive(self) -> bool:
+        return bool(self.px4 and self.px4.alive() and self.bridge and self.bridge.poll() is None)
+
+    def stop(self) -> dict[str, Any]:
+        self._halt_px4()
+        self.bridge_summary = self._stop_bridge()
+        logs = [str(p) for p in self._logs()]
+        gt = sorted(str(p) for p in (self.rootfs / "groundtruth").glob("*.csv"))
+        self.report.update(steps=self.bridge_summary.get("steps"), sim_time_s=self.bridge_summary.get("sim_time_s"),
+                           flight_logs=logs, ground_truth=gt, bridge=self.bridge_summary)
+        return self.report

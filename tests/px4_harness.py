@@ -1,0 +1,244 @@
+"""Test harness for loops started the way a user starts them: ``tricopter-gcs sitl up`` as a subprocess, for
+either autopilot (``reference`` or a real ``px4`` SITL build), then ground tools over real UDP.
+
+Not a test module. Real-PX4 tests skip with the reason where no PX4 build is present (``PX4_DIR``).
+Instances 40-49 are reserved for the tests that use this harness (ports 4600-4609, 14590-14599, ...).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tricopter_gcs.link import commands as C
+from tricopter_gcs.link.connection import open_link
+
+REPO = Path(__file__).resolve().parents[1]
+PX4_DIR = Path(os.environ.get("PX4_SITL_DIR") or REPO.parent / "shared" / "px4-sitl" / "v1.16.0")
+HAVE_PX4 = (PX4_DIR / "bin" / "px4").is_file()
+needs_px4 = pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)")
+READY_TIMEOUT_S = 240.0
+
+MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 21, 22
+NAN = float("nan")
+
+
+class SitlUp:
+    """``tricopter-gcs sitl up --autopilot A --instance N --speed max --rootfs DIR [extra]`` until ready."""
+
+    def __init__(self, tmp: Path, instance: int, autopilot: str = "px4", extra: list[str] | None = None,
+                 speed: str = "max") -> None:
+        assert 40 <= instance <= 49
+        self.instance, self.autopilot = instance, autopilot
+        self.rootfs = tmp / f"{autopilot}-rootfs{instance}"
+        self.err_path = tmp / f"sitl-up-{autopilot}-{instance}.err"
+        cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--autopilot", autopilot, "--instance",
+               str(instance), "--speed", speed, "--rootfs", str(self.rootfs), "--json"] + (extra or [])
+        if autopilot == "px4":
+            cmd += ["--px4-dir", str(PX4_DIR)]
+        self._err = open(self.err_path, "w")
+        self.proc = subprocess.Popen(cmd, cwd=tmp, stdout=subprocess.PIPE, stderr=self._err, text=True)
+        self.summary: dict[str, Any] | None = None
+        self.ready_line = ""
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> str:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            txt = self.err_path.read_text(errors="replace")
+            for ln in txt.splitlines():
+                if ln.startswith("sitl up: ready"):
+                    self.ready_line = ln
+                    return ln
+            if self.proc.poll() is not None:
+                raise AssertionError(f"sitl up exited {self.proc.returncode} before ready:\n{txt[-3000:]}")
+            time.sleep(0.25)
+        raise AssertionError(f"sitl up not ready within {timeout_s} s:\n{self.err_path.read_text()[-3000:]}")
+
+    @property
+    def url(self) -> str:
+        return f"udpin:127.0.0.1:{14550 + self.instance}"
+
+    def stop(self) -> dict[str, Any]:
+        if self.summary is not None:
+            return self.summary
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = self.proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate(timeout=10)
+        self._err.close()
+        assert self.proc.returncode == 0, self.err_path.read_text()[-3000:]
+        self.summary = json.loads(out)
+        return self.summary
+
+    def __enter__(self) -> "SitlUp":
+        try:
+            self.wait_ready()
+        except BaseException:
+            self.kill()
+            raise
+        return self
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self._err.close()
+
+    def __exit__(self, *exc: Any) -> None:
+        if exc[0] is None:
+            self.stop()
+        else:
+            self.kill()
+
+
+def ground_truth(rootfs: Path) -> dict[str, list[float]]:
+    files = sorted((rootfs / "groundtruth").glob("*.csv"))
+    assert len(files) == 1, f"expected one ground-truth file in {rootfs / 'groundtruth'}: {files}"
+    cols: dict[str, list[float]] = {}
+    with open(files[0], newline="") as fh:
+        r = csv.reader(fh)
+        names = next(r)
+        for n in names:
+            cols[n] = []
+        for row in r:
+            for n, v in zip(names, row):
+                cols[n].append(float(v))
+    return cols
+
+
+@dataclass
+class Flight:
+    """What a scripted flight saw, in vehicle time (s)."""
+
+    texts: list[tuple[float, str]] = field(default_factory=list)
+    modes: list[tuple[float, str]] = field(default_factory=list)
+    t_armed: float | None = None
+    t_hold_start: float | None = None
+    t_land_cmd: float | None = None
+    t_disarmed: float | None = None
+    acks: dict[str, str] = field(default_factory=dict)
+    est_z: list[tuple[float, float]] = field(default_factory=list)
+
+
+class Pilot:
+    """Flies with the toolkit's link: waits are in vehicle time (message timestamps)."""
+
+    def __init__(self, url: str) -> None:
+        self.link = open_link(url, heartbeat_timeout_s=30)
+        self.f = Flight()
+        self.t = 0.0
+        self.armed = False
+        self.mode = ""
+
+    def close(self) -> None:
+        self.link.close()
+
+    def on(self, m: Any) -> None:
+        t = C.vehicle_time_s(m)
+        if t is not None:
+            self.t = max(self.t, t)
+        typ = m.get_type()
+        if typ == "STATUSTEXT":
+            txt = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+            self.f.texts.append((self.t, txt.rstrip("\x00")))
+        elif typ == "HEARTBEAT" and m.get_srcComponent() == self.link.target_component:
+            armed = bool(m.base_mode & 128)
+            mode = C.px4_mode_name(m.custom_mode)
+            if mode != self.mode:
+                self.f.modes.append((self.t, mode))
+                self.mode = mode
+            if armed and not self.armed:
+                self.f.t_armed = self.t
+            if self.armed and not armed:
+                self.f.t_disarmed = self.t
+            self.armed = armed
+        elif typ == "LOCAL_POSITION_NED":
+            self.f.est_z.append((self.t, m.z))
+
+    def pump_until(self, cond, timeout_vehicle_s: float, what: str) -> None:
+        t0 = self.t
+        wall_end = time.monotonic() + 60 + 10 * timeout_vehicle_s
+        while not cond():
+            m = self.link.recv(timeout_s=1.0)
+            if m is not None:
+                self.on(m)
+            if self.t - t0 > timeout_vehicle_s or time.monotonic() > wall_end:
+                raise AssertionError(f"{what}: not within {timeout_vehicle_s} s vehicle time (now {self.t:.1f} s); "
+                                     f"modes {self.f.modes[-6:]}, texts {self.f.texts[-8:]}")
+
+    def wait_s(self, dt: float) -> None:
+        t_end = self.t + dt
+        self.pump_until(lambda: self.t >= t_end, dt + 5, f"wait {dt} s")
+
+    def command(self, name: str, cmd: int, *p: float) -> C.CommandResult:
+        r = C.command_long(self.link, cmd, *p, on_message=self.on)
+        self.f.acks[name] = r.name
+        return r
+
+    def arm_when_possible(self, timeout_vehicle_s: float = 40.0) -> None:
+        t0 = self.t
+        while True:
+            r = C.arm(self.link, on_message=self.on)
+            self.f.acks["arm"] = r.name
+            if r.accepted:
+                self.pump_until(lambda: self.armed, 5, "armed heartbeat")
+                return
+            assert self.t - t0 < timeout_vehicle_s, f"arming refused for {timeout_vehicle_s} s: {self.f.texts[-5:]}"
+            self.wait_s(1.0)
+
+    def takeoff_hold_land(self, hold_s: float) -> Flight:
+        self.arm_when_possible()
+        r = self.command("takeoff", MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+        assert r.accepted, f"takeoff {r.name}: {self.f.texts[-5:]}"
+        # PX4 switches from Takeoff to Hold when it reaches MIS_TAKEOFF_ALT
+        self.pump_until(lambda: self.mode == "AUTO_LOITER" and self.f.t_armed is not None
+                        and self.t > self.f.t_armed + 1.0, 30, "take-off done (Hold)")
+        self.f.t_hold_start = self.t
+        self.wait_s(hold_s)
+        self.f.t_land_cmd = self.t
+        r = self.command("land", MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)
+        assert r.accepted, f"land {r.name}"
+        self.pump_until(lambda: not self.armed, 60, "disarmed after landing")
+        return self.f
+
+
+def window(gt: dict[str, list[float]], t0: float, t1: float, col: str) -> list[float]:
+    return [v for t, v in zip(gt["t_s"], gt[col]) if t0 <= t <= t1]
+
+
+def yaw_rate_fit(t: list[float], yaw: list[float]) -> float:
+    """Least-squares slope of the unwrapped yaw (rad/s)."""
+    import numpy as np
+
+    y = np.unwrap(np.asarray(yaw))
+    return float(np.polyfit(np.asarray(t), y, 1)[0])
+
+
+def touchdown(gt: dict[str, list[float]], t_after: float, height_m: float = 0.01) -> int:
+    """Index of the first ground-truth sample after ``t_after`` with the CG within ``height_m`` of its
+    on-the-ground height (the first sample's height)."""
+    z0 = gt["z_m"][0]
+    for i, (t, z) in enumerate(zip(gt["t_s"], gt["z_m"])):
+        if t > t_after and z - z0 > -height_m:
+            return i
+    raise AssertionError("no touchdown in the ground truth")
+
+
+def deg(x: float) -> float:
+    return math.degrees(x)

@@ -1,0 +1,164 @@
+"""Vehicle commands over a :class:`~tricopter_gcs.link.connection.Link`: COMMAND_LONG with its
+acknowledgement, PX4 modes, arming, the EKF origin, and the vehicle's own clock.
+
+PX4 facts used here (``../shared/docs/px4-reference.md`` H and I, PX4 ``src/modules/commander``):
+- PX4's custom_mode packs main mode in byte 2 and sub mode in byte 3 (``px4_custom_mode.h``); MAVSDK and
+  QGroundControl switch modes with MAV_CMD_DO_SET_MODE (176) param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+  param2 = main mode, param3 = sub mode.
+- Without GPS, PX4 has no global position until it is given an origin: Hold (AUTO_LOITER, the mode it boots
+  in) requires one for a multicopter (``ModeUtil/mode_requirements.cpp``), so arming is refused with
+  "Resolve system health failures first". SET_GPS_GLOBAL_ORIGIN sets EKF2's origin; from then on the local
+  position also gives a global one.
+- Time: every telemetry message carries the vehicle's boot time (``time_boot_ms`` or ``time_usec``); in
+  lockstep SITL it is the simulator's time. :func:`vehicle_time_s` reads it, so waits can be in vehicle time.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from tricopter_gcs.errors import LinkError
+
+__all__ = [
+    "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
+    "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "wait_until", "PX4_MODES",
+]
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+              5: "IN_PROGRESS", 6: "CANCELLED"}
+
+# (main, sub) of PX4's custom_mode (px4_custom_mode.h)
+PX4_MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "AUTO_READY": (4, 1), "AUTO_TAKEOFF": (4, 2),
+    "AUTO_LOITER": (4, 3), "AUTO_MISSION": (4, 4), "AUTO_RTL": (4, 5), "AUTO_LAND": (4, 6),
+    "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
+}
+_MODE_NAMES = {v: k for k, v in PX4_MODES.items()}
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    command: int
+    result: int | None  # MAV_RESULT, None when no COMMAND_ACK arrived
+    vehicle_time_s: float | None
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == 0
+
+    @property
+    def name(self) -> str:
+        return "NO_ACK" if self.result is None else MAV_RESULT.get(self.result, str(self.result))
+
+
+def decode_px4_mode(custom_mode: int) -> tuple[int, int]:
+    """(main mode, sub mode) of a PX4 HEARTBEAT custom_mode."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    main, sub = decode_px4_mode(custom_mode)
+    return _MODE_NAMES.get((main, sub)) or _MODE_NAMES.get((main, 0)) or f"{main}.{sub}"
+
+
+def vehicle_time_s(m: Any) -> float | None:
+    """The vehicle's boot time carried by message ``m`` (s), or None if it carries none."""
+    t = getattr(m, "time_boot_ms", None)
+    if t is not None:
+        return t * 1e-3
+    t = getattr(m, "time_usec", None)
+    if t is not None and t < 10**14:  # boot time, not UNIX time
+        return t * 1e-6
+    return None
+
+
+def command_long(link: Any, command: int, *params: float, timeout_s: float = 3.0, retries: int = 2,
+                 on_message: Callable[[Any], None] | None = None) -> CommandResult:
+    """Send COMMAND_LONG and wait for its COMMAND_ACK (re-sent with ``confirmation`` + 1 up to ``retries``
+    times, as MAVLink's command protocol says). Messages seen meanwhile go to ``on_message``."""
+    p = list(params) + [0.0] * (7 - len(params))
+    last_t: float | None = None
+    for confirmation in range(retries + 1):
+        link.send("COMMAND_LONG", target_system=link.target_system, target_component=link.target_component,
+                  command=command, confirmation=confirmation, param1=p[0], param2=p[1], param3=p[2],
+                  param4=p[3], param5=p[4], param6=p[5], param7=p[6])
+        deadline = time.monotonic() + timeout_s / (retries + 1)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            m = link.recv(timeout_s=left)
+            if m is None:
+                continue
+            t = vehicle_time_s(m)
+            if t is not None:
+                last_t = t
+            if on_message is not None:
+                on_message(m)
+            if m.get_type() == "COMMAND_ACK" and m.command == command:
+                if m.result == 5:  # IN_PROGRESS: the final answer follows
+                    continue
+                return CommandResult(command, int(m.result), last_t)
+    return CommandResult(command, None, last_t)
+
+
+def set_mode(link: Any, mode: str, **kw: Any) -> CommandResult:
+    """Switch PX4 to ``mode`` (a key of :data:`PX4_MODES`)."""
+    try:
+        main, sub = PX4_MODES[mode.upper()]
+    except KeyError:
+        raise ValueError(f"unknown PX4 mode {mode!r}; expected one of {', '.join(PX4_MODES)}") from None
+    return command_long(link, MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, **kw)
+
+
+def arm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
+    return command_long(link, MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0 if force else 0.0, **kw)
+
+
+def disarm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
+    return command_long(link, MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0, **kw)
+
+
+def set_global_origin(link: Any, lat_deg: float, lon_deg: float, alt_m: float, timeout_s: float = 5.0) -> bool:
+    """Send SET_GPS_GLOBAL_ORIGIN until the vehicle reports GPS_GLOBAL_ORIGIN (PX4 answers with it once the
+    EKF origin is set); True when it did within ``timeout_s``."""
+    if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
+        raise ValueError(f"origin {lat_deg}, {lon_deg}: latitude must be in [-90, 90], longitude in [-180, 180]")
+    deadline = time.monotonic() + timeout_s
+    lat, lon, alt = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), int(round(alt_m * 1000))
+    while time.monotonic() < deadline:
+        link.send("SET_GPS_GLOBAL_ORIGIN", target_system=link.target_system, latitude=lat, longitude=lon,
+                  altitude=alt, time_usec=0)
+        end = min(deadline, time.monotonic() + 0.5)
+        while time.monotonic() < end:
+            m = link.recv(types={"GPS_GLOBAL_ORIGIN"}, timeout_s=end - time.monotonic())
+            if m is not None and abs(m.latitude - lat) <= 1 and abs(m.longitude - lon) <= 1:
+                return True
+    return False
+
+
+def wait_until(link: Any, predicate: Callable[[Any], bool], timeout_vehicle_s: float,
+               wall_timeout_s: float | None = None) -> Any:
+    """Read messages until ``predicate(msg)`` is true; return that message. The timeout is in VEHICLE time
+    (from the messages' own timestamps), so a slow or loaded host does not shorten it; ``wall_timeout_s``
+    (default 30 s + 5 x the vehicle timeout) only guards against a vehicle that stopped talking.
+    Raises LinkError on either timeout."""
+    wall_deadline = time.monotonic() + (wall_timeout_s if wall_timeout_s is not None else 30.0 + 5 * timeout_vehicle_s)
+    t0: float | None = None
+    while True:
+        m = link.recv(timeout_s=max(0.05, min(1.0, wall_deadline - time.monotonic())))
+        if m is not None:
+            if predicate(m):
+                return m
+            t = vehicle_time_s(m)
+            if t is not None:
+                if t0 is None:
+                    t0 = t
+                elif t - t0 > timeout_vehicle_s:
+                    raise LinkError(f"condition not met within {timeout_vehicle_s:g} s of vehicle time")
+        if time.monotonic() > wall_deadline:
+            raise LinkError("vehicle silent: condition not met before the wall-clock guard")
