@@ -255,3 +255,29 @@ def test_value_changed_after_its_echo_is_caught_and_rolled_back():
             t.join(2.0)
         assert rep.status == "rolled_back" and victim in rep.failed
         assert rep.rollback.ok and snapshot_raw(r) == before
+
+
+def test_absent_names_cost_three_reads_on_a_clean_link_and_full_retries_on_a_lossy_one():
+    """Issue 9 (push speed): PX4 SITL lacks 13 names of the generated file. On a link that lost nothing, a name
+    is taken as absent after ProtocolOptions.quick_absent_attempts reads; on a lossy link every absent name gets
+    the full name_probe_attempts, so a lost reply is never mistaken for an absent parameter."""
+    present = [p.name for p in list(DEFAULTS.values())[:20]]
+    absent = [f"NO_SUCH_P{i}" for i in range(5)]
+    opts = ProtocolOptions()
+    with vehicle() as r, link_to(r.url) as link:
+        n0 = link.frames_sent
+        st: dict = {}
+        found, missing = read_params(link, present + absent, probe=True, stats=st)
+        sent = link.frames_sent - n0
+        assert set(found) == set(present) and set(missing) == set(absent) and st["clean"]
+        # 20 reads + 3 per absent name, plus at most 2 GCS heartbeats
+        assert 20 + 5 * opts.quick_absent_attempts <= sent <= 20 + 5 * opts.quick_absent_attempts + 2
+        n0 = link.frames_sent
+        found, missing = read_params(link, present + absent)  # not a probe: full retries
+        assert link.frames_sent - n0 >= 20 + 5 * opts.read_attempts
+    with vehicle() as r, lossy(r.port, drop=0.3, seed=5) as px, link_to(px.url) as link:
+        n0 = link.frames_sent
+        st = {}
+        found, missing = read_params(link, present + absent, probe=True, stats=st)
+        assert set(found) == set(present) and set(missing) == set(absent) and not st["clean"]
+        assert link.frames_sent - n0 >= 20 + 5 * opts.name_probe_attempts

@@ -164,9 +164,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 # -- pull ------------------------------------------------------------------------------------------------
-def _pull_vehicle(args: argparse.Namespace):
-    """(vehicle info, pull report) of the vehicle at ``--url``, with a progress bar."""
-    from tricopter_gcs.link.param_protocol import pull, vehicle_info
+def _pull_vehicle(args: argparse.Namespace, also_names: Any = ()):
+    """(vehicle info, pull report, parameters) of the vehicle at ``--url``, with a progress bar. PX4 lists only
+    its active parameters; ``also_names`` missing from the list are read by name as well (the push's plan does
+    the same), so that ``diff vehicle FILE`` and ``push --dry-run`` agree. The third item also holds those."""
+    from tricopter_gcs.link.param_protocol import pull, read_params, vehicle_info
 
     bars = _Bars()
     with _open(args) as link:
@@ -175,14 +177,19 @@ def _pull_vehicle(args: argparse.Namespace):
             rep = pull(link, _opts(args), progress=bars)
         finally:
             bars.close()
-    return info, rep
+        params = rep.params
+        extra = [n for n in also_names if n not in rep.params]
+        if extra:
+            found, _ = read_params(link, extra, _opts(args), probe=True, what="unlisted names")
+            params = params.updated(found.values())
+    return info, rep, params
 
 
 def _pull(args: argparse.Namespace) -> int:
     from tricopter_gcs.io import write_text_atomic
     from tricopter_gcs.px4.param_file import format_qgc_params
 
-    info, rep = _pull_vehicle(args)
+    info, rep, _ = _pull_vehicle(args)
     text = format_qgc_params(rep.params, _header_for(info))
     if args.output:
         write_text_atomic(args.output, text)
@@ -212,18 +219,28 @@ def _diff(args: argparse.Namespace) -> int:
         if spec != VEHICLE:
             sides[key], headers[key] = _read_param_file(spec)
     vehicle_hdr = None
+    unlisted: list[str] = []
     if VEHICLE in (args.a, args.b):
-        info, rep = _pull_vehicle(args)
+        file_names = [n for s in sides.values() for n in s]
+        info, rep, params = _pull_vehicle(args, also_names=file_names)
+        unlisted = sorted(n for n in params if n not in rep.params)
         vehicle_hdr = _header_for(info)
         for key in ("a", "b"):
             if getattr(args, key) == VEHICLE:
-                sides[key], headers[key] = rep.params, vehicle_hdr
+                sides[key], headers[key] = params, vehicle_hdr
     d = diff(sides["a"], sides["b"])
     warnings = _header_warnings(args.a, args.b, sides, headers)
+    if unlisted:
+        warnings.append(f"{len(unlisted)} parameter(s) are not in the vehicle's list but answer by name (PX4 lists "
+                        f"only active parameters; they become active with the file's values): {', '.join(unlisted[:8])}")
+    if d.converted:
+        warnings.append(f"{len(d.converted)} parameter(s) have another type in one side and were compared after a "
+                        f"lossless conversion, as a push converts them: {', '.join(d.converted[:8])}")
     for w in warnings:
         sys.stderr.write(f"warning: {w}\n")
     if args.json:
-        emit_json({"command": "params diff", "a": args.a, "b": args.b, **d.to_dict(), "warnings": warnings})
+        emit_json({"command": "params diff", "a": args.a, "b": args.b, **d.to_dict(), "converted": list(d.converted),
+                   "unlisted_read_by_name": unlisted, "warnings": warnings})
         return 0
     out = sys.stdout
     for pa, pb in d.changed:

@@ -219,6 +219,8 @@ def run_bridge(args: argparse.Namespace) -> int:
 
     vehicle = load_vehicle(args.vehicle)
     config = build_bridge_config(args, vehicle)
+    # session and lockstep lines (connected, first reply, disconnect) at the default verbosity, not only with -v
+    logging.getLogger("sitl_bridge.bridge").setLevel(logging.INFO)
     bridge = Bridge(vehicle, config)
     amap = config.plant.actuators
     if not config.serial_device:

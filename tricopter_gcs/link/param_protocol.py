@@ -85,6 +85,13 @@ class ProtocolOptions:
     settle_s: float = 0.3
 
     min_total_s: float = 1.5  # a request fails only after its attempts AND this long (a busy or starved host)
+    #: name probes (names that may not exist get no reply at all): on a link that has lost nothing in the
+    #: same window (every other name answered at its first request), a name is taken as absent after this many
+    #: unanswered reads spanning max(quick_absent_s, 8 x round trip). Any late answer in the window turns this
+    #: off and the full read_attempts / min_total_s apply. PX4 SITL lacks 13 names the generated file holds
+    #: (PWM_MAIN_MIN/MAX/DIS, PWM_MAIN_TIM2): without this every push waited 2 x 1.5 s for them.
+    quick_absent_attempts: int = 3
+    quick_absent_s: float = 0.15
 
     def attempt_timeout_s(self, attempt: int, rtt_s: float | None = None) -> float:
         """Timeout of attempt ``attempt`` (0-based): 4 x smoothed round trip + 10 ms (within
@@ -140,7 +147,8 @@ class _Window:
     def __init__(self, link: Any, keys: Iterable[Hashable], send: Callable[[Hashable, int], None],
                  match: Callable[[Any], Hashable | None], attempts: int, opts: ProtocolOptions, what: str,
                  progress: Progress | None = None, stop_on_failure: bool = False,
-                 unknown_key: Callable[[str], Hashable | None] | None = None) -> None:
+                 unknown_key: Callable[[str], Hashable | None] | None = None, quick_absent: bool = False,
+                 known_clean: bool = False) -> None:
         self.link, self.send, self.match = link, send, match
         self.attempts, self.opts, self.what = attempts, opts, what
         self.pending = list(keys)
@@ -155,6 +163,14 @@ class _Window:
         self.n_sent = 0
         self.n_retries = 0
         self.statustexts: list[str] = []
+        self.quick_absent = quick_absent
+        self.known_clean = known_clean  # the caller saw this link lose nothing just before
+        self.late_answers = 0  # answers that needed more than one request: the link loses or delays
+
+    @property
+    def clean(self) -> bool:
+        """Every answered key answered its first request (and something was answered)."""
+        return (bool(self.done) or self.known_clean) and self.late_answers == 0
 
     def run(self) -> "_Window":
         inflight: dict[Hashable, _Req] = {}
@@ -189,12 +205,22 @@ class _Window:
                             sample = time.monotonic() - r.sent_s
                             old = getattr(self.link, "rtt_s", None)
                             self.link.rtt_s = sample if old is None else 0.875 * old + 0.125 * sample
+                        else:
+                            self.late_answers += 1
                         self.done.append(k)
                         self._tick()
             now = time.monotonic()
+            quick_s = None
+            # decided only at the end of the window: every other name answered at its first request, and all
+            # that is left are names unanswered after their quick attempts (a lossy link shows late answers first)
+            if self.quick_absent and self.clean and not pending and all(
+                    r.attempts >= self.opts.quick_absent_attempts for r in inflight.values()):
+                quick_s = max(self.opts.quick_absent_s, 8 * (getattr(self.link, "rtt_s", None) or 0.0))
             for k, r in list(inflight.items()):
                 if r.deadline <= now:
-                    if r.attempts >= self.attempts and now - r.first_s >= self.opts.min_total_s:
+                    quick_fail = (quick_s is not None and r.attempts >= self.opts.quick_absent_attempts
+                                  and now - r.first_s >= quick_s)
+                    if quick_fail or (r.attempts >= self.attempts and now - r.first_s >= self.opts.min_total_s):
                         del inflight[k]
                         self.failed.append(k)
                         self._tick()
@@ -381,8 +407,11 @@ def pull(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS, progress: Progress 
 
 def read_params(link: Any, names: Iterable[str], opts: ProtocolOptions = DEFAULT_OPTIONS,
                 attempts: int | None = None, progress: Progress | None = None,
-                what: str = "read") -> tuple[ParamSet, tuple[str, ...]]:
-    """Current values (and types) of ``names`` by PARAM_REQUEST_READ. Returns (found, not answered)."""
+                what: str = "read", probe: bool = False, known_clean: bool = False,
+                stats: dict | None = None) -> tuple[ParamSet, tuple[str, ...]]:
+    """Current values (and types) of ``names`` by PARAM_REQUEST_READ. Returns (found, not answered).
+    ``probe``: names may not exist (see ``ProtocolOptions.quick_absent_attempts``). ``stats`` (a dict) receives
+    ``clean``: True when every answered name answered its first request."""
     ts, tc = link.target_system, link.target_component
     got: dict[str, PX4Param] = {}
     wanted = list(dict.fromkeys(names))
@@ -399,7 +428,10 @@ def read_params(link: Any, names: Iterable[str], opts: ProtocolOptions = DEFAULT
         got[p.name] = p
         return p.name
 
-    w = _Window(link, wanted, send, match, attempts or opts.read_attempts, opts, what, progress=progress).run()
+    w = _Window(link, wanted, send, match, attempts or opts.read_attempts, opts, what, progress=progress,
+                quick_absent=probe, known_clean=known_clean).run()
+    if stats is not None:
+        stats["clean"] = w.clean
     return ParamSet(got[n] for n in wanted if n in got), tuple(w.failed)
 
 
@@ -609,9 +641,10 @@ def push(
         raise VehicleArmedError(f"vehicle {link.target_system} is armed: refusing to change parameters "
                                 "(disarm, or use --force)")
     want = ParamSet(desired.values()) if not isinstance(desired, ParamSet) else desired
+    st: dict = {}
     current, absent = read_params(link, want.keys(), opts, attempts=opts.name_probe_attempts, progress=progress,
-                                  what="plan")
-    if absent:  # unknown names get no reply at all; on a lossy link a real one may have lost every reply
+                                  what="plan", probe=True, stats=st)
+    if absent and not st.get("clean"):  # unknown names get no reply; on a lossy link a real one may have lost all
         more, _ = read_params(link, absent, opts, attempts=opts.name_probe_attempts, what="plan (re-read)")
         current = current.updated(more.values())
     plan = plan_upload(want, current, reboot_required)
@@ -679,10 +712,13 @@ def push(
             break
         # parameters that were missing may exist now (CA_* after CA_ROTOR_COUNT): first ask for them by name
         # (cheap; also recovers a name whose read replies were all lost), then re-list for the rest
+        pst: dict = {}
         probed, _ = read_params(link, remaining.keys(), opts, attempts=opts.name_probe_attempts,
-                                what="re-read missing")
+                                what="re-read missing", probe=True, stats=pst,
+                                known_clean=bool(st.get("clean")) and res.n_retries == 0)
         listed = probed
-        if len(probed) < len(remaining):
+        link_clean = res.n_retries == 0 and bool(pst.get("clean"))
+        if len(probed) < len(remaining) and not link_clean:
             listed = pull(link, opts, progress=None).params
         now_there = {n: p for n, p in remaining.items() if n in listed}
         if not now_there:

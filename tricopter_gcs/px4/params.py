@@ -229,6 +229,9 @@ class ParamDiff:
     only_in_a: tuple[PX4Param, ...]
     only_in_b: tuple[PX4Param, ...]
     n_equal: int
+    #: names whose types differ but whose values convert losslessly (INT32 -1 vs REAL32 -1.0, as a push
+    #: converts them to the vehicle's type); compared as converted and counted in changed / n_equal
+    converted: tuple[str, ...] = ()
 
     @property
     def is_empty(self) -> bool:
@@ -252,7 +255,7 @@ class ParamDiff:
 
 def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param]) -> ParamDiff:
     """Compare two parameter sets with float32-aware equality. Pure."""
-    changed, mismatch, only_a, only_b = [], [], [], []
+    changed, mismatch, only_a, only_b, converted = [], [], [], [], []
     n_equal = 0
     for name in sorted(set(a) | set(b)):
         pa, pb = a.get(name), b.get(name)
@@ -261,12 +264,20 @@ def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param]) -> ParamDiff:
         elif pa is None:
             only_b.append(pb)
         elif pa.type is not pb.type:
-            mismatch.append((pa, pb))
+            conv = pa.converted_to(pb.type)
+            if conv is None:
+                mismatch.append((pa, pb))
+                continue
+            converted.append(name)
+            if conv.same_value(pb):
+                n_equal += 1
+            else:
+                changed.append((pa, pb))
         elif pa.same_value(pb):
             n_equal += 1
         else:
             changed.append((pa, pb))
-    return ParamDiff(tuple(changed), tuple(mismatch), tuple(only_a), tuple(only_b), n_equal)
+    return ParamDiff(tuple(changed), tuple(mismatch), tuple(only_a), tuple(only_b), n_equal, tuple(converted))
 
 
 # --------------------------------------------------------------------------------------------------------
