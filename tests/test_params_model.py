@@ -36,12 +36,13 @@ def test_paramset_rejects_duplicates_and_is_a_mapping():
 
 
 def test_diff_categories():
-    a = ParamSet([PX4Param("SAME", 0.15, F), PX4Param("CHG", 1, I), PX4Param("TYPE", 3, I), PX4Param("ONLY_A", 1, I)])
+    a = ParamSet([PX4Param("SAME", 0.15, F), PX4Param("CHG", 1, I), PX4Param("TYPE", 16777217, I),
+                  PX4Param("ONLY_A", 1, I)])
     b = ParamSet([PX4Param("SAME", 0.15000000596046448, F), PX4Param("CHG", 2, I), PX4Param("TYPE", 3.5, F),
                   PX4Param("ONLY_B", 1.0, F)])
     d = diff(a, b)
     assert [x[0].name for x in d.changed] == ["CHG"]
-    assert [x[0].name for x in d.type_mismatch] == ["TYPE"]  # 3.5 has no INT32 value: a real conflict
+    assert [x[0].name for x in d.type_mismatch] == ["TYPE"]  # neither 3.5 -> INT32 nor 2^24+1 -> REAL32 is lossless
     assert [p.name for p in d.only_in_a] == ["ONLY_A"] and [p.name for p in d.only_in_b] == ["ONLY_B"]
     assert d.n_equal == 1 and not d.is_empty
     assert diff(a, a).is_empty

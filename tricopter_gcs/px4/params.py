@@ -264,12 +264,13 @@ def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param]) -> ParamDiff:
         elif pa is None:
             only_b.append(pb)
         elif pa.type is not pb.type:
-            conv = pa.converted_to(pb.type)
-            if conv is None:
+            # as a push converts the file's value to the vehicle's type: either direction, if lossless
+            conv_a, conv_b = pa.converted_to(pb.type), pb.converted_to(pa.type)
+            if conv_a is None and conv_b is None:
                 mismatch.append((pa, pb))
                 continue
             converted.append(name)
-            if conv.same_value(pb):
+            if (conv_a is not None and conv_a.same_value(pb)) or (conv_b is not None and conv_b.same_value(pa)):
                 n_equal += 1
             else:
                 changed.append((pa, pb))
