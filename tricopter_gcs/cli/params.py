@@ -228,7 +228,7 @@ def _diff(args: argparse.Namespace) -> int:
         for key in ("a", "b"):
             if getattr(args, key) == VEHICLE:
                 sides[key], headers[key] = params, vehicle_hdr
-    d = diff(sides["a"], sides["b"])
+    d = diff(sides["a"], sides["b"], vehicle_side="a" if args.a == VEHICLE else "b" if args.b == VEHICLE else None)
     warnings = _header_warnings(args.a, args.b, sides, headers)
     if unlisted:
         warnings.append(f"{len(unlisted)} parameter(s) are not in the vehicle's list but answer by name (PX4 lists "

@@ -253,8 +253,13 @@ class ParamDiff:
         }
 
 
-def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param]) -> ParamDiff:
-    """Compare two parameter sets with float32-aware equality. Pure."""
+def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param], vehicle_side: str | None = None) -> ParamDiff:
+    """Compare two parameter sets with float32-aware equality. Pure.
+
+    Values of different types are compared after a lossless conversion, as a push converts a file's value to
+    the vehicle's type: ``vehicle_side`` "a" or "b" names the side that is the vehicle (only the other side is
+    converted, so a REAL32 1.5 in a file against an INT32 on the vehicle stays a type mismatch, as the push
+    refuses it); None (two files) accepts either direction."""
     changed, mismatch, only_a, only_b, converted = [], [], [], [], []
     n_equal = 0
     for name in sorted(set(a) | set(b)):
@@ -265,7 +270,8 @@ def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param]) -> ParamDiff:
             only_b.append(pb)
         elif pa.type is not pb.type:
             # as a push converts the file's value to the vehicle's type: either direction, if lossless
-            conv_a, conv_b = pa.converted_to(pb.type), pb.converted_to(pa.type)
+            conv_a = pa.converted_to(pb.type) if vehicle_side != "a" else None
+            conv_b = pb.converted_to(pa.type) if vehicle_side != "b" else None
             if conv_a is None and conv_b is None:
                 mismatch.append((pa, pb))
                 continue
