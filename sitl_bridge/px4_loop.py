@@ -201,8 +201,8 @@ class Px4Loop:
             if self.report["verify_push"]["status"] != "nothing_to_do":
                 self.report.setdefault("warnings", []).append(
                     "the configuration changed again after the reboot: " + str(self.report["verify_push"]))
-            if not set_global_origin(link, *self.cfg.origin, timeout_s=30.0):
-                raise LinkError("PX4 did not confirm the EKF origin (no GPS_GLOBAL_ORIGIN reply)")
+            if not set_global_origin(link, *self.cfg.origin, timeout_s=60.0):
+                raise LinkError("PX4 did not confirm the EKF origin within 60 s of vehicle time (no GPS_GLOBAL_ORIGIN reply)")
             self.report["origin"] = list(self.cfg.origin)
             st = wait_ready(link)
             self.report["ready_vehicle_time_s"] = round(st.vehicle_time_s, 2)

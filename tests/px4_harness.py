@@ -242,3 +242,19 @@ def touchdown(gt: dict[str, list[float]], t_after: float, height_m: float = 0.01
 
 def deg(x: float) -> float:
     return math.degrees(x)
+
+
+def bridge_fault(port: int, spec: str, timeout_s: float = 5.0) -> dict:
+    """Send a fault spec to the bridge's control channel (what `tricopter-gcs sitl fault` does)."""
+    import socket
+
+    u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        u.settimeout(timeout_s)
+        u.sendto(spec.encode(), ("127.0.0.1", port))
+        data, _ = u.recvfrom(65536)
+    finally:
+        u.close()
+    reply = json.loads(data.decode())
+    assert reply.get("ok"), reply
+    return reply

@@ -39,13 +39,17 @@ def _land_and_disarm(lp: Loop) -> None:
     assert not lp.armed()
 
 
-def test_preflight_refuses_to_arm_without_flow_and_says_why(tmp_path):
+def test_arming_without_flow_is_accepted_as_px4_does(tmp_path):
+    """PX4 v1.16.0 (measured in tests/test_px4_differential.py) arms without optical flow on the ground: the
+    stand-in used to refuse, which no real PX4 does with SYS_HAS_NUM_OF 0."""
     with Loop(tmp_path, 82) as lp:
         lp.bridge.set_faults(flow_dropout=True)
         lp.run_for(2.0)
-        assert lp.command(400, 1) == MAV_RESULT_DENIED
-        lp.run_for(0.3)
-        assert any("optical flow" in t for t in lp.statustexts), lp.statustexts
+        assert lp.command(400, 1) == MAV_RESULT_ACCEPTED
+        lp.run_for(0.5)
+        assert lp.armed()
+        assert lp.command(400, 0, 21196) == MAV_RESULT_ACCEPTED  # force disarm
+        lp.run_for(0.5)
         assert not lp.armed()
         # flow back: arming works, and with no take-off PX4 disarms after COM_DISARM_PRFLT (10 s)
         lp.bridge.set_faults(flow_dropout=False)

@@ -150,16 +150,19 @@ def test_px4_custom_mode_encoding():
     assert c.custom_mode == 0x03040000 and c.base_mode == 29
 
 
-def test_arming_refused_without_flow_with_reason():
+def test_arming_follows_px4_v1_16_without_flow_and_in_modes_that_cannot_run():
+    """Measured on PX4 v1.16.0 SITL (tests/test_px4_differential.py): no flow or range does not stop arming;
+    Position mode without RC and Offboard without set-points do (TEMPORARILY_REJECTED, with the reason)."""
     c = Commander(PARAMS.__getitem__)
-    c.step(1.0, _healthy(flow=False))
-    assert c.arm() == 2  # MAV_RESULT_DENIED
-    texts = [t for _, t in c.pop_statustexts()]
-    assert any("optical flow" in t for t in texts) and not c.armed
-    c.step(1.1, _healthy(rng=False))
-    assert c.arm() == 2 and any("distance sensor" in t for _, t in c.pop_statustexts())
-    c.step(1.2, _healthy())
-    assert c.arm() == 0 and c.armed and c.base_mode & 128
+    c.step(1.0, _healthy(flow=False, rng=False))
+    assert c.arm() == 0 and c.armed  # MAV_RESULT_ACCEPTED
+    c.disarm(force=True)
+    c.pop_statustexts()
+    assert c.set_mode(3) == 0  # POSCTL accepted on the ground, as PX4 does
+    assert c.arm() == 1 and not c.armed  # MAV_RESULT_TEMPORARILY_REJECTED
+    assert any("Resolve system health failures" in t for _, t in c.pop_statustexts())
+    assert c.set_mode(6) == 0  # OFFBOARD accepted while disarmed even without set-points
+    assert c.arm() == 1 and not c.armed
 
 
 def test_auto_disarm_preflight_and_takeoff_altitude_default():
@@ -184,7 +187,8 @@ def test_offboard_needs_a_signal_and_disarm_in_air_is_refused():
     c = Commander(PARAMS.__getitem__)
     e = _healthy()
     c.step(0.0, e)
-    assert c.set_mode(MainMode.OFFBOARD) == 1  # temporarily rejected: no set-points yet
+    assert c.set_mode(MainMode.OFFBOARD) == 0  # disarmed: accepted without set-points (PX4 v1.16.0, measured)
+    assert c.arm() == 1 and not c.armed  # ... but it will not arm without them
     c.offboard_setpoint(0b0000_1001_1111_1000, 1, (0.0, 0.0, -0.5), (0, 0, 0), 0.0)
     assert c.set_mode(MainMode.OFFBOARD) == 0
     c.arm()

@@ -671,6 +671,11 @@ class ReferenceVehicle:
             link.send(name, **fields)
             return
         result = self.commander.command(cmd, p)
+        # a log per arming, even when disarmed again before the next step (PX4 with SDLOG_MODE 0 does)
+        if self.commander.armed and self._flight is None:
+            self._start_flight_log()
+        elif not self.commander.armed and self._flight is not None:
+            self._end_flight_log()
         self._ack(link, m, result)
         for sev, text in self.commander.pop_statustexts():
             self._statustext(sev, text)

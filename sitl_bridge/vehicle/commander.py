@@ -237,18 +237,24 @@ class Commander:
         return out
 
     def arm(self, force: bool = False) -> int:
+        """PX4 v1.16.0's answers, measured against the real SITL (tests/test_px4_differential.py): with no
+        SYS_HAS_NUM_OF / SYS_HAS_NUM_DIST requirement it arms without optical flow or range finder; it refuses
+        with TEMPORARILY_REJECTED and "Resolve system health failures first" when the current mode cannot run
+        (POSCTL with no manual control, OFFBOARD with no set-points) or the attitude is not estimated."""
         if self.armed:
             return MAV_RESULT_ACCEPTED
         if not force:
-            fails = self.preflight_failures()
+            e = self._est
+            fails = [] if e is not None and e.attitude_valid else ["attitude estimate not valid"]
+            if self.main_mode == MainMode.POSCTL:
+                fails.append("no manual control input (Position mode needs RC)")
+            if self.main_mode == MainMode.OFFBOARD and not self._offboard_available():
+                fails.append("no offboard signal")
             if fails:
                 for f in fails:
                     self._say(SEV_CRITICAL, f"Preflight Fail: {f}")
                 self._say(SEV_CRITICAL, "Arming denied: Resolve system health failures first")
-                return MAV_RESULT_DENIED
-            if self.main_mode == MainMode.OFFBOARD and not self._offboard_available():
-                self._say(SEV_CRITICAL, "Arming denied: no offboard signal")
-                return MAV_RESULT_DENIED
+                return MAV_RESULT_TEMPORARILY_REJECTED
             if self.main_mode == MainMode.AUTO and self.sub_mode == SubMode.LAND:
                 self._say(SEV_CRITICAL, "Arming denied: not in a manual or autonomous mode that can arm")
                 return MAV_RESULT_DENIED
@@ -317,7 +323,8 @@ class Commander:
         else:
             self._say(SEV_CRITICAL, f"Mode {main_m.name} not available (no RC input)")
             return MAV_RESULT_DENIED
-        if main_m == MainMode.OFFBOARD and not self._offboard_available():
+        if main_m == MainMode.OFFBOARD and not self._offboard_available() and self.armed:
+            # disarmed, PX4 v1.16.0 accepts Offboard without set-points (and then refuses to arm): measured
             self._say(SEV_CRITICAL, "Switching to Offboard is currently not possible")
             return MAV_RESULT_TEMPORARILY_REJECTED
         needs_pos = main_m in (MainMode.POSCTL, MainMode.OFFBOARD) or sub_m == SubMode.LOITER

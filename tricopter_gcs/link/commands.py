@@ -123,21 +123,37 @@ def disarm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
     return command_long(link, MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0, **kw)
 
 
-def set_global_origin(link: Any, lat_deg: float, lon_deg: float, alt_m: float, timeout_s: float = 5.0) -> bool:
-    """Send SET_GPS_GLOBAL_ORIGIN until the vehicle reports GPS_GLOBAL_ORIGIN (PX4 answers with it once the
-    EKF origin is set); True when it did within ``timeout_s``."""
+def set_global_origin(link: Any, lat_deg: float, lon_deg: float, alt_m: float, timeout_s: float = 60.0,
+                      wall_timeout_s: float | None = None) -> bool:
+    """Send SET_GPS_GLOBAL_ORIGIN (every 0.5 s of vehicle time) until the vehicle reports GPS_GLOBAL_ORIGIN
+    with it (PX4 answers once EKF2 has taken the origin, which needs an initialised filter); True when it did
+    within ``timeout_s`` of VEHICLE time (wall-clock guard: 30 s + 5 x that)."""
     if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
         raise ValueError(f"origin {lat_deg}, {lon_deg}: latitude must be in [-90, 90], longitude in [-180, 180]")
-    deadline = time.monotonic() + timeout_s
+    wall_end = time.monotonic() + (wall_timeout_s if wall_timeout_s is not None else 30.0 + 5 * timeout_s)
     lat, lon, alt = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), int(round(alt_m * 1000))
-    while time.monotonic() < deadline:
-        link.send("SET_GPS_GLOBAL_ORIGIN", target_system=link.target_system, latitude=lat, longitude=lon,
-                  altitude=alt, time_usec=0)
-        end = min(deadline, time.monotonic() + 0.5)
-        while time.monotonic() < end:
-            m = link.recv(types={"GPS_GLOBAL_ORIGIN"}, timeout_s=end - time.monotonic())
-            if m is not None and abs(m.latitude - lat) <= 1 and abs(m.longitude - lon) <= 1:
-                return True
+    t0: float | None = None
+    t_sent: float | None = None
+    t_now = 0.0
+    while time.monotonic() < wall_end:
+        if t_sent is None or t_now - t_sent >= 0.5:
+            link.send("SET_GPS_GLOBAL_ORIGIN", target_system=link.target_system, latitude=lat, longitude=lon,
+                      altitude=alt, time_usec=0)
+            t_sent = t_now
+        m = link.recv(timeout_s=0.5)
+        if m is None:
+            t_sent = None  # nothing heard: resend
+            continue
+        t = vehicle_time_s(m)
+        if t is not None:
+            t_now = t
+            t0 = t if t0 is None else t0
+            if t_sent is not None and t_sent > t_now:
+                t_sent = t_now
+        if m.get_type() == "GPS_GLOBAL_ORIGIN" and abs(m.latitude - lat) <= 1 and abs(m.longitude - lon) <= 1:
+            return True
+        if t0 is not None and t_now - t0 > timeout_s:
+            return False
     return False
 
 

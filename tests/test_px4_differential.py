@@ -1,0 +1,180 @@
+"""Issue 9: the stand-in must fail where PX4 fails. The same scripted checks run against real PX4 v1.16.0
+SITL and against the reference vehicle, both started by `tricopter-gcs sitl up` with the generated
+configuration; every observation must agree unless it is listed in KNOWN_DIFFERENCES with both values and
+the reason. A new difference (or a listed one that went away) fails CI."""
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from px4_harness import HAVE_PX4, PX4_DIR, NAN, Pilot, SitlUp, bridge_fault
+from tricopter_gcs.link import commands as C
+from tricopter_gcs.link.log_download import download_log, list_logs
+from tricopter_gcs.link.param_protocol import pull
+
+pytestmark = [pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)"),
+              pytest.mark.sitl]
+
+CONTROL_PORT = {"px4": 47441, "reference": 47442}
+INSTANCE = {"px4": 41, "reference": 42}
+MAV_CMD_USER_1 = 31010
+POS_YAW_MASK = 0b0000_1001_1111_1000
+# names whose type both must agree on (a sample across the modules the toolkit configures)
+TYPED_NAMES = ("SYS_AUTOSTART", "MAV_TYPE", "CA_AIRFRAME", "CA_ROTOR0_PX", "CA_SV_TL0_TD", "PWM_MAIN_FUNC5",
+               "MC_ROLLRATE_P", "MC_YR_INT_LIM", "MPC_XY_VEL_MAX", "MPC_THR_HOVER", "EKF2_HGT_REF", "EKF2_OF_CTRL",
+               "EKF2_RNG_CTRL", "EKF2_BARO_NOISE", "SDLOG_MODE", "MIS_TAKEOFF_ALT", "COM_DISARM_PRFLT", "THR_MDL_FAC")
+
+
+def _reaction(p: Pilot, seconds: float) -> tuple[str, bool]:
+    """(mode at the end, still armed) after ``seconds`` of vehicle time."""
+    p.wait_s(seconds)
+    return p.mode, p.armed
+
+
+def _offboard_step(p: Pilot, dx: float, seconds: float) -> tuple[str, float]:
+    """Stream a position set-point keyed on vehicle time (one per LOCAL_POSITION_NED, 50 Hz), switch to
+    offboard, fly for ``seconds``; returns (the mode-change result, x moved by the estimate)."""
+    lp = p.link.recv(types={"LOCAL_POSITION_NED"}, timeout_s=5)
+    x0, y0, z0 = lp.x, lp.y, lp.z
+
+    def send_sp():
+        p.link.send("SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=int(p.t * 1000), target_system=p.link.target_system,
+                    target_component=p.link.target_component, coordinate_frame=1, type_mask=POS_YAW_MASK,
+                    x=x0 + dx, y=y0, z=z0, vx=0, vy=0, vz=0, afx=0, afy=0, afz=0, yaw=NAN, yaw_rate=0)
+
+    for _ in range(10):
+        send_sp()
+        p.wait_s(0.05)
+    res = C.set_mode(p.link, "OFFBOARD", on_message=p.on)
+    t_end = p.t + seconds
+    x = x0
+    while p.t < t_end:
+        m = p.link.recv(timeout_s=1.0)
+        if m is None:
+            continue
+        p.on(m)
+        if m.get_type() == "LOCAL_POSITION_NED":
+            x = m.x
+            send_sp()
+    return res.name, round(x - x0, 2)
+
+
+def observe(tmp: Path, autopilot: str) -> dict:
+    obs: dict = {}
+    cport = CONTROL_PORT[autopilot]
+    with SitlUp(tmp, INSTANCE[autopilot], autopilot, extra=["--control-port", str(cport)]) as up:
+        p = Pilot(up.url)
+        try:
+            rep = pull(p.link)
+            obs["param_hash_check_present"] = rep.hash_check is not None
+            obs["param_count"] = len(rep.params)
+            obs["param_types"] = {n: rep.params[n].type.name for n in TYPED_NAMES if n in rep.params}
+            obs["params_missing"] = sorted(n for n in TYPED_NAMES if n not in rep.params)
+            obs["ack_unsupported_command"] = p.command("user1", MAV_CMD_USER_1).name
+            obs["ack_disarm_when_disarmed"] = C.disarm(p.link, on_message=p.on).name
+            for fault in ("flow_dropout", "range_dropout"):
+                bridge_fault(cport, fault)
+                p.wait_s(3.0)
+                r = C.arm(p.link, on_message=p.on)
+                obs[f"arm_with_{fault}"] = r.name
+                if r.accepted:
+                    C.disarm(p.link, force=True, on_message=p.on)
+                bridge_fault(cport, "none")
+                p.wait_s(3.0)
+            # mode changes on the ground: what each autopilot accepts, and in what mode it then is
+            for mode in ("OFFBOARD", "POSCTL"):
+                obs[f"ack_{mode.lower()}_on_ground_no_setpoints_no_rc"] = C.set_mode(p.link, mode, on_message=p.on).name
+                p.wait_s(1.0)
+                obs[f"mode_after_{mode.lower()}_request"] = p.mode
+                r = C.arm(p.link, on_message=p.on)
+                obs[f"arm_in_{mode.lower()}_request"] = r.name
+                if r.accepted:
+                    C.disarm(p.link, force=True, on_message=p.on)
+                obs[f"ack_hold_after_{mode.lower()}"] = C.set_mode(p.link, "AUTO_LOITER", on_message=p.on).name
+                p.wait_s(1.0)
+            # flight 1: take-off, Hold, offboard step, back to Hold, range loss
+            p.arm_when_possible()
+            obs["ack_takeoff"] = p.command("takeoff", 22, 0, 0, 0, NAN, NAN, NAN, NAN).name
+            p.pump_until(lambda: p.mode == "AUTO_LOITER" and p.t > (p.f.t_armed or 0) + 1, 30, "takeoff -> Hold")
+            obs["mode_after_takeoff"] = p.mode
+            p.wait_s(5.0)
+            obs["ack_offboard_with_setpoints"], obs["offboard_x_moved_m"] = _offboard_step(p, 0.25, 6.0)
+            obs["ack_hold"] = C.set_mode(p.link, "AUTO_LOITER", on_message=p.on).name
+            p.wait_s(3.0)
+            bridge_fault(cport, "range_dropout")
+            obs["range_loss_in_flight"] = _reaction(p, 15.0)
+            bridge_fault(cport, "none")
+            if p.armed:
+                p.wait_s(3.0)
+                p.command("land", 21, 0, 0, 0, NAN, NAN, NAN, NAN)
+            p.pump_until(lambda: not p.armed, 60, "disarm after flight 1")
+            p.wait_s(2.0)
+            # flight 2: flow loss in Hold
+            p.arm_when_possible()
+            p.command("takeoff", 22, 0, 0, 0, NAN, NAN, NAN, NAN)
+            p.pump_until(lambda: p.mode == "AUTO_LOITER" and p.t > (p.f.t_armed or 0) + 1, 30, "takeoff 2 -> Hold")
+            p.wait_s(3.0)
+            bridge_fault(cport, "flow_dropout")
+            obs["flow_loss_in_flight"] = _reaction(p, 15.0)
+            bridge_fault(cport, "none")
+            if p.armed:
+                p.command("land", 21, 0, 0, 0, NAN, NAN, NAN, NAN)
+            p.pump_until(lambda: not p.armed, 60, "disarm after flight 2")
+            p.wait_s(2.0)
+            # logs: one per flight (logging from arming), the newest downloads whole
+            entries = list_logs(p.link)
+            obs["log_count"] = len(entries)
+            newest = max(entries, key=lambda e: (e.time_utc_s, e.id))
+            # (PX4's id order is its directory listing: neither oldest- nor newest-first across runs, measured
+            # [3, 2, 1, 0] and [1, 0, 2, 3] by time; so nothing is compared on it: pick by time_utc)
+            with tempfile.TemporaryDirectory() as d:
+                res = download_log(p.link, newest, Path(d) / "newest.ulg")
+                data = (Path(d) / "newest.ulg").read_bytes()
+            obs["log_download_whole_ulog"] = res.size_bytes == newest.size_bytes and data[:7] == b"ULog\x01\x12\x35"
+        finally:
+            p.close()
+    return obs
+
+
+# key: (PX4 v1.16.0, reference vehicle, why). Measured; each entry is pinned: if either side changes, CI fails.
+KNOWN_DIFFERENCES: dict[str, tuple[object, object, str]] = {
+    "param_count": (882, 1193, "the reference vehicle serves every parameter of the toolkit's PX4 v1.16 tables and "
+                               "its own TRI_* gains; PX4 SITL (airframe 10016 + the tricopter) lists its active ones"),
+    "range_loss_in_flight": (("AUTO_LOITER", True), ("AUTO_LOITER", False),
+                             "PX4 with the generated EKF2_HGT_REF 0 holds on the barometer when the range finder "
+                             "stops; the reference estimator takes its height from the range finder and lands "
+                             "on baro height (its failsafe, tests/test_vehicle_faults.py)"),
+}
+
+
+@pytest.fixture(scope="module")
+def observations(tmp_path_factory):
+    return {a: observe(tmp_path_factory.mktemp(a), a) for a in ("px4", "reference")}
+
+
+def test_the_reference_vehicle_behaves_like_px4(observations):
+    px4, ref = observations["px4"], observations["reference"]
+    print("PX4:", px4)
+    print("reference:", ref)
+    assert set(px4) == set(ref)
+    unexplained = {}
+    for key in sorted(px4):
+        if key in KNOWN_DIFFERENCES:
+            want_px4, want_ref, why = KNOWN_DIFFERENCES[key]
+            assert (px4[key], ref[key]) == (want_px4, want_ref), f"known difference {key} changed ({why})"
+        elif px4[key] != ref[key]:
+            unexplained[key] = (px4[key], ref[key])
+    assert not unexplained, f"differences not in KNOWN_DIFFERENCES (PX4, reference): {unexplained}"
+
+
+def test_px4_itself_behaves_as_the_toolkit_documents(observations):
+    """Facts about PX4 the toolkit relies on (README, px4-reference.md H/I), checked on PX4 itself."""
+    px4 = observations["px4"]
+    assert px4["param_hash_check_present"] and px4["params_missing"] == []
+    assert px4["ack_unsupported_command"] == "UNSUPPORTED"
+    assert px4["mode_after_takeoff"] == "AUTO_LOITER"
+    assert px4["ack_offboard_with_setpoints"] == "ACCEPTED" and abs(px4["offboard_x_moved_m"] - 0.25) < 0.1
+    assert px4["log_count"] >= 2 and px4["log_download_whole_ulog"]
