@@ -40,6 +40,7 @@ class Px4LoopConfig:
     control_port: int | None = None
     bridge_extra: list[str] = field(default_factory=list)
     origin: tuple[float, float, float] = DEFAULT_ORIGIN
+    wait_ready: bool = True  # False: no EKF origin, no wait for the pre-arm checks (tests of arming refusals)
 
 
 def default_configuration(vehicle_spec: str, gains_spec: str, version: str) -> tuple[str, str]:
@@ -201,6 +202,9 @@ class Px4Loop:
             if self.report["verify_push"]["status"] != "nothing_to_do":
                 self.report.setdefault("warnings", []).append(
                     "the configuration changed again after the reboot: " + str(self.report["verify_push"]))
+            if not self.cfg.wait_ready:
+                self.report["origin"] = None
+                return self._finish(t0)
             if not set_global_origin(link, *self.cfg.origin, timeout_s=60.0):
                 raise LinkError("PX4 did not confirm the EKF origin within 60 s of vehicle time (no GPS_GLOBAL_ORIGIN reply)")
             self.report["origin"] = list(self.cfg.origin)
@@ -209,6 +213,9 @@ class Px4Loop:
             self.report["estimator_flags_at_ready"] = st.estimator_flags
         finally:
             link.close()
+        return self._finish(t0)
+
+    def _finish(self, t0: float) -> dict[str, Any]:
         self.report["start_wall_s"] = round(time.monotonic() - t0, 2)
         self.report["gcs_url"] = gcs_url(self.cfg.instance)
         self.report["mavsdk_url"] = api_url(self.cfg.instance)

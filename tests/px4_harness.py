@@ -172,17 +172,23 @@ class Pilot:
             self.f.est_z.append((self.t, m.z))
 
     def pump_until(self, cond, timeout_vehicle_s: float, what: str) -> None:
-        t0 = self.t
+        t0 = None  # from the first message read here: commands run elsewhere do not advance self.t
         wall_end = time.monotonic() + 60 + 10 * timeout_vehicle_s
         while not cond():
             m = self.link.recv(timeout_s=1.0)
             if m is not None:
                 self.on(m)
-            if self.t - t0 > timeout_vehicle_s or time.monotonic() > wall_end:
+                t0 = self.t if t0 is None else t0
+            if (t0 is not None and self.t - t0 > timeout_vehicle_s) or time.monotonic() > wall_end:
                 raise AssertionError(f"{what}: not within {timeout_vehicle_s} s vehicle time (now {self.t:.1f} s); "
                                      f"modes {self.f.modes[-6:]}, texts {self.f.texts[-8:]}")
 
     def wait_s(self, dt: float) -> None:
+        m = None
+        while m is None:  # the vehicle's time now, not when this pilot last looked
+            m = self.link.recv(timeout_s=1.0)
+            if m is not None:
+                self.on(m)
         t_end = self.t + dt
         self.pump_until(lambda: self.t >= t_end, dt + 5, f"wait {dt} s")
 

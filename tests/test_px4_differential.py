@@ -4,7 +4,10 @@ configuration; every observation must agree unless it is listed in KNOWN_DIFFERE
 the reason. A new difference (or a listed one that went away) fails CI."""
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -178,3 +181,64 @@ def test_px4_itself_behaves_as_the_toolkit_documents(observations):
     assert px4["mode_after_takeoff"] == "AUTO_LOITER"
     assert px4["ack_offboard_with_setpoints"] == "ACCEPTED" and abs(px4["offboard_x_moved_m"] - 0.25) < 0.1
     assert px4["log_count"] >= 2 and px4["log_download_whole_ulog"]
+
+
+def _refusals(tmp: Path, autopilot: str) -> dict:
+    """Arm at once after boot (estimator not ready), then again once the estimator has had 25 s, with no EKF
+    origin set (`sitl up --no-wait`)."""
+    obs: dict = {}
+    tmp.mkdir(parents=True, exist_ok=True)
+    with SitlUp(tmp, INSTANCE[autopilot] + 2, autopilot, extra=["--no-wait"]) as up:
+        p = Pilot(up.url)
+        try:
+            r = C.arm(p.link, on_message=p.on)
+            obs["arm_right_after_boot"] = r.name
+            if r.accepted:
+                C.disarm(p.link, force=True, on_message=p.on)
+            print(f"{autopilot}: first arm at {p.t:.2f} s vehicle time: {r.name}")
+            p.pump_until(lambda: p.t >= 25.0, 40, "25 s of vehicle time")
+            r = C.arm(p.link, on_message=p.on)
+            obs["arm_without_origin_after_25_s"] = r.name
+            if r.accepted:
+                C.disarm(p.link, force=True, on_message=p.on)
+            # the user's command (one process, then gone): `tricopter-gcs origin`
+            p.close()
+            r_cli = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", "origin", "--url", up.url, "--json"],
+                                   capture_output=True, text=True, timeout=120)
+            obs["origin_accepted"] = r_cli.returncode == 0 and json.loads(r_cli.stdout)["confirmed"]
+            p = Pilot(up.url)
+            p.wait_s(2.0)
+            r = C.arm(p.link, on_message=p.on)
+            obs["arm_after_origin"] = r.name
+            if r.accepted:
+                C.disarm(p.link, force=True, on_message=p.on)
+        finally:
+            p.close()
+    return obs
+
+
+REFUSAL_DIFFERENCES: dict[str, tuple[object, object, str]] = {
+    "arm_right_after_boot": ("TEMPORARILY_REJECTED", "ACCEPTED",
+                             "PX4 refuses until EKF2's pre-flight checks pass (its pre-arm bit came at 15.5 s of "
+                             "vehicle time, measured); the stand-in's complementary filter is ready at once"),
+    "arm_without_origin_after_25_s": ("TEMPORARILY_REJECTED", "ACCEPTED",
+                                      "PX4 boots in Hold, which needs a global position: no GPS and no EKF origin "
+                                      "means no arming; the reference vehicle has no global position at all and "
+                                      "arms in Hold on its local position (sitl up and hover-test set the origin "
+                                      "for both, so flights agree)"),
+}
+
+
+def test_arming_refusals_after_boot_agree(tmp_path):
+    px4, ref = _refusals(tmp_path / "px4", "px4"), _refusals(tmp_path / "ref", "reference")
+    print("PX4:", px4, "\nreference:", ref)
+    assert px4["arm_right_after_boot"] != "ACCEPTED"  # PX4: estimator not ready
+    assert px4["arm_after_origin"] == "ACCEPTED" and px4["origin_accepted"]
+    unexplained = {}
+    for key in sorted(px4):
+        if key in REFUSAL_DIFFERENCES:
+            want = REFUSAL_DIFFERENCES[key]
+            assert (px4[key], ref[key]) == want[:2], f"known difference {key} changed ({want[2]})"
+        elif px4[key] != ref[key]:
+            unexplained[key] = (px4[key], ref[key])
+    assert not unexplained, f"differences not in REFUSAL_DIFFERENCES (PX4, reference): {unexplained}"

@@ -222,6 +222,7 @@ class ReferenceVehicle:
         self._stop = False
         self.sim_sock: socket.socket | None = None
         self.completed_logs: list[Path] = []
+        self.origin: tuple[int, int, int] | None = None  # SET_GPS_GLOBAL_ORIGIN (lat, lon degE7, alt mm)
         self.on_step: Callable[["ReferenceVehicle"], None] | None = None
         self._boot()
 
@@ -633,6 +634,14 @@ class ReferenceVehicle:
             if self._for_us(m):
                 self.commander.offboard_setpoint(int(m.type_mask), int(m.coordinate_frame), (m.x, m.y, m.z),
                                                  (m.vx, m.vy, m.vz), float(m.yaw))
+            return
+        if t == "SET_GPS_GLOBAL_ORIGIN":
+            # PX4's EKF2 takes the origin and answers with GPS_GLOBAL_ORIGIN; the stand-in has no global
+            # position, so it only answers (the origin changes nothing it does: a pinned known difference)
+            if int(m.target_system) == self.cfg.system_id:
+                self.origin = (int(m.latitude), int(m.longitude), int(m.altitude))
+                link.send("GPS_GLOBAL_ORIGIN", latitude=self.origin[0], longitude=self.origin[1],
+                          altitude=self.origin[2], time_usec=self.t_us)
             return
         if t == "SET_MODE":
             if int(m.target_system) == self.cfg.system_id:

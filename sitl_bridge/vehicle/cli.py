@@ -67,6 +67,9 @@ def register(sitl_sub: Any) -> None:
                         "../shared/px4-sitl/v1.16.0 when present)")
     u.add_argument("--control-port", type=int, default=None, metavar="UDP_PORT",
                    help="open the bridge's run-time fault channel (see 'sitl fault')")
+    u.add_argument("--no-wait", action="store_true",
+                   help="PX4: configure and restart, but set no EKF origin and do not wait for the pre-arm checks "
+                        "(the ready line comes at once; for testing arming refusals)")
     u.add_argument("--speed", default="1", metavar="FACTOR|max",
                    help="times real time, or 'max' = lockstep as fast as possible (default 1)")
     u.add_argument("--seed", type=int, default=0, help="sensor noise seed of the bridge (default 0)")
@@ -196,6 +199,9 @@ def run_up(args: argparse.Namespace) -> int:
     bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=sys.stderr, start_new_session=True)
     cfg.connect_timeout_s = BRIDGE_START_TIMEOUT_S
     cfg.on_ready = lambda: _say_ready(args.instance, "reference")
+    if args.no_wait:
+        _say_ready(args.instance, "reference", " (not waiting for the pre-arm checks)")
+        cfg.on_ready = None
     try:
         if bridge.poll() is not None:
             raise LinkError(f"the bridge exited at start (exit code {bridge.returncode})")
@@ -240,7 +246,7 @@ def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
     rootfs = Path(args.rootfs) if args.rootfs else Path.cwd() / "px4_rootfs" / str(args.instance)
     loop = Px4Loop(Px4LoopConfig(build=build, rootfs=rootfs, instance=args.instance, speed=speed,
                                  vehicle=args.vehicle, gains=args.gains, px4_params=args.px4_params, seed=args.seed,
-                                 faults=args.faults, control_port=args.control_port),
+                                 faults=args.faults, control_port=args.control_port, wait_ready=not args.no_wait),
                    say=lambda s: (sys.stderr.write(f"sitl up: {s}\n"), sys.stderr.flush()))
     stop = {"now": False}
 

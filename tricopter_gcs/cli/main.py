@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "fit_thrust",
     "generate",
     "params",
+    "origin",
     "sitl",
 )
 

@@ -1,0 +1,53 @@
+"""`tricopter-gcs origin`: set the EKF origin of a vehicle without GPS (SET_GPS_GLOBAL_ORIGIN).
+
+PX4 boots in Hold, which needs a global position for a multicopter; indoors, with no GPS, EKF2 has one only
+once it is given an origin (tricopter_gcs.px4.indoor explains the rest). Needed once per boot.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+from tricopter_gcs.cli.main import add_json_option, emit_json
+from tricopter_gcs.errors import InputError, LinkError
+
+DEFAULT_LAT, DEFAULT_LON, DEFAULT_ALT_M = 47.397742, 8.545594, 488.0  # PX4 SITL's home
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("origin", help="set the EKF origin of a vehicle without GPS (once per boot)",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("--url", default="udpin:0.0.0.0:14550", help="vehicle link (default udpin:0.0.0.0:14550)")
+    p.add_argument("--lat-deg", type=float, default=DEFAULT_LAT, help=f"latitude (default {DEFAULT_LAT})")
+    p.add_argument("--lon-deg", type=float, default=DEFAULT_LON, help=f"longitude (default {DEFAULT_LON})")
+    p.add_argument("--alt-m", type=float, default=DEFAULT_ALT_M, help=f"altitude AMSL in m (default {DEFAULT_ALT_M})")
+    p.add_argument("--timeout-s", type=float, default=30.0, help="vehicle time to wait for the confirmation")
+    add_json_option(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tricopter_gcs.link.commands import set_global_origin
+    from tricopter_gcs.link.connection import open_link
+
+    if not (math.isfinite(args.lat_deg) and -90 <= args.lat_deg <= 90):
+        raise InputError(f"--lat-deg {args.lat_deg}: expected -90..90")
+    if not (math.isfinite(args.lon_deg) and -180 <= args.lon_deg <= 180):
+        raise InputError(f"--lon-deg {args.lon_deg}: expected -180..180")
+    if not math.isfinite(args.alt_m):
+        raise InputError(f"--alt-m {args.alt_m}: expected a finite number")
+    with open_link(args.url) as link:
+        ok = set_global_origin(link, args.lat_deg, args.lon_deg, args.alt_m, timeout_s=args.timeout_s)
+        sysid = link.target_system
+    if not ok:
+        raise LinkError(f"vehicle {sysid} did not confirm the origin (no GPS_GLOBAL_ORIGIN) within "
+                        f"{args.timeout_s:g} s of its time")
+    if args.json:
+        emit_json({"command": "origin", "vehicle": sysid, "lat_deg": args.lat_deg, "lon_deg": args.lon_deg,
+                   "alt_m": args.alt_m, "confirmed": True})
+    else:
+        sys.stdout.write(f"vehicle {sysid}: EKF origin set to {args.lat_deg:.7f}, {args.lon_deg:.7f}, "
+                         f"{args.alt_m:g} m (confirmed)\n")
+    return 0
