@@ -178,14 +178,16 @@ class Pilot:
             m = self.link.recv(timeout_s=1.0)
             if m is not None:
                 self.on(m)
-                t0 = self.t if t0 is None else t0
+                if t0 is None and C.vehicle_time_s(m) is not None:
+                    t0 = self.t
             if (t0 is not None and self.t - t0 > timeout_vehicle_s) or time.monotonic() > wall_end:
-                raise AssertionError(f"{what}: not within {timeout_vehicle_s} s vehicle time (now {self.t:.1f} s); "
+                raise AssertionError(f"{what}: not within {timeout_vehicle_s} s vehicle time (from {t0}, now "
+                                     f"{self.t:.1f} s, wall {time.monotonic() - wall_end:+.0f} s past the guard); "
                                      f"modes {self.f.modes[-6:]}, texts {self.f.texts[-8:]}")
 
     def wait_s(self, dt: float) -> None:
         m = None
-        while m is None:  # the vehicle's time now, not when this pilot last looked
+        while m is None or C.vehicle_time_s(m) is None:  # the vehicle's time now, not when this pilot last looked
             m = self.link.recv(timeout_s=1.0)
             if m is not None:
                 self.on(m)
