@@ -172,17 +172,25 @@ class Pilot:
             self.f.est_z.append((self.t, m.z))
 
     def pump_until(self, cond, timeout_vehicle_s: float, what: str) -> None:
-        t0 = self.t
+        t0 = None  # from the first message read here: commands run elsewhere do not advance self.t
         wall_end = time.monotonic() + 60 + 10 * timeout_vehicle_s
         while not cond():
             m = self.link.recv(timeout_s=1.0)
             if m is not None:
                 self.on(m)
-            if self.t - t0 > timeout_vehicle_s or time.monotonic() > wall_end:
-                raise AssertionError(f"{what}: not within {timeout_vehicle_s} s vehicle time (now {self.t:.1f} s); "
+                if t0 is None and C.vehicle_time_s(m) is not None:
+                    t0 = self.t
+            if (t0 is not None and self.t - t0 > timeout_vehicle_s) or time.monotonic() > wall_end:
+                raise AssertionError(f"{what}: not within {timeout_vehicle_s} s vehicle time (from {t0}, now "
+                                     f"{self.t:.1f} s, wall {time.monotonic() - wall_end:+.0f} s past the guard); "
                                      f"modes {self.f.modes[-6:]}, texts {self.f.texts[-8:]}")
 
     def wait_s(self, dt: float) -> None:
+        m = None
+        while m is None or C.vehicle_time_s(m) is None:  # the vehicle's time now, not when this pilot last looked
+            m = self.link.recv(timeout_s=1.0)
+            if m is not None:
+                self.on(m)
         t_end = self.t + dt
         self.pump_until(lambda: self.t >= t_end, dt + 5, f"wait {dt} s")
 
@@ -242,3 +250,19 @@ def touchdown(gt: dict[str, list[float]], t_after: float, height_m: float = 0.01
 
 def deg(x: float) -> float:
     return math.degrees(x)
+
+
+def bridge_fault(port: int, spec: str, timeout_s: float = 5.0) -> dict:
+    """Send a fault spec to the bridge's control channel (what `tricopter-gcs sitl fault` does)."""
+    import socket
+
+    u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        u.settimeout(timeout_s)
+        u.sendto(spec.encode(), ("127.0.0.1", port))
+        data, _ = u.recvfrom(65536)
+    finally:
+        u.close()
+    reply = json.loads(data.decode())
+    assert reply.get("ok"), reply
+    return reply
