@@ -49,7 +49,7 @@ def test_arming_without_flow_is_accepted_as_px4_does(tmp_path):
         lp.run_for(0.5)
         assert lp.armed()
         assert lp.command(400, 0, 21196) == MAV_RESULT_ACCEPTED  # force disarm
-        lp.run_for(0.5)
+        lp.run_for(1.5)  # the next HEARTBEAT (1 Hz) shows it
         assert not lp.armed()
         # flow back: arming works, and with no take-off PX4 disarms after COM_DISARM_PRFLT (10 s)
         lp.bridge.set_faults(flow_dropout=False)
