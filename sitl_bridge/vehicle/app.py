@@ -33,6 +33,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from sitl_bridge.plant import ActuatorMap, ActuatorMapConfig
+from sitl_bridge.vehicle.battery import BUILDERS as _EXTRA_BUILDERS, SimBattery
 from sitl_bridge.vehicle.commander import (
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, Commander, LandedState, MainMode, SubMode,
 )
@@ -244,6 +245,7 @@ class ReferenceVehicle:
         self.param = self.param_server.value
         self.estimator = Estimator(EstimatorConfig())
         self.commander = Commander(self.param)
+        self.battery = SimBattery()
         self.fc = FlightController(self.vehicle, self.gains)
         self._apply_params()
         self.n_sensor = 0
@@ -517,6 +519,7 @@ class ReferenceVehicle:
         was_armed = self.commander.armed
         e = self._estimate()
         sp = self.commander.step(t_s, e)
+        self.battery.update(t_s, self.commander.armed, self.param)
         if sp.reset_controller:
             self.fc.reset()
         if sp.run_controller:
@@ -679,6 +682,8 @@ class ReferenceVehicle:
                     l.send(name, **fields)
 
     def _build(self, name: str, e: Any) -> dict[str, Any] | None:
+        if name in _EXTRA_BUILDERS:
+            return _EXTRA_BUILDERS[name](self, e)
         c = self.commander
         tb = self._time_boot_ms()
         if name == "HEARTBEAT":
@@ -696,8 +701,8 @@ class ReferenceVehicle:
             if c.preflight_failures():
                 health &= ~268435456
             return dict(onboard_control_sensors_present=present, onboard_control_sensors_enabled=present,
-                        onboard_control_sensors_health=health, load=100, voltage_battery=12150, current_battery=-1,
-                        battery_remaining=100, drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0,
+                        onboard_control_sensors_health=health, load=100, voltage_battery=self.battery.millivolts or 65535,
+                        current_battery=-1, battery_remaining=self.battery.pct, drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0,
                         errors_count3=0, errors_count4=0)
         if name == "EXTENDED_SYS_STATE":
             return dict(vtol_state=0, landed_state=int(c.landed_state))

@@ -1,0 +1,111 @@
+"""`tricopter-gcs hover-test PLAN`: a scripted hover test with gates, a safety envelope and a results folder.
+
+Thin: parse, build the library's runner, render. Exit codes: 0 every criterion passed; 1 a gate or a
+criterion failed; 2 bad plan or input; 3 no vehicle; 4 aborted by the envelope and landed; 5 aborted and
+the vehicle's state could not be confirmed.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tricopter_gcs.cli.main import add_json_option, emit_json
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "hover-test", help="fly a scripted hover test (gates, safety envelope, results folder)",
+        description="Fly PLAN (a TOML file, or the built-in 'paper' / 'acceptance') through MAVSDK: check the "
+                    "gates, arm, fly its segments under the safety envelope, land, download the flight log and "
+                    "write the results folder.")
+    p.add_argument("plan", metavar="PLAN", help="plan file, or 'paper' / 'acceptance' (built in)")
+    p.add_argument("--instance", type=int, default=0,
+                   help="SITL instance N: MAVSDK on udpin://127.0.0.1:14540+N, parameters and logs on "
+                        "udpout:127.0.0.1:18570+N (default 0)")
+    p.add_argument("--mavsdk-url", default=None, help="MAVSDK connection (overrides --instance), e.g. "
+                   "serial:///dev/ttyACM0:921600 or udpin://0.0.0.0:14540")
+    p.add_argument("--link-url", default=None, help="parameter/log link (overrides --instance), e.g. "
+                   "udpout:192.168.0.10:14555; 'none' skips the parameter gate and the log download")
+    p.add_argument("--params", default=None, metavar="FILE",
+                   help="configuration file the vehicle must carry (overrides the plan's params_file)")
+    p.add_argument("--allow-diff", action="store_true", help="fly even if the vehicle's parameters differ")
+    p.add_argument("--yes", action="store_true", help="no typed confirmation on a real vehicle")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="results folder (default ./hover-results/<plan>-<UTC time>)")
+    p.add_argument("--no-log", action="store_true", help="do not download the flight log")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the plots")
+    p.add_argument("--connect-timeout-s", type=float, default=30.0, help="wait this long for the vehicle")
+    add_json_option(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tricopter_gcs.errors import InputError
+    from tricopter_gcs.flight import HoverTest, RunOptions, load_plan, write_results
+
+    plan = load_plan(args.plan)
+    if args.params is not None:
+        from tricopter_gcs.io import read_text
+
+        read_text(args.params)  # a missing file is bad input before anything is sent
+    elif plan.params_file is not None and not Path(plan.params_file).exists():
+        raise InputError(f"{plan.source}: plan.params_file = {plan.params_file!r}: file not found "
+                         "(give --params FILE)")
+    n = args.instance
+    if not 0 <= n <= 1000:
+        raise InputError(f"--instance {n}: expected 0..1000")
+    link_url = args.link_url or f"udpout:127.0.0.1:{18570 + n}"
+    if link_url == "none":
+        link_url = None
+    out = Path(args.out) if args.out else Path("hover-results") / f"{plan.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
+    live = sys.stderr.isatty() and not args.json
+
+    def progress(d: dict) -> None:
+        sys.stderr.write(f"\r{d['segment']:<12} t {d['t_s'] or 0:7.2f} s  x {d['x_m']:+.2f} y {d['y_m']:+.2f} "
+                         f"h {d['height_m']:.2f} m  err {d['err_h_m']:.3f} / {d['err_z_m']:+.3f} m ")
+        sys.stderr.flush()
+
+    def confirm(prompt: str) -> str | None:
+        if not sys.stdin.isatty():
+            return None
+        sys.stderr.write(prompt)
+        sys.stderr.flush()
+        return sys.stdin.readline()
+
+    opts = RunOptions(mavsdk_url=args.mavsdk_url or f"udpin://127.0.0.1:{14540 + n}", link_url=link_url,
+                      out_dir=out, params_file=args.params, allow_diff=args.allow_diff, yes=args.yes,
+                      confirm=confirm, progress=progress if live else None, download_log=not args.no_log,
+                      connect_timeout_s=args.connect_timeout_s)
+    test = HoverTest(plan, opts)
+    old = {sig: signal.signal(sig, lambda s, _f: test.request_stop(signal.Signals(s).name))
+           for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        r = test.run()
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    if live:
+        sys.stderr.write("\n")
+    d = write_results(r, test.series(), out, plots=not args.no_plots)
+    if args.json:
+        emit_json(d)
+    else:
+        w = sys.stdout.write
+        for g in d["gates"]:
+            w(f"gate {g['gate']:<15} {'pass' if g['passed'] else 'FAIL'}  {g['detail']}\n")
+        for c in d["criteria"]:
+            v = "-" if c["value"] is None else f"{c['value']:.4g}"
+            w(f"{c['segment']:<10} {c['name']:<22} {v:>9} {c['unit']:<5} {c['op']} {c['threshold']:<7g} "
+              f"{c['verdict']}\n")
+        if d["abort"]:
+            w(f"ABORT ({d['abort']['reason']}): {d['abort']['text']}\n")
+        w(f"{d['status']}: {d['message']}\nresults: {out}\n")
+    if r.exit_code == 5:
+        sys.stderr.write(f"tricopter-gcs: WARNING: {r.message}\n")
+    return r.exit_code
