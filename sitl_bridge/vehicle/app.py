@@ -88,6 +88,8 @@ MAV_SENSOR_ROTATION_PITCH_270 = 25
 CONNECT_RETRY_S = 0.05
 #: the ground links are read every this many lockstep steps (20 ms of vehicle time at 250 Hz)
 LINK_POLL_STEPS = 5
+#: DISTANCE_SENSOR / OPTICAL_FLOW_RAD are streamed only while the sensor sends (PX4 streams new samples only)
+SENSOR_STALE_US = 200_000
 PARAMS_FILE = "parameters.params"
 
 # MAV_CMD handled by the link layer (the rest go to the commander)
@@ -256,6 +258,7 @@ class ReferenceVehicle:
         self._gt_home: tuple[float, float, float] | None = None
         self._last_flow: Any = None
         self._last_range: Any = None
+        self._t_flow_rx_us = self._t_range_rx_us = 0
         self._last_sensor: Any = None
         self._out = None
         self._motor_cmd, self._servo_cmd = [0.0, 0.0, 0.0], 0.0
@@ -465,6 +468,7 @@ class ReferenceVehicle:
             if int(m.orientation) != MAV_SENSOR_ROTATION_PITCH_270:
                 return
             self._last_range = m
+            self._t_range_rx_us = self.t_us
             if self.commander.range_failure_injected:
                 return
             d = m.current_distance * 0.01
@@ -477,6 +481,7 @@ class ReferenceVehicle:
 
     def _flow_message(self, m: Any) -> None:
         self._last_flow = m
+        self._t_flow_rx_us = self.t_us
         if self.commander.flow_failure_injected:
             return
         e = self.estimator
@@ -729,7 +734,7 @@ class ReferenceVehicle:
                         yaw_rate=0)
         if name == "DISTANCE_SENSOR":
             m = self._last_range
-            if m is None:
+            if m is None or self.t_us - self._t_range_rx_us > SENSOR_STALE_US:  # like PX4: only fresh readings
                 return None
             return dict(time_boot_ms=tb, min_distance=m.min_distance, max_distance=m.max_distance,
                         current_distance=m.current_distance, type=m.type, id=0,
@@ -737,7 +742,7 @@ class ReferenceVehicle:
                         signal_quality=getattr(m, "signal_quality", 0))
         if name == "OPTICAL_FLOW_RAD":
             m = self._last_flow
-            if m is None:
+            if m is None or self.t_us - self._t_flow_rx_us > SENSOR_STALE_US:
                 return None
             return dict(time_usec=self.t_us, sensor_id=0, integration_time_us=m.integration_time_us,
                         integrated_x=m.integrated_x, integrated_y=m.integrated_y, integrated_xgyro=m.integrated_xgyro,

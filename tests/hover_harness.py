@@ -1,0 +1,192 @@
+"""Test harness for `tricopter-gcs hover-test`: the loop as a user starts it (`sitl up`, or `sitl bridge` with
+its run-time control channel plus `sitl vehicle`), the hover test as a subprocess, a UDP proxy that can stop
+forwarding, and the bridge's ground truth. Not a test module. Instances 60-69 only."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+DATA = Path(__file__).resolve().parent / "data"
+CLI = [sys.executable, "-m", "tricopter_gcs.cli"]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def wait_heartbeat(instance: int, timeout_s: float = 60.0) -> None:
+    from tricopter_gcs.link.connection import open_link
+
+    with open_link(f"udpout:127.0.0.1:{18570 + instance}", heartbeat_timeout_s=timeout_s):
+        pass
+
+
+class Loop:
+    """Bridge + reference vehicle. ``control=True``: `sitl bridge --control-port` + `sitl vehicle` (run-time
+    faults, wind); otherwise `sitl up`."""
+
+    def __init__(self, tmp: Path, instance: int, *, control: bool = False, wind: str | None = None,
+                 drag: float | None = None, faults: str = "", params: Path | None = PARAMS) -> None:
+        assert 60 <= instance <= 69
+        self.instance = instance
+        self.tmp = Path(tmp)
+        self.rootfs = self.tmp / f"rootfs{instance}"
+        self.control_port = 24600 + instance if control else None
+        self.procs: list[subprocess.Popen] = []
+        p = ["--px4-params", str(params)] if params else []
+        if control:
+            self.gt_path = self.tmp / f"groundtruth{instance}.csv"
+            cmd = CLI + ["sitl", "bridge", "--instance", str(instance), "--speed", "max", "--sessions", "1",
+                         "--control-port", str(self.control_port), "--log", str(self.gt_path)] + p
+            if wind:
+                cmd += ["--wind", wind, "--drag", str(drag or 0.0)]
+            if faults:
+                cmd += ["--faults", faults]
+            self.bridge = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE,
+                                           stderr=subprocess.PIPE, text=True)
+            self.vehicle = subprocess.Popen(CLI + ["sitl", "vehicle", "--instance", str(instance), "--rootfs",
+                                                   str(self.rootfs), "--connect-timeout-s", "30"] + p,
+                                            cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                            text=True)
+            self.procs = [self.vehicle, self.bridge]
+        else:
+            self.gt_path = None
+            cmd = CLI + ["sitl", "up", "--instance", str(instance), "--speed", "max", "--rootfs", str(self.rootfs)] + p
+            if faults:
+                cmd += ["--faults", faults]
+            self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       text=True)
+            self.procs = [self.up]
+
+    def __enter__(self) -> "Loop":
+        try:
+            wait_heartbeat(self.instance)
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ run-time faults
+    def control(self, text: str) -> dict[str, Any]:
+        assert self.control_port is not None
+        u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            u.sendto(text.encode(), ("127.0.0.1", self.control_port))
+            r, _, _ = select.select([u], [], [], 5.0)
+            assert r, "no reply from the bridge's control channel"
+            reply = json.loads(u.recvfrom(65536)[0].decode())
+        finally:
+            u.close()
+        assert reply.get("ok"), reply
+        return reply
+
+    def wait_airborne(self, then_sim_s: float, wall_timeout_s: float = 90.0) -> float:
+        """Wait until the vehicle has been off the ground ``then_sim_s`` of simulated time; returns that time."""
+        deadline = time.monotonic() + wall_timeout_s
+        t_air = None
+        while time.monotonic() < deadline:
+            st = self.control("status")
+            if not st["landed"]:
+                t_air = st["sim_time_s"] if t_air is None else t_air
+                if st["sim_time_s"] - t_air >= then_sim_s:
+                    return st["sim_time_s"]
+            time.sleep(0.05)
+        raise TimeoutError("the vehicle did not take off")
+
+    # ------------------------------------------------------------------ stop and ground truth
+    def stop(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM if p is getattr(self, "vehicle", None) else signal.SIGINT)
+                try:
+                    p.communicate(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.communicate(timeout=10)
+
+    def ground_truth(self) -> dict[str, list[float]]:
+        if self.gt_path is None:
+            files = sorted((self.rootfs / "groundtruth").glob("*.csv"))
+            assert len(files) == 1, files
+            path = files[0]
+        else:
+            path = self.gt_path
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        return {k: [float(r[k]) for r in rows] for k in rows[0]}
+
+
+def hover_test(tmp: Path, instance: int, plan: str | Path, *extra: str, mavsdk_url: str | None = None,
+               wait: bool = True, timeout_s: float = 240.0) -> Any:
+    out = Path(tmp) / f"results{instance}"
+    cmd = CLI + ["hover-test", str(plan), "--instance", str(instance), "--params", str(PARAMS), "--out", str(out),
+                 "--json", *extra]
+    if mavsdk_url:
+        cmd += ["--mavsdk-url", mavsdk_url]
+    proc = subprocess.Popen(cmd, cwd=tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.out_dir = out  # type: ignore[attr-defined]
+    if not wait:
+        return proc
+    out_s, err_s = proc.communicate(timeout=timeout_s)
+    return proc.returncode, out_s, err_s, out
+
+
+def landed_and_disarmed_in_truth(gt: dict[str, list[float]]) -> bool:
+    return gt["armed"][-1] == 0 and gt["landed"][-1] == 1
+
+
+class DropProxy:
+    """UDP proxy between the vehicle's API link (it sends to 14540+N) and MAVSDK (on ``mavsdk_port``);
+    :meth:`drop` stops forwarding both ways for a while (a telemetry loss), or for ever."""
+
+    def __init__(self, instance: int, mavsdk_port: int) -> None:
+        self.vehicle_addr = ("127.0.0.1", 14580 + instance)
+        self.mavsdk_addr = ("127.0.0.1", mavsdk_port)
+        self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.a.bind(("127.0.0.1", 14540 + instance))
+        self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.b.bind(("127.0.0.1", 0))
+        self._drop_until = 0.0
+        self._stop = False
+        self.dropped = 0
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def drop(self, wall_s: float) -> None:
+        self._drop_until = time.monotonic() + wall_s
+
+    def _run(self) -> None:
+        while not self._stop:
+            r, _, _ = select.select([self.a, self.b], [], [], 0.1)
+            for s in r:
+                data, _ = s.recvfrom(65536)
+                if time.monotonic() < self._drop_until:
+                    self.dropped += 1
+                    continue
+                if s is self.a:
+                    self.b.sendto(data, self.mavsdk_addr)
+                else:
+                    self.a.sendto(data, self.vehicle_addr)
+
+    def close(self) -> None:
+        self._stop = True
+        self.t.join(2.0)
+        self.a.close()
+        self.b.close()

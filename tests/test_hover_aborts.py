@@ -1,0 +1,137 @@
+"""Every abort of the safety envelope, end to end: a fault in the loop (the bridge's run-time control
+channel, wind, a proxy that stops forwarding, the vehicle's battery parameters, a signal), then exit 4,
+the vehicle landed and disarmed in the bridge's ground truth, and the reason in the results."""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import time
+
+import pytest
+
+from hover_harness import DATA, DropProxy, Loop, hover_test, landed_and_disarmed_in_truth
+
+pytest.importorskip("mavsdk")
+
+SHORT = DATA / "hover_short.toml"
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def _fly_with_fault(tmp_path, inst, fault=None, plan=SHORT, after_s=3.0, loop_kw=None, extra=()):
+    with Loop(tmp_path, inst, control=True, **(loop_kw or {})) as lp:
+        proc = hover_test(tmp_path, inst, plan, "--no-plots", *extra, wait=False)
+        if fault is not None:
+            lp.wait_airborne(after_s)
+            if callable(fault):
+                fault(lp, proc)
+            else:
+                lp.control(fault)
+        out_s, err = proc.communicate(timeout=240)
+        lp.stop()
+        gt = lp.ground_truth()
+    return proc.returncode, out_s, err, gt
+
+
+def _assert_aborted(rc, out_s, err, gt, reason):
+    assert rc == 4, err[-3000:]
+    d = json.loads(out_s)
+    assert d["status"] == "aborted" and d["abort"]["reason"] == reason, d["abort"]
+    assert d["landed_and_disarmed"] is True
+    assert landed_and_disarmed_in_truth(gt)
+    # the abort happened in flight, after the take-off, and the results say when (autopilot time)
+    assert d["t_armed_s"] < d["abort"]["t_s"] < d["t_disarmed_s"]
+    return d
+
+
+def test_flow_dropout_aborts_and_lands(tmp_path):
+    d = _assert_aborted(*_fly_with_fault(tmp_path, 63, "flow_dropout"), "flow_lost")
+    assert d["abort"]["segment"] == "2:hold"
+
+
+def test_range_dropout_aborts_and_lands(tmp_path):
+    _assert_aborted(*_fly_with_fault(tmp_path, 64, "range_dropout"), "range_lost")
+
+
+def test_motor_failure_aborts_and_lands(tmp_path):
+    rc, out_s, err, gt = _fly_with_fault(tmp_path, 65, "motor_failed=3")
+    assert rc == 4, err[-3000:]
+    d = json.loads(out_s)
+    # a tricopter with its rear motor out falls: what trips first is a tilt, height or speed limit
+    assert d["abort"]["reason"] in ("tilt", "min_height", "speed", "yaw_rate", "vehicle_failsafe"), d["abort"]
+    assert landed_and_disarmed_in_truth(gt)
+
+
+def test_stuck_tilt_servo_trips_the_yaw_rate_limit(tmp_path):
+    d = _assert_aborted(*_fly_with_fault(tmp_path, 66, "servo_stuck_deg=12"), "yaw_rate")
+    assert d["abort"]["value"] > 30.0
+
+
+def test_wind_pushes_the_vehicle_out_of_the_box(tmp_path):
+    plan = tmp_path / "tight.toml"
+    plan.write_text(SHORT.read_text().replace("box_half_m = 0.8", "box_half_m = 0.15")
+                    .replace("max_speed_m_s = 1.0", "max_speed_m_s = 3.0").replace("max_tilt_deg = 30", "max_tilt_deg = 45"))
+    d = _assert_aborted(*_fly_with_fault(tmp_path, 67, None, plan=plan, loop_kw={"wind": "3,0,0", "drag": 0.6}), "box")
+    assert d["abort"]["value"] > 0.15
+
+
+def test_telemetry_loss_aborts_and_lands_when_the_link_returns(tmp_path):
+    inst = 68
+    port = _free_udp_port()
+    proxy = DropProxy(inst, port)
+    try:
+        with Loop(tmp_path, inst, control=True) as lp:
+            proc = hover_test(tmp_path, inst, SHORT, "--no-plots", mavsdk_url=f"udpin://127.0.0.1:{port}", wait=False)
+            lp.wait_airborne(3.0)
+            proxy.drop(4.0)  # wall seconds of silence, both ways
+            out_s, err = proc.communicate(timeout=240)
+            lp.stop()
+            gt = lp.ground_truth()
+    finally:
+        proxy.close()
+    assert proxy.dropped > 0
+    d = _assert_aborted(proc.returncode, out_s, err, gt, "telemetry_lost")
+    assert d["abort"]["value"] > 1.5
+
+
+def test_low_battery_aborts_and_lands(tmp_path):
+    from tricopter_gcs.link.connection import open_link
+
+    inst = 69
+
+    def low(lp, _proc):
+        pass
+
+    with Loop(tmp_path, inst, control=True) as lp:
+        # PX4 SITL's battery simulator parameters: drain fast, down to 10 %
+        with open_link(f"udpout:127.0.0.1:{18570 + inst}", heartbeat_timeout_s=30) as link:
+            import struct
+            for name, v in (("SIM_BAT_DRAIN", 12.0), ("SIM_BAT_MIN_PCT", 10.0)):
+                link.send("PARAM_SET", target_system=1, target_component=1, param_id=name,
+                          param_value_raw=struct.pack("<f", v), param_type=9)
+                assert link.recv(types={"PARAM_VALUE"}, timeout_s=5.0) is not None
+        proc = hover_test(tmp_path, inst, SHORT, "--no-plots", wait=False)
+        out_s, err = proc.communicate(timeout=240)
+        lp.stop()
+        gt = lp.ground_truth()
+    d = _assert_aborted(proc.returncode, out_s, err, gt, "battery")
+    assert d["abort"]["value"] < 20.0
+
+
+def test_time_limit_aborts_and_lands(tmp_path):
+    plan = tmp_path / "timed.toml"
+    plan.write_text(SHORT.read_text().replace("max_time_s = 60", "max_time_s = 14"))
+    _assert_aborted(*_fly_with_fault(tmp_path, 63, None, plan=plan), "time_limit")
+
+
+def test_sigterm_mid_hold_aborts_and_lands(tmp_path):
+    d = _assert_aborted(*_fly_with_fault(tmp_path, 64, lambda lp, proc: proc.send_signal(signal.SIGTERM)),
+                        "operator")
+    assert "SIGTERM" in d["abort"]["text"]

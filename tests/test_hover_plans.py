@@ -1,0 +1,108 @@
+"""The two shipped plans fly on the reference vehicle with the generated configuration (`sitl up --speed max
+--px4-params`), pass, and their figures agree with the bridge's ground truth."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hover_harness import Loop, hover_test, landed_and_disarmed_in_truth
+
+pytest.importorskip("mavsdk")
+
+
+def _truth_frame(gt: dict, res: dict):
+    """Ground truth in the take-off frame, on the autopilot's clock (aligned at the arming instant)."""
+    t = np.array(gt["t_s"])
+    armed = np.array(gt["armed"])
+    i0 = int(np.flatnonzero(armed > 0)[0])
+    off = t[i0] - res["t_armed_s"]
+    x = np.array(gt["x_m"]) - gt["x_m"][i0]
+    y = np.array(gt["y_m"]) - gt["y_m"][i0]
+    h = -(np.array(gt["z_m"]) - gt["z_m"][i0])
+    yaw = np.unwrap(np.array(gt["yaw_rad"])) - gt["yaw_rad"][i0]
+    return t - off, x, y, h, yaw
+
+
+def _window(tt, seg, settle):
+    return (tt >= seg["t_start_s"] + settle) & (tt <= seg["t_end_s"])
+
+
+def _check_bundle(out, d):
+    for f in ("plan.toml", "params.params", "telemetry.csv", "events.jsonl", "flight.ulg", "results.json",
+              "summary.md", "position.png", "height.png", "yaw.png", "actuators.png"):
+        assert (out / f).is_file(), f
+    assert d["log"]["ok"] and d["log"]["size_verified"]
+    ulg = (out / "flight.ulg").read_bytes()
+    assert ulg[:7] == b"ULog\x01\x12\x35" and len(ulg) == d["log"]["size_bytes"]
+    ev = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert [e["gate"] for e in ev if e["kind"] == "gate"] == [g["gate"] for g in d["gates"]]
+    assert all(g["passed"] for g in d["gates"])
+    assert d["criteria"] and all(c["verdict"] == "pass" for c in d["criteria"]), \
+        [c for c in d["criteria"] if c["verdict"] != "pass"]
+
+
+def test_paper_plan_passes_and_agrees_with_ground_truth(tmp_path):
+    inst = 60
+    with Loop(tmp_path, inst) as lp:
+        rc, out_s, err, out = hover_test(tmp_path, inst, "paper")
+        lp.stop()
+        gt = lp.ground_truth()
+    assert rc == 0, err[-3000:]
+    d = json.loads(out_s)
+    assert d["status"] == "passed" and d["setpoint_mode"] == "offboard"
+    _check_bundle(out, d)
+    assert landed_and_disarmed_in_truth(gt)
+    tt, x, y, h, yaw = _truth_frame(gt, d)
+    segs = {s["segment"]: s for s in d["segments"]}
+    h1 = _window(tt, segs["2:hold"], 2.0)
+    h2 = _window(tt, segs["4:hold"], 2.0)
+    # the true hover height and the true step, as the paper's Section 5 test asks
+    assert abs(np.mean(h[h1]) - 0.45) < 0.03
+    assert abs(np.mean(h[h2]) - 0.45) < 0.03
+    assert abs((np.mean(x[h2]) - np.mean(x[h1])) - 0.25) < 0.02
+    assert abs(np.mean(y[h2]) - np.mean(y[h1])) < 0.02
+    # true yaw drift agrees with the figure the test reports (rad/s)
+    drift_true = abs(np.polyfit(tt[h1], yaw[h1], 1)[0])
+    c = {(k["segment"], k["name"]): k["value"] for k in d["criteria"]}
+    assert abs(drift_true - c[("2:hold", "yaw_drift_rad_s")]) < 0.005
+    # the true height error in the hold agrees with the estimate's within 3 cm
+    assert abs(np.max(np.abs(h[h1] - 0.45)) - c[("2:hold", "height_max_m")]) < 0.03
+    # the step: the true x crosses 90 % of the step about when the estimate does
+    st = segs["3:step"]
+    k = (tt >= st["t_start_s"]) & (tt <= st["t_end_s"])
+    x0 = np.mean(x[h1])
+    r = (x[k] - x0) / 0.25
+    t90 = tt[k][np.flatnonzero(r >= 0.9)[0]] - tt[k][np.flatnonzero(r >= 0.1)[0]]
+    assert abs(t90 - c[("3:step", "x_rise_s")]) < 0.3
+    # durations are autopilot time: the plan's holds last what the plan says
+    assert abs((segs["2:hold"]["t_end_s"] - segs["2:hold"]["t_start_s"]) - 8.0) < 0.1
+
+
+def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
+    inst = 61
+    with Loop(tmp_path, inst) as lp:
+        rc, out_s, err, out = hover_test(tmp_path, inst, "acceptance", "--no-plots")
+        lp.stop()
+        gt = lp.ground_truth()
+    assert rc == 0, err[-3000:]
+    d = json.loads(out_s)
+    assert d["status"] == "passed"
+    assert landed_and_disarmed_in_truth(gt)
+    tt, x, y, h, yaw = _truth_frame(gt, d)
+    segs = d["segments"]
+    assert [s["segment"] for s in segs][1] == "2:hold"
+    assert abs((segs[1]["t_end_s"] - segs[1]["t_start_s"]) - 60.0) < 0.1
+
+    def mean_end(i, arr):  # the last 2 s of segment i
+        s = segs[i]
+        k = (tt >= s["t_end_s"] - 2.0) & (tt <= s["t_end_s"])
+        return float(np.mean(arr[k]))
+
+    assert abs(mean_end(1, h) - 0.6) < 0.03
+    assert abs(mean_end(2, x) - mean_end(1, x) - 0.3) < 0.03
+    assert abs(mean_end(3, y) - mean_end(2, y) - 0.3) < 0.03
+    assert abs(mean_end(4, h) - mean_end(3, h) - 0.2) < 0.03
+    assert abs(np.degrees(mean_end(5, yaw) - mean_end(4, yaw)) - 45.0) < 3.0
+    assert abs(mean_end(6, x)) < 0.05 and abs(mean_end(6, y)) < 0.05
