@@ -90,7 +90,7 @@ def test_telemetry_loss_aborts_and_lands_when_the_link_returns(tmp_path):
         with Loop(tmp_path, inst, control=True) as lp:
             proc = hover_test(tmp_path, inst, SHORT, "--no-plots", mavsdk_url=f"udpin://127.0.0.1:{port}", wait=False)
             lp.wait_airborne(3.0)
-            proxy.drop(4.0)  # wall seconds of silence, both ways
+            proxy.drop(6.0)  # wall seconds of silence, both ways (the limit: 3 s)
             out_s, err = proc.communicate(timeout=240)
             lp.stop()
             gt = lp.ground_truth()
@@ -98,16 +98,13 @@ def test_telemetry_loss_aborts_and_lands_when_the_link_returns(tmp_path):
         proxy.close()
     assert proxy.dropped > 0
     d = _assert_aborted(proc.returncode, out_s, err, gt, "telemetry_lost")
-    assert d["abort"]["value"] > 1.5
+    assert d["abort"]["value"] > 3.0
 
 
 def test_low_battery_aborts_and_lands(tmp_path):
     from tricopter_gcs.link.connection import open_link
 
     inst = 69
-
-    def low(lp, _proc):
-        pass
 
     with Loop(tmp_path, inst, control=True) as lp:
         # PX4 SITL's battery simulator parameters: drain fast, down to 10 %

@@ -50,7 +50,7 @@ class Envelope:
     sensor_timeout_s: float = 0.5       # flow / range messages absent this long (autopilot time): lost
     #: wall-clock seconds without any message: when the link is silent no autopilot time arrives to measure
     #: the silence with, so this one limit is in wall time
-    telemetry_timeout_s: float = 1.5
+    telemetry_timeout_s: float = 3.0
     min_battery_pct: float = 20.0
     max_time_s: float = 180.0           # from arming, autopilot time
     abort_action: str = "land"

@@ -63,6 +63,8 @@ COMMAND_RETRY_WALL_S = 1.0
 #: a take-off, step or goto that has not reached its set-point this long after its ramp: abort
 SETPOINT_TIMEOUT_S = 15.0
 TAKEOFF_REACHED_M = 0.05
+#: when the vehicle's failsafe acts first, a sensor silent this long (autopilot time) is named as the cause
+FAILSAFE_CAUSE_AGE_S = 0.25
 
 
 @dataclass
@@ -235,9 +237,13 @@ class HoverTest:
         if name == "HEARTBEAT":
             if int(f.get("autopilot", 0)) == 8:  # MAV_AUTOPILOT_INVALID: not the autopilot
                 return
+            first = self._heartbeat is None
             self._heartbeat = f
             armed = bool(int(f["base_mode"]) & ARMED_FLAG)
             mode = _mode(int(f["custom_mode"]))
+            if first:  # the state found at connection, not a transition
+                self._event("vehicle_state", armed=armed, main_mode=mode[0], sub_mode=mode[1])
+                self._armed, self._mode = armed, mode
             if armed != self._armed:
                 self._event("armed" if armed else "disarmed")
                 if armed:
@@ -560,9 +566,17 @@ class HoverTest:
             raise _Stop(b)
         offboard_expected = self.plan.setpoints == "offboard" or phase in ("step", "goto", "takeoff")
         if self._offboard_started and self._armed and offboard_expected and self._mode[0] != MAIN_OFFBOARD:
-            raise _Stop(Breach("vehicle_failsafe", float(self._mode[0]), float(MAIN_OFFBOARD),
-                               f"the vehicle left offboard mode by itself (mode {self._mode[0]}/{self._mode[1]}): "
-                               "its own failsafe took over"))
+            # the vehicle's own failsafe took over (it may act on a sensor loss before the envelope's timeout
+            # runs out): name the cause the telemetry shows, if any
+            took = f"the vehicle left offboard mode by itself (mode {self._mode[0]}/{self._mode[1]}): its own failsafe took over"
+            s, now = self.s, self._now() or 0.0
+            for key, t_last, what in (("range_lost", s.t_range_s, "range finder"), ("flow_lost", s.t_flow_s, "optical flow")):
+                if key == "flow_lost" and s.height_m < self.plan.envelope.flow_min_height_m:
+                    continue
+                age = math.inf if t_last is None else now - t_last
+                if age > FAILSAFE_CAUSE_AGE_S:
+                    raise _Stop(Breach(key, age, FAILSAFE_CAUSE_AGE_S, f"{what} silent for {age:.2f} s; {took}"))
+            raise _Stop(Breach("vehicle_failsafe", float(self._mode[0]), float(MAIN_OFFBOARD), took))
         if self._armed is False and self.r.t_armed_s is not None:
             raise _Stop(Breach("disarmed_in_flight", 0.0, 0.0, "the vehicle disarmed during the test"))
 
