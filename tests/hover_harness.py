@@ -75,6 +75,11 @@ class Loop:
     def __enter__(self) -> "Loop":
         try:
             wait_heartbeat(self.instance)
+            self.proxy = PROXIES[self.instance] = DropProxy(self.instance)
+            deadline = time.monotonic() + 10.0
+            while self.proxy.forwarded[0] < 50 and time.monotonic() < deadline:  # the vehicle answers the proxy
+                time.sleep(0.05)
+            time.sleep(1.0)  # MAVSDK started within the first second of the relay missed the vehicle (seen, not understood)
         except BaseException:
             self.stop()
             raise
@@ -112,6 +117,9 @@ class Loop:
 
     # ------------------------------------------------------------------ stop and ground truth
     def stop(self) -> None:
+        proxy = PROXIES.pop(self.instance, None)
+        if proxy is not None:
+            proxy.close()
         for p in self.procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM if p is getattr(self, "vehicle", None) else signal.SIGINT)
@@ -138,8 +146,7 @@ def hover_test(tmp: Path, instance: int, plan: str | Path, *extra: str, mavsdk_u
     out = Path(tmp) / f"results{instance}"
     cmd = CLI + ["hover-test", str(plan), "--instance", str(instance), "--params", str(PARAMS), "--out", str(out),
                  "--json", *extra]
-    if mavsdk_url:
-        cmd += ["--mavsdk-url", mavsdk_url]
+    cmd += ["--mavsdk-url", mavsdk_url or PROXIES[instance].mavsdk_url]
     proc = subprocess.Popen(cmd, cwd=tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc.out_dir = out  # type: ignore[attr-defined]
     if not wait:
@@ -152,20 +159,38 @@ def landed_and_disarmed_in_truth(gt: dict[str, list[float]]) -> bool:
     return gt["armed"][-1] == 0 and gt["landed"][-1] == 1
 
 
-class DropProxy:
-    """UDP proxy between the vehicle's API link (it sends to 14540+N) and MAVSDK (on ``mavsdk_port``);
-    :meth:`drop` stops forwarding both ways for a while (a telemetry loss), or for ever."""
+#: the API-link proxy of each running loop (instance -> DropProxy)
+PROXIES: dict[int, "DropProxy"] = {}
 
-    def __init__(self, instance: int, mavsdk_port: int) -> None:
+
+class DropProxy:
+    """UDP proxy on the vehicle's API link: the vehicle answers the address it last heard from (PX4 does the
+    same), so the proxy, on a free port, greets it and from then on relays between it and MAVSDK (udpin on
+    another free port). No fixed local port is bound: the API link's default remote 14540+N of instance
+    N (14540+N) is the bind port of instance N-40 (14580+N-40), which another session may be running.
+    :meth:`drop` stops forwarding both ways for a while (a telemetry loss)."""
+
+    def __init__(self, instance: int) -> None:
+        from tricopter_gcs.link.codec import MavCodec
+
         self.vehicle_addr = ("127.0.0.1", 14580 + instance)
-        self.mavsdk_addr = ("127.0.0.1", mavsdk_port)
         self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.a.bind(("127.0.0.1", 14540 + instance))
+        self.a.bind(("127.0.0.1", 0))
         self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.b.bind(("127.0.0.1", 0))
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind(("127.0.0.1", 0))
+        self.mavsdk_port = probe.getsockname()[1]
+        probe.close()
+        self.mavsdk_url = f"udpin://127.0.0.1:{self.mavsdk_port}"
+        self.mavsdk_addr = ("127.0.0.1", self.mavsdk_port)
+        self._hello = MavCodec(255, 191).encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0,
+                                                system_status=4, mavlink_version=3)
         self._drop_until = 0.0
         self._stop = False
         self.dropped = 0
+        self.forwarded = [0, 0]   # vehicle -> MAVSDK, MAVSDK -> vehicle
+        self._heard = False
         self.t = threading.Thread(target=self._run, daemon=True)
         self.t.start()
 
@@ -173,17 +198,34 @@ class DropProxy:
         self._drop_until = time.monotonic() + wall_s
 
     def _run(self) -> None:
+        t_hello = 0.0
         while not self._stop:
+            if not self._heard and time.monotonic() - t_hello > 0.2:
+                try:
+                    self.a.sendto(self._hello, self.vehicle_addr)
+                except OSError:  # an ICMP error of an earlier datagram: the vehicle is not up yet
+                    pass
+                t_hello = time.monotonic()
             r, _, _ = select.select([self.a, self.b], [], [], 0.1)
             for s in r:
-                data, _ = s.recvfrom(65536)
+                try:
+                    data, _ = s.recvfrom(65536)
+                except OSError:  # ICMP port unreachable of an earlier datagram
+                    continue
+                if s is self.a:
+                    self._heard = True
                 if time.monotonic() < self._drop_until:
                     self.dropped += 1
                     continue
-                if s is self.a:
-                    self.b.sendto(data, self.mavsdk_addr)
-                else:
-                    self.a.sendto(data, self.vehicle_addr)
+                try:
+                    if s is self.a:
+                        self.b.sendto(data, self.mavsdk_addr)
+                        self.forwarded[0] += 1
+                    else:
+                        self.a.sendto(data, self.vehicle_addr)
+                        self.forwarded[1] += 1
+                except OSError:  # MAVSDK not listening yet
+                    pass
 
     def close(self) -> None:
         self._stop = True

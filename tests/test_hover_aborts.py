@@ -5,24 +5,15 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import time
 
 import pytest
 
-from hover_harness import DATA, DropProxy, Loop, hover_test, landed_and_disarmed_in_truth
+from hover_harness import DATA, Loop, hover_test, landed_and_disarmed_in_truth
 
 pytest.importorskip("mavsdk")
 
 SHORT = DATA / "hover_short.toml"
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def _fly_with_fault(tmp_path, inst, fault=None, plan=SHORT, after_s=3.0, loop_kw=None, extra=()):
@@ -83,21 +74,11 @@ def test_wind_pushes_the_vehicle_out_of_the_box(tmp_path):
 
 
 def test_telemetry_loss_aborts_and_lands_when_the_link_returns(tmp_path):
-    inst = 68
-    port = _free_udp_port()
-    proxy = DropProxy(inst, port)
-    try:
-        with Loop(tmp_path, inst, control=True) as lp:
-            proc = hover_test(tmp_path, inst, SHORT, "--no-plots", mavsdk_url=f"udpin://127.0.0.1:{port}", wait=False)
-            lp.wait_airborne(3.0)
-            proxy.drop(6.0)  # wall seconds of silence, both ways (the limit: 3 s)
-            out_s, err = proc.communicate(timeout=240)
-            lp.stop()
-            gt = lp.ground_truth()
-    finally:
-        proxy.close()
-    assert proxy.dropped > 0
-    d = _assert_aborted(proc.returncode, out_s, err, gt, "telemetry_lost")
+    def cut(lp, _proc):
+        lp.proxy.drop(6.0)  # wall seconds of silence, both ways (the limit: 3 s)
+
+    rc, out_s, err, gt = _fly_with_fault(tmp_path, 68, cut)
+    d = _assert_aborted(rc, out_s, err, gt, "telemetry_lost")
     assert d["abort"]["value"] > 3.0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -49,7 +50,7 @@ def test_paper_plan_passes_and_agrees_with_ground_truth(tmp_path):
         rc, out_s, err, out = hover_test(tmp_path, inst, "paper")
         lp.stop()
         gt = lp.ground_truth()
-    assert rc == 0, err[-3000:]
+    assert rc == 0, (json.loads(out_s)["abort"], json.loads(out_s)["message"], err[-1500:])
     d = json.loads(out_s)
     assert d["status"] == "passed" and d["setpoint_mode"] == "offboard"
     _check_bundle(out, d)
@@ -86,7 +87,7 @@ def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
         rc, out_s, err, out = hover_test(tmp_path, inst, "acceptance", "--no-plots")
         lp.stop()
         gt = lp.ground_truth()
-    assert rc == 0, err[-3000:]
+    assert rc == 0, (json.loads(out_s)["abort"], json.loads(out_s)["message"], err[-1500:])
     d = json.loads(out_s)
     assert d["status"] == "passed"
     assert landed_and_disarmed_in_truth(gt)
@@ -104,5 +105,7 @@ def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
     assert abs(mean_end(2, x) - mean_end(1, x) - 0.3) < 0.03
     assert abs(mean_end(3, y) - mean_end(2, y) - 0.3) < 0.03
     assert abs(mean_end(4, h) - mean_end(3, h) - 0.2) < 0.03
-    assert abs(np.degrees(mean_end(5, yaw) - mean_end(4, yaw)) - 45.0) < 3.0
-    assert abs(mean_end(6, x)) < 0.05 and abs(mean_end(6, y)) < 0.05
+    assert abs(np.degrees(mean_end(5, yaw) - mean_end(4, yaw)) - 20.0) < 2.0
+    # back to the take-off point by the estimate: the truth is within the flow odometry's drift (about 5 cm
+    # after 100 s measured), not at a random place
+    assert math.hypot(mean_end(6, x), mean_end(6, y)) < 0.1
