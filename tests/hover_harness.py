@@ -232,3 +232,67 @@ class DropProxy:
         self.t.join(2.0)
         self.a.close()
         self.b.close()
+
+
+PX4_DIR = REPO.parent / "shared" / "px4-sitl" / "v1.16.0"
+
+
+def px4_skip_reason() -> str | None:
+    """Why the real-PX4 tests cannot run here, or None."""
+    if not (PX4_DIR / "bin" / "px4").exists():
+        return f"no PX4 SITL build at {PX4_DIR}"
+    h = subprocess.run(CLI + ["sitl", "up", "--help"], capture_output=True, text=True, env=_env(), timeout=60)
+    if "--autopilot" not in h.stdout:
+        return "this tree's 'sitl up' has no --autopilot px4 yet"
+    return None
+
+
+class Px4Loop(Loop):
+    """`sitl up --autopilot px4` (real PX4 v1.16.0 SITL + the bridge), with the bridge's control channel;
+    waits for its 'sitl up: ready' line. Instances 25-29."""
+
+    def __init__(self, tmp: Path, instance: int) -> None:  # noqa: D401 - not calling Loop.__init__
+        assert 25 <= instance <= 29
+        self.instance = instance
+        self.tmp = Path(tmp)
+        self.rootfs = self.tmp / f"px4root{instance}"
+        self.control_port = 24600 + instance
+        self.gt_path = None
+        self.stderr_lines: list[str] = []
+        cmd = CLI + ["sitl", "up", "--autopilot", "px4", "--instance", str(instance), "--speed", "max", "--rootfs",
+                     str(self.rootfs), "--px4-params", str(PARAMS), "--control-port", str(self.control_port)]
+        self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
+        self.procs = [self.up]
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.up.stderr:
+            self.stderr_lines.append(line)
+
+    def __enter__(self) -> "Px4Loop":
+        deadline = time.monotonic() + 180.0
+        while not any(l.startswith("sitl up: ready") for l in self.stderr_lines):
+            if self.up.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError("PX4 did not get ready: " + "".join(self.stderr_lines[-30:]))
+            time.sleep(0.2)
+        self.proxy = PROXIES[self.instance] = DropProxy(self.instance)
+        deadline = time.monotonic() + 20.0
+        while self.proxy.forwarded[0] < 50 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        return self
+
+    def stop(self) -> None:
+        proxy = PROXIES.pop(self.instance, None)
+        if proxy is not None:
+            proxy.close()
+        if self.up.poll() is None:
+            self.up.send_signal(signal.SIGTERM)
+            try:
+                self.up.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.up.kill()
+                self.up.wait(timeout=10)

@@ -113,3 +113,21 @@ def test_sigterm_mid_hold_aborts_and_lands(tmp_path):
     d = _assert_aborted(*_fly_with_fault(tmp_path, 64, lambda lp, proc: proc.send_signal(signal.SIGTERM)),
                         "operator")
     assert "SIGTERM" in d["abort"]["text"]
+
+
+def test_link_lost_for_good_exits_5_and_says_so(tmp_path):
+    plan = tmp_path / "confirm.toml"
+    plan.write_text(SHORT.read_text().replace("max_time_s = 60", "max_time_s = 60\nconfirm_timeout_s = 4"))
+
+    def cut(lp, _proc):
+        lp.proxy.drop(1e6)  # the link never returns
+
+    rc, out_s, err, gt = _fly_with_fault(tmp_path, 68, cut, plan=plan)
+    assert rc == 5, err[-2000:]
+    d = json.loads(out_s)
+    assert d["status"] == "unconfirmed" and d["abort"]["reason"] == "telemetry_lost"
+    assert d["landed_and_disarmed"] is False
+    assert "COULD NOT BE CONFIRMED" in d["message"] and "WARNING" in err
+    # meanwhile the vehicle's own offboard-loss failsafe held it in the air or landed it: it was not left
+    # flying the last set-point blindly (the ground truth shows it either landed or hovering near it)
+    assert abs(gt["x_m"][-1]) < 0.5 and abs(gt["y_m"][-1]) < 0.5

@@ -67,7 +67,7 @@ def test_already_armed_refuses(tmp_path):
 
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
-            m.add_any_connection(f"udpin://127.0.0.1:{14540 + INST}")
+            m.add_any_connection(lp.proxy.mavsdk_url)
             system = m.first_autopilot(30)
             Action(system).arm()
             tel = Telemetry(system)

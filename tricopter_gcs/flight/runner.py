@@ -160,6 +160,7 @@ class HoverTest:
         self._segment_label = "gates"
         self._offboard_started = False
         self._logs_before: set[int] = set()
+        self._sysid: int | None = None
 
     # ------------------------------------------------------------------ public
     def request_stop(self, reason: str = "operator") -> None:
@@ -200,6 +201,8 @@ class HoverTest:
         return None if self._clock_ms is None else self._clock_ms * 1e-3
 
     def _on_message(self, msg: Any, _ud: Any) -> None:  # MAVSDK's thread: only queue it
+        if msg.message_name == "HEARTBEAT" and self._sysid is None and '"autopilot":12' in msg.fields_json.replace(" ", ""):
+            self._sysid = int(msg.system_id)  # PX4 SITL instance N is system N+1
         self._q.put((msg.message_name, msg.fields_json))
 
     def _pump(self, timeout_s: float) -> int:
@@ -378,11 +381,11 @@ class HoverTest:
         self._direct = MavlinkDirect(self._system)
         for name in TELEMETRY_MESSAGES:
             self._direct.subscribe_message(name, self._on_message)
-        self._request_streams()
         ok = self._wait(lambda: self._heartbeat is not None and self._clock_ms is not None, 10.0)
         if not ok:
             r.message = f"{self.opt.mavsdk_url}: the autopilot sends no heartbeat or timestamped telemetry"
             return False
+        self._request_streams()
         return True
 
     def _request_streams(self) -> None:
@@ -394,12 +397,13 @@ class HoverTest:
                  "ESTIMATOR_STATUS": (230, 2.0), "BATTERY_STATUS": (147, 1.0), "EXTENDED_SYS_STATE": (245, 2.0),
                  "LOCAL_POSITION_NED": (32, 50.0), "ATTITUDE": (30, 50.0)}
         for _name, (mid, hz) in rates.items():
-            body = {"target_system": 1, "target_component": 1, "command": 511, "confirmation": 0,
+            sysid = self._sysid or 1
+            body = {"target_system": sysid, "target_component": 1, "command": 511, "confirmation": 0,
                     "param1": float(mid), "param2": float(int(1e6 / hz)), "param3": 0.0, "param4": 0.0,
                     "param5": 0.0, "param6": 0.0, "param7": 0.0}
             try:
                 self._direct.send_message(MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0,
-                                                         target_system_id=1, target_component_id=1,
+                                                         target_system_id=sysid, target_component_id=1,
                                                          fields_json=json.dumps(body)))
             except Exception as exc:  # best effort: the defaults may do
                 log.info("SET_MESSAGE_INTERVAL %d: %s", mid, exc)
@@ -427,7 +431,7 @@ class HoverTest:
         self._wait(lambda: (self._now() or 0.0) - t_start >= gw + 0.2, GATE_WALL_TIMEOUT_S)
         hb = self._heartbeat or {}
         vt, ap = int(hb.get("type", -1)), int(hb.get("autopilot", -1))
-        r.vehicle = {"system_id": 1, "mav_type": vt, "autopilot": ap, "url": self.opt.mavsdk_url}
+        r.vehicle = {"system_id": self._sysid, "mav_type": vt, "autopilot": ap, "url": self.opt.mavsdk_url}
         ok = self._gate("vehicle", vt == MAV_TYPE_TRICOPTER and ap == MAV_AUTOPILOT_PX4,
                         f"HEARTBEAT type {vt}, autopilot {ap} (a PX4 tricopter is type 15, autopilot 12)")
         ok &= self._gate("disarmed", not self._armed,

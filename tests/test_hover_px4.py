@@ -1,0 +1,64 @@
+"""The hover test against real PX4 v1.16.0 SITL (`sitl up --autopilot px4`, the bridge and PX4 in lockstep):
+the paper plan passes, and three aborts show what PX4's own failsafes do and what the hover test does about
+it. Skipped with the reason where ../shared/px4-sitl is absent (or this tree's sitl up has no --autopilot)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hover_harness import Px4Loop, hover_test, landed_and_disarmed_in_truth, px4_skip_reason
+
+pytest.importorskip("mavsdk")
+_reason = px4_skip_reason()
+pytestmark = [pytest.mark.sitl, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
+
+
+def _texts(d_out):
+    return [json.loads(x) for x in (d_out / "events.jsonl").read_text().splitlines()]
+
+
+def test_paper_plan_on_real_px4(tmp_path):
+    with Px4Loop(tmp_path, 25) as lp:
+        rc, out_s, err, out = hover_test(tmp_path, 25, "paper", "--allow-diff")
+        lp.stop()
+        gt = lp.ground_truth()
+    d = json.loads(out_s)
+    assert rc == 0, (d["status"], d["message"], d["abort"])
+    assert d["vehicle"]["system_id"] == 26  # PX4 SITL instance N is system N+1
+    assert d["log"]["ok"] and d["log"]["size_verified"]
+    assert landed_and_disarmed_in_truth(gt)
+
+
+@pytest.mark.parametrize("inst, fault", [(26, "flow_dropout"), (27, "motor_failed=3")])
+def test_fault_on_real_px4(tmp_path, inst, fault):
+    with Px4Loop(tmp_path, inst) as lp:
+        proc = hover_test(tmp_path, inst, "paper", "--allow-diff", "--no-plots", wait=False)
+        lp.wait_airborne(4.0)
+        lp.control(fault)
+        out_s, err = proc.communicate(timeout=300)
+        lp.stop()
+        gt = lp.ground_truth()
+    d = json.loads(out_s)
+    assert proc.returncode in (4, 5), (d["status"], d["message"])
+    ev = _texts(proc.out_dir)
+    px4_said = [e["text"] for e in ev if e["kind"] == "statustext"]
+    modes = [(e["main_mode"], e["sub_mode"]) for e in ev if e["kind"] == "mode"]
+    print(f"{fault}: hover-test {d['abort']['reason']}: {d['abort']['text']}; PX4 said {px4_said[-6:]}; modes {modes}")
+    if proc.returncode == 4:
+        assert landed_and_disarmed_in_truth(gt)
+
+
+def test_telemetry_loss_on_real_px4(tmp_path):
+    with Px4Loop(tmp_path, 28) as lp:
+        proc = hover_test(tmp_path, 28, "paper", "--allow-diff", "--no-plots", wait=False)
+        lp.wait_airborne(4.0)
+        lp.proxy.drop(6.0)
+        out_s, err = proc.communicate(timeout=300)
+        lp.stop()
+        gt = lp.ground_truth()
+    d = json.loads(out_s)
+    assert proc.returncode == 4 and d["abort"]["reason"] == "telemetry_lost", (d["status"], d["message"])
+    ev = _texts(proc.out_dir)
+    print("PX4 said:", [e["text"] for e in ev if e["kind"] == "statustext"][-8:])
+    assert landed_and_disarmed_in_truth(gt)
