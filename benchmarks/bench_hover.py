@@ -95,8 +95,9 @@ def main() -> int:
         ratio = flight_wall / (m["flight_sim_s"] / speed)
         print(f"run {k + 1}: flight {m['flight_sim_s']:.1f} s simulated in {flight_wall:.2f} s wall "
               f"({m['flight_sim_s'] / flight_wall:.1f}x); ratio to the loop alone {ratio:.2f} (target <= 1.5); "
-              f"gates + parameter pull {m['wall_s']['gates']:.2f} s, log download {m['wall_s'].get('log_download', 0):.2f} s "
-              f"({m['log_bytes'] / 1e6:.2f} MB); whole run {m['total_wall_s']:.2f} s wall (target < 15 s)")
+              f"MAVSDK connect {m['wall_s']['connect']:.2f} s, gates + parameter pull {m['wall_s']['gates']:.2f} s, log download {m['wall_s'].get('log_download', 0):.2f} s "
+              f"({m['log_bytes'] / 1e6:.2f} MB), start-up + results + plots "
+              f"{m['total_wall_s'] - m['wall_s']['total_before_results']:.2f} s; whole run {m['total_wall_s']:.2f} s wall (target < 15 s)")
     return 0
 
 

@@ -103,10 +103,18 @@ def test_low_battery_aborts_and_lands(tmp_path):
     assert d["abort"]["value"] < 20.0
 
 
-def test_time_limit_aborts_and_lands(tmp_path):
+def test_time_limit_aborts_holds_then_lands(tmp_path):
     plan = tmp_path / "timed.toml"
-    plan.write_text(SHORT.read_text().replace("max_time_s = 60", "max_time_s = 14"))
-    _assert_aborted(*_fly_with_fault(tmp_path, 63, None, plan=plan), "time_limit")
+    plan.write_text(SHORT.read_text().replace("max_time_s = 60", 'max_time_s = 14\nabort_action = "hold_then_land"\n'
+                                                                  "abort_hold_s = 2.0"))
+    d = _assert_aborted(*_fly_with_fault(tmp_path, 63, None, plan=plan), "time_limit")
+    assert d["abort"]["value"] > 14.0 and d["abort"]["action"] == "hold_then_land"
+    ev = [json.loads(x) for x in (tmp_path / "results63" / "events.jsonl").read_text().splitlines()]
+    i_hold = next(i for i, e in enumerate(ev) if e["kind"] == "abort_action" and e["action"] == "hold")
+    modes = [(e["t_s"], e["main_mode"], e["sub_mode"]) for e in ev[i_hold:] if e["kind"] == "mode"]
+    # PX4 Hold (AUTO/LOITER) first, Land (AUTO/LAND) at least abort_hold_s of autopilot time later
+    assert modes[0][1:] == (4, 3) and modes[1][1:] == (4, 6), modes
+    assert modes[1][0] - ev[i_hold]["t_s"] >= 2.0
 
 
 def test_sigterm_mid_hold_aborts_and_lands(tmp_path):

@@ -109,3 +109,21 @@ def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
     # back to the take-off point by the estimate: the truth is within the flow odometry's drift (about 5 cm
     # after 100 s measured), not at a random place
     assert math.hypot(mean_end(6, x), mean_end(6, y)) < 0.1
+
+
+def test_hold_mode_plan_uses_px4_hold_and_passes(tmp_path):
+    """setpoints = "hold": the holds fly in PX4's own Hold mode (AUTO/LOITER), and the results say so."""
+    from hover_harness import DATA
+
+    plan = tmp_path / "holdmode.toml"
+    plan.write_text((DATA / "hover_short.toml").read_text().replace('setpoints = "offboard"', 'setpoints = "hold"')
+                    .replace("duration_s = 12", "duration_s = 6"))
+    inst = 62
+    with Loop(tmp_path, inst) as lp:
+        rc, out_s, err, out = hover_test(tmp_path, inst, plan, "--no-plots", "--no-log")
+    d = json.loads(out_s)
+    assert rc == 0, (d["abort"], d["message"])
+    assert d["setpoint_mode"] == "hold" and "Hold mode" in d["setpoint_mode_text"]
+    ev = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+    i = next(k for k, e in enumerate(ev) if e["kind"] == "segment_start" and e["segment"] == "2:hold")
+    assert any(e["kind"] == "mode" and (e["main_mode"], e["sub_mode"]) == (4, 3) for e in ev[i:])

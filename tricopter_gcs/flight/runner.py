@@ -173,11 +173,12 @@ class HoverTest:
             if not self._connect():
                 r.exit_code, r.status = EXIT_NO_VEHICLE, "no_vehicle"
                 return r
+            r.wall_s["connect"] = time.monotonic() - t0
             if not self._gates():
                 r.exit_code, r.status = EXIT_FAIL, "gate_failed"
                 r.message = "; ".join(g["detail"] for g in r.gates if not g["passed"])
                 return r
-            r.wall_s["gates"] = time.monotonic() - t0
+            r.wall_s["gates"] = time.monotonic() - t0 - r.wall_s["connect"]
             t_fly = time.monotonic()
             self._fly()
             r.wall_s["flight"] = time.monotonic() - t_fly
