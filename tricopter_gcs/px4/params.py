@@ -229,6 +229,9 @@ class ParamDiff:
     only_in_a: tuple[PX4Param, ...]
     only_in_b: tuple[PX4Param, ...]
     n_equal: int
+    #: names whose types differ but whose values convert losslessly (INT32 -1 vs REAL32 -1.0, as a push
+    #: converts them to the vehicle's type); compared as converted and counted in changed / n_equal
+    converted: tuple[str, ...] = ()
 
     @property
     def is_empty(self) -> bool:
@@ -250,9 +253,14 @@ class ParamDiff:
         }
 
 
-def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param]) -> ParamDiff:
-    """Compare two parameter sets with float32-aware equality. Pure."""
-    changed, mismatch, only_a, only_b = [], [], [], []
+def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param], vehicle_side: str | None = None) -> ParamDiff:
+    """Compare two parameter sets with float32-aware equality. Pure.
+
+    Values of different types are compared after a lossless conversion, as a push converts a file's value to
+    the vehicle's type: ``vehicle_side`` "a" or "b" names the side that is the vehicle (only the other side is
+    converted, so a REAL32 1.5 in a file against an INT32 on the vehicle stays a type mismatch, as the push
+    refuses it); None (two files) accepts either direction."""
+    changed, mismatch, only_a, only_b, converted = [], [], [], [], []
     n_equal = 0
     for name in sorted(set(a) | set(b)):
         pa, pb = a.get(name), b.get(name)
@@ -261,12 +269,22 @@ def diff(a: Mapping[str, PX4Param], b: Mapping[str, PX4Param]) -> ParamDiff:
         elif pa is None:
             only_b.append(pb)
         elif pa.type is not pb.type:
-            mismatch.append((pa, pb))
+            # as a push converts the file's value to the vehicle's type: either direction, if lossless
+            conv_a = pa.converted_to(pb.type) if vehicle_side != "a" else None
+            conv_b = pb.converted_to(pa.type) if vehicle_side != "b" else None
+            if conv_a is None and conv_b is None:
+                mismatch.append((pa, pb))
+                continue
+            converted.append(name)
+            if (conv_a is not None and conv_a.same_value(pb)) or (conv_b is not None and conv_b.same_value(pa)):
+                n_equal += 1
+            else:
+                changed.append((pa, pb))
         elif pa.same_value(pb):
             n_equal += 1
         else:
             changed.append((pa, pb))
-    return ParamDiff(tuple(changed), tuple(mismatch), tuple(only_a), tuple(only_b), n_equal)
+    return ParamDiff(tuple(changed), tuple(mismatch), tuple(only_a), tuple(only_b), n_equal, tuple(converted))
 
 
 # --------------------------------------------------------------------------------------------------------
