@@ -144,8 +144,11 @@ class Loop:
 def hover_test(tmp: Path, instance: int, plan: str | Path, *extra: str, mavsdk_url: str | None = None,
                wait: bool = True, timeout_s: float = 240.0) -> Any:
     out = Path(tmp) / f"results{instance}"
+    # the reference vehicle answers whoever sent last (udpout to its GCS port); PX4 keeps the partner that
+    # 'sitl up --autopilot px4' claimed for it (udpin on 14550+N)
+    link = f"udpin:127.0.0.1:{14550 + instance}" if 25 <= instance <= 29 else f"udpout:127.0.0.1:{18570 + instance}"
     cmd = CLI + ["hover-test", str(plan), "--instance", str(instance), "--params", str(PARAMS), "--out", str(out),
-                 "--json", *extra]
+                 "--json", "--link-url", link, *extra]
     cmd += ["--mavsdk-url", mavsdk_url or PROXIES[instance].mavsdk_url]
     proc = subprocess.Popen(cmd, cwd=tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc.out_dir = out  # type: ignore[attr-defined]

@@ -27,7 +27,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("plan", metavar="PLAN", help="plan file, or 'paper' / 'acceptance' (built in)")
     p.add_argument("--instance", type=int, default=0,
                    help="SITL instance N: MAVSDK on udpin://127.0.0.1:14540+N, parameters and logs on "
-                        "udpout:127.0.0.1:18570+N (default 0)")
+                        "udpin:127.0.0.1:14550+N, as 'sitl up' says when ready (default 0)")
     p.add_argument("--mavsdk-url", default=None, help="MAVSDK connection (overrides --instance), e.g. "
                    "serial:///dev/ttyACM0:921600 or udpin://0.0.0.0:14540")
     p.add_argument("--link-url", default=None, help="parameter/log link (overrides --instance), e.g. "
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     n = args.instance
     if not 0 <= n <= 1000:
         raise InputError(f"--instance {n}: expected 0..1000")
-    link_url = args.link_url or f"udpout:127.0.0.1:{18570 + n}"
+    link_url = args.link_url or f"udpin:127.0.0.1:{14550 + n}"
     if link_url == "none":
         link_url = None
     out = Path(args.out) if args.out else Path("hover-results") / f"{plan.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"

@@ -9,7 +9,7 @@ A plan has four tables and a list of segments::
     [envelope]   the abort limits and the abort action
     [gates]      what is checked before arming
     [criteria]   default pass thresholds of every segment (a segment may override any of them)
-    [[segment]]  takeoff (height_m, climb_m_s), hold (duration_s), step (dx_m, dy_m, dz_m, dyaw_deg: relative
+    [[segment]]  takeoff (height_m; method "px4": PX4's own take-off, or "offboard": a set-point ramp at climb_m_s), hold (duration_s), step (dx_m, dy_m, dz_m, dyaw_deg: relative
                  to the previous set-point), goto (x_m, y_m, height_m, yaw_deg: in the take-off frame), land
 
 Positions are in the local frame of the take-off point: x north, y east (PX4's NED axes, origin where the
@@ -32,6 +32,7 @@ __all__ = ["Plan", "Segment", "Envelope", "Gates", "Criteria", "parse_plan", "lo
 SEGMENT_TYPES = ("takeoff", "hold", "step", "goto", "land")
 ABORT_ACTIONS = ("land", "hold_then_land", "disarm")
 SETPOINT_MODES = ("offboard", "hold")
+TAKEOFF_METHODS = ("px4", "offboard")
 BUILTIN_PLANS = ("paper", "acceptance")
 
 
@@ -90,7 +91,8 @@ class Segment:
     type: str
     duration_s: float = 0.0
     height_m: float | None = None       # takeoff / goto
-    climb_m_s: float = 0.3              # takeoff / goto / step: set-point ramp speed
+    climb_m_s: float = 0.3              # takeoff (offboard) / goto: set-point ramp speed
+    method: str = "px4"                 # takeoff: "px4" (PX4's own take-off to height_m, then Hold) or "offboard"
     x_m: float | None = None            # goto
     y_m: float | None = None
     yaw_deg: float | None = None
@@ -214,7 +216,7 @@ _LIMITS_CRITERIA = {
     "servo_spread_max": (0.0, 2.0, False), "motor_headroom_min": (0.0, 1.0, False),
 }
 _SEGMENT_KEYS = {
-    "takeoff": {"height_m", "climb_m_s", "duration_s"},
+    "takeoff": {"height_m", "climb_m_s", "duration_s", "method"},
     "hold": {"duration_s"},
     "step": {"dx_m", "dy_m", "dz_m", "dyaw_deg", "duration_s", "climb_m_s"},
     "goto": {"x_m", "y_m", "height_m", "yaw_deg", "duration_s", "climb_m_s"},
@@ -301,6 +303,10 @@ def parse_plan(text: str, source: str = "<plan>", base_dir: str | Path | None = 
                 kw[k] = v.number(f"{where}.{k}", val, 0.05, 3.0)
             elif k == "duration_s":
                 kw[k] = v.number(f"{where}.{k}", val, 0.0, 3600.0)
+            elif k == "method":
+                if val not in TAKEOFF_METHODS:
+                    raise v.err(f"{where}.{k}", val, f"expected one of {', '.join(TAKEOFF_METHODS)}")
+                kw[k] = val
         if typ == "takeoff" and "height_m" not in kw:
             raise v.err(f"{where}.height_m", None, "a takeoff needs height_m")
         if typ in ("hold", "step", "goto") and kw.get("duration_s", 0.0) <= 0.0:

@@ -161,6 +161,7 @@ class HoverTest:
         self._offboard_started = False
         self._logs_before: set[int] = set()
         self._sysid: int | None = None
+        self._takeoff_alt_before: float | None = None
 
     # ------------------------------------------------------------------ public
     def request_stop(self, reason: str = "operator") -> None:
@@ -205,6 +206,7 @@ class HoverTest:
         if msg.message_name == "HEARTBEAT" and self._sysid is None and '"autopilot":12' in msg.fields_json.replace(" ", ""):
             self._sysid = int(msg.system_id)  # PX4 SITL instance N is system N+1
         self._q.put((msg.message_name, msg.fields_json))
+        self._last_rx_wall = time.monotonic()  # here, not in _pump: a blocking MAVSDK call is not a silent link
 
     def _pump(self, timeout_s: float) -> int:
         """Handle every queued message (waiting up to ``timeout_s`` wall for the first); returns the count."""
@@ -220,7 +222,6 @@ class HoverTest:
                 item = self._q.get_nowait()
             except queue.Empty:
                 break
-        self._last_rx_wall = time.monotonic()
         return n
 
     def _handle(self, name: str, fields_json: str) -> None:
@@ -620,6 +621,14 @@ class HoverTest:
         self._segment_label = "arming"
         self._sp = (0.0, 0.0, 0.0, 0.0)
         self._send_setpoint(force=True)
+        first = self.plan.segments[0]
+        if first.type == "takeoff" and first.method == "px4":
+            # PX4's take-off climbs to MIS_TAKEOFF_ALT (MAVSDK writes it); the value found is put back after
+            try:
+                self._takeoff_alt_before = float(self._action.get_takeoff_altitude())
+                self._action.set_takeoff_altitude(float(first.height_m))
+            except ActionError as exc:
+                raise _Stop(Breach("takeoff_refused", 0.0, 0.0, f"cannot set MIS_TAKEOFF_ALT: {exc}")) from None
         self._event("arm_command")
         try:
             self._action.arm()
@@ -627,6 +636,14 @@ class HoverTest:
             raise _Stop(Breach("arm_refused", 0.0, 0.0, f"arming refused: {exc}")) from None
         if not self._wait(lambda: self._armed, 5.0, check=lambda: self._check("arming")):
             raise _Stop(Breach("arm_refused", 0.0, 0.0, "the vehicle did not report armed"))
+        first = self.plan.segments[0]
+        if first.type == "takeoff" and first.method == "px4":
+            return  # PX4 takes off by itself; offboard starts in Hold at the take-off height
+        self._start_offboard()
+
+    def _start_offboard(self) -> None:
+        from mavsdk.plugins.offboard import OffboardError
+
         self._send_setpoint(force=True)
         try:
             self._offboard.start()
@@ -667,6 +684,12 @@ class HoverTest:
         else:
             target = (x, y, h, yaw)
         rec.sp_end = target
+        if seg.type == "takeoff" and seg.method == "px4":
+            self._px4_takeoff(seg, target)
+            rec.t_end_s = self._now()
+            rec.completed = True
+            self._event("segment_end", segment=seg.label)
+            return
         use_hold = seg.type == "hold" and self.plan.setpoints == "hold"
         if use_hold:
             try:
@@ -710,6 +733,34 @@ class HoverTest:
         rec.t_end_s = self._now()
         rec.completed = True
         self._event("segment_end", segment=seg.label)
+
+    def _px4_takeoff(self, seg: Segment, target: tuple[float, float, float, float]) -> None:
+        """PX4's own take-off (MAV_CMD_NAV_TAKEOFF through MAVSDK) to Hold at the height, then the plan's
+        set-point mode: PX4 spools the motors up and handles its integrators on the ground itself."""
+        from mavsdk.plugins.action import ActionError
+
+        try:
+            self._action.takeoff()
+        except ActionError as exc:
+            raise _Stop(Breach("takeoff_refused", 0.0, 0.0, f"take-off refused: {exc}")) from None
+        t0 = self._now() or 0.0
+        t_reached: float | None = None
+        while True:
+            self._pump(0.05)
+            self._check("takeoff")
+            self._progress(seg.label)
+            now = self._now() or t0
+            at = abs(self.s.height_m - target[2]) < TAKEOFF_REACHED_M and self._mode == (MAIN_AUTO, SUB_LOITER)
+            if at and t_reached is None:
+                t_reached = now
+            if t_reached is not None and now - t_reached >= seg.duration_s:
+                break
+            if now - t0 > target[2] / 0.1 + SETPOINT_TIMEOUT_S:
+                raise _Stop(Breach("setpoint_not_reached", self.s.height_m, target[2],
+                                   f"PX4's take-off did not reach {target[2]:g} m in Hold"))
+        self._sp = target
+        if self.plan.setpoints == "offboard" or self.plan.segments[1].type != "hold":
+            self._start_offboard()
 
     # ------------------------------------------------------------------ abort and landing
     def _async(self, fn_name: str) -> None:
@@ -757,6 +808,13 @@ class HoverTest:
                 self._event("operator_stop_during_land")
         ok = self._landed_and_disarmed() and time.monotonic() - self._last_rx_wall < env.telemetry_timeout_s
         self.r.landed_confirmed = ok
+        if ok and self._takeoff_alt_before is not None:
+            try:
+                self._action.set_takeoff_altitude(self._takeoff_alt_before)
+                self._event("takeoff_altitude_restored", value_m=self._takeoff_alt_before)
+                self._takeoff_alt_before = None
+            except Exception as exc:  # the flight is over; say so and go on
+                self._event("command_error", command="set_takeoff_altitude", detail=str(exc))
         self._event("landed_and_disarmed" if ok else "landing_unconfirmed")
 
     def _abort(self, b: Breach) -> None:
