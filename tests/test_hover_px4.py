@@ -18,10 +18,12 @@ def _texts(d_out):
     return [json.loads(x) for x in (d_out / "events.jsonl").read_text().splitlines()]
 
 
-OFFBOARD_YAW = ("measured 2026-12-17 on PX4 v1.16.0 SITL with the generated configuration: PX4's own take-off "
-                "and 10 s of Hold are steady, but within 0.5 s of the switch to offboard position set-points the "
-                "vehicle yaws past 400 deg/s (tilt servo saturating both ways); hover-test aborts on yaw_rate and "
-                "lands it (exit 4, landed and disarmed). Cause not found yet")
+OFFBOARD_YAW = ("measured 2026-12-17 on PX4 v1.16.0 SITL with the generated configuration (two runs): at lift-off the "
+                "yaw kicks by about -0.47 rad (-2.5 rad/s), PX4 holds the new heading in Hold, and about 7 s later, "
+                "still in PX4's own Hold and before any offboard set-point, a yaw oscillation of 3 Hz grows past "
+                "400 deg/s with the tilt servo saturating both ways; hover-test aborts on yaw_rate and lands it "
+                "(exit 4, landed and disarmed in the ground truth). With an offboard take-off the same divergence "
+                "starts at lift-off. Cause not found yet (PX4's yaw loop through the tilt servo)")
 
 
 @pytest.mark.xfail(reason=OFFBOARD_YAW, strict=False)

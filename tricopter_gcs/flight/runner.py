@@ -21,7 +21,6 @@ import json
 import logging
 import math
 import queue
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -606,7 +605,6 @@ class HoverTest:
 
     def _arm_and_start(self) -> None:
         from mavsdk.plugins.action import ActionError
-        from mavsdk.plugins.offboard import OffboardError
 
         s = self.s
         # the take-off frame: where the vehicle stands when it arms
@@ -750,7 +748,9 @@ class HoverTest:
             self._check("takeoff")
             self._progress(seg.label)
             now = self._now() or t0
-            at = abs(self.s.height_m - target[2]) < TAKEOFF_REACHED_M and self._mode == (MAIN_AUTO, SUB_LOITER)
+            # PX4 v1.16.0 reported "Using default takeoff altitude: 0.4 m" for MIS_TAKEOFF_ALT 0.45: accept its
+            # Hold within 0.1 m; the next segment's set-point is the plan's height
+            at = abs(self.s.height_m - target[2]) < 2 * TAKEOFF_REACHED_M and self._mode == (MAIN_AUTO, SUB_LOITER)
             if at and t_reached is None:
                 t_reached = now
             if t_reached is not None and now - t_reached >= seg.duration_s:
@@ -791,9 +791,7 @@ class HoverTest:
             if not in_land and self._armed and time.monotonic() - t_cmd > COMMAND_RETRY_WALL_S:
                 self._async("land")
                 t_cmd = time.monotonic()
-            n = self._pump(0.05)
-            if n and self._q.empty():
-                pass
+            self._pump(0.05)
             # a vehicle on the ground that does not disarm by itself (COM_DISARM_LAND) is disarmed
             if self._armed and self._landed_state == LANDED_ON_GROUND:
                 now = self._now() or 0.0
