@@ -92,7 +92,7 @@ class Segment:
     duration_s: float = 0.0
     height_m: float | None = None       # takeoff / goto
     climb_m_s: float = 0.3              # takeoff (offboard) / goto: set-point ramp speed
-    method: str = "px4"                 # takeoff: "px4" (PX4's own take-off to height_m, then Hold) or "offboard"
+    method: str = "offboard"            # takeoff: "offboard" (set-point ramp) or "px4" (PX4's own take-off, Hold)
     x_m: float | None = None            # goto
     y_m: float | None = None
     yaw_deg: float | None = None

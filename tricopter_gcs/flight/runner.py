@@ -62,6 +62,8 @@ COMMAND_RETRY_WALL_S = 1.0
 #: a take-off, step or goto that has not reached its set-point this long after its ramp: abort
 SETPOINT_TIMEOUT_S = 15.0
 TAKEOFF_REACHED_M = 0.05
+#: autopilot seconds of offboard set-points before asking for offboard
+OFFBOARD_PRESTREAM_S = 0.3
 #: when the vehicle's failsafe acts first, a sensor silent this long (autopilot time) is named as the cause
 FAILSAFE_CAUSE_AGE_S = 0.25
 
@@ -642,13 +644,16 @@ class HoverTest:
     def _start_offboard(self) -> None:
         from mavsdk.plugins.offboard import OffboardError
 
+        # a stream of set-points first (PX4 and the reference vehicle refuse offboard without one)
+        t0 = self._now() or 0.0
         self._send_setpoint(force=True)
+        self._wait(lambda: (self._now() or 0.0) - t0 >= OFFBOARD_PRESTREAM_S, 2.0, check=self._send_setpoint)
         try:
             self._offboard.start()
         except OffboardError as exc:
             raise _Stop(Breach("offboard_refused", 0.0, 0.0, f"offboard refused: {exc}")) from None
         # PX4 reports the mode change with its next heartbeat (1 Hz): wait for it before judging the mode
-        if not self._wait(lambda: self._mode[0] == MAIN_OFFBOARD, 5.0, sim_timeout_s=2.5):
+        if not self._wait(lambda: self._mode[0] == MAIN_OFFBOARD, 5.0, sim_timeout_s=2.5, check=self._send_setpoint):
             raise _Stop(Breach("offboard_refused", 0.0, 0.0, "the vehicle did not switch to offboard"))
         self._offboard_started = True
 
