@@ -47,7 +47,16 @@ def test_flow_dropout_aborts_and_lands(tmp_path):
 
 
 def test_range_dropout_aborts_and_lands(tmp_path):
-    _assert_aborted(*_fly_with_fault(tmp_path, 64, "range_dropout"), "range_lost")
+    def glitch(lp, _proc):
+        # 2 s of simulated time without the range finder, then it returns: the reference vehicle's land
+        # detector needs the range to see the ground (without it, it stayed 'landing' for a minute in 1 run
+        # of 5, and hover-test then rightly exits 5)
+        t0 = lp.control("range_dropout")["sim_time_s"]
+        while lp.control("status")["sim_time_s"] < t0 + 2.0:
+            pass
+        lp.control("range_dropout=false")
+
+    _assert_aborted(*_fly_with_fault(tmp_path, 64, glitch), "range_lost")
 
 
 def test_motor_failure_aborts_and_lands(tmp_path):
