@@ -33,6 +33,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from sitl_bridge.plant import ActuatorMap, ActuatorMapConfig
+from sitl_bridge.vehicle.battery import BUILDERS as _EXTRA_BUILDERS, SimBattery
 from sitl_bridge.vehicle.commander import (
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, Commander, LandedState, MainMode, SubMode,
 )
@@ -87,6 +88,8 @@ MAV_SENSOR_ROTATION_PITCH_270 = 25
 CONNECT_RETRY_S = 0.05
 #: the ground links are read every this many lockstep steps (20 ms of vehicle time at 250 Hz)
 LINK_POLL_STEPS = 5
+#: DISTANCE_SENSOR / OPTICAL_FLOW_RAD are streamed only while the sensor sends (PX4 streams new samples only)
+SENSOR_STALE_US = 200_000
 PARAMS_FILE = "parameters.params"
 
 # MAV_CMD handled by the link layer (the rest go to the commander)
@@ -247,6 +250,7 @@ class ReferenceVehicle:
         self.param = self.param_server.value
         self.estimator = Estimator(EstimatorConfig())
         self.commander = Commander(self.param)
+        self.battery = SimBattery()
         self.fc = FlightController(self.vehicle, self.gains)
         self._apply_params()
         self.n_sensor = 0
@@ -257,6 +261,7 @@ class ReferenceVehicle:
         self._gt_home: tuple[float, float, float] | None = None
         self._last_flow: Any = None
         self._last_range: Any = None
+        self._t_flow_rx_us = self._t_range_rx_us = 0
         self._last_sensor: Any = None
         self._out = None
         self._motor_cmd, self._servo_cmd = [0.0, 0.0, 0.0], 0.0
@@ -466,6 +471,7 @@ class ReferenceVehicle:
             if int(m.orientation) != MAV_SENSOR_ROTATION_PITCH_270:
                 return
             self._last_range = m
+            self._t_range_rx_us = self.t_us
             if self.commander.range_failure_injected:
                 return
             d = m.current_distance * 0.01
@@ -478,6 +484,7 @@ class ReferenceVehicle:
 
     def _flow_message(self, m: Any) -> None:
         self._last_flow = m
+        self._t_flow_rx_us = self.t_us
         if self.commander.flow_failure_injected:
             return
         e = self.estimator
@@ -523,6 +530,7 @@ class ReferenceVehicle:
             cb, self.cfg.on_ready = self.cfg.on_ready, None
             cb()
         sp = self.commander.step(t_s, e)
+        self.battery.update(t_s, self.commander.armed, self.param)
         if sp.reset_controller:
             self.fc.reset()
         if sp.run_controller:
@@ -698,6 +706,8 @@ class ReferenceVehicle:
                     l.send(name, **fields)
 
     def _build(self, name: str, e: Any) -> dict[str, Any] | None:
+        if name in _EXTRA_BUILDERS:
+            return _EXTRA_BUILDERS[name](self, e)
         c = self.commander
         tb = self._time_boot_ms()
         if name == "HEARTBEAT":
@@ -715,8 +725,8 @@ class ReferenceVehicle:
             if c.preflight_failures():
                 health &= ~268435456
             return dict(onboard_control_sensors_present=present, onboard_control_sensors_enabled=present,
-                        onboard_control_sensors_health=health, load=100, voltage_battery=12150, current_battery=-1,
-                        battery_remaining=100, drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0,
+                        onboard_control_sensors_health=health, load=100, voltage_battery=self.battery.millivolts or 65535,
+                        current_battery=-1, battery_remaining=self.battery.pct, drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0,
                         errors_count3=0, errors_count4=0)
         if name == "EXTENDED_SYS_STATE":
             return dict(vtol_state=0, landed_state=int(c.landed_state))
@@ -743,7 +753,7 @@ class ReferenceVehicle:
                         yaw_rate=0)
         if name == "DISTANCE_SENSOR":
             m = self._last_range
-            if m is None:
+            if m is None or self.t_us - self._t_range_rx_us > SENSOR_STALE_US:  # like PX4: only fresh readings
                 return None
             return dict(time_boot_ms=tb, min_distance=m.min_distance, max_distance=m.max_distance,
                         current_distance=m.current_distance, type=m.type, id=0,
@@ -751,7 +761,7 @@ class ReferenceVehicle:
                         signal_quality=getattr(m, "signal_quality", 0))
         if name == "OPTICAL_FLOW_RAD":
             m = self._last_flow
-            if m is None:
+            if m is None or self.t_us - self._t_flow_rx_us > SENSOR_STALE_US:
                 return None
             return dict(time_usec=self.t_us, sensor_id=0, integration_time_us=m.integration_time_us,
                         integrated_x=m.integrated_x, integrated_y=m.integrated_y, integrated_xgyro=m.integrated_xgyro,

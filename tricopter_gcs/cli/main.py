@@ -28,6 +28,7 @@ COMMAND_MODULES = (
     "params",
     "origin",
     "sitl",
+    "hover_test",
 )
 
 

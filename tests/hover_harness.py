@@ -1,0 +1,301 @@
+"""Test harness for `tricopter-gcs hover-test`: the loop as a user starts it (`sitl up`, or `sitl bridge` with
+its run-time control channel plus `sitl vehicle`), the hover test as a subprocess, a UDP proxy that can stop
+forwarding, and the bridge's ground truth. Not a test module. Instances 60-69 only."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+DATA = Path(__file__).resolve().parent / "data"
+CLI = [sys.executable, "-m", "tricopter_gcs.cli"]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def wait_heartbeat(instance: int, timeout_s: float = 60.0) -> None:
+    from tricopter_gcs.link.connection import open_link
+
+    with open_link(f"udpout:127.0.0.1:{18570 + instance}", heartbeat_timeout_s=timeout_s):
+        pass
+
+
+class Loop:
+    """Bridge + reference vehicle. ``control=True``: `sitl bridge --control-port` + `sitl vehicle` (run-time
+    faults, wind); otherwise `sitl up`."""
+
+    def __init__(self, tmp: Path, instance: int, *, control: bool = False, wind: str | None = None,
+                 drag: float | None = None, faults: str = "", params: Path | None = PARAMS) -> None:
+        assert 60 <= instance <= 69
+        self.instance = instance
+        self.tmp = Path(tmp)
+        self.rootfs = self.tmp / f"rootfs{instance}"
+        self.control_port = 24600 + instance if control else None
+        self.procs: list[subprocess.Popen] = []
+        p = ["--px4-params", str(params)] if params else []
+        if control:
+            self.gt_path = self.tmp / f"groundtruth{instance}.csv"
+            cmd = CLI + ["sitl", "bridge", "--instance", str(instance), "--speed", "max", "--sessions", "1",
+                         "--control-port", str(self.control_port), "--log", str(self.gt_path)] + p
+            if wind:
+                cmd += ["--wind", wind, "--drag", str(drag or 0.0)]
+            if faults:
+                cmd += ["--faults", faults]
+            self.bridge = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE,
+                                           stderr=subprocess.PIPE, text=True)
+            self.vehicle = subprocess.Popen(CLI + ["sitl", "vehicle", "--instance", str(instance), "--rootfs",
+                                                   str(self.rootfs), "--connect-timeout-s", "30"] + p,
+                                            cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                            text=True)
+            self.procs = [self.vehicle, self.bridge]
+        else:
+            self.gt_path = None
+            cmd = CLI + ["sitl", "up", "--instance", str(instance), "--speed", "max", "--rootfs", str(self.rootfs)] + p
+            if faults:
+                cmd += ["--faults", faults]
+            self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       text=True)
+            self.procs = [self.up]
+
+    def __enter__(self) -> "Loop":
+        try:
+            wait_heartbeat(self.instance)
+            self.proxy = PROXIES[self.instance] = DropProxy(self.instance)
+            deadline = time.monotonic() + 10.0
+            while self.proxy.forwarded[0] < 50 and time.monotonic() < deadline:  # the vehicle answers the proxy
+                time.sleep(0.05)
+            time.sleep(1.0)  # MAVSDK started within the first second of the relay missed the vehicle (seen, not understood)
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ run-time faults
+    def control(self, text: str) -> dict[str, Any]:
+        assert self.control_port is not None
+        u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            u.sendto(text.encode(), ("127.0.0.1", self.control_port))
+            r, _, _ = select.select([u], [], [], 5.0)
+            assert r, "no reply from the bridge's control channel"
+            reply = json.loads(u.recvfrom(65536)[0].decode())
+        finally:
+            u.close()
+        assert reply.get("ok"), reply
+        return reply
+
+    def wait_airborne(self, then_sim_s: float, wall_timeout_s: float = 90.0) -> float:
+        """Wait until the vehicle has been off the ground ``then_sim_s`` of simulated time; returns that time."""
+        deadline = time.monotonic() + wall_timeout_s
+        t_air = None
+        while time.monotonic() < deadline:
+            st = self.control("status")
+            if not st["landed"]:
+                t_air = st["sim_time_s"] if t_air is None else t_air
+                if st["sim_time_s"] - t_air >= then_sim_s:
+                    return st["sim_time_s"]
+            time.sleep(0.05)
+        raise TimeoutError("the vehicle did not take off")
+
+    # ------------------------------------------------------------------ stop and ground truth
+    def stop(self) -> None:
+        proxy = PROXIES.pop(self.instance, None)
+        if proxy is not None:
+            proxy.close()
+        for p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM if p is getattr(self, "vehicle", None) else signal.SIGINT)
+                try:
+                    p.communicate(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.communicate(timeout=10)
+
+    def ground_truth(self) -> dict[str, list[float]]:
+        if self.gt_path is None:
+            files = sorted((self.rootfs / "groundtruth").glob("*.csv"))
+            assert len(files) == 1, files
+            path = files[0]
+        else:
+            path = self.gt_path
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        return {k: [float(r[k]) for r in rows] for k in rows[0]}
+
+
+def hover_test(tmp: Path, instance: int, plan: str | Path, *extra: str, mavsdk_url: str | None = None,
+               wait: bool = True, timeout_s: float = 240.0) -> Any:
+    out = Path(tmp) / f"results{instance}"
+    # the reference vehicle answers whoever sent last (udpout to its GCS port); PX4 keeps the partner that
+    # 'sitl up --autopilot px4' claimed for it (udpin on 14550+N)
+    link = f"udpin:127.0.0.1:{14550 + instance}" if 25 <= instance <= 29 else f"udpout:127.0.0.1:{18570 + instance}"
+    cmd = CLI + ["hover-test", str(plan), "--instance", str(instance), "--params", str(PARAMS), "--out", str(out),
+                 "--json", "--link-url", link, *extra]
+    cmd += ["--mavsdk-url", mavsdk_url or PROXIES[instance].mavsdk_url]
+    proc = subprocess.Popen(cmd, cwd=tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.out_dir = out  # type: ignore[attr-defined]
+    if not wait:
+        return proc
+    out_s, err_s = proc.communicate(timeout=timeout_s)
+    return proc.returncode, out_s, err_s, out
+
+
+def landed_and_disarmed_in_truth(gt: dict[str, list[float]]) -> bool:
+    return gt["armed"][-1] == 0 and gt["landed"][-1] == 1
+
+
+#: the API-link proxy of each running loop (instance -> DropProxy)
+PROXIES: dict[int, "DropProxy"] = {}
+
+
+class DropProxy:
+    """UDP proxy on the vehicle's API link: the vehicle answers the address it last heard from (PX4 does the
+    same), so the proxy, on a free port, greets it and from then on relays between it and MAVSDK (udpin on
+    another free port). No fixed local port is bound: the API link's default remote 14540+N of instance
+    N (14540+N) is the bind port of instance N-40 (14580+N-40), which another session may be running.
+    :meth:`drop` stops forwarding both ways for a while (a telemetry loss)."""
+
+    def __init__(self, instance: int) -> None:
+        from tricopter_gcs.link.codec import MavCodec
+
+        self.vehicle_addr = ("127.0.0.1", 14580 + instance)
+        self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.a.bind(("127.0.0.1", 0))
+        self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.b.bind(("127.0.0.1", 0))
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind(("127.0.0.1", 0))
+        self.mavsdk_port = probe.getsockname()[1]
+        probe.close()
+        self.mavsdk_url = f"udpin://127.0.0.1:{self.mavsdk_port}"
+        self.mavsdk_addr = ("127.0.0.1", self.mavsdk_port)
+        self._hello = MavCodec(255, 191).encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0,
+                                                system_status=4, mavlink_version=3)
+        self._drop_until = 0.0
+        self._stop = False
+        self.dropped = 0
+        self.forwarded = [0, 0]   # vehicle -> MAVSDK, MAVSDK -> vehicle
+        self._heard = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def drop(self, wall_s: float) -> None:
+        self._drop_until = time.monotonic() + wall_s
+
+    def _run(self) -> None:
+        t_hello = 0.0
+        while not self._stop:
+            if not self._heard and time.monotonic() - t_hello > 0.2:
+                try:
+                    self.a.sendto(self._hello, self.vehicle_addr)
+                except OSError:  # an ICMP error of an earlier datagram: the vehicle is not up yet
+                    pass
+                t_hello = time.monotonic()
+            r, _, _ = select.select([self.a, self.b], [], [], 0.1)
+            for s in r:
+                try:
+                    data, _ = s.recvfrom(65536)
+                except OSError:  # ICMP port unreachable of an earlier datagram
+                    continue
+                if s is self.a:
+                    self._heard = True
+                if time.monotonic() < self._drop_until:
+                    self.dropped += 1
+                    continue
+                try:
+                    if s is self.a:
+                        self.b.sendto(data, self.mavsdk_addr)
+                        self.forwarded[0] += 1
+                    else:
+                        self.a.sendto(data, self.vehicle_addr)
+                        self.forwarded[1] += 1
+                except OSError:  # MAVSDK not listening yet
+                    pass
+
+    def close(self) -> None:
+        self._stop = True
+        self.t.join(2.0)
+        self.a.close()
+        self.b.close()
+
+
+PX4_DIR = REPO.parent / "shared" / "px4-sitl" / "v1.16.0"
+
+
+def px4_skip_reason() -> str | None:
+    """Why the real-PX4 tests cannot run here, or None."""
+    if not (PX4_DIR / "bin" / "px4").exists():
+        return f"no PX4 SITL build at {PX4_DIR}"
+    h = subprocess.run(CLI + ["sitl", "up", "--help"], capture_output=True, text=True, env=_env(), timeout=60)
+    if "--autopilot" not in h.stdout:
+        return "this tree's 'sitl up' has no --autopilot px4 yet"
+    return None
+
+
+class Px4Loop(Loop):
+    """`sitl up --autopilot px4` (real PX4 v1.16.0 SITL + the bridge), with the bridge's control channel;
+    waits for its 'sitl up: ready' line. Instances 25-29."""
+
+    def __init__(self, tmp: Path, instance: int) -> None:  # noqa: D401 - not calling Loop.__init__
+        assert 25 <= instance <= 29
+        self.instance = instance
+        self.tmp = Path(tmp)
+        self.rootfs = self.tmp / f"px4root{instance}"
+        self.control_port = 24600 + instance
+        self.gt_path = None
+        self.stderr_lines: list[str] = []
+        cmd = CLI + ["sitl", "up", "--autopilot", "px4", "--instance", str(instance), "--speed", "max", "--rootfs",
+                     str(self.rootfs), "--px4-params", str(PARAMS), "--control-port", str(self.control_port)]
+        self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
+        self.procs = [self.up]
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.up.stderr:
+            self.stderr_lines.append(line)
+
+    def __enter__(self) -> "Px4Loop":
+        deadline = time.monotonic() + 180.0
+        while not any(l.startswith("sitl up: ready") for l in self.stderr_lines):
+            if self.up.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError("PX4 did not get ready: " + "".join(self.stderr_lines[-30:]))
+            time.sleep(0.2)
+        self.proxy = PROXIES[self.instance] = DropProxy(self.instance)
+        deadline = time.monotonic() + 20.0
+        while self.proxy.forwarded[0] < 50 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        return self
+
+    def stop(self) -> None:
+        proxy = PROXIES.pop(self.instance, None)
+        if proxy is not None:
+            proxy.close()
+        if self.up.poll() is None:
+            self.up.send_signal(signal.SIGTERM)
+            try:
+                self.up.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.up.kill()
+                self.up.wait(timeout=10)
