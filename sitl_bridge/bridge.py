@@ -14,7 +14,8 @@ Protocol, as PX4 does it (``SimulatorMavlink.cpp``; px4-reference.md D and H):
 3. Lockstep: PX4 answers each HIL_SENSOR with exactly one HIL_ACTUATOR_CONTROLS carrying the same
    ``time_usec``. The bridge applies the controls, advances the plant by one sensor period and sends the
    sensors of the new time. A reply to an older sensor (sent while free-wheeling) only updates the
-   commands; the step waits for the reply to the newest sensor.
+   commands and ends the free-wheeling: the step waits for the reply to the newest sensor (a busy
+   autopilot that answers slower than the free-wheeling pace still gets lockstep).
 4. If no HIL_ACTUATOR_CONTROLS comes for ``actuator_timeout_s`` the bridge logs "no HIL_ACTUATOR_CONTROLS
    for 2 s: ..." and free-wheels again (PX4 freezes without sensors; it resumes cleanly).
 5. PX4 never reconnects: when the client goes away, the bridge resets the vehicle to the ground and
@@ -737,6 +738,10 @@ class Bridge:
                             self._stats.actuator_messages += 1
                             last_act_wall = time.monotonic()
                             warned = False
+                            # the autopilot answers: stop free-wheeling (sending newer sensors than it has
+                            # answered would make it fly on a backlog of old sensors while the plant ran
+                            # ahead on stale commands); the step waits for the reply to the newest sensor
+                            freewheel = False
                             if cmd.time_us == 0 or cmd.time_us >= latest_sent:
                                 got_reply = True
                             else:
@@ -751,7 +756,7 @@ class Bridge:
                 now = time.monotonic()
                 if lockstep:
                     if got_reply:
-                        if freewheel and self._stats.lockstep_start_s < 0:
+                        if self._stats.lockstep_start_s < 0:
                             self._stats.lockstep_start_s = t_us * 1e-6
                             log.info("session %d: first HIL_ACTUATOR_CONTROLS at t=%.3f s: lockstep", session, t_us * 1e-6)
                         freewheel = False

@@ -4,6 +4,7 @@ It behaves as PX4 v1.16 was measured to behave (px4-reference.md H): on connect 
 autopilot 12) and one COMMAND_LONG SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us); no reply to the
 first ``boot_messages`` HIL_SENSOR; then exactly one HIL_ACTUATOR_CONTROLS per HIL_SENSOR, with the
 sensor's time_usec, flags = 1 (lockstep), mode 1 (129 when armed), controls all 0 when disarmed.
+``reply_cost_s`` makes it a slow autopilot (a busy machine): each reply costs that much wall time.
 What it sends is scripted: ``controller(t_s, state) -> 16 controls`` where ``state`` is the last
 HIL_STATE_QUATERNION received (or None).
 """
@@ -35,8 +36,10 @@ class Received:
 
 class Px4StandIn:
     def __init__(self, port: int, controller: Callable[[float, Any], list[float]] | None = None,
-                 armed: bool = True, boot_messages: int = 14, host: str = "127.0.0.1") -> None:
+                 armed: bool = True, boot_messages: int = 14, host: str = "127.0.0.1",
+                 reply_cost_s: float = 0.0) -> None:
         self.port = port
+        self.reply_cost_s = reply_cost_s
         self.host = host
         self.controller = controller or (lambda t, s: [0.0] * 16)
         self.armed = armed
@@ -107,6 +110,8 @@ class Px4StandIn:
                 t_s = m.time_usec * 1e-6
                 ctl = list(self.controller(t_s, self.last_state())) if self.armed else [0.0] * 16
                 ctl = (ctl + [0.0] * 16)[:16]
+                if self.reply_cost_s > 0:
+                    time.sleep(self.reply_cost_s)
                 self.send("HIL_ACTUATOR_CONTROLS", time_usec=m.time_usec, controls=ctl,
                           mode=129 if self.armed else 1, flags=1)
                 self.rx.replies_sent += 1

@@ -56,6 +56,26 @@ def test_protocol_freewheel_then_one_step_per_reply(paper_vehicle):
         assert len(rx.states) == pytest.approx(200, abs=3)
 
 
+def test_a_slow_autopilot_gets_lockstep_as_soon_as_it_answers(paper_vehicle):
+    """The boot free-wheeling sends sensors faster than a busy autopilot answers them (here 1000 per wall
+    second against 1 ms per reply and an unanswered boot): once it answers at all, the bridge must stop
+    sending new sensors and wait for the reply to the newest. If it kept free-wheeling, the autopilot would
+    fly on a growing backlog of old sensors while the plant ran ahead on stale commands (the cause of a
+    take-off that climbed to 0.67 m instead of 0.45 m on a loaded machine)."""
+    with running_bridge(paper_vehicle, freewheel_speed=4.0) as (bridge, h):
+        px4 = Px4StandIn(h.port, boot_messages=14, reply_cost_s=0.001).connect()
+        try:
+            rx = px4.run(until_sim_s=1.5)
+        finally:
+            px4.close()
+        st = bridge.stats()
+        assert 0.0 < st.lockstep_start_s < 0.3, st.lockstep_start_s
+        # each sensor period answered once: the autopilot's time is the plant's time
+        times = [m.time_usec for m in rx.sensors]
+        assert np.all(np.diff(times) == 4000)
+        assert st.freewheel_steps < 0.3 / 0.004
+
+
 def test_hover_thrust_holds_altitude(paper_vehicle):
     with running_bridge(paper_vehicle, spawn=hover_spawn(paper_vehicle, 1.0)) as (bridge, h):
         ctl = trim_controls(bridge)

@@ -1,5 +1,5 @@
 """PX4's ground-side MAVLink conventions of the reference vehicle over real UDP (GCS port): HEARTBEAT,
-AUTOPILOT_VERSION via REQUEST_MESSAGE, telemetry streams at their rates in vehicle time,
+AUTOPILOT_VERSION via REQUEST_MESSAGE, telemetry streams at their rates in vehicle time (counted on the messages' own timestamps),
 SET_MESSAGE_INTERVAL, the parameter list (``_HASH_CHECK`` first, used count and indices, TRI_* gains),
 bytewise INT32, an unknown parameter's STATUSTEXT, EXTENDED_SYS_STATE landed state."""
 from __future__ import annotations
@@ -21,13 +21,11 @@ def lp(tmp_path_factory):
 
 
 def _count(lp: Loop, sim_s: float) -> dict[str, int]:
-    counts: dict[str, int] = {}
-    t_end = lp.sim_s() + sim_s
-    while lp.sim_s() < t_end:
-        m = lp.link.recv(timeout_s=0.05)
-        if m is not None:
-            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
-    return counts
+    """Messages per type over ``sim_s`` of vehicle time (judged on the timestamps the messages carry)."""
+    lp.run_for(0.3)  # catch up first: what queued while nobody read may have overflowed the socket
+    before = dict(lp.counts)
+    lp.run_for(sim_s)
+    return {k: v - before.get(k, 0) for k, v in lp.counts.items()}
 
 
 def test_heartbeat_and_autopilot_version(lp):
@@ -45,15 +43,15 @@ def test_heartbeat_and_autopilot_version(lp):
 def test_streams_and_set_message_interval(lp):
     c = _count(lp, 2.0)
     for name, lo, hi in (("HEARTBEAT", 1, 3), ("SYS_STATUS", 1, 3), ("EXTENDED_SYS_STATE", 1, 3),
-                         ("ATTITUDE", 80, 110), ("ATTITUDE_QUATERNION", 80, 110), ("LOCAL_POSITION_NED", 80, 110),
-                         ("DISTANCE_SENSOR", 15, 25), ("OPTICAL_FLOW_RAD", 15, 25)):
+                         ("ATTITUDE", 98, 102), ("ATTITUDE_QUATERNION", 98, 102), ("LOCAL_POSITION_NED", 98, 102),
+                         ("DISTANCE_SENSOR", 19, 21), ("OPTICAL_FLOW_RAD", 19, 21)):
         assert lo <= c.get(name, 0) <= hi, (name, c.get(name))
     assert lp.command(511, 30, 100_000) == 0  # ATTITUDE at 10 Hz
     c = _count(lp, 2.0)
-    assert 15 <= c.get("ATTITUDE", 0) <= 25
+    assert 19 <= c.get("ATTITUDE", 0) <= 21
     assert lp.command(511, 30, 0) == 0  # back to the default rate
     c = _count(lp, 1.0)
-    assert c.get("ATTITUDE", 0) >= 40
+    assert 48 <= c.get("ATTITUDE", 0) <= 52
 
 
 def test_landed_state_on_ground(lp):
@@ -62,6 +60,7 @@ def test_landed_state_on_ground(lp):
 
 
 def test_param_list_hash_first_and_complete(lp):
+    lp.run_for(0.3)  # read what queued since the last test
     lp.link.send("PARAM_REQUEST_LIST", target_system=1, target_component=1)
     first = lp.link.recv(types={"PARAM_VALUE"}, timeout_s=5.0)
     pid = first.param_id.decode() if isinstance(first.param_id, bytes) else first.param_id
@@ -84,18 +83,19 @@ def test_param_list_hash_first_and_complete(lp):
 
 
 def test_unknown_parameter_gets_statustext_and_no_echo(lp):
+    # read what queued up since the last test (the simulation runs on between tests: an unread socket
+    # overflows and drops datagrams), then start clean
+    lp.run_for(0.5)
     lp.statustexts.clear()
     lp.link.send("PARAM_SET", target_system=1, target_component=1, param_id="NO_SUCH_PARAM",
                  param_value_raw=struct.pack("<f", 1.0), param_type=9)
-    got_echo = False
-    t_end = lp.sim_s() + 1.0
-    while lp.sim_s() < t_end:
-        m = lp.link.recv(types={"PARAM_VALUE", "STATUSTEXT"}, timeout_s=0.05)
-        if m is None:
-            continue
-        if m.get_type() == "STATUSTEXT":
-            lp.statustexts.append(m.text if isinstance(m.text, str) else m.text.decode())
-        elif "NO_SUCH" in str(m.param_id):
-            got_echo = True
+    echoes = []
+    lp.on_message = lambda m: echoes.append(m) if m.get_type() == "PARAM_VALUE" and "NO_SUCH" in str(m.param_id) \
+        else None
+    try:
+        lp.run_for(1.0)
+    finally:
+        lp.on_message = None
+    got_echo = bool(echoes)
     assert not got_echo
-    assert any("unknown param: NO_SUCH_PARAM" in t for t in lp.statustexts)
+    assert any("unknown param: NO_SUCH_PARAM" in t for t in lp.statustexts), lp.statustexts

@@ -1,20 +1,24 @@
 """MAVSDK (PyPI ``mavsdk`` 4.1, the native binding) as a real third-party client of the reference vehicle on
 its API/offboard port: it sees a PX4 tricopter, reads and sets a parameter, arms, takes off, flies an
 offboard position set-point and lands. The sim runs in lockstep at 4x real time (MAVSDK streams offboard
-set-points at 20 Hz of wall time, i.e. 5 Hz of vehicle time, well inside COM_OF_LOSS_T)."""
+set-points at 20 Hz of wall time, i.e. 5 Hz of vehicle time, well inside COM_OF_LOSS_T).
+
+MAVSDK is a hard dependency (pyproject): it is imported plainly, so a broken wheel fails here instead of
+turning this test into a skip. The harness returns only once the bridge and the vehicle are in lockstep;
+before the fix of the bridge's boot free-wheeling, a loaded machine let the vehicle start on a backlog of old
+sensors while the plant ran ahead on stale commands (a take-off to 0.45 m climbed to 0.67 m)."""
 from __future__ import annotations
 
 import time
 
+import mavsdk
 import numpy as np
 import pytest
 
 from vehicle_loop import Loop
 
-mavsdk = pytest.importorskip("mavsdk")
-
 INSTANCE = 81
-WAIT_S = 20.0
+WAIT_S = 90.0  # wall-clock limits only (a loaded machine runs the simulation far below 4x)
 
 
 def _wait(pred, timeout_s: float, what: str) -> None:
@@ -71,7 +75,8 @@ def test_mavsdk_flies_the_reference_vehicle(tmp_path):
             assert abs(pos[0] - (x0 + 0.2)) < 0.05 and abs(pos[1] - y0) < 0.05, (pos, x0, y0)
             assert abs(pos[2] + 0.45) < 0.1, pos
             act.land()
-            _wait(lambda: not tel.armed(), 3 * WAIT_S, "landing and auto-disarm")
+            _wait(lambda: not tel.armed(), 2 * WAIT_S, "landing and auto-disarm")
+            lp.check_lockstep()  # no actuator timeout: the whole flight was lockstep
             t = lp.bridge.truth()
             assert t.landed
             assert np.all(np.abs(t.pos_ned_m[:2] - np.array([x0 + 0.2, y0])) < 0.15)
