@@ -128,7 +128,9 @@ def test_flow_pure_rotation_equals_integrated_gyro():
 
 
 def test_flow_quality_zero_on_the_ground():
-    assert all(f.quality == 0 for f in _flows(state(), 0.3))
+    flows = _flows(state(), 0.3)
+    assert len(flows) == 15  # the frames exist on the ground (50 Hz, 0.3 s): only their quality is 0
+    assert all(f.quality == 0 for f in flows)
 
 
 def test_range_finder_reads_distance_along_body_z_and_limits():

@@ -28,8 +28,9 @@ def test_fit_recovers_constants_within_1_percent(rpm):
     assert fit.kt_n_per_rad2_s2 == pytest.approx(1.591e-6, rel=0.01)
     assert fit.kd_nm_per_rad2_s2 == pytest.approx(2.354e-8, rel=0.01)
     assert fit.r2_thrust > 0.99 and fit.r2_torque > 0.99
-    # a wrong constant would not pass: 2 % off is outside
-    assert abs(fit.kt_n_per_rad2_s2 / 1.591e-6 - 1) < 0.01
+    # negative control: data of a propeller with kt 2 % higher fails the same 1 % check
+    off = fit_thrust(parse_thrust_csv(_synthetic(kt=1.591e-6 * 1.02, rpm=rpm)))
+    assert off.kt_n_per_rad2_s2 != pytest.approx(1.591e-6, rel=0.01)
 
 
 @pytest.mark.parametrize(

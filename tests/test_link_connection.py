@@ -103,6 +103,55 @@ def test_target_system_option_picks_the_right_vehicle():
             open_link(a.url, target_system=2, heartbeat_timeout_s=0.3)
 
 
+@pytest.mark.parametrize("target", [1, 2])
+def test_two_autopilots_on_one_udpin_port(target):
+    """Two PX4s sending to the same GCS port (as every PX4 SITL instance sends to 14550), each from its own
+    address: with --target-system N the link picks N and its requests reach N's address with target N."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    socks = {}
+    for sysid in (1, 2):
+        socks[sysid] = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        socks[sysid].bind(("127.0.0.1", 0))
+    hbs = {sysid: ParamCodec(sysid, 1).encode("HEARTBEAT", type=15, autopilot=12, base_mode=29, custom_mode=0,
+                                             system_status=3, mavlink_version=3) for sysid in (1, 2)}
+    stop = threading.Event()
+
+    def beat():
+        while not stop.is_set():
+            for sysid in (1, 2):  # both, the other one last half of the time
+                socks[sysid].sendto(hbs[sysid], ("127.0.0.1", port))
+            for sysid in (2, 1):
+                socks[sysid].sendto(hbs[sysid], ("127.0.0.1", port))
+            time.sleep(0.02)
+
+    th = threading.Thread(target=beat, daemon=True)
+    th.start()
+    try:
+        with open_link(f"udpin:127.0.0.1:{port}", target_system=target, heartbeat_timeout_s=3) as link:
+            assert link.target_system == target
+            for _ in range(5):
+                link.send("PARAM_REQUEST_READ", target_system=link.target_system,
+                          target_component=link.target_component, param_id="SYS_AUTOSTART", param_index=-1)
+                link.recv(timeout_s=0.03)  # heartbeats keep coming from both meanwhile
+            got = {}
+            for sysid, sk in socks.items():
+                data = b""
+                while select.select([sk], [], [], 0.2)[0]:
+                    data += sk.recv(65535)
+                got[sysid] = [m for m in ParamCodec(sysid, 1).parse(data) if m.get_type() == "PARAM_REQUEST_READ"]
+            assert len(got[target]) == 5, {k: len(v) for k, v in got.items()}
+            assert all(m.target_system == target for m in got[target])
+            assert got[3 - target] == []
+    finally:
+        stop.set()
+        th.join()
+        for sk in socks.values():
+            sk.close()
+
+
 class _StreamVehicle:
     """The parameter server behind a byte stream (TCP socket or the master side of a pty)."""
 

@@ -143,6 +143,11 @@ def test_failure_half_way_rolls_back_exactly_to_the_backup(tmp_path):
             r.server.stop_accepting_sets_after(50, resume_after_ignored=opts.window * (opts.set_attempts - 1) + 1)
         rep = push(link, desired, backup=write_backup, opts=opts)
         assert rep.status == "rolled_back" and rep.failed
+        # the vehicle had changed before the failure: at least the first 50 sets were accepted and read
+        # back, and the rollback set each of them back to its backup value
+        assert len(rep.verified) >= 50
+        assert set(rep.verified) <= set(rep.rollback.restored)
+        assert r.server.sets_accepted >= len(rep.verified) + len(rep.rollback.restored)
         assert rep.rollback.ok and not rep.rollback.failed
         assert snapshot_raw(r) == before  # the vehicle is exactly as before
         saved, _ = parse_qgc_params(backup_file.read_text(), str(backup_file))

@@ -81,7 +81,7 @@ def test_desaturation_keeps_roll_pitch_over_yaw_and_clips():
 
 
 def test_round_trip_hover_through_px4_allocation(paper_vehicle):
-    """Generated CA_* -> PX4 allocation at the hover set-point -> motor thrusts within 2 % of the model's
+    """Generated CA_* -> PX4 allocation at the hover set-point -> motor thrusts within 5e-5 of the model's
     hover trim and the model's hover tilt; the model's wrench then balances."""
     v = paper_vehicle
     params = ca_params(v)
@@ -91,7 +91,7 @@ def test_round_trip_hover_through_px4_allocation(paper_vehicle):
     ht = hover_trim(v)
     sp = allocate(m, np.array(trim.control))
     thrusts = [sp[i] * params[f"CA_ROTOR{i}_CT"] for i in range(3)]
-    np.testing.assert_allclose(thrusts, ht.rotor_thrust_n, rtol=0.02)
+    np.testing.assert_allclose(thrusts, ht.rotor_thrust_n, rtol=5e-5)  # the method delivers 8.6e-6
     w1, w2, w3, alpha = actuators_to_rotors(sp, v, geom)
     assert alpha == pytest.approx(ht.alpha_rad, abs=1e-4)
     assert alpha == pytest.approx(0.271, abs=2e-3)

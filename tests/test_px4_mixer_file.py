@@ -84,16 +84,25 @@ def test_generated_mixer_matches_model_allocation(vehicle_file):
     text = legacy_main_mix(v, "# test", servo_output=4)
     mf = parse_mixer(text, "gen.main.mix")
     assert mf.n_outputs == 4
-    sc = legacy_scales(v)
     minv = mixer_inverse(v)
     w2 = v.omega_max_rad_s**2
+    # the scales, computed here from the geometry and PX4's mixer semantics (not from legacy_scales): an
+    # input of 1 is the torque or thrust of the rotors at full speed (omega_max) on their arms, i.e. roll 1 =
+    # l1 kt wmax^2, pitch 1 = l2 kt wmax^2, thrust 1 = 3 kt wmax^2; the servo's output range -1..1 spans
+    # tilt_min..tilt_max, so zero yaw sits at the model's hover tilt
+    roll_nm, pitch_nm, thrust_n = v.l1_m * v.kt_n_per_rad2_s2 * w2, v.l2_m * v.kt_n_per_rad2_s2 * w2, \
+        3.0 * v.kt_n_per_rad2_s2 * w2
+    servo_offset = 2.0 * (hover_trim(v).alpha_rad - v.tilt_min_rad) / (v.tilt_max_rad - v.tilt_min_rad) - 1.0
+    sc = legacy_scales(v)
+    assert (sc.roll_nm, sc.pitch_nm, sc.thrust_n) == pytest.approx((roll_nm, pitch_nm, thrust_n), rel=1e-12)
+    assert sc.servo_offset == pytest.approx(servo_offset, abs=1e-12)
     for r, p, y, t in DEMANDS:
         out = evaluate(mf, {0: [r, p, y, t]})
-        u = np.array([-t * sc.thrust_n, r * sc.roll_nm, p * sc.pitch_nm, 0.0])
+        u = np.array([-t * thrust_n, r * roll_nm, p * pitch_nm, 0.0])
         omega = minv @ u
         f_model = omega[:3] / w2  # the model's rotor-1/2 w^2 and rotor-3 vertical w^2 cos(alpha)
         np.testing.assert_allclose((out[:3] + 1.0) / 2.0, f_model, atol=2e-4)
-        assert out[3] == pytest.approx(max(-1.0, min(1.0, sc.servo_offset + y)), abs=1e-4)
+        assert out[3] == pytest.approx(max(-1.0, min(1.0, servo_offset + y)), abs=1e-4)
     # zero yaw demand: the servo sits at the model's hover tilt, and the hover wrench balances
     out = evaluate(mf, {0: [0.0, 0.0, 0.0, 0.0]})
     lo, hi = v.tilt_min_rad, v.tilt_max_rad

@@ -27,8 +27,12 @@ def _takeoff(lp: Loop, alt_m: float = 0.45) -> None:
 
 def _offboard(lp: Loop, x: float, y: float, z: float, sim_s: float) -> None:
     lp.run_for(0.5, each=lambda: lp.setpoint(x, y, z))
-    assert lp.command(176, 1, MAIN_OFFBOARD, 0) == MAV_RESULT_ACCEPTED
+    # the stream goes on while the switch is acknowledged (a pause there longer than COM_OF_LOSS_T loses it)
+    assert lp.command(176, 1, MAIN_OFFBOARD, 0, each=lambda: lp.setpoint(x, y, z)) == MAV_RESULT_ACCEPTED
+    n_hb = lp.counts.get("HEARTBEAT", 0)
     lp.run_for(sim_s, each=lambda: lp.setpoint(x, y, z))
+    # the mode is read from a HEARTBEAT sent after the switch (1 Hz: there may be none within sim_s)
+    lp.run_for(1.1, each=lambda: lp.setpoint(x, y, z), until=lambda: lp.counts.get("HEARTBEAT", 0) > n_hb)
     assert lp.mode() == (MAIN_OFFBOARD, 0)
 
 

@@ -52,7 +52,7 @@ def flight(tmp_path_factory):
         # offboard: stream the set-point first (PX4 needs the signal before the switch), then switch
         send = lambda: lp.setpoint(x0 + STEP_X_M, y0, z0)  # noqa: E731
         lp.run_for(0.5, each=send)
-        rec["offboard"] = lp.command(176, 1, MAIN_OFFBOARD, 0)
+        rec["offboard"] = lp.command(176, 1, MAIN_OFFBOARD, 0, each=send)
         rec["offboard_mode"] = None
 
         def step_sample():
@@ -129,8 +129,16 @@ def test_land_and_disarm(flight):
     assert t.landed and abs(t.pos_ned_m[2]) < 1e-6
 
 
-def test_lockstep_faster_than_real_time(flight):
-    assert flight["sim_s"] / flight["wall_s"] > 1.5, (flight["sim_s"], flight["wall_s"])
+def test_lockstep_throughout(flight):
+    """Every step of the flight was lockstep (no actuator timeout, no free-wheeling after the boot), so the
+    trajectory does not depend on the machine's load. How much faster than real time it ran is a figure of
+    the machine (printed here; measured by benchmarks/bench_loop.py), not something a unit test can assert
+    on a shared machine."""
+    st = flight["bridge_stats"]
+    print(f"flight: {flight['sim_s']:.1f} s simulated in {flight['wall_s']:.1f} s of wall time")
+    assert st.timeouts == 0, st.last_warning
+    assert st.freewheel_steps < 0.5 / 0.004  # the boot only
+    assert st.steps > flight["sim_s"] / 0.004 - st.freewheel_steps - 2
 
 
 def test_log_download_byte_identical_and_readable(flight):

@@ -61,13 +61,57 @@ def test_ulog_reads_back_with_pyulog(tmp_path):
     assert [(m.level, m.text) for m in u.messages] == [(4, "hello ULog")]
 
 
-def test_every_px4_format_has_timestamp_first_and_encodes():
+def test_every_px4_format_has_timestamp_first_and_encodes(tmp_path):
+    """One sample of every logged format, each field a distinct value, read back by pyulog field by field."""
     enc = ULogEncoder()
+    b = enc.header(1_000_000, {"sys_name": "PX4"}, [])
+    expect: dict[str, dict[str, object]] = {}
+    k = 0
     for name, fmt in PX4_FORMATS.items():
         assert fmt.startswith("uint64_t timestamp;"), name
         sub = enc.subscribe(name)  # ADD_LOGGED_MSG 'A': msg_id (uint16), then the topic name
         assert sub[2:3] == b"A" and sub.endswith(name.encode())
         assert enc.is_subscribed(name)
+        b += sub
+        values: list[object] = []
+        fields: dict[str, object] = {}
+        for fld in fmt.strip(";").split(";"):
+            ftype, fname = fld.split()
+            base, _, n = ftype.partition("[")
+            count = int(n.rstrip("]")) if n else 0
+
+            def one(i: int) -> object:
+                if base == "float":
+                    return 0.25 * (i % 97) - 3.0  # exact in float32
+                if base == "bool":
+                    return bool(i % 2)
+                if base.startswith("int"):
+                    return (i % 100) - 50
+                return i % 200
+
+            if fname == "timestamp":
+                v: object = 2_000_000 + 20_000 * k
+                fields[fname] = v
+            elif count:
+                v = [one(k * 31 + j + len(values)) for j in range(count)]
+                for j, vj in enumerate(v):
+                    fields[f"{fname}[{j}]"] = vj
+            else:
+                v = one(k * 31 + len(values))
+                fields[fname] = v
+            values.append(v)
+        b += enc.data(name, *values)
+        expect[name] = fields
+        k += 1
+    p = tmp_path / "all.ulg"
+    p.write_bytes(b)
+    u = load_ulog(p)
+    for name, fields in expect.items():
+        t = u.topic(name)
+        for fname, v in fields.items():
+            got = t[fname] if fname != "timestamp" else np.round(t["t_s"] * 1e6)
+            assert len(got) == 1, (name, fname)
+            assert got[0] == v, (name, fname, got[0], v)
 
 
 def test_ulog_rejects_wrong_field_count():

@@ -79,12 +79,29 @@ def test_generated_px4_configuration_flies_in_the_loop(tmp_path):
             assert command(400, 1.0) == 0  # arm
             assert command(22, 0, 0, 0, math.nan, math.nan, math.nan, 0.45) == 0  # take off to 0.45 m
             wait_sim(12.0)
-            yaws = [wait_sim(0.1).yaw for _ in range(30)]  # 3 s of hover
-            lp = link.recv(types={"LOCAL_POSITION_NED"}, timeout_s=5.0)
-            assert lp is not None and abs(lp.z + 0.45) < 0.05
-            assert max(yaws) - min(yaws) < 0.02  # no slow turn: the yaw trim is covered
-            command(21)  # land
+            hover = [wait_sim(0.1) for _ in range(30)]  # 3 s of hover
+            yaws = [m.yaw for m in hover]
+            # the hover window in the bridge's time (the vehicle's boot time starts at its first sensor, 4 ms)
+            t0_s, t1_s = hover[0].time_boot_ms * 1e-3 + 0.004, hover[-1].time_boot_ms * 1e-3 + 0.004
+            assert command(21) == 0  # land accepted
+            wait_sim(1.0)
     finally:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     assert "tilt servo on channel 4 (tilt -90..90 deg towards 270)" in err
+    # lockstep throughout (the bridge's actuator timeout would free-wheel the plant on stale commands)
+    assert "no HIL_ACTUATOR_CONTROLS" not in err, err[-3000:]
+    assert max(yaws) - min(yaws) < 0.02, yaws  # no slow turn: the yaw trim is covered
+    # the truth, not the vehicle's estimate: the bridge's ground truth over the hover window
+    import numpy as np
+
+    (gt,) = (tmp_path / "rf" / "groundtruth").glob("*.csv")
+    d = np.genfromtxt(gt, delimiter=",", names=True)
+    w = (d["t_s"] >= t0_s) & (d["t_s"] <= t1_s)
+    assert w.sum() > 700  # 3 s at 250 Hz
+    height = -d["z_m"][w]
+    assert abs(height.mean() - 0.45) < 0.02, height.mean()
+    assert np.max(np.abs(height - 0.45)) < 0.05, np.max(np.abs(height - 0.45))
+    # after the land command the true height goes down
+    after = d["t_s"] > t1_s
+    assert -d["z_m"][after][-1] < height.mean() - 0.1
