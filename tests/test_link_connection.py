@@ -133,9 +133,10 @@ def test_two_autopilots_on_one_udpin_port(target):
         with open_link(f"udpin:127.0.0.1:{port}", target_system=target, heartbeat_timeout_s=3) as link:
             assert link.target_system == target
             for _ in range(5):
+                # read for a while (both systems' heartbeats, either one last), then ask
+                assert link.recv(types={"NO_SUCH_MESSAGE"}, timeout_s=0.05) is None
                 link.send("PARAM_REQUEST_READ", target_system=link.target_system,
                           target_component=link.target_component, param_id="SYS_AUTOSTART", param_index=-1)
-                link.recv(timeout_s=0.03)  # heartbeats keep coming from both meanwhile
             got = {}
             for sysid, sk in socks.items():
                 data = b""

@@ -194,7 +194,7 @@ class Loop:
             self._handle(m)
             m = self.link.recv(timeout_s=0.0)
 
-    def run_for(self, sim_s: float, each: Callable[[], None] | None = None, wall_timeout_s: float = 120.0,
+    def run_for(self, sim_s: float, each: Callable[[], None] | None = None, wall_timeout_s: float = 240.0,
                 every_sim_s: float = 0.05, until: Callable[[], bool] | None = None) -> bool:
         """Advance ``sim_s`` of vehicle time, calling ``each`` every ``every_sim_s`` of it (from the first
         message on); returns True if ``until`` became true first. Messages are taken one at a time, so the

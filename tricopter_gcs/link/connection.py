@@ -136,6 +136,7 @@ class _UdpIn:
             self.sock.close()
             raise LinkError(f"udpin:{host}:{port}: cannot bind: {exc.strerror}") from None
         self.peer: tuple[str, int] | None = None
+        self.last_addr: tuple[str, int] | None = None
 
     @property
     def local_port(self) -> int:
@@ -146,7 +147,9 @@ class _UdpIn:
         if not r:
             return b""
         data, addr = self.sock.recvfrom(65535)
-        self.peer = addr
+        self.last_addr = addr  # the Link replies to the address its target system sends from
+        if self.peer is None:
+            self.peer = addr
         return data
 
     def write(self, data: bytes) -> None:
@@ -302,7 +305,13 @@ class Link:
     def _pump(self, timeout_s: float) -> None:
         data = self._t.read(timeout_s)
         if data:
+            addr = getattr(self._t, "last_addr", None)
             for m in self.codec.parse(data):
+                # udpin with several vehicles on one port: send to the one that is the target
+                if addr is not None:
+                    m.link_addr = addr
+                    if self.target_system and m.get_srcSystem() == self.target_system:
+                        self._t.peer = addr
                 self._queue.append(m)
 
     def _accept(self, m: Any) -> bool:
@@ -427,6 +436,8 @@ def open_link(
                 continue  # a GCS or companion, not the autopilot
             link.target_system = m.get_srcSystem()
             link.target_component = m.get_srcComponent()
+            if getattr(m, "link_addr", None) is not None:
+                link._t.peer = m.link_addr
             link.autopilot = m.autopilot
             link.vehicle_type = m.type
             link.last_heartbeat = m
