@@ -246,6 +246,7 @@ class ReferenceVehicle:
         self.commander = Commander(self.param)
         self.fc = FlightController(self.vehicle, self.gains)
         self._apply_params()
+        self._warm_up()
         self.n_sensor = 0
         self.t_us = 0
         self._t0_us: int | None = None
@@ -283,6 +284,19 @@ class ReferenceVehicle:
         values.setdefault("THR_MDL_FAC", 0.0)
         self.actuators = ActuatorMap(self.vehicle, ActuatorMapConfig.from_px4_params(values))
         self.cfg_ground_truth = self.cfg.ground_truth or int(p("TRI_USE_GT")) == 1
+
+    def _warm_up(self) -> None:
+        """Run the estimator and the controller once on throw-away instances, before the simulator is
+        connected: the first call of each compiled (numba) kernel loads it from the cache, which costs a
+        few tenths of a CPU second, and on a busy machine several seconds of wall time. Paid at the first
+        take-off instead, that stall outlasted the bridge's actuator timeout (2 s), which then free-wheeled
+        the plant on stale commands in the middle of the climb."""
+        est = Estimator(EstimatorConfig())
+        for k in (1, 2):
+            est.imu(0.004 * k, np.array([0.0, 0.0, -9.81]), np.zeros(3))
+        fc = FlightController(self.vehicle, self.gains)
+        fc.reset()
+        fc.update(est.est.meas12(), np.zeros(3), 0.0, 0.004, True)
 
     def _param_changed(self, prm: PX4Param) -> None:
         self._params_dirty = True
