@@ -118,3 +118,23 @@ def test_out_that_is_a_file_fails_before_writing(tmp_path, capsys):
     rc, stdout, err = _run(capsys, "--out", str(blocker), "--no-sim")
     assert rc == 2 and "exists and is not a folder" in err
     assert blocker.read_text() == "not a folder"
+
+
+def test_committed_rotor_geometry_matches_the_paper_geometry_independently():
+    """The committed file's CA_ROTORn_{PX,PY,PZ,CT,KM} against formulas written here from the paper's
+    geometry (not from the generator): front rotors at (l2, +-l1, 0), the tail rotor at (-l, 0, 0) in FRD;
+    CT = kt omega_max^2; KM = -kd / kt (every rotor turns the same way)."""
+    from tricopter_gcs.io import load_vehicle
+
+    path = Path(__file__).resolve().parents[1] / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+    ps, _ = parse_qgc_params(path.read_text("utf-8"), str(path))
+    v = load_vehicle()
+    pos = [(v.l2_m, v.l1_m, 0.0), (v.l2_m, -v.l1_m, 0.0), (-v.arm_length_m, 0.0, 0.0)]
+    ct = v.kt_n_per_rad2_s2 * v.omega_max_rad_s**2
+    km = -v.kd_nm_per_rad2_s2 / v.kt_n_per_rad2_s2
+    for i, (px, py, pz) in enumerate(pos):
+        assert ps[f"CA_ROTOR{i}_PX"].value == pytest.approx(px, abs=5e-7)
+        assert ps[f"CA_ROTOR{i}_PY"].value == pytest.approx(py, abs=5e-7)
+        assert ps[f"CA_ROTOR{i}_PZ"].value == pytest.approx(pz, abs=5e-7)
+        assert ps[f"CA_ROTOR{i}_CT"].value == pytest.approx(ct, abs=5e-5)  # written with 4 decimals
+        assert ps[f"CA_ROTOR{i}_KM"].value == pytest.approx(km, abs=5e-7)
