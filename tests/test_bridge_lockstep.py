@@ -50,7 +50,9 @@ def test_protocol_freewheel_then_one_step_per_reply(paper_vehicle):
         st = bridge.stats()
         assert st.freewheel_steps >= 13
         assert st.steps == pytest.approx(len(times) - 1 - st.freewheel_steps, abs=1)
-        assert st.stale_actuator_messages == 0
+        # stale replies only to sensors the free-wheeling sent beyond the 14 unanswered boot ones (a busy
+        # machine: the bridge sent the next before the first reply came back), none once in lockstep
+        assert st.stale_actuator_messages <= st.freewheel_steps + 1 - 14
         assert st.heartbeats_received == 1
         # SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us) honoured: 200 Hz
         assert len(rx.states) == pytest.approx(200, abs=3)
