@@ -180,6 +180,7 @@ def test_bridge_sees_a_well_behaved_px4(flight):
     boot, nothing the bridge cannot parse, never a lockstep timeout."""
     st = flight["bridge_stats"]
     assert st.sessions == 1 and st.timeouts == 0 and st.bad_frames == 0 and st.unknown_messages == 0
-    assert st.steps > 10_000
+    assert st.steps > 30.0 / 0.004  # the whole flight (over 30 s simulated), one step per reply
+    assert st.steps + st.freewheel_steps == pytest.approx(st.sim_time_s / 0.004, abs=2)
     # the first 14 HIL_SENSOR (boot) get no reply, every later one exactly one (the last may be in flight)
     assert 0 <= (st.sensor_messages - 14) - st.actuator_messages <= 1, (st.sensor_messages, st.actuator_messages)

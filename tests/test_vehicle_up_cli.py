@@ -1,4 +1,4 @@
-"""`tricopter-gcs sitl up` as a user runs it: bridge and vehicle in lockstep, faster than real time, then a
+"""`tricopter-gcs sitl up` as a user runs it: bridge and vehicle in lockstep, as fast as they can, then a
 clean stop that leaves the bridge's ground truth renamed into place beside the vehicle's files."""
 from __future__ import annotations
 
@@ -11,23 +11,29 @@ import time
 INSTANCE = 39  # ports 4599, 14589, 18609, 14579, 14619: used by no other test
 
 
-def test_sitl_up_runs_faster_than_real_time_and_stops_cleanly(tmp_path):
+def test_sitl_up_runs_in_lockstep_and_stops_cleanly(tmp_path):
+    from tricopter_gcs.link.connection import open_link
+
     rootfs = tmp_path / "rootfs"
     proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(INSTANCE),
                              "--speed", "max", "--rootfs", str(rootfs), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    # the vehicle is up (its heartbeat) before the 6 s start: on a busy machine starting two Python
+    # processes can take longer than that, and a stop before the vehicle connected waits for the bridge
+    with open_link(f"udpin:127.0.0.1:{14550 + INSTANCE}", heartbeat_timeout_s=120):
+        pass
     t0 = time.monotonic()
     time.sleep(6.0)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    out, err = proc.communicate(timeout=120)
     wall = time.monotonic() - t0
     assert proc.returncode == 0, err
     d = json.loads(out)  # stdout carries exactly one JSON object
     assert d["instance"] == INSTANCE and d["steps"] > 1000
-    # lockstep at 250 Hz: 4 ms of simulated time per step plus the 14 boot sensor messages PX4 does not answer,
-    # and faster than the wall clock
+    # lockstep at 250 Hz: 4 ms of simulated time per step plus the 14 boot sensor messages PX4 does not answer
+    # (how much faster than the wall clock is a figure of the machine: benchmarks/bench_loop.py)
+    print(f"sitl up: {d['sim_time_s']:.1f} s simulated in {wall:.1f} s of wall time")
     assert abs(d["sim_time_s"] - (d["steps"] + 14) * 0.004) <= 0.004 + 1e-9  # within one step
-    assert d["sim_time_s"] > wall
     gt = list((rootfs / "groundtruth").iterdir())
     assert len(gt) == 1 and gt[0].suffix == ".csv" and not gt[0].name.startswith(".")
     lines = gt[0].read_text().splitlines()
@@ -87,7 +93,7 @@ def test_generated_px4_configuration_flies_in_the_loop(tmp_path):
             wait_sim(1.0)
     finally:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=120)
     assert "tilt servo on channel 4 (tilt -90..90 deg towards 270)" in err
     # lockstep from the vehicle's first answer on (an actuator timeout would free-wheel the plant on stale
     # commands); a timeout during the vehicle's boot (cold numba cache after an install) is harmless

@@ -47,6 +47,7 @@ ACTUATOR_TIMEOUT_S = 30.0
 #: how far (s of simulation time) the bridge may run ahead of the vehicle time the client has read, while
 #: the client is inside one of the harness's loops
 CLIENT_LEAD_S = 0.1
+HOLD_MAX_WALL_S = 0.05
 
 
 def decode_mode(custom_mode: int) -> tuple[int, int]:
@@ -62,13 +63,20 @@ class PacedBridge(Bridge):
         super().__init__(*a, **kw)
         self.hold_until_s: Callable[[], float] | None = None
         self.held_steps = 0
+        self.hold_overruns = 0
 
     def _apply_faults_if_changed(self) -> None:
         super()._apply_faults_if_changed()
         hold = self.hold_until_s
         if hold is not None and self.plant.t_s > hold():
             self.held_steps += 1
+            # never more than HOLD_MAX_WALL_S per step: a client that reads nothing timestamped (or a
+            # vehicle that sends nothing) slows the loop to that pace instead of stopping it
+            give_up = time.monotonic() + HOLD_MAX_WALL_S
             while self.hold_until_s is not None and self.plant.t_s > self.hold_until_s():
+                if time.monotonic() > give_up:
+                    self.hold_overruns += 1
+                    break
                 time.sleep(0.0002)
 
 
