@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from tricopter_gcs.cli.main import add_json_option, add_vehicle_option, emit_json
+from tricopter_gcs.parallel import SCHEDULER_HELP
 
 DEFAULT_OUT = "sim-out"
 
@@ -33,6 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--monte-carlo", type=int, default=0, metavar="N",
                    help="run N randomised scenarios (mass +-10%%, inertia +-20%%, kt/kd +-10%%, initial attitude)")
     p.add_argument("--seed", type=int, default=0, help="random seed for --monte-carlo (default 0)")
+    p.add_argument("--chunk", type=int, default=50, metavar="RUNS",
+                   help="--monte-carlo runs per task (default 50); the results do not depend on it")
+    p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
+                   help="--monte-carlo: " + SCHEDULER_HELP)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     add_json_option(p)
     p.set_defaults(func=run)
@@ -54,13 +59,18 @@ def _scenario(args):
 
 
 def run(args: argparse.Namespace) -> int:
+    from tricopter_gcs.errors import InputError
     from tricopter_gcs.io import load_gains, load_vehicle
+    from tricopter_gcs.parallel import parse_scheduler
 
+    parse_scheduler(args.scheduler)
     vehicle = load_vehicle(args.vehicle)
     gains = load_gains(args.gains)
     scenario = _scenario(args)
     if args.monte_carlo:
         return _run_monte_carlo(args, vehicle, gains, scenario)
+    if args.scheduler is not None:
+        raise InputError("--scheduler applies to --monte-carlo only (a single scenario runs in milliseconds)")
 
     from tricopter_gcs.control.loops import analyse_gains
     from tricopter_gcs.sim.claims import evaluate_claims
@@ -154,15 +164,22 @@ def _run_monte_carlo(args, vehicle, gains, scenario) -> int:
 
     from tricopter_gcs.errors import InputError
     from tricopter_gcs.io import write_text_atomic
+    from tricopter_gcs.parallel import Executor, describe
     from tricopter_gcs.sim.monte_carlo import monte_carlo
 
     if args.monte_carlo < 1:
         raise InputError(f"--monte-carlo must be a positive number of runs, got {args.monte_carlo}")
-    with tqdm(total=args.monte_carlo, desc="monte carlo", unit="run", file=sys.stderr,
-              disable=None) as bar:
-        res = monte_carlo(vehicle, gains, args.monte_carlo, seed=args.seed, scenario=scenario, progress=bar.update)
+    if args.chunk < 1:
+        raise InputError(f"--chunk must be a positive number of runs, got {args.chunk}")
+    with Executor(args.scheduler) as ex, tqdm(total=args.monte_carlo, desc="monte carlo", unit="run",
+                                              file=sys.stderr, disable=None) as bar:
+        res = monte_carlo(vehicle, gains, args.monte_carlo, seed=args.seed, scenario=scenario, chunk=args.chunk,
+                          progress=bar.update, map_chunks=None if args.scheduler is None else ex.map_chunks)
+        ran = ex.info()
     s = res.summary()
     s["gain_set"] = gains.name
+    if args.scheduler is not None:
+        s["ran_on"] = ran
     out = Path(args.out)
     path = write_text_atomic(out / f"monte_carlo_{_safe(gains.name)}.json", json.dumps(_clean(s), indent=2) + "\n")
     s["output_file"] = str(path.resolve())
@@ -172,6 +189,8 @@ def _run_monte_carlo(args, vehicle, gains, scenario) -> int:
     w = sys.stdout.write
     w(f"{s['runs']} runs ({gains.name} gains, seed {s['seed']}) in {s['wall_time_s']:.1f} s; "
       f"{s['diverged']} diverged\n")
+    if args.scheduler is not None:
+        w(describe(ran, "runs") + "\n")
     w(f"{'settling':<10}{'settled':>8}{'p05 s':>8}{'p50 s':>8}{'p95 s':>8}{'max s':>8}\n")
     for k, v in s["settling_time_s"].items():
         w(f"{k:<10}{v['settled']:>8}{v['p05']:>8.2f}{v['p50']:>8.2f}{v['p95']:>8.2f}{v['max']:>8.2f}\n")

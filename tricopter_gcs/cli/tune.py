@@ -5,6 +5,7 @@ import argparse
 import sys
 
 from tricopter_gcs.cli.main import add_json_option, add_vehicle_option, emit_json
+from tricopter_gcs.parallel import SCHEDULER_HELP
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,6 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_vehicle_option(p)
     p.add_argument("--base", default="paper", metavar="paper|FILE", help="gain set whose limits and structure are kept")
     p.add_argument("-o", "--output", metavar="FILE", help="write the gain set here (default: print it)")
+    p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
+                   help="score the grid's candidates on a Dask cluster (the same gains come out): " + SCHEDULER_HELP)
     add_json_option(p)
     p.set_defaults(func=run)
 
@@ -30,16 +33,26 @@ def header(vehicle_arg: str, base_arg: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
     from tricopter_gcs.errors import InputError
     from tricopter_gcs.io import load_gains, load_vehicle, write_text_atomic
-    from tricopter_gcs.sim.tune import tune
+    from tricopter_gcs.parallel import Executor, describe, parse_scheduler
+    from tricopter_gcs.sim.tune import GRID_SIZE, tune
 
+    parse_scheduler(args.scheduler)
     vehicle = load_vehicle(args.vehicle)
     base = load_gains(args.base)
-    try:
-        res = tune(vehicle, base)
-    except ValueError as exc:
-        raise InputError(f"{vehicle.source}: {exc}") from None
+    with Executor(args.scheduler) as ex:
+        # without --scheduler nothing changes: no bar (the search takes seconds)
+        with tqdm(total=GRID_SIZE, desc="tune", unit="candidate", file=sys.stderr,
+                  disable=True if args.scheduler is None else None) as bar:
+            try:
+                res = tune(vehicle, base, map_chunks=None if args.scheduler is None else ex.map_chunks,
+                           progress=bar.update)
+            except ValueError as exc:
+                raise InputError(f"{vehicle.source}: {exc}") from None
+        ran = ex.info()
     text = res.gains.to_toml(header(args.vehicle, args.base))
     if args.output:
         write_text_atomic(args.output, text)
@@ -48,11 +61,15 @@ def run(args: argparse.Namespace) -> int:
                    "altitude_bandwidth_rad_s": res.w_z_rad_s, "max_speed_xy_m_s": res.max_speed_xy_m_s,
                    "score": res.score, "candidates_tried": res.candidates_tried,
                    "candidates_accepted": res.candidates_accepted, "output": args.output,
-                   "gains": {k: vars(v) for k, v in res.gains.loops.items()}})
+                   "gains": {k: vars(v) for k, v in res.gains.loops.items()},
+                   **({"ran_on": ran} if args.scheduler is not None else {})})
     elif args.output:
         sys.stdout.write(f"{res.candidates_accepted} of {res.candidates_tried} candidates meet every claim; chose "
                          f"w_r={res.w_r_rad_s:g} rad/s, separation {res.separation:g}, w_z={res.w_z_rad_s:g} rad/s, "
                          f"v_max={res.max_speed_xy_m_s:g} m/s; wrote {args.output}\n")
     else:
         sys.stdout.write(text)
+    if args.scheduler is not None and not args.json:
+        # stdout may be the gain file itself: where it ran goes to stderr then
+        (sys.stdout if args.output else sys.stderr).write(describe(ran, "candidates") + "\n")
     return 0

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import partial
+from typing import Callable
 
 from tricopter_gcs.control.gains import PID, CascadeGains
 from tricopter_gcs.control.loops import analyse_gains
@@ -26,12 +28,15 @@ from tricopter_gcs.model.vehicle import TricopterParams
 from tricopter_gcs.sim.claims import evaluate_claims, meets_or_beats
 from tricopter_gcs.sim.scenario import PAPER_SCENARIO, Scenario, simulate
 
-__all__ = ["design_gains", "tune", "TuneResult", "RATE_BANDWIDTHS_RAD_S", "SEPARATIONS", "Z_BANDWIDTHS_RAD_S"]
+__all__ = ["design_gains", "tune", "score_candidate", "TuneResult", "RATE_BANDWIDTHS_RAD_S", "SEPARATIONS",
+           "Z_BANDWIDTHS_RAD_S", "GRID_SIZE"]
 
 RATE_BANDWIDTHS_RAD_S = (10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
 SEPARATIONS = (2.0, 2.5, 3.0, 3.5, 4.0)
 Z_BANDWIDTHS_RAD_S = (0.8, 1.0, 1.2, 1.5, 2.0)
 MAX_SPEEDS_XY_M_S = (0.1, 0.15, 0.2, 0.3)
+#: candidates scored by :func:`tune` (both stages)
+GRID_SIZE = len(MAX_SPEEDS_XY_M_S) * len(RATE_BANDWIDTHS_RAD_S) * len(SEPARATIONS) + len(Z_BANDWIDTHS_RAD_S) - 1
 
 
 def design_gains(v: TricopterParams, base: CascadeGains, w_r: float, sep: float, w_z: float,
@@ -95,31 +100,52 @@ def _accept(v, gains, scenario):
     return sum(ratios)
 
 
-def tune(v: TricopterParams, base: CascadeGains, scenario: Scenario = PAPER_SCENARIO) -> TuneResult:
-    """Search the fixed grid (see module doc); raises ValueError when no candidate meets every claim."""
+def score_candidate(v: TricopterParams, base: CascadeGains, scenario: Scenario,
+                    point: tuple[float, float, float, float]) -> float | None:
+    """Score of one grid point ``(v_max, w_r, separation, w_z)``, or None when it fails a check. A top-level
+    function of picklable arguments, so the grid can be scored anywhere (see :func:`tune`)."""
+    vmax, w_r, sep, w_z = point
+    return _accept(v, design_gains(v, base, w_r, sep, w_z, vmax), scenario)
+
+
+def tune(v: TricopterParams, base: CascadeGains, scenario: Scenario = PAPER_SCENARIO,
+         map_chunks: Callable | None = None, chunk: int = 10,
+         progress: Callable[[int], None] | None = None) -> TuneResult:
+    """Search the fixed grid (see module doc); raises ValueError when no candidate meets every claim.
+
+    ``map_chunks(fn, items, chunk_size)`` (see :mod:`tricopter_gcs.parallel`) decides where the candidates of each
+    stage are scored; without it they are scored here, one after the other. The choice is made over the scores
+    in grid order, so the result does not depend on where they were computed."""
+    score = partial(score_candidate, v, base, scenario)
+
+    def scores(points):
+        if map_chunks is not None:
+            return list(map_chunks(score, points, chunk, progress=progress).results)
+        out = []
+        for pt in points:
+            out.append(score(pt))
+            if progress is not None:
+                progress(1)
+        return out
+
     tried = accepted = 0
     best = None
     # lateral/yaw loops first, with the middle altitude bandwidth
     wz0 = Z_BANDWIDTHS_RAD_S[len(Z_BANDWIDTHS_RAD_S) // 2]
-    for vmax in MAX_SPEEDS_XY_M_S:
-        for w_r in RATE_BANDWIDTHS_RAD_S:
-            for sep in SEPARATIONS:
-                gains = design_gains(v, base, w_r, sep, wz0, vmax)
-                tried += 1
-                s = _accept(v, gains, scenario)
-                if s is not None:
-                    accepted += 1
-                    if best is None or s < best[0]:
-                        best = (s, w_r, sep, wz0, vmax)
+    stage1 = [(vmax, w_r, sep, wz0) for vmax in MAX_SPEEDS_XY_M_S for w_r in RATE_BANDWIDTHS_RAD_S
+              for sep in SEPARATIONS]
+    for (vmax, w_r, sep, _), s in zip(stage1, scores(stage1)):
+        tried += 1
+        if s is not None:
+            accepted += 1
+            if best is None or s < best[0]:
+                best = (s, w_r, sep, wz0, vmax)
     if best is None:
         raise ValueError(f"no candidate of the tuning grid meets every claim ({tried} tried)")
     _, w_r, sep, _, vmax = best
-    for w_z in Z_BANDWIDTHS_RAD_S:
-        if w_z == wz0:
-            continue
-        gains = design_gains(v, base, w_r, sep, w_z, vmax)
+    stage2 = [(vmax, w_r, sep, w_z) for w_z in Z_BANDWIDTHS_RAD_S if w_z != wz0]
+    for (_, _, _, w_z), s in zip(stage2, scores(stage2)):
         tried += 1
-        s = _accept(v, gains, scenario)
         if s is not None:
             accepted += 1
             if s < best[0]:
