@@ -70,6 +70,17 @@ def parse_scheduler(value: str | None) -> tuple[str, Any]:
     return "address", v
 
 
+def _probe(address: str) -> None:
+    """A tcp:// scheduler that refuses the connection fails now, not after Dask's connect timeout."""
+    import socket
+
+    m = re.fullmatch(r"(?:tcp://)?([^\s/:]+):(\d+)", address)
+    if m is None:
+        return  # another protocol, or Dask's default port: let Dask connect
+    with socket.create_connection((m.group(1), int(m.group(2))), timeout=CONNECT_TIMEOUT_S):
+        pass
+
+
 def _apply(fn: Callable, batched: bool, chunk: Sequence) -> Any:
     return fn(chunk) if batched else [fn(x) for x in chunk]
 
@@ -128,6 +139,7 @@ class Executor:
                     scheduler_port=0, dashboard_address=None, silence_logs=logging.ERROR)
                 self._client = distributed.Client(self._cluster, timeout=CONNECT_TIMEOUT_S)
             else:
+                _probe(self._arg)
                 self._client = distributed.Client(self._arg, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             self.close()
