@@ -27,7 +27,7 @@ import pytest
 distributed = pytest.importorskip("distributed", reason="the cluster extra is not installed (pip install -e '.[dev]')")
 
 from tricopter_gcs.io import builtin_path, load_gains, load_vehicle  # noqa: E402
-from tricopter_gcs.parallel import Executor, map_chunks  # noqa: E402
+from tricopter_gcs.parallel import Executor, lean_environment, map_chunks  # noqa: E402
 from tricopter_gcs.sim.monte_carlo import monte_carlo  # noqa: E402
 from tricopter_gcs.sim.scenario import PAPER_SCENARIO  # noqa: E402
 
@@ -49,9 +49,10 @@ def _wait(pred, timeout_s, what):
 
 
 def _start(args, log: Path) -> subprocess.Popen:
-    # own session: a kill of the process group takes the worker's nanny and its worker process together
+    # own session: a kill of the process group takes the worker's nanny and its worker process together;
+    # the settings the README recommends for workers (no 10 ms stack sampling, calmer monitors)
     return subprocess.Popen([DASK, *args], stdout=log.open("wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            start_new_session=True, cwd=REPO)
+                            start_new_session=True, cwd=REPO, env={**os.environ, **lean_environment()})
 
 
 def _stop(p: subprocess.Popen) -> None:

@@ -100,19 +100,19 @@ def test_unreachable_scheduler_is_a_link_error(tmp_path):
                                "scheduler") and r.stderr.count("\n") == 1
 
 
-def test_local_cluster_of_two_workers_gives_the_local_results(tmp_path):
+def test_local_cluster_of_two_workers_gives_the_local_results(tmp_path, capsys):
     pytest.importorskip("distributed", reason="the cluster extra is not installed")
     args = ["simulate", "--gains", "tuned", "--monte-carlo", "8", "--seed", "4", "--chunk", "2", "--duration", "15"]
-    here = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", *args, "--out", str(tmp_path / "a")],
-                          capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    here = capsys.readouterr().out
     there = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", *args, "--out", str(tmp_path / "b"),
                             "--scheduler", "local:2"], capture_output=True, text=True, timeout=300, cwd=REPO)
-    assert here.returncode == 0 and there.returncode == 0, here.stderr + there.stderr
+    assert there.returncode == 0, there.stderr
     m = re.search(r"^ran on (tcp://127\.0\.0\.1:\d+) \(local:2\): 2 workers ran 4 tasks \(tcp://127\.0\.0\.1:\d+ \d, "
                   r"tcp://127\.0\.0\.1:\d+ \d\); none retried$", there.stdout, re.M)
     assert m, there.stdout
-    # the same table, line for line (the first line holds the wall time)
-    assert here.stdout.splitlines()[1:-1] == [ln for ln in there.stdout.splitlines()[1:-1] if ln != m.group(0)]
+    # the same table, line for line (the first line holds the wall time, the last the output folder)
+    assert here.splitlines()[1:-1] == [ln for ln in there.stdout.splitlines()[1:-1] if ln != m.group(0)]
     a = json.loads((tmp_path / "a" / "monte_carlo_tuned.json").read_text())
     b = json.loads((tmp_path / "b" / "monte_carlo_tuned.json").read_text())
     assert b.pop("ran_on")["workers_at_start"] == 2 and "ran_on" not in a

@@ -37,13 +37,25 @@ from typing import Any, Callable, Sequence
 
 from tricopter_gcs.errors import InputError, LinkError
 
-__all__ = ["MapResult", "Executor", "map_chunks", "parse_scheduler", "describe", "SCHEDULER_HELP"]
+__all__ = ["MapResult", "Executor", "map_chunks", "parse_scheduler", "describe", "lean_environment", "LEAN_CONFIG",
+           "SCHEDULER_HELP"]
 
 SCHEDULER_HELP = ("run on a Dask cluster: local:N starts N worker processes on this machine, tcp://HOST:PORT uses "
                   "a running Dask scheduler (needs: pip install 'tricopter-gcs[cluster]'); default: this machine")
 INSTALL_HINT = "pip install 'tricopter-gcs[cluster]'"
 #: seconds to wait for the scheduler to answer, and for a first worker to join it
 CONNECT_TIMEOUT_S = 10.0
+#: Dask settings for ``local:N`` clusters. Dask's defaults sample every worker thread's stack every 10 ms (the
+#: dashboard's profiler), check event loops every 20 ms and memory every 100 ms: on 2 busy cores that costs ~10 %
+#: of the runs' CPU time; with these it is ~2 % (benchmarks/bench_cluster.py). For workers you start yourself, the
+#: same as environment variables: :func:`lean_environment`.
+LEAN_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.tick.interval": "1s",
+    "distributed.scheduler.work-stealing-interval": "1s",
+}
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ucx|ws|wss)://)?[^\s/:]+(?::\d{1,5})?$")
 
 
@@ -68,6 +80,12 @@ def parse_scheduler(value: str | None) -> tuple[str, Any]:
         raise InputError(f"--scheduler {value!r}: expected local:N or a Dask scheduler address like "
                          "tcp://HOST:PORT")
     return "address", v
+
+
+def lean_environment() -> dict[str, str]:
+    """:data:`LEAN_CONFIG` as the ``DASK_...`` environment variables that ``dask scheduler`` and ``dask worker``
+    read."""
+    return {"DASK_" + k.upper().replace(".", "__").replace("-", "_"): str(v) for k, v in LEAN_CONFIG.items()}
 
 
 def _probe(address: str) -> None:
@@ -121,6 +139,11 @@ class Executor:
         self._lost: list[str] = []
         self._workers_at_start: list[str] = []
 
+    @property
+    def client(self):
+        """The ``distributed.Client`` (None when the work runs in this process)."""
+        return self._client
+
     # -- connection -----------------------------------------------------------------------------------------------
     def __enter__(self) -> "Executor":
         if self.kind == "here":
@@ -134,9 +157,12 @@ class Executor:
         logging.getLogger("distributed").setLevel(level)
         try:
             if self.kind == "local":
-                self._cluster = distributed.LocalCluster(
-                    n_workers=self._arg, threads_per_worker=1, processes=True, host="127.0.0.1",
-                    scheduler_port=0, dashboard_address=None, silence_logs=logging.ERROR)
+                import dask
+
+                with dask.config.set(LEAN_CONFIG):  # read by the scheduler and handed by each nanny to its worker
+                    self._cluster = distributed.LocalCluster(
+                        n_workers=self._arg, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        scheduler_port=0, dashboard_address=None, silence_logs=logging.ERROR)
                 self._client = distributed.Client(self._cluster, timeout=CONNECT_TIMEOUT_S)
             else:
                 _probe(self._arg)
