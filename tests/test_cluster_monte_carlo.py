@@ -74,7 +74,9 @@ def cluster(tmp_path_factory):
         pytest.skip(f"no `dask` command beside {sys.executable}")
     d = tmp_path_factory.mktemp("dask")
     sched_file = d / "scheduler.json"
-    procs = [_start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+    # every port on loopback and free (port 0), the HTTP endpoints too (Dask's default would be 0.0.0.0 / 8787)
+    procs = [_start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--dashboard-address",
+                     "127.0.0.1:0",
                      "--scheduler-file", str(sched_file)], d / "scheduler.log")]
     try:
         address = _wait(lambda: sched_file.exists() and json.loads(sched_file.read_text() or "{}").get("address"),
@@ -83,7 +85,8 @@ def cluster(tmp_path_factory):
         workers = {}
         for name in ("keeper", "victim"):
             workers[name] = _start(["worker", address, "--name", name, "--nthreads", "1", "--nworkers", "1",
-                                    "--host", "127.0.0.1", "--no-dashboard", "--death-timeout", "60"],
+                                    "--host", "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0",
+                                    "--death-timeout", "60"],
                                    d / f"worker-{name}.log")
             procs.append(workers[name])
         client = distributed.Client(address, timeout=30)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -119,3 +120,13 @@ def test_local_cluster_of_two_workers_gives_the_local_results(tmp_path, capsys):
     for d in (a, b):
         d.pop("wall_time_s"), d.pop("runs_per_s")
     assert a == b and a["runs"] == 8
+
+
+def test_a_chunk_that_kills_every_worker_it_runs_on_is_a_link_error():
+    dask = pytest.importorskip("dask", reason="the cluster extra is not installed")
+    from tricopter_gcs.errors import LinkError
+
+    # os._exit(3) ends the worker process that runs it; with no failure allowed, Dask gives up at the first death
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with pytest.raises(LinkError, match="Dask gave up on a chunk after the workers running it died"):
+            map_chunks(os._exit, [3], 1, scheduler="local:1")

@@ -113,6 +113,16 @@ def _run_on_worker(fn: Callable, batched: bool, chunk: Sequence) -> tuple[Any, s
     return _apply(fn, batched, chunk), get_worker().address
 
 
+def _results(completed):
+    """The (future, result) pairs; a chunk that took every worker it ran on down with it is a LinkError."""
+    from distributed import KilledWorker
+
+    try:
+        yield from completed
+    except KilledWorker as exc:
+        raise LinkError(f"Dask gave up on a chunk after the workers running it died: {exc}") from None
+
+
 def _chunks(items: Sequence, chunk_size: int) -> list[Sequence]:
     if chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
@@ -162,7 +172,9 @@ class Executor:
                 with dask.config.set(LEAN_CONFIG):  # read by the scheduler and handed by each nanny to its worker
                     self._cluster = distributed.LocalCluster(
                         n_workers=self._arg, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        scheduler_port=0, dashboard_address=None, silence_logs=logging.ERROR)
+                        scheduler_port=0, silence_logs=logging.ERROR,
+                        # no dashboard; the scheduler's HTTP endpoint (health) on a free loopback port, not 8787
+                        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
                 self._client = distributed.Client(self._cluster, timeout=CONNECT_TIMEOUT_S)
             else:
                 _probe(self._arg)
@@ -227,7 +239,7 @@ class Executor:
         outs: list = [None] * len(chunks)
         ran_on: list = [None] * len(chunks)
         try:
-            for fut, (out, worker) in as_completed(futures, with_results=True):
+            for fut, (out, worker) in _results(as_completed(futures, with_results=True)):
                 i = index[fut.key]
                 outs[i], ran_on[i] = out, worker
                 # release the result on the cluster: a worker lost later then costs no recomputation
@@ -286,12 +298,14 @@ def describe(info: dict, unit: str = "items") -> str:
     if info.get("scheduler") is None:
         return f"ran on this machine ({info.get('tasks', 0)} chunks, in this process)"
     each = ", ".join(f"{w} {n}" for w, n in workers.items())
-    line = (f"ran on {info['scheduler']} ({info['cluster']}): {len(workers)} workers ran "
+    how = "" if info["cluster"] == info["scheduler"] else f" ({info['cluster']})"
+    line = (f"ran on {info['scheduler']}{how}: {len(workers)} workers ran "
             f"{info['tasks']} tasks ({each})")
     lost = info.get("workers_lost") or []
     if info.get("tasks_retried") or lost:
-        line += (f"; {info['tasks_retried']} tasks ({info['items_retried']} {unit}) retried after "
-                 f"{len(lost)} worker{'s' if len(lost) != 1 else ''} were lost")
+        line += (f"; {info['tasks_retried']} task{'s' if info['tasks_retried'] != 1 else ''} "
+                 f"({info['items_retried']} {unit}) retried after "
+                 f"{len(lost)} {'worker was' if len(lost) == 1 else 'workers were'} lost")
     else:
         line += "; none retried"
     return line
