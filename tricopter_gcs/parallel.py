@@ -299,7 +299,7 @@ def describe(info: dict, unit: str = "items") -> str:
         return f"ran on this machine ({info.get('tasks', 0)} chunks, in this process)"
     each = ", ".join(f"{w} {n}" for w, n in workers.items())
     how = "" if info["cluster"] == info["scheduler"] else f" ({info['cluster']})"
-    line = (f"ran on {info['scheduler']}{how}: {len(workers)} workers ran "
+    line = (f"ran on {info['scheduler']}{how}: {len(workers)} worker{'s' if len(workers) != 1 else ''} ran "
             f"{info['tasks']} tasks ({each})")
     lost = info.get("workers_lost") or []
     if info.get("tasks_retried") or lost:
