@@ -49,6 +49,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--noop-tasks", type=int, default=400)
+    ap.add_argument("--idle-s", type=float, default=10.0)
     a = ap.parse_args()
     v, g = load_vehicle(), load_gains("tuned")
     load = os.getloadavg()
@@ -64,6 +65,10 @@ def main() -> None:
         everyone = [me] + workers + [w.parent() for w in workers]  # this process, the workers, their nannies
         # each worker loads the compiled kernel once (numba's cache) before timing: one tiny chunk per worker
         monte_carlo(v, g, 2 * a.workers, seed=0, chunk=1, map_chunks=ex.map_chunks)
+        # what the scheduler, workers and nannies burn with nothing to do (heartbeats, monitors): per second of wall
+        c0, t0 = _cpu_s(everyone), time.perf_counter()
+        time.sleep(a.idle_s)
+        idle_cores = (_cpu_s(everyone) - c0) / (time.perf_counter() - t0)
         wall = {"local": [], "cluster": []}
         cpu = {"local": [], "cluster": []}
         for _ in range(a.repeat):
@@ -101,12 +106,21 @@ def main() -> None:
     print(f"Dask's own cost per task (no-op tasks, same cluster): {per_task_s * 1e3:.2f} ms wall, "
           f"{per_task_cpu_s * 1e3:.2f} ms CPU = {per_task_cpu_s / a.chunk * 1e3:.3f} ms CPU per run at {a.chunk} runs "
           f"per task ({100 * per_task_cpu_s / a.chunk / (cl / a.runs):.2f} % of a run's CPU)")
-    print(f"cluster start-up (once per command): {t_start:.1f} s")
+    print(f"cluster start-up (once per command): {t_start:.1f} s; an idle cluster burns {100 * idle_cores:.1f} % of "
+          f"one core (scheduler, workers, nannies)")
     n = 10_000
     over_wall = (tc - tl) / a.runs
-    print(f"at {n:,} runs (extrapolated from {a.runs:,}: per-run overhead x {n:,}, plus the start-up once): wall "
+    print(f"at {n:,} runs, extrapolated from {a.runs:,} (per-run overhead x {n:,}, plus the start-up once): wall "
           f"{100 * over_wall / (tl / a.runs):+.1f} % ({100 * (over_wall * n + t_start) / (tl / a.runs * n):+.1f} % with "
           f"start-up); CPU {100 * (cc / cl - 1):+.1f} %")
+    # on an idle machine a run's wall time is its CPU time shared over the cores; Dask adds its idle burn over that
+    # wall time, its per-task cost and the start-up
+    cores = os.cpu_count() or 1
+    wall_idle = n * (cl / a.runs) / cores
+    extra = idle_cores * wall_idle / cores + per_task_cpu_s * (n / a.chunk) / cores + t_start
+    print(f"projection for an idle {cores}-core machine, {n:,} runs: local {wall_idle:.0f} s (CPU per run measured "
+          f"here), Dask adds {extra:.1f} s = {100 * extra / wall_idle:.1f} % (idle burn {idle_cores * wall_idle / cores:.1f}"
+          f" s, tasks {per_task_cpu_s * (n / a.chunk) / cores:.1f} s, start-up {t_start:.1f} s)")
 
 
 if __name__ == "__main__":
