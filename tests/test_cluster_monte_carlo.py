@@ -170,7 +170,8 @@ def test_200_runs_lose_nothing_when_a_worker_dies_mid_run(cluster, tmp_path):
     victim = cluster["addresses"]["victim"]
     client = cluster["client"]
     try:
-        # mid-run: the victim has been running one of our chunks for a while (it takes seconds)
+        # mid-run: a chunk of ours has been on the victim for 0.2 s (its first chunk also loads the compiled
+        # kernel, and a 1-thread worker holds a second chunk queued: each is there for longer than that)
         seen = {}
 
         def busy():
@@ -178,7 +179,7 @@ def test_200_runs_lose_nothing_when_a_worker_dies_mid_run(cluster, tmp_path):
             mine = [k for k in client.processing().get(victim, ()) if str(k).startswith("tricopter-gcs-")]
             for k in mine:
                 seen.setdefault(k, now)
-            return any(now - seen[k] > 0.5 for k in mine)
+            return any(now - seen[k] > 0.2 for k in mine)
 
         _wait(busy, 120, "the victim worker to be running a chunk")
         os.killpg(cluster["procs"]["victim"].pid, signal.SIGKILL)
