@@ -12,7 +12,7 @@ import numpy as np
 from tricopter_gcs.io import write_bytes_atomic, write_text_atomic
 
 __all__ = ["write_timeseries_csv", "plot_position", "plot_attitude", "plot_inputs", "plot_thrust_fit",
-           "fidelity_markdown"]
+           "fidelity_markdown", "figure_png"]
 
 
 def _plt():
@@ -156,3 +156,36 @@ def fidelity_markdown(summaries: Sequence[dict], loop_reports: dict[str, list]) 
                          f"{r['max_real_part_1_s']:.3f} | {r['min_damping_ratio']:.3f} |")
         lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def figure_png(spec: dict, dpi: int = 80) -> bytes:
+    """PNG of a figure record of the log report (``tricopter_gcs.analysis.base.figure``): stacked panels of
+    series sharing the x axis; ``spans`` shaded with labels (flight modes)."""
+    plt = _plt()
+    panels = spec.get("panels") or []
+    n = max(1, len(panels))
+    fig, axes = plt.subplots(n, 1, figsize=(8, 1.9 * n + 0.6), sharex=True, squeeze=False)
+    colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f"]
+    for ax, panel in zip(axes[:, 0], panels):
+        for i, s in enumerate(panel.get("series", [])):
+            x = np.array([np.nan if v is None else v for v in s["x"]], dtype=float)
+            y = np.array([np.nan if v is None else v for v in s["y"]], dtype=float)
+            style = s.get("style", "-")
+            kw = {"lw": 1.0, "color": colours[i % len(colours)], "label": s["label"]}
+            if style == "steps":
+                ax.step(x, y, where="post", **kw)
+            else:
+                ax.plot(x, y, ls=style if style in ("-", "--", ":", "-.") else "-", **kw)
+        ax.set_ylabel(panel.get("ylabel", ""), fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize=7)
+        if len(panel.get("series", [])) > 1:
+            ax.legend(fontsize=7, loc="upper right")
+        for k, (a, b, label) in enumerate(spec.get("spans") or []):
+            ax.axvspan(a, b, color=colours[k % len(colours)], alpha=0.06)
+    axes[-1, 0].set_xlabel(spec.get("xlabel", ""), fontsize=8)
+    fig.suptitle(spec.get("title", ""), fontsize=10)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()

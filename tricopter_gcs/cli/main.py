@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "generate",
     "params",
     "sitl",
+    "report",
 )
 
 

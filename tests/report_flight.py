@@ -1,0 +1,129 @@
+"""Fly a hover test through `tricopter-gcs sitl up` and return the flight's ULog (a helper for the report
+tests and benchmark; not a test module).
+
+The flight: arm, take off to 0.8 m, hold, then offboard position steps in x, y, z and yaw (each held, then
+back), land, disarm. With ``repeat`` the step sequence is flown that many times (a long log). The log is
+the vehicle's own file under ``<rootfs>/log/``.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+POS_YAW_MASK = 0b0000_1001_1111_1000
+TAKEOFF_M = 0.8
+
+
+def fly(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int = 1, autopilot: str | None = None,
+        steps: bool = True, hold_s: float = 4.0, wall_timeout_s: float = 600.0) -> Path:
+    from tricopter_gcs.link.connection import open_link
+
+    rootfs = tmp / f"rf{instance}"
+    cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(instance), "--speed", "max",
+           "--rootfs", str(rootfs), "--px4-params", str(PARAMS)]
+    if autopilot:
+        cmd += ["--autopilot", autopilot]
+    if vehicle is not None:
+        cmd += ["--vehicle", str(vehicle)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp)
+    wall_end = time.monotonic() + wall_timeout_s
+    try:
+        with open_link(f"udpin:127.0.0.1:{14550 + instance}", heartbeat_timeout_s=90) as link:
+            state = {"t": 0.0}
+
+            def pump() -> None:
+                m = link.recv(types={"ATTITUDE"}, timeout_s=30.0)
+                if m is None:
+                    raise RuntimeError(f"no ATTITUDE from instance {instance}")
+                state["t"] = m.time_boot_ms * 1e-3
+                if time.monotonic() > wall_end:
+                    raise TimeoutError("flight took too long")
+
+            def wait(dt: float, each=None) -> None:
+                pump()
+                t0 = state["t"]
+                nxt = t0
+                while state["t"] - t0 < dt:
+                    if each is not None and state["t"] >= nxt:
+                        each()
+                        nxt = state["t"] + 0.1
+                    pump()
+
+            def command(c: int, *p: float) -> int:
+                p = list(p) + [0.0] * (7 - len(p))
+                for _ in range(3):
+                    link.send("COMMAND_LONG", target_system=1, target_component=1, command=c, confirmation=0,
+                              **{f"param{i + 1}": float(p[i]) for i in range(7)})
+                    deadline = time.monotonic() + 10.0
+                    while time.monotonic() < deadline:
+                        a = link.recv(types={"COMMAND_ACK"}, timeout_s=0.5)
+                        if a is not None and a.command == c:
+                            return int(a.result)
+                raise RuntimeError(f"no COMMAND_ACK for {c}")
+
+            def sp(x: float, y: float, z: float, yaw: float) -> None:
+                link.send("SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=0, target_system=1, target_component=1,
+                          coordinate_frame=1, type_mask=POS_YAW_MASK, x=x, y=y, z=z, vx=0, vy=0, vz=0, afx=0,
+                          afy=0, afz=0, yaw=yaw, yaw_rate=0)
+
+            wait(3.0)
+            for _ in range(20):
+                if command(400, 1.0) == 0:
+                    break
+                wait(1.0)
+            else:
+                raise RuntimeError("arming refused")
+            assert command(22, 0, 0, 0, math.nan, math.nan, math.nan, TAKEOFF_M) == 0
+            wait(10.0)
+            if steps:
+                m = link.recv(types={"LOCAL_POSITION_NED"}, timeout_s=5.0)
+                x0, y0 = (m.x, m.y) if m is not None else (0.0, 0.0)
+                att = link.recv(types={"ATTITUDE"}, timeout_s=5.0)
+                yaw0 = att.yaw if att is not None else 0.0
+                z0 = -TAKEOFF_M
+                hold = [x0, y0, z0, yaw0]
+                wait(0.5, each=lambda: sp(*hold))
+                assert command(176, 1, 6, 0) == 0  # offboard
+                seq = [(0.5, 0, 0, 0), (0, 0, 0, 0), (0, 0.5, 0, 0), (0, 0, 0, 0), (0, 0, -0.4, 0), (0, 0, 0, 0),
+                       (0, 0, 0, 0.6), (0, 0, 0, 0)]
+                for _ in range(repeat):
+                    for dx, dy, dz, dyaw in seq:
+                        target = (x0 + dx, y0 + dy, z0 + dz, yaw0 + dyaw)
+                        wait(hold_s, each=lambda target=target: sp(*target))
+            else:
+                wait(hold_s * repeat)
+            command(21)  # land
+            t_land = time.monotonic()
+            while time.monotonic() - t_land < 120:
+                hb = link.recv(types={"HEARTBEAT"}, timeout_s=2.0)
+                if hb is not None and hb.type != 6 and not hb.base_mode & 128:
+                    break
+            wait(1.0)
+    except Exception as exc:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        raise RuntimeError(f"flight on instance {instance} failed: {exc}; sitl up said: {err[-3000:]}") from exc
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    logs = sorted(rootfs.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
+    if not logs:
+        raise RuntimeError(f"no ULog under {rootfs}/log: {err[-2000:]}")
+    return logs[-1]
+
+
+if __name__ == "__main__":  # python tests/report_flight.py OUTDIR INSTANCE [REPEAT] [VEHICLE]
+    import shutil
+
+    out = Path(sys.argv[1])
+    out.mkdir(parents=True, exist_ok=True)
+    veh = Path(sys.argv[4]) if len(sys.argv) > 4 else None
+    log = fly(out, int(sys.argv[2]), vehicle=veh, repeat=int(sys.argv[3]) if len(sys.argv) > 3 else 1)
+    dst = out / f"flight{sys.argv[2]}.ulg"
+    shutil.copy(log, dst)
+    print(dst)

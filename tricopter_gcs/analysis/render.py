@@ -1,0 +1,216 @@
+"""Render a report dict (``analysis.report``) as one self-contained HTML page (figures as base64 PNG, inline
+CSS, no scripts, no fonts, no links out), as Markdown, and as JSON. Index pages for a batch."""
+from __future__ import annotations
+
+import base64
+import html as _h
+import json
+import math
+from typing import Any
+
+__all__ = ["to_json", "markdown", "html", "index_html", "index_markdown", "compare_markdown"]
+
+ORDER = ("facts", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
+
+
+def _default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _clean(o: Any) -> Any:
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    return o
+
+
+def to_json(rep: dict) -> str:
+    return json.dumps(_clean(rep), default=_default, indent=1, allow_nan=False) + "\n"
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "-"
+        if v != 0 and (abs(v) < 1e-3 or abs(v) >= 1e5):
+            return f"{v:.4g}"
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _sections(rep: dict) -> list[dict]:
+    s = rep["sections"]
+    return [s[k] for k in ORDER if k in s] + [v for k, v in s.items() if k not in ORDER]
+
+
+def _md_table(t: dict, max_rows: int = 60) -> str:
+    if not t["rows"]:
+        return f"*{t['title']}: none*\n"
+    out = [f"**{t['title']}**", "", "| " + " | ".join(t["columns"]) + " |", "|" + "---|" * len(t["columns"])]
+    for r in t["rows"][:max_rows]:
+        out.append("| " + " | ".join(_fmt(v).replace("|", "\\|").replace("\n", " ") for v in r) + " |")
+    if len(t["rows"]) > max_rows:
+        out.append(f"\n*... {len(t['rows']) - max_rows} more rows in report.json*")
+    return "\n".join(out) + "\n"
+
+
+def _headline(rep: dict) -> list[str]:
+    f = rep["sections"]["facts"]["numbers"]
+    lines = [
+        f"- PX4 {f.get('px4_version') or '?'} ({f.get('git_hash') or '?'}), hardware {f.get('hardware') or '?'}",
+        f"- airframe {f.get('airframe')}, {f.get('mav_type_name') or '?'} ({f.get('vehicle_type') or '?'}), "
+        f"{_fmt(f.get('duration_s'))} s, ULog format v{f.get('ulog_format_version')}",
+        f"- model sections: " + ("apply (vehicle " + rep["model"]["vehicle"] + ")" if rep["model"]["applies"]
+                                 else "do not apply: " + rep["model"]["reason"]),
+    ]
+    dmg = rep["sections"]["facts"].get("damage") or []
+    lines.append("- log completeness: " + ("complete" if not dmg else "; ".join(dmg)))
+    if rep["checks"]:
+        lines.append(f"- checks: {len(rep['checks']) - len(rep['failed'])} of {len(rep['checks'])} passed"
+                     + (" (failed: " + ", ".join(rep["failed"]) + ")" if rep["failed"] else ""))
+    return lines
+
+
+def markdown(rep: dict) -> str:
+    out = [f"# Flight report: {rep['name']}", ""] + _headline(rep) + [""]
+    for s in _sections(rep):
+        out.append(f"## {s['title']}")
+        out.append("")
+        if not s.get("available", True):
+            out.append(f"*Not available: {s.get('reason', '')}*")
+            out.append("")
+            continue
+        nums = {k: v for k, v in s.get("numbers", {}).items() if not isinstance(v, (list, dict))}
+        if nums:
+            out.append(", ".join(f"`{k}` = {_fmt(v)}" for k, v in nums.items()))
+            out.append("")
+        for n in s.get("notes", []):
+            out.append(f"- {n}")
+        if s.get("notes"):
+            out.append("")
+        for t in s.get("tables", []):
+            out.append(_md_table(t))
+        for fg in s.get("figures", []):
+            out.append(f"*Figure: {fg['title']} (in the HTML page; data in report.json)*")
+            out.append("")
+    if rep["checks"]:
+        out.append("## Checks")
+        out.append("")
+        out.append(_md_table({"title": "Checks against the thresholds", "columns": ["check", "value", "limit", "passed"],
+                              "rows": [[c["name"], c["value"], c["limit"], c["passed"]] for c in rep["checks"]]}))
+    if rep.get("comparison"):
+        out.append(compare_markdown(rep["comparison"]))
+    return "\n".join(out) + "\n"
+
+
+CSS = """body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.5em 0;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:left}
+th{background:#f0f0f0}.na{color:#777;font-style:italic}.fail{color:#b00;font-weight:bold}.ok{color:#070}
+img{max-width:100%;display:block;margin:.5em 0}code{background:#f5f5f5}section{border-top:1px solid #ddd;margin-top:1em}"""
+
+
+def _html_table(t: dict, max_rows: int = 80) -> str:
+    e = _h.escape
+    rows = "".join("<tr>" + "".join(f"<td>{e(_fmt(v))}</td>" for v in r) + "</tr>" for r in t["rows"][:max_rows])
+    more = f"<p class='na'>{len(t['rows']) - max_rows} more rows in report.json</p>" if len(t["rows"]) > max_rows else ""
+    if not t["rows"]:
+        return f"<p class='na'>{e(t['title'])}: none</p>"
+    head = "".join(f"<th>{e(c)}</th>" for c in t["columns"])
+    return f"<p><b>{e(t['title'])}</b></p><table><tr>{head}</tr>{rows}</table>{more}"
+
+
+def html(rep: dict) -> str:
+    from tricopter_gcs.report import figure_png
+
+    e = _h.escape
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight report {e(rep['name'])}</title>"
+             f"<style>{CSS}</style></head><body><h1>Flight report: {e(rep['name'])}</h1><ul>"]
+    parts += [f"<li>{e(x[2:])}</li>" for x in _headline(rep)]
+    parts.append("</ul>")
+    for s in _sections(rep):
+        parts.append(f"<section id='{e(s['id'])}'><h2>{e(s['title'])}</h2>")
+        if not s.get("available", True):
+            parts.append(f"<p class='na'>Not available: {e(s.get('reason', ''))}</p></section>")
+            continue
+        nums = {k: v for k, v in s.get("numbers", {}).items() if not isinstance(v, (list, dict))}
+        if nums:
+            parts.append("<p>" + ", ".join(f"<code>{e(k)}</code> = {e(_fmt(v))}" for k, v in nums.items()) + "</p>")
+        if s.get("notes"):
+            parts.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in s["notes"]) + "</ul>")
+        for t in s.get("tables", []):
+            parts.append(_html_table(t))
+        for fg in s.get("figures", []):
+            png = base64.b64encode(figure_png(fg)).decode("ascii")
+            parts.append(f"<img class='figure' id='fig-{e(fg['id'])}' alt='{e(fg['title'])}' src='data:image/png;base64,{png}'>")
+        parts.append("</section>")
+    if rep["checks"]:
+        rows = "".join(f"<tr><td>{e(c['name'])}</td><td>{e(_fmt(c['value']))}</td><td>{e(_fmt(c['limit']))}</td>"
+                       f"<td class='{'ok' if c['passed'] else 'fail'}'>{'pass' if c['passed'] else 'FAIL'}</td></tr>"
+                       for c in rep["checks"])
+        parts.append(f"<section id='checks'><h2>Checks</h2><table><tr><th>check</th><th>value</th><th>limit</th><th>result</th></tr>{rows}</table></section>")
+    if rep.get("comparison"):
+        c = rep["comparison"]
+        parts.append(f"<section id='comparison'><h2>Against {e(c['b'])}</h2>")
+        parts.append(_html_table({"title": f"Numbers differing by more than {c['rel_tol'] * 100:.0f} %",
+                                  "columns": ["section", "number", c["a"], c["b"], "relative"], "rows": c["differences"]}))
+        parts.append(_html_table({"title": "Non-default parameters that differ", "columns": ["name", c["a"], c["b"]],
+                                  "rows": c["parameter_differences"]}))
+        parts.append("</section>")
+    parts.append("</body></html>\n")
+    return "".join(parts)
+
+
+def compare_markdown(c: dict) -> str:
+    return ("## Against " + c["b"] + "\n\n"
+            + _md_table({"title": f"Numbers differing by more than {c['rel_tol'] * 100:.0f} %",
+                         "columns": ["section", "number", c["a"], c["b"], "relative"], "rows": c["differences"]})
+            + "\n" + _md_table({"title": "Non-default parameters that differ", "columns": ["name", c["a"], c["b"]],
+                                "rows": c["parameter_differences"]}))
+
+
+_COLS = ["log", "result", "PX4", "airframe", "vehicle", "duration [s]", "complete", "tricopter", "sf_z RMS [m/s^2]",
+         "kt/m scale", "failed checks"]
+
+
+def _index_rows(results: list) -> list[list[Any]]:
+    rows = []
+    for r in results:
+        s = r.summary
+        if not r.ok:
+            rows.append([r.path.rsplit("/", 1)[-1], f"unreadable: {r.error}"] + [None] * (len(_COLS) - 2))
+            continue
+        rows.append([s["name"], "check failed" if r.exit_code == 1 else "ok", s["px4_version"], s["airframe"], s["vehicle"],
+                     s["duration_s"], s["complete"], s["tricopter"], s["sf_z_rms"], s["kt_over_m"], ", ".join(s["failed"]) or "-"])
+    return rows
+
+
+def index_markdown(results: list) -> str:
+    return "# Flight reports\n\n" + _md_table({"title": f"{len(results)} logs", "columns": _COLS, "rows": _index_rows(results)}, 10000)
+
+
+def index_html(results: list) -> str:
+    e = _h.escape
+    body = []
+    for r, row in zip(results, _index_rows(results)):
+        cells = "".join(f"<td>{e(_fmt(v))}</td>" for v in row[1:])
+        name = e(str(row[0]))
+        link = f"<a href='{e(r.files['html'].rsplit('/', 1)[-1])}'>{name}</a>" if r.files.get("html") else name
+        body.append(f"<tr><td>{link}</td>{cells}</tr>")
+    head = "".join(f"<th>{e(c)}</th>" for c in _COLS)
+    return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight reports</title><style>{CSS}</style>"
+            f"</head><body><h1>Flight reports ({len(results)} logs)</h1><table><tr>{head}</tr>{''.join(body)}</table></body></html>\n")

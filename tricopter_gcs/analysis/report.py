@@ -1,0 +1,347 @@
+"""The post-flight report as data: ``build_report(path, options)`` returns one JSON-able dict with every
+section, number, table and figure (series); ``report_one`` is the picklable per-log unit of work (load,
+analyse, write the HTML/Markdown/JSON files) and ``run_batch`` maps it over several logs through one
+executor seam (``map_logs``), so another scheduler can replace the process pool.
+
+Sections that do not apply say why (``available`` false and ``reason``); damage to the file is in
+``sections.facts.damage``. Checks against the thresholds file give ``checks`` and ``failed``.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+
+from tricopter_gcs.analysis import flight, model_check
+from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
+from tricopter_gcs.errors import InputError
+
+__all__ = ["ReportOptions", "build_report", "analyse", "report_one", "run_batch", "map_logs", "compare",
+           "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult"]
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    vehicle: str | None = None  # vehicle TOML (None: the paper's)
+    params: str | None = None  # the parameter file the user meant to fly
+    thresholds: str | None = None
+    mass_kg: float | None = None  # weighed mass, for kt from kt/m
+    out: str | None = None  # folder for the files (None: no files)
+    formats: tuple[str, ...] = ("html", "md", "json")
+    csv: bool = False
+    fit_vehicle: str | None = None
+
+
+def load_thresholds(path: str | None = None) -> dict[str, dict[str, float]]:
+    import tomllib
+
+    if path is None:
+        text = resources.files("tricopter_gcs.analysis").joinpath("thresholds.toml").read_text("utf-8")
+        src = "built-in thresholds"
+    else:
+        from tricopter_gcs.io import read_text
+
+        text, src = read_text(path), path
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{src}: invalid TOML: {exc}") from None
+    for sec, vals in doc.items():
+        if not isinstance(vals, dict):
+            raise InputError(f"{src}: [{sec}] must be a table of numbers")
+        for k, v in vals.items():
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
+                raise InputError(f"{src}: {sec}.{k} = {v!r}: a positive number is needed")
+    return doc
+
+
+def _meant_params(path: str) -> dict[str, float]:
+    from tricopter_gcs.io import read_text
+    from tricopter_gcs.px4.param_file import parse_param_text
+
+    ps, _ = parse_param_text(read_text(path), source=path)
+    return {k: p.value for k, p in ps.items()}
+
+
+def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
+    """All sections of one loaded log."""
+    from tricopter_gcs.io import load_vehicle
+
+    t0 = time.perf_counter()
+    v = load_vehicle(options.vehicle)
+    thr = load_thresholds(options.thresholds)
+    meant = _meant_params(options.params) if options.params else None
+    secs: dict[str, dict] = {}
+    secs["facts"] = flight.facts(d)
+    secs["params"] = flight.parameters(d, meant, options.params or "")
+    for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", flight.indoor),
+                     ("vibration", flight.vibration)):
+        secs[name] = _guard(name, fn, d)
+    ok, why = model_check.tricopter_applies(d)
+    model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
+    fitted: dict = {}
+    if ok:
+        try:
+            fd = model_check.prepare(d, v)
+            model["actuator_motors_meaning"] = ("ESC command (reference vehicle)" if fd.esc_commands
+                                                else "allocator thrust set-point (PX4)")
+            model["output_map"] = {"servo_channel": fd.omap.servo_channel, "motor_channels": fd.omap.motor_channels,
+                                   "thr_mdl_fac": fd.omap.thr_mdl_fac, "tilt_min_deg": fd.omap.tilt_min_deg,
+                                   "tilt_max_deg": fd.omap.tilt_max_deg, "tilt_direction_deg": fd.omap.tilt_direction_deg,
+                                   "defaulted": list(fd.omap.defaulted)}
+            secs["hover"] = model_check.hover_section(fd, d, v)
+            secs["residuals"], _ = model_check.residual_section(fd, v)
+            ident = model_check.identification(fd, v, options.mass_kg)
+            secs["ident"] = ident.section
+            fitted = ident.fitted
+            secs["servo"] = model_check.servo_sanity(ident, secs["hover"], v, thr.get("hover", {}).get("tilt_error_rad", 0.05))
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a damaged log must still give the rest of the report
+            secs["hover"] = _failed("hover", "Against the model", exc)
+        secs["steps"] = _guard("steps", model_check.steps_section, d, v)
+    else:
+        for sid, title in (("hover", "Hover trim"), ("residuals", "Residuals"), ("ident", "Identification"),
+                           ("servo", "Tail-servo sanity")):
+            secs[sid] = {"id": sid, "title": title, "available": False, "reason": why, "numbers": {}, "tables": [],
+                         "figures": [], "notes": []}
+        secs["steps"] = _guard("steps", model_check.steps_section, d, v)
+    checks = _checks(secs, thr, v, fitted)
+    return {
+        "log": str(d.path), "name": d.path.name, "model": model, "sections": secs, "checks": checks,
+        "failed": [c["name"] for c in checks if not c["passed"]], "fitted": {k: list(x) for k, x in fitted.items()},
+        "analysis_s": time.perf_counter() - t0,
+    }
+
+
+def _failed(sid: str, title: str, exc: BaseException) -> dict:
+    return {"id": sid, "title": title, "available": False,
+            "reason": f"analysis failed on this log's data: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}",
+            "numbers": {}, "tables": [], "figures": [], "notes": []}
+
+
+def _guard(sid: str, fn: Callable, *args: Any) -> dict:
+    try:
+        return fn(*args)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - damaged or unusual data: say so in the section, go on
+        return _failed(sid, sid.capitalize(), exc)
+
+
+def _checks(secs: dict, thr: dict, v, fitted: dict) -> list[dict]:
+    out = []
+
+    def add(name: str, value: float | None, limit: float, what: str) -> None:
+        if value is None or not math.isfinite(value):
+            return
+        out.append({"name": name, "value": float(value), "limit": float(limit), "passed": abs(value) <= limit, "what": what})
+
+    r = secs.get("residuals", {})
+    if r.get("available"):
+        n = r["numbers"]
+        for ax in "xyz":
+            add(f"residual specific force {ax} RMS", n.get(f"sf_{ax}_rms"), thr["residuals"]["specific_force_rms_m_s2"], "m/s^2")
+            add(f"residual angular acceleration {ax} RMS", n.get(f"dw_{ax}_rms"), thr["residuals"]["angular_accel_rms_rad_s2"], "rad/s^2")
+    h = secs.get("hover", {})
+    if h.get("available"):
+        n = h["numbers"]
+        add("hover tilt error", n.get("alpha_error_rad"), thr["hover"]["tilt_error_rad"], "rad")
+        add("hover thrust error", n.get("thrust_error_rel"), thr["hover"]["thrust_error_rel"], "relative")
+        add("hover motor error", n.get("motor_error_max"), thr["hover"]["motor_error"], "thrust / max")
+    if "kt_over_m_scale" in fitted:
+        add("identified kt/m against the vehicle file", fitted["kt_over_m_scale"][0] - 1.0,
+            thr["identification"]["kt_over_m_error_rel"], "relative")
+    return out
+
+
+def build_report(path: str | os.PathLike[str], options: ReportOptions = ReportOptions()) -> dict:
+    """Load and analyse one log (InputError when the file cannot be read at all)."""
+    t0 = time.perf_counter()
+    d = load_ulog(path)
+    t_load = time.perf_counter() - t0
+    rep = analyse(d, options)
+    rep["load_s"] = t_load
+    return rep
+
+
+# ------------------------------------------------------------------------------ merged CSV (pandas)
+def merged_frame(d: ULogData, rate_hz: float = 50.0, topics: Iterable[str] | None = None):
+    """Every numeric field of ``topics`` (default: all) on one time base (``rate_hz``, linear interpolation
+    within each topic's span, NaN outside): a pandas DataFrame with ``t_s`` from the log start."""
+    import pandas as pd
+
+    from tricopter_gcs.analysis.base import resample
+
+    t = np.arange(d.start_s, d.end_s, 1.0 / rate_hz)
+    cols: dict[str, np.ndarray] = {"t_s": t - d.start_s}
+    for name in sorted(topics or d.topics):
+        tp = d.topics.get(name)
+        if tp is None or len(tp["t_s"]) < 2:
+            continue
+        for k, arr in tp.items():
+            if k in ("t_s", "timestamp") or not np.issubdtype(np.asarray(arr).dtype, np.number):
+                continue
+            cols[f"{name}.{k}"] = resample(tp["t_s"], np.asarray(arr, dtype=float), t)
+    return pd.DataFrame(cols)
+
+
+# ------------------------------------------------------------------------------ fitted vehicle file
+_KEYS = {  # vehicle field -> TOML key (section.key)
+    "kt_n_per_rad2_s2": ("rotor", "thrust_coeff_n_per_rad2_s2"),
+    "mass_kg": ("body", "mass_kg"),
+    "jxx_kg_m2": ("inertia", "jxx_kg_m2"),
+    "jyy_kg_m2": ("inertia", "jyy_kg_m2"),
+    "jzz_kg_m2": ("inertia", "jzz_kg_m2"),
+    "servo_time_constant_s": ("tilt_servo", "time_constant_s"),
+}
+
+
+def fit_vehicle_toml(vehicle_spec: str | None, fitted: dict[str, tuple[float, float]], mass_kg: float | None,
+                     log_name: str) -> str:
+    """The vehicle file's text with the fitted values substituted (comments kept), checked by parsing it."""
+    import tomllib
+
+    from tricopter_gcs.io import _resolve, load_vehicle, read_text
+    from tricopter_gcs.model.vehicle import TricopterParams
+
+    v = load_vehicle(vehicle_spec)
+    newv = model_check.fitted_vehicle(v, fitted, mass_kg)
+    text = read_text(_resolve("vehicles", vehicle_spec, "paper"))
+    section = ""
+    out = [f"# Fitted from flight log {log_name} by `tricopter-gcs report --fit-vehicle` (kt at mass {newv.mass_kg:.4g} kg)"]
+    targets = {sk: f for f, sk in _KEYS.items()}
+    for line in text.splitlines():
+        m = re.match(r"^\s*\[([^\]]+)\]", line)
+        if m:
+            section = m.group(1).strip()
+        km = re.match(r"^(\s*)([A-Za-z0-9_]+)(\s*=\s*)([^#\n]+?)(\s*#.*)?$", line)
+        if km and (section, km.group(2)) in targets:
+            f = targets[(section, km.group(2))]
+            old, new = getattr(v, f), getattr(newv, f)
+            if f == "servo_time_constant_s":
+                new_s = f"{new:.4g}"
+            else:
+                new_s = f"{new:.6g}"
+            if old != new:
+                line = f"{km.group(1)}{km.group(2)}{km.group(3)}{new_s}  # fitted (was {km.group(4).strip()})"
+        out.append(line)
+    doc = "\n".join(out) + "\n"
+    TricopterParams.from_mapping(tomllib.loads(doc), source="<fitted vehicle>")
+    return doc
+
+
+# ------------------------------------------------------------------------------ one log, many logs
+@dataclass
+class ReportResult:
+    path: str
+    ok: bool
+    exit_code: int  # 0 written, 1 written and a check failed, 2 unreadable
+    error: str = ""
+    files: dict[str, str] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)
+    report: dict | None = None
+
+
+def _summary(rep: dict) -> dict:
+    f = rep["sections"]["facts"]["numbers"]
+    r = rep["sections"].get("residuals", {}).get("numbers", {})
+    return {
+        "name": rep["name"], "px4_version": f.get("px4_version"), "airframe": f.get("airframe"),
+        "vehicle": f.get("mav_type_name"), "duration_s": f.get("duration_s"), "complete": f.get("complete"),
+        "tricopter": rep["model"]["applies"], "failed": rep["failed"],
+        "sf_z_rms": r.get("sf_z_rms"), "kt_over_m": (rep["fitted"].get("kt_over_m_scale") or [None])[0],
+        "not_applicable": [s["id"] for s in rep["sections"].values() if not s.get("available")],
+    }
+
+
+def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report: bool = False) -> ReportResult:
+    """Load, analyse and (with ``options.out``) write one log's report. Top-level and picklable: the unit
+    of work of :func:`run_batch` and of any other scheduler."""
+    from tricopter_gcs.analysis import render
+    from tricopter_gcs.io import write_text_atomic
+
+    try:
+        d = load_ulog(path)
+        rep = analyse(d, options)
+        files: dict[str, str] = {}
+        if options.out:
+            out = Path(options.out)
+            stem = Path(path).stem
+            if "json" in options.formats:
+                files["json"] = str(write_text_atomic(out / f"{stem}.report.json", render.to_json(rep)))
+            if "md" in options.formats:
+                files["md"] = str(write_text_atomic(out / f"{stem}.md", render.markdown(rep)))
+            if "html" in options.formats:
+                files["html"] = str(write_text_atomic(out / f"{stem}.html", render.html(rep)))
+            if options.csv:
+                files["csv"] = str(write_text_atomic(out / f"{stem}.csv", merged_frame(d).to_csv(index=False, float_format="%.6g")))
+            if options.fit_vehicle and rep["fitted"]:
+                files["vehicle"] = str(write_text_atomic(options.fit_vehicle, fit_vehicle_toml(
+                    options.vehicle, {k: tuple(v) for k, v in rep["fitted"].items()}, options.mass_kg, Path(path).name)))
+        code = 1 if rep["failed"] else 0
+        return ReportResult(str(path), True, code, "", files, _summary(rep), rep if keep_report else None)
+    except InputError as exc:
+        return ReportResult(str(path), False, 2, " ".join(str(exc).split()))
+
+
+def map_logs(fn: Callable, items: list, workers: int | None = None) -> list:
+    """The executor seam: ``fn`` over ``items`` in a process pool (``workers``: default the CPU count, 1 =
+    in this process). Results in the order of ``items``."""
+    n = workers or os.cpu_count() or 1
+    if n <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    with ProcessPoolExecutor(max_workers=min(n, len(items))) as ex:
+        return list(ex.map(fn, items))
+
+
+def _one(args: tuple[str, ReportOptions]) -> ReportResult:
+    return report_one(args[0], args[1])
+
+
+def run_batch(paths: list[str], options: ReportOptions, workers: int | None = None,
+              mapper: Callable[[Callable, list], list] | None = None) -> list[ReportResult]:
+    """One report per log (in parallel through ``mapper``, default :func:`map_logs`), plus an index page
+    comparing them in ``options.out``."""
+    from tricopter_gcs.analysis import render
+    from tricopter_gcs.io import write_text_atomic
+
+    items = [(str(p), options) for p in paths]
+    results = (mapper or (lambda f, xs: map_logs(f, xs, workers)))(_one, items)
+    if options.out:
+        write_text_atomic(Path(options.out) / "index.html", render.index_html(results))
+        write_text_atomic(Path(options.out) / "index.md", render.index_markdown(results))
+    return results
+
+
+# ------------------------------------------------------------------------------ two logs
+def compare(a: dict, b: dict, rel_tol: float = 0.1) -> dict:
+    """Numbers of two reports side by side; differences beyond ``rel_tol`` listed."""
+    rows = []
+    for sid, sa in a["sections"].items():
+        sb = b["sections"].get(sid, {})
+        for k, va in sa.get("numbers", {}).items():
+            vb = sb.get("numbers", {}).get(k)
+            if isinstance(va, bool) or isinstance(vb, bool):
+                if va != vb:
+                    rows.append([sid, k, va, vb, None])
+                continue
+            if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
+                scale = max(abs(va), abs(vb), 1e-9)
+                rel = (vb - va) / scale
+                if abs(rel) > rel_tol:
+                    rows.append([sid, k, va, vb, rel])
+            elif va != vb and (va is not None or vb is not None) and not isinstance(va, (list, dict)):
+                rows.append([sid, k, va, vb, None])
+    pa = {r[0]: r[1] for t in a["sections"]["params"]["tables"][:1] for r in t["rows"]}
+    pb = {r[0]: r[1] for t in b["sections"]["params"]["tables"][:1] for r in t["rows"]}
+    prm = [[k, pa.get(k), pb.get(k)] for k in sorted(set(pa) | set(pb)) if pa.get(k) != pb.get(k)]
+    return {"a": a["name"], "b": b["name"], "rel_tol": rel_tol, "differences": rows, "parameter_differences": prm}
