@@ -20,13 +20,26 @@ POS_YAW_MASK = 0b0000_1001_1111_1000
 TAKEOFF_M = 0.8
 
 
-def fly(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int = 1, autopilot: str | None = None,
+def fly(tmp: Path, instance: int, *args, attempts: int = 2, **kw) -> Path:
+    """:func:`fly_once`, again (fresh rootfs) when the vehicle did not leave the ground: on an overloaded
+    machine the reference vehicle's lockstep loop sometimes stalls at start (reported to the lead)."""
+    for k in range(attempts):
+        try:
+            return fly_once(tmp / f"try{k}", instance, *args, **kw)
+        except RuntimeError as exc:
+            if "did not take off" not in str(exc) or k == attempts - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
+def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int = 1, autopilot: str | None = None,
         steps: bool = True, hold_s: float = 4.0, wall_timeout_s: float = 600.0) -> Path:
     from tricopter_gcs.link.connection import open_link
 
+    tmp.mkdir(parents=True, exist_ok=True)
     rootfs = tmp / f"rf{instance}"
     cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(instance), "--speed", "max",
-           "--rootfs", str(rootfs), "--px4-params", str(PARAMS)]
+           "--rootfs", str(rootfs), "--px4-params", str(PARAMS), "--cpu", "none"]
     if autopilot:
         cmd += ["--autopilot", autopilot]
     if vehicle is not None:
@@ -81,8 +94,10 @@ def fly(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int = 1, 
                 raise RuntimeError("arming refused")
             assert command(22, 0, 0, 0, math.nan, math.nan, math.nan, TAKEOFF_M) == 0
             wait(10.0)
+            m = link.recv(types={"LOCAL_POSITION_NED"}, timeout_s=5.0)
+            if m is None or m.z > -0.6 * TAKEOFF_M:
+                raise RuntimeError(f"did not take off: LOCAL_POSITION_NED {m}")
             if steps:
-                m = link.recv(types={"LOCAL_POSITION_NED"}, timeout_s=5.0)
                 x0, y0 = (m.x, m.y) if m is not None else (0.0, 0.0)
                 att = link.recv(types={"ATTITUDE"}, timeout_s=5.0)
                 yaw0 = att.yaw if att is not None else 0.0
@@ -107,14 +122,26 @@ def fly(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int = 1, 
             wait(1.0)
     except Exception as exc:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
+        out, err = _stop(proc)
         raise RuntimeError(f"flight on instance {instance} failed: {exc}; sitl up said: {err[-3000:]}") from exc
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    out, err = _stop(proc)
     logs = sorted(rootfs.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
     if not logs:
         raise RuntimeError(f"no ULog under {rootfs}/log: {err[-2000:]}")
     return logs[-1]
+
+
+def _stop(proc: subprocess.Popen) -> tuple[str, str]:
+    """SIGINT, then SIGTERM, then SIGKILL (each after a wait): never leave the loop running."""
+    for sig, wait_s in ((signal.SIGINT, 60), (signal.SIGTERM, 20), (signal.SIGKILL, 10)):
+        if proc.poll() is None:
+            proc.send_signal(sig)
+        try:
+            return proc.communicate(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            continue
+    return "", ""
 
 
 if __name__ == "__main__":  # python tests/report_flight.py OUTDIR INSTANCE [REPEAT] [VEHICLE]

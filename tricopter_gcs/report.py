@@ -164,14 +164,19 @@ def figure_png(spec: dict, dpi: int = 80) -> bytes:
     plt = _plt()
     panels = spec.get("panels") or []
     n = max(1, len(panels))
-    fig, axes = plt.subplots(n, 1, figsize=(8, 1.9 * n + 0.6), sharex=True, squeeze=False)
+    from matplotlib.ticker import MaxNLocator
+
+    h = 1.7 * n + 0.7
+    fig, axes = plt.subplots(n, 1, figsize=(8, h), sharex=True, squeeze=False)
+    # fixed margins instead of bbox_inches="tight" (which draws the figure twice)
+    fig.subplots_adjust(left=0.11, right=0.98, top=1 - 0.45 / h, bottom=0.45 / h, hspace=0.12)
     colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f"]
     for ax, panel in zip(axes[:, 0], panels):
         for i, s in enumerate(panel.get("series", [])):
             x = np.array([np.nan if v is None else v for v in s["x"]], dtype=float)
             y = np.array([np.nan if v is None else v for v in s["y"]], dtype=float)
             style = s.get("style", "-")
-            kw = {"lw": 1.0, "color": colours[i % len(colours)], "label": s["label"]}
+            kw = {"lw": 0.9, "color": colours[i % len(colours)], "label": s["label"], "antialiased": False}
             if style == "steps":
                 ax.step(x, y, where="post", **kw)
             else:
@@ -179,6 +184,7 @@ def figure_png(spec: dict, dpi: int = 80) -> bytes:
         ax.set_ylabel(panel.get("ylabel", ""), fontsize=8)
         ax.grid(True, alpha=0.3)
         ax.tick_params(labelsize=7)
+        ax.yaxis.set_major_locator(MaxNLocator(4))
         if len(panel.get("series", [])) > 1:
             ax.legend(fontsize=7, loc="upper right")
         for k, (a, b, label) in enumerate(spec.get("spans") or []):
@@ -186,6 +192,6 @@ def figure_png(spec: dict, dpi: int = 80) -> bytes:
     axes[-1, 0].set_xlabel(spec.get("xlabel", ""), fontsize=8)
     fig.suptitle(spec.get("title", ""), fontsize=10)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
     return buf.getvalue()

@@ -7,6 +7,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.model.frames import quat_to_euler
@@ -64,12 +65,26 @@ def _thin(x: np.ndarray, n: int) -> np.ndarray:
     return x[idx]
 
 
-def series(label: str, x: Sequence[float], y: Sequence[float], max_points: int = 1500, style: str = "-") -> dict:
+def series(label: str, x: Sequence[float], y: Sequence[float], max_points: int = 800, style: str = "-") -> dict:
     xa, ya = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     n = min(len(xa), len(ya))
     xa, ya = _thin(xa[:n], max_points), _thin(ya[:n], max_points)
-    return {"label": label, "x": [round(float(v), 5) if math.isfinite(v) else None for v in xa],
-            "y": [float(f"{v:.6g}") if math.isfinite(v) else None for v in ya], "style": style}
+    return {"label": label, "x": _jlist(np.round(xa, 5)), "y": _jlist(_sig(ya, 6)), "style": style}
+
+
+def _sig(y: np.ndarray, digits: int) -> np.ndarray:
+    """Round to ``digits`` significant digits (vectorised)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mag = np.where(np.isfinite(y) & (y != 0), np.floor(np.log10(np.abs(y))), 0.0)
+        scale = 10.0 ** (digits - 1 - mag)
+        return np.round(y * scale) / scale
+
+
+def _jlist(a: np.ndarray) -> list:
+    """JSON list with None for NaN/inf."""
+    out = a.astype(object)
+    out[~np.isfinite(a)] = None
+    return out.tolist()
 
 
 def figure(fid: str, title: str, xlabel: str, panels: list[dict], kind: str = "line", spans: list | None = None) -> dict:
@@ -120,14 +135,18 @@ def resample(t_src: np.ndarray, y: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out
 
 
-def euler_from_q(q: np.ndarray) -> np.ndarray:
-    """(n, 4) scalar-first quaternions -> (n, 3) roll, pitch, yaw (rad), with the model's quat_to_euler."""
-    q = np.asarray(q, dtype=float)
-    out = np.full((len(q), 3), np.nan)
-    for i in range(len(q)):
+@njit(cache=True)
+def _euler_rows(q):
+    out = np.full((q.shape[0], 3), np.nan)
+    for i in range(q.shape[0]):
         if np.all(np.isfinite(q[i])):
             out[i] = quat_to_euler(q[i])
     return out
+
+
+def euler_from_q(q: np.ndarray) -> np.ndarray:
+    """(n, 4) scalar-first quaternions -> (n, 3) roll, pitch, yaw (rad), with the model's quat_to_euler."""
+    return _euler_rows(np.ascontiguousarray(q, dtype=np.float64))
 
 
 def quat_array(d: ULogData, topic: str, name: str = "q") -> np.ndarray:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from tricopter_gcs.analysis.base import (
     armed_at, figure, finite, has, mode_at, resample, rms, section, series, table,
@@ -85,13 +86,26 @@ class FlightData:
 def _lag(x: np.ndarray, t: np.ndarray, tau: float) -> np.ndarray:
     """First-order lag with time constant tau (exact discretisation on the sample times)."""
     if tau <= 0:
-        return x.copy()
-    y = np.array(x, dtype=float)
+        return np.array(x, dtype=float)
     dt = np.diff(t, prepend=t[0])
     a = 1.0 - np.exp(-np.maximum(dt, 0.0) / tau)
+    return _lag_kernel(np.ascontiguousarray(x, dtype=np.float64), a)
+
+
+@njit(cache=True)
+def _lag_kernel(x, a):
+    y = x.copy()
     for k in range(1, len(y)):
         y[k] = y[k - 1] + a[k] * (x[k] - y[k - 1])
     return y
+
+
+@njit(cache=True)
+def _wrench_rows(w, al, p):
+    out = np.empty((w.shape[0], 6))
+    for k in range(w.shape[0]):
+        out[k] = wrench(w[k, 0], w[k, 1], w[k, 2], al[k], p)
+    return out
 
 
 def _window_mean(t_src: np.ndarray, y: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -167,10 +181,7 @@ def predict(fd: FlightData, v: TricopterParams, alpha: np.ndarray | None = None)
     """Model specific force (n, 3) and angular acceleration (n, 3) from the logged actuators."""
     p = v.to_array()
     al = fd.alpha_cmd if alpha is None else alpha
-    n = len(fd.t)
-    wr = np.empty((n, 6))
-    for k in range(n):
-        wr[k] = wrench(fd.w[k, 0], fd.w[k, 1], fd.w[k, 2], al[k], p)
+    wr = _wrench_rows(np.ascontiguousarray(fd.w, dtype=np.float64), np.ascontiguousarray(al, dtype=np.float64), p)
     sf = wr[:, :3] / v.mass_kg
     jd = np.array([v.jxx_kg_m2, v.jyy_kg_m2, v.jzz_kg_m2])
     om = np.nan_to_num(fd.gyro)

@@ -38,6 +38,8 @@ class ReportOptions:
     formats: tuple[str, ...] = ("html", "md", "json")
     csv: bool = False
     fit_vehicle: str | None = None
+    #: the parser's time limit (s); -1: from the file size (ulog_loader.parse_time_limit_s); None: none
+    parse_time_limit_s: float | None = -1.0
 
 
 def load_thresholds(path: str | None = None) -> dict[str, dict[str, float]]:
@@ -80,8 +82,8 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     thr = load_thresholds(options.thresholds)
     meant = _meant_params(options.params) if options.params else None
     secs: dict[str, dict] = {}
-    secs["facts"] = flight.facts(d)
-    secs["params"] = flight.parameters(d, meant, options.params or "")
+    secs["facts"] = _guard("facts", flight.facts, d)
+    secs["params"] = _guard("params", flight.parameters, d, meant, options.params or "")
     for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", flight.indoor),
                      ("vibration", flight.vibration)):
         secs[name] = _guard(name, fn, d)
@@ -166,7 +168,7 @@ def _checks(secs: dict, thr: dict, v, fitted: dict) -> list[dict]:
 def build_report(path: str | os.PathLike[str], options: ReportOptions = ReportOptions()) -> dict:
     """Load and analyse one log (InputError when the file cannot be read at all)."""
     t0 = time.perf_counter()
-    d = load_ulog(path)
+    d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
     t_load = time.perf_counter() - t0
     rep = analyse(d, options)
     rep["load_s"] = t_load
@@ -270,7 +272,7 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
     from tricopter_gcs.io import write_text_atomic
 
     try:
-        d = load_ulog(path)
+        d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
         rep = analyse(d, options)
         files: dict[str, str] = {}
         if options.out:

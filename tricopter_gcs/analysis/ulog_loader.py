@@ -10,6 +10,8 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import signal
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,8 +64,59 @@ class ULogData:
         return self.end_s - self.start_s
 
 
-def load_ulog(path: str | os.PathLike[str], topics: list[str] | None = None) -> ULogData:
-    """Read ``path`` (optionally only ``topics``). InputError if the file is missing or not a ULog file."""
+class _ParseTimeout(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: float | None):
+    """Interrupt the parser after ``seconds`` (SIGALRM; only in the main thread, else no limit). pyulog can
+    loop forever on some damaged files (a definition message whose size runs past the end of the file makes
+    it seek back before the message and read it again)."""
+    if not seconds or threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
+        yield
+        return
+
+    def _raise(signum, frame):
+        raise _ParseTimeout()
+
+    old = signal.signal(signal.SIGALRM, _raise)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _definitions_cut(p: Path) -> int | None:
+    """Offset of the first definitions-section message that runs past the end of the file (None if none):
+    pyulog seeks back before such a message and reads it again, forever."""
+    size = p.stat().st_size
+    with open(p, "rb") as fh:
+        fh.seek(16)
+        off = 16
+        while off + 3 <= size:
+            hdr = fh.read(3)
+            msg_size, msg_type = hdr[0] | (hdr[1] << 8), hdr[2]
+            if msg_type in (ord("A"), ord("L"), ord("C")):
+                return off if off + 3 + msg_size > size else None
+            if off + 3 + msg_size > size:
+                return off
+            off += 3 + msg_size
+            fh.seek(off)
+    return None
+
+
+def parse_time_limit_s(size_bytes: int) -> float:
+    """Generous: pyulog reads ~10 MB/s on a slow machine; at least 20 s."""
+    return max(20.0, size_bytes / 1e6 * 10.0)
+
+
+def load_ulog(path: str | os.PathLike[str], topics: list[str] | None = None,
+              time_limit_s: float | None = -1.0) -> ULogData:
+    """Read ``path`` (optionally only ``topics``). InputError if the file is missing, not a ULog file, or the
+    parser does not finish within ``time_limit_s`` (default from the file size; None: no limit)."""
     from pyulog import ULog
 
     p = Path(path)
@@ -73,8 +126,17 @@ def load_ulog(path: str | os.PathLike[str], topics: list[str] | None = None) -> 
         raise InputError(f"{p}: empty file (0 bytes), not a ULog file")
     noise = io.StringIO()  # pyulog print()s what it skips; keep stdout clean (--json) and report it
     try:
-        with contextlib.redirect_stdout(noise), contextlib.redirect_stderr(noise):
-            u = ULog(str(p), topics)
+        limit = parse_time_limit_s(p.stat().st_size) if time_limit_s == -1.0 else time_limit_s
+        source: object = str(p)
+        cut = _definitions_cut(p)
+        if cut is not None:  # a definition runs past the end: give pyulog only the whole messages
+            source = io.BytesIO(p.read_bytes()[:cut])
+            noise.write(f"definitions section cut at byte {cut}: a message there runs past the end of the file\n")
+        with contextlib.redirect_stdout(noise), contextlib.redirect_stderr(noise), _time_limit(limit):
+            u = ULog(source, topics)
+    except _ParseTimeout:
+        raise InputError(f"{p}: damaged ULog file: the parser did not finish within {limit:.0f} s "
+                         "(a message runs past the end of the file)") from None
     except Exception as exc:  # pyulog raises plain Exceptions (and others) for bad files
         raise InputError(f"{p}: not a readable ULog file ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") \
             from None
@@ -94,11 +156,18 @@ def load_ulog(path: str | os.PathLike[str], topics: list[str] | None = None) -> 
         defaults = dict(u.get_default_parameters(0)) if u.has_default_parameters else {}
     except Exception:  # noqa: BLE001 - a damaged default-parameter block only loses the defaults
         defaults = {}
+    notes = [ln.strip() for ln in noise.getvalue().splitlines() if ln.strip()][:50]
+    params, bad = _numeric(dict(u.initial_parameters))
+    defaults, bad_d = _numeric(defaults)
+    changed = [(t * 1e-6, n, v) for t, n, v in u.changed_parameters if _is_number(v)]
+    if bad or bad_d or len(changed) != len(u.changed_parameters):
+        notes.append(f"{len(bad) + len(bad_d)} parameters with non-numeric values dropped (damaged definitions): "
+                     + ", ".join(repr(b) for b in (bad + bad_d)[:5]))
     return ULogData(
         path=p,
         topics=out,
-        initial_parameters=dict(u.initial_parameters),
-        changed_parameters=[(t * 1e-6, n, v) for t, n, v in u.changed_parameters],
+        initial_parameters=params,
+        changed_parameters=changed,
         info=dict(u.msg_info_dict),
         messages=msgs,
         start_s=u.start_timestamp * 1e-6,
@@ -110,8 +179,17 @@ def load_ulog(path: str | os.PathLike[str], topics: list[str] | None = None) -> 
         file_version=int(getattr(u, "_file_version", 0)),
         appended=bool(u.has_data_appended),
         file_size=p.stat().st_size,
-        parser_notes=[ln.strip() for ln in noise.getvalue().splitlines() if ln.strip()][:50],
+        parser_notes=notes,
     )
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _numeric(d: dict) -> tuple[dict, list]:
+    good = {k: v for k, v in d.items() if isinstance(k, str) and _is_number(v)}
+    return good, [k for k in d if k not in good]
 
 
 def _level(v: object) -> int:

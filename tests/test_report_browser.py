@@ -1,0 +1,83 @@
+"""The HTML report in a real browser: headless Chromium (Debian's package, `.ci/install-chromium`) opens the
+page with every network request logged; every figure decodes (the DOM after load lists each <img> with its
+natural size), no request leaves the file (only data: URLs), and a screenshot is kept as a test artifact
+(tests/artifacts/report-screenshot.png, git-ignored)."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tricopter_gcs.analysis import render
+from tricopter_gcs.analysis.report import ReportOptions, build_report
+
+REPO = Path(__file__).resolve().parents[1]
+ULOG = REPO.parent / "shared" / "data" / "ulog"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+ARTIFACTS = REPO / "tests" / "artifacts"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+         "--disable-sync", "--no-first-run", "--hide-scrollbars"]
+
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (run .ci/install-chromium)")
+
+# After load, write each image's decoded size into the DOM, so --dump-dom shows whether it rendered.
+PROBE = ("<script>window.addEventListener('load',function(){var o=[];document.querySelectorAll('img').forEach("
+         "function(i){o.push(i.id+':'+i.naturalWidth+'x'+i.naturalHeight+':'+(i.complete?1:0));});"
+         "var p=document.createElement('pre');p.id='probe';p.textContent=o.join(';');document.body.appendChild(p);});"
+         "</script>")
+
+
+def _page(tmp: Path) -> tuple[Path, int]:
+    log = ULOG / "frrs_gps_interference.ulg"
+    if not log.is_file():
+        pytest.skip(f"{log} not present")
+    rep = build_report(log, ReportOptions())
+    page = render.html(rep)
+    n = page.count("<img ")
+    (tmp / "report.html").write_text(page)
+    return tmp / "report.html", n
+
+
+def test_page_is_self_contained_text():
+    """No script, stylesheet link, font or URL other than data: in the generated page."""
+    if not (ULOG / "roboto_test_v1.12.3_fmuv5.ulg").is_file():
+        pytest.skip("shared logs not present")
+    page = render.html(build_report(ULOG / "roboto_test_v1.12.3_fmuv5.ulg", ReportOptions()))
+    assert "<script" not in page and "<link" not in page and "@font-face" not in page and "url(" not in page
+    srcs = re.findall(r"src='([^']*)'", page)
+    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert not re.search(r"https?://", page)
+
+
+def test_chromium_loads_every_figure_without_network(tmp_path):
+    page, n_img = _page(tmp_path)
+    assert n_img >= 5
+    probed = tmp_path / "probed.html"
+    probed.write_text(page.read_text().replace("</body>", PROBE + "</body>"))
+    netlog = tmp_path / "net.json"
+    r = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}", f"--log-net-log={netlog}",
+                        "--virtual-time-budget=5000", "--dump-dom", probed.as_uri()],
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = re.search(r"<pre id=\"probe\">([^<]*)</pre>", r.stdout)
+    assert m, r.stdout[-2000:]
+    imgs = [x.split(":") for x in m.group(1).split(";") if x]
+    assert len(imgs) == n_img
+    for name, size, complete in imgs:
+        w, h = (int(v) for v in size.split("x"))
+        assert complete == "1" and w > 100 and h > 50, (name, size)
+    # the network log: the only URLs the page asked for are its own file and data: images
+    text = netlog.read_text(errors="replace")
+    urls = set(re.findall(r'"url":"([^"]+)"', text))
+    outside = {u for u in urls if not (u.startswith("file://") or u.startswith("data:"))}
+    assert not outside, outside
+    # screenshot of the real page (no probe) as an artifact
+    ARTIFACTS.mkdir(exist_ok=True)
+    shot = ARTIFACTS / "report-screenshot.png"
+    r = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile2'}", "--window-size=1200,2400",
+                        f"--screenshot={shot}", page.as_uri()], capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0 and shot.stat().st_size > 20_000, r.stderr[-2000:]
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,0 +1,106 @@
+"""The full tricopter analysis on logs the reference vehicle writes (`tricopter-gcs sitl up --speed max` with
+the generated PX4 parameters, a hover test with offboard steps in x, y, z and yaw):
+
+- the nominal vehicle: hover trim, residuals and identification agree with the vehicle file (exit code 0);
+- a vehicle file whose mass is -8 % and thrust coefficient +8 % (the bridge flies it, the report is run
+  with the nominal file): the identification recovers kt/m = 1.08 / 0.92 and, at the weighed mass, kt; the
+  checks fail (exit code 1); --fit-vehicle writes a vehicle file with the fitted kt;
+- the same analysis on the HTML page in headless Chromium (test_report_browser.py uses these logs).
+
+Instances 50 and 51 (ports 4610/4611, 18620/18621, 14600/14601, 14630/14631)."""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from report_flight import fly
+from tricopter_gcs.analysis.report import ReportOptions, build_report
+from tricopter_gcs.io import load_vehicle
+
+REPO = Path(__file__).resolve().parents[1]
+MASS_F, KT_F = 0.92, 1.08
+
+
+def _modified_vehicle(tmp: Path) -> Path:
+    v = load_vehicle()
+    text = Path(v.source).read_text()
+    text = re.sub(r"(?m)^mass_kg = [0-9.e-]+", f"mass_kg = {v.mass_kg * MASS_F:.6g}", text)
+    text = re.sub(r"(?m)^thrust_coeff_n_per_rad2_s2 = [0-9.e-]+", f"thrust_coeff_n_per_rad2_s2 = {v.kt_n_per_rad2_s2 * KT_F:.6g}", text)
+    p = tmp / "heavy-weak.toml"
+    p.write_text(text)
+    w = load_vehicle(p)
+    assert w.mass_kg == pytest.approx(v.mass_kg * MASS_F) and w.kt_n_per_rad2_s2 == pytest.approx(v.kt_n_per_rad2_s2 * KT_F)
+    return p
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report_ref")
+    nominal = fly(tmp, 50)
+    modified_file = _modified_vehicle(tmp)
+    modified = fly(tmp, 51, vehicle=modified_file)
+    return {"tmp": tmp, "nominal": nominal, "modified": modified, "modified_file": modified_file}
+
+
+@pytest.mark.slow
+def test_nominal_flight_agrees_with_the_model(flights):
+    rep = build_report(flights["nominal"], ReportOptions())
+    assert rep["model"]["applies"] and rep["model"]["actuator_motors_meaning"].startswith("ESC command")
+    s = rep["sections"]
+    h = s["hover"]["numbers"]
+    assert h["alpha_model_rad"] == pytest.approx(0.2709, abs=1e-3)  # the paper's vehicle: tilt 0.271 rad
+    assert abs(h["alpha_error_rad"]) < 0.01
+    assert abs(h["thrust_error_rel"]) < 0.02
+    r = s["residuals"]["numbers"]
+    assert r["sf_z_rms"] < 0.5 and r["sf_x_rms"] < 0.1 and r["sf_y_rms"] < 0.2
+    f = rep["fitted"]
+    v = load_vehicle()
+    assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.01)
+    assert f["kt_over_m_scale"][1] < 0.01
+    assert f["jxx_kg_m2"][0] == pytest.approx(v.jxx_kg_m2, rel=0.05)
+    assert f["jzz_kg_m2"][0] == pytest.approx(v.jzz_kg_m2, rel=0.05)
+    assert f["servo_effectiveness"][0] == pytest.approx(1.0, abs=0.05)
+    assert not s["servo"]["numbers"]["reversed"] and not s["servo"]["numbers"]["mis_trimmed"]
+    assert s["steps"]["available"] and s["steps"]["numbers"]["steps"] >= 6
+    assert rep["failed"] == []
+
+
+@pytest.mark.slow
+def test_identification_recovers_mass_and_thrust_coefficient(flights, tmp_path):
+    v = load_vehicle()
+    true_mass = v.mass_kg * MASS_F
+    rep = build_report(flights["modified"], ReportOptions(mass_kg=true_mass))
+    f = rep["fitted"]
+    assert f["kt_over_m_scale"][0] == pytest.approx(KT_F / MASS_F, rel=0.01)
+    assert f["kt_n_per_rad2_s2"][0] == pytest.approx(v.kt_n_per_rad2_s2 * KT_F, rel=0.01)
+    # the nominal file no longer fits: the checks say so
+    assert "identified kt/m against the vehicle file" in rep["failed"]
+    # the CLI: exit code 1, and --fit-vehicle writes a vehicle file that loads with the fitted kt
+    out = tmp_path / "fitted.toml"
+    r = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", "report", str(flights["modified"]), "--out",
+                        str(tmp_path), "--mass-kg", str(true_mass), "--fit-vehicle", str(out), "--json"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stderr
+    assert json.loads(r.stdout)["failed"]
+    w = load_vehicle(out)
+    assert w.kt_n_per_rad2_s2 == pytest.approx(v.kt_n_per_rad2_s2 * KT_F, rel=0.01)
+    assert w.mass_kg == pytest.approx(true_mass)
+    # with the true vehicle file the same log passes
+    rep2 = build_report(flights["modified"], ReportOptions(vehicle=str(flights["modified_file"])))
+    assert rep2["fitted"]["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.01)
+    assert rep2["failed"] == []
+
+
+@pytest.mark.slow
+def test_against_lists_the_differences(flights, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", "report", str(flights["nominal"]), "--against",
+                        str(flights["modified"]), "--out", str(tmp_path), "--json"], capture_output=True, text=True, timeout=600)
+    assert r.returncode in (0, 1), r.stderr
+    c = json.loads(r.stdout)["comparison"]
+    names = {(row[0], row[1]) for row in c["differences"]}
+    assert ("ident", "kt_over_m_scale") in names  # 1.0 against 1.17
