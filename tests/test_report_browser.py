@@ -4,6 +4,7 @@ natural size), no request leaves the file (only data: URLs), and a screenshot is
 (tests/artifacts/report-screenshot.png, git-ignored)."""
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -19,15 +20,51 @@ ULOG = REPO.parent / "shared" / "data" / "ulog"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 ARTIFACTS = REPO / "tests" / "artifacts"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync", "--no-first-run", "--hide-scrollbars"]
+         "--disable-sync", "--no-first-run", "--hide-scrollbars",
+         # the browser's own clock query (clients2.google.com/time) is not the page's: switch it off
+         "--disable-features=NetworkTimeServiceQuerying"]
 
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (run .ci/install-chromium)")
 
 # After load, write each image's decoded size into the DOM, so --dump-dom shows whether it rendered.
 PROBE = ("<script>window.addEventListener('load',function(){var o=[];document.querySelectorAll('img').forEach("
          "function(i){o.push(i.id+':'+i.naturalWidth+'x'+i.naturalHeight+':'+(i.complete?1:0));});"
-         "var p=document.createElement('pre');p.id='probe';p.textContent=o.join(';');document.body.appendChild(p);});"
+         "var r=performance.getEntriesByType('resource').map(function(e){return e.name;}).filter(function(n){"
+         "return n.indexOf('data:')!==0;});"
+         "var p=document.createElement('pre');p.id='probe';p.textContent=o.join(';');document.body.appendChild(p);"
+         "var q=document.createElement('pre');q.id='res';q.textContent=r.join(' ');document.body.appendChild(q);});"
          "</script>")
+
+
+def _page_requests(netlog: Path) -> set[str]:
+    """URLs the page's renderer requested (URL_REQUEST_START_JOB with a page initiator), minus file:/data:."""
+    text = netlog.read_text(errors="replace").rstrip()
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError:  # the browser was stopped before closing the JSON
+        doc = json.loads(text.rstrip(",") + "]}")
+    out = set()
+    for e in doc["events"]:
+        p = e.get("params") or {}
+        if "url" in p and "initiator" in p and p["initiator"] != "not an origin":
+            if not (p["url"].startswith("file://") or p["url"].startswith("data:")):
+                out.add(p["url"])
+    return out
+
+
+def _run(args: list[str], timeout: float = 180) -> subprocess.CompletedProcess:
+    return subprocess.run([CHROMIUM, *FLAGS, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_the_request_check_sees_an_outside_request(tmp_path):
+    """Negative control: a page with one https image is caught by the net-log check."""
+    page = tmp_path / "leaky.html"
+    page.write_text("<html><body><img src='https://example.invalid/x.png'></body></html>")
+    netlog = tmp_path / "net.json"
+    r = _run([f"--user-data-dir={tmp_path / 'p'}", f"--log-net-log={netlog}", "--virtual-time-budget=3000", "--dump-dom",
+              page.as_uri()])
+    assert r.returncode == 0
+    assert _page_requests(netlog) == {"https://example.invalid/x.png"}
 
 
 def _page(tmp: Path) -> tuple[Path, int]:
@@ -65,15 +102,15 @@ def test_chromium_loads_every_figure_without_network(tmp_path):
     m = re.search(r"<pre id=\"probe\">([^<]*)</pre>", r.stdout)
     assert m, r.stdout[-2000:]
     imgs = [x.split(":") for x in m.group(1).split(";") if x]
+    res = re.search(r"<pre id=\"res\">([^<]*)</pre>", r.stdout)
+    assert res is not None and res.group(1).strip() == "", res  # the page fetched nothing but data: URLs
     assert len(imgs) == n_img
     for name, size, complete in imgs:
         w, h = (int(v) for v in size.split("x"))
         assert complete == "1" and w > 100 and h > 50, (name, size)
-    # the network log: the only URLs the page asked for are its own file and data: images
-    text = netlog.read_text(errors="replace")
-    urls = set(re.findall(r'"url":"([^"]+)"', text))
-    outside = {u for u in urls if not (u.startswith("file://") or u.startswith("data:"))}
-    assert not outside, outside
+    # the network log: the page asked for nothing but its own file (the browser's own update/time queries,
+    # initiator "not an origin", are not the page's)
+    assert _page_requests(netlog) == set()
     # screenshot of the real page (no probe) as an artifact
     ARTIFACTS.mkdir(exist_ok=True)
     shot = ARTIFACTS / "report-screenshot.png"

@@ -149,19 +149,19 @@ def parameters(d: ULogData, meant: Mapping[str, float] | None = None, meant_sour
     the difference from the configuration the user meant to fly."""
     s = section("params", "Parameters")
     p = d.initial_parameters
-    defaults: dict[str, float] = dict(d.default_parameters)
-    src = "the defaults stored in the log"
-    if not defaults:
-        from tricopter_gcs.px4.metadata import param_table
+    from tricopter_gcs.px4.metadata import param_table
 
-        ver, _ = _version(d)
-        try:
-            tab = param_table(ver or "1.16")
-            src = f"PX4 {ver or 'v1.16'} parameter metadata"
-        except Exception:  # noqa: BLE001 - unsupported version: use the newest table, say so
-            tab = param_table("1.16")
-            src = f"PX4 v1.16 parameter metadata (the log's version {ver or 'unknown'} has no table)"
-        defaults = {k: m.default for k, m in tab.items()}
+    ver, _ = _version(d)
+    try:
+        tab = param_table(ver or "1.16")
+        src = f"PX4 {ver or 'v1.16'} parameter metadata"
+    except Exception:  # noqa: BLE001 - unsupported version: use the newest table, say so
+        tab = param_table("1.16")
+        src = f"PX4 v1.16 parameter metadata (the log's version {ver or 'unknown'} has no table)"
+    defaults: dict[str, float] = {k: m.default for k, m in tab.items()}
+    if d.default_parameters:  # the log's own defaults (airframe defaults included) take precedence
+        defaults.update(d.default_parameters)
+        src = f"the defaults stored in the log, else {src}"
     rows = [r for r in _param_rows(p, defaults) if r[2] is not None]
     unknown = [k for k in p if k not in defaults]
     s["numbers"].update({"parameters": len(p), "non_default": len(rows), "not_in_defaults": len(unknown),
