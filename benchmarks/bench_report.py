@@ -1,5 +1,5 @@
-"""Benchmark of `tricopter-gcs report`: a 10-minute log (the reference vehicle's, flown here unless --log is
-given) and the longest real log: the full report (HTML + Markdown + JSON) against the time pyulog alone
+"""Benchmark of `tricopter-gcs report`: a long log (default the longest real one, 19.6 min; --fly: a
+10-minute hover test flown on the reference vehicle) and the biggest real log: the full report (HTML + Markdown + JSON) against the time pyulog alone
 takes to parse the same file; the batch of every log in ../shared/data/ulog on the machine's cores.
 
     python benchmarks/bench_report.py [--log LONG.ulg] [--workers N]
@@ -44,20 +44,24 @@ def one(path: Path, out: Path) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--log", help="a long log (default: fly a 10-minute hover test on the reference vehicle)")
+    ap.add_argument("--log", help="a long log (default: the longest shared log by duration, "
+                    "pyulog_sample_log_small.ulg, 19.6 min)")
+    ap.add_argument("--fly", action="store_true", help="fly a 10-minute hover test on the reference vehicle instead")
     ap.add_argument("--workers", type=int, default=None)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_report_"))
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (figures on a loaded machine are slower)")
     if a.log:
         long_log = Path(a.log)
+    elif not a.fly and ULOG.is_dir():
+        long_log = ULOG / "pyulog_sample_log_small.ulg"
     else:
         from report_flight import fly
 
         long_log = fly(tmp, 52, repeat=18)  # 8 steps x 4 s x 18 + take-off: ~10 min of flight
     one(long_log, tmp / "long")
     if ULOG.is_dir():
-        longest = max(ULOG.glob("*.ulg"), key=lambda p: p.stat().st_size)
+        longest = max(ULOG.glob("*.ulg"), key=lambda p: p.stat().st_size)  # the biggest file
         one(longest, tmp / "real")
         from tricopter_gcs.analysis.report import ReportOptions, run_batch
 

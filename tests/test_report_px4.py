@@ -1,0 +1,73 @@
+"""The full tricopter analysis on a log that real PX4 v1.16.0 SITL writes when it flies the bridge
+(`sitl up --autopilot px4`, the generated configuration, take-off, 20 s hold, land): PX4's actuator_motors are
+thrust set-points (not ESC commands), and the nominal vehicle's residuals are small and the fitted values
+agree with the vehicle file. Instance 30. Skips where ../shared/px4-sitl is absent."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from px4_harness import PX4_DIR, Pilot, needs_px4
+from tricopter_gcs.analysis.report import ReportOptions, build_report
+from tricopter_gcs.io import load_vehicle
+
+pytestmark = [needs_px4, pytest.mark.sitl]
+INSTANCE = 30
+
+
+@pytest.fixture(scope="module")
+def px4_log(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report_px4")
+    rootfs = tmp / "rootfs"
+    err = tmp / "sitl-up.err"
+    with open(err, "w") as fh:
+        proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--autopilot", "px4",
+                                 "--px4-dir", str(PX4_DIR), "--instance", str(INSTANCE), "--speed", "max",
+                                 "--rootfs", str(rootfs)], cwd=tmp, stdout=subprocess.DEVNULL, stderr=fh, text=True)
+        try:
+            end = time.monotonic() + 240
+            while "sitl up: ready" not in err.read_text(errors="replace"):
+                assert proc.poll() is None and time.monotonic() < end, err.read_text()[-3000:]
+                time.sleep(0.25)
+            pilot = Pilot(f"udpin:127.0.0.1:{14550 + INSTANCE}")
+            try:
+                pilot.takeoff_hold_land(20.0)
+                pilot.wait_s(2.0)
+            finally:
+                pilot.close()
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=10)
+    logs = sorted(rootfs.glob("log/**/*.ulg"))
+    assert logs, f"no PX4 log under {rootfs}/log"
+    return max(logs, key=lambda p: p.stat().st_size)
+
+
+def test_real_px4_log_full_tricopter_analysis(px4_log):
+    rep = build_report(px4_log, ReportOptions())
+    print({k: (s["available"], s["reason"][:120]) for k, s in rep["sections"].items()})
+    print(rep["checks"])
+    print(rep["fitted"])
+    assert rep["model"]["applies"], rep["model"]["reason"]
+    assert rep["model"]["actuator_motors_meaning"].startswith("allocator thrust")
+    assert rep["sections"]["facts"]["numbers"]["px4_version"].startswith("v1.16.0")
+    h = rep["sections"]["hover"]["numbers"]
+    assert abs(h["alpha_error_rad"]) < 0.02
+    assert abs(h["thrust_error_rel"]) < 0.03
+    r = rep["sections"]["residuals"]["numbers"]
+    assert r["sf_z_rms"] < 0.5
+    v = load_vehicle()
+    f = rep["fitted"]
+    assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.02)
+    assert rep["failed"] == [], rep["checks"]
+    if "jxx_kg_m2" in f:
+        assert f["jxx_kg_m2"][0] == pytest.approx(v.jxx_kg_m2, rel=0.15)
