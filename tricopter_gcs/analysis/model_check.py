@@ -147,7 +147,11 @@ def prepare(d: ULogData, v: TricopterParams) -> FlightData:
         gyro = np.column_stack([resample(av["t_s"], av[f"xyz[{i}]"], t) for i in range(3)])
     else:
         gyro = np.column_stack([_window_mean(sc["t_s"], sc[f"gyro_rad[{i}]"], t) for i in range(3)])
-    dgyro = np.column_stack([np.gradient(gyro[:, i], t) if len(t) > 2 else np.zeros(len(t)) for i in range(3)])
+    # mean angular acceleration over each actuator interval (t[k-1], t[k]]: the gyro difference over it; the
+    # model side is averaged over the same interval (_iavg), so sparse actuator logging stays consistent
+    dt = np.diff(t, prepend=np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dgyro = np.vstack([np.full((1, 3), np.nan), np.diff(gyro, axis=0)]) / np.where(dt > 0, dt, np.nan)[:, None]
     armed = armed_at(d, t)
     landed = np.zeros(len(t), dtype=bool)
     if has(d, "vehicle_land_detected", "landed"):
@@ -177,8 +181,23 @@ def _erode(mask: np.ndarray, t: np.ndarray, margin_s: float) -> np.ndarray:
     return out
 
 
+def _iavg(x: np.ndarray) -> np.ndarray:
+    """Mean of the two ends of each interval (t[k-1], t[k]] (trapezoid), first sample kept."""
+    x = np.asarray(x, dtype=float)
+    out = x.copy()
+    out[1:] = 0.5 * (x[1:] + x[:-1])
+    return out
+
+
+def actuator_rate_hz(fd: FlightData) -> float:
+    dt = np.diff(fd.t)
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if len(dt) else math.nan
+
+
 def predict(fd: FlightData, v: TricopterParams, alpha: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Model specific force (n, 3) and angular acceleration (n, 3) from the logged actuators."""
+    """Model specific force (n, 3) and angular acceleration (n, 3) from the logged actuators, averaged over
+    each actuator interval like the measurements."""
     p = v.to_array()
     al = fd.alpha_cmd if alpha is None else alpha
     wr = _wrench_rows(np.ascontiguousarray(fd.w, dtype=np.float64), np.ascontiguousarray(al, dtype=np.float64), p)
@@ -187,7 +206,7 @@ def predict(fd: FlightData, v: TricopterParams, alpha: np.ndarray | None = None)
     om = np.nan_to_num(fd.gyro)
     gyro_t = -np.cross(om, om * jd)
     dom = (wr[:, 3:] + gyro_t) / jd
-    return sf, dom
+    return _iavg(sf), _iavg(dom)
 
 
 def hover_section(fd: FlightData, d: ULogData, v: TricopterParams) -> dict:
@@ -268,6 +287,11 @@ def residual_section(fd: FlightData, v: TricopterParams) -> tuple[dict, dict]:
             numbers[f"{key}_{ax}_rms"] = finite(rms(e))
             numbers[f"{key}_{ax}_mean"] = finite(float(np.nanmean(e)))
     numbers["samples"] = int(m.sum())
+    rate = actuator_rate_hz(fd)
+    numbers["actuator_rate_hz"] = finite(rate)
+    if rate < 40:
+        s["notes"].append(f"actuator_motors logged at {rate:.0f} Hz: angular-acceleration residuals are averages over "
+                          f"{1000 / rate:.0f} ms and not checked (needs >= 40 Hz)")
     s["tables"].append(table(f"Residual statistics over {int(m.sum())} in-air samples",
                              ["quantity", "axis", "RMS residual", "mean residual", "RMS measured", "unit"], rows))
     tt = fd.t - fd.t[0]
@@ -302,20 +326,28 @@ class Identification:
 
 def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = None) -> Identification:
     s = section("ident", "Identification: least-squares fit of the parameters that matter for control")
-    m = fd.air & np.all(np.isfinite(fd.dgyro), axis=1)
-    if m.sum() < 100:
+    m = fd.air & np.all(np.isfinite(fd.dgyro), axis=1) & np.all(np.isfinite(fd.acc), axis=1)
+    rate = actuator_rate_hz(fd)
+    s["numbers"]["actuator_rate_hz"] = finite(rate)
+    if rate < 40:
+        s["notes"].append(f"actuator_motors logged at {rate:.0f} Hz: the angular accelerations (inertias, servo "
+                          "effectiveness and lag) need >= 50 Hz; log actuator_motors/actuator_servos faster (PX4 logger "
+                          "profile, SDLOG_PROFILE bit 4 'high rate', or a topic interval) for them")
+    if m.sum() < max(100, int(2 * rate)) and not (rate < 40 and m.sum() >= 20):
         s["available"] = False
         s["reason"] = f"only {int(m.sum())} in-air samples; at least 100 (2 s at 50 Hz) are needed"
         return Identification(s, {})
     p = v.to_array()
     kt, kd = v.kt_n_per_rad2_s2, v.kd_nm_per_rad2_s2
     l1, l2, l = v.l1_m, v.l2_m, v.arm_length_m
-    o = fd.w[m] ** 2
+    o_all = fd.w ** 2
+    o = o_all[m]
     al = fd.alpha_cmd[m]
+    ia = lambda x_all: _iavg(x_all)[m]  # noqa: E731 - a regressor averaged over each interval, in-air rows
     fitted: dict[str, tuple[float, float]] = {}
     rows = []
     # 1. thrust: accelerometer z = theta * model specific force z (theta = (kt/m) / (kt0/m0))
-    fz_model = -(kt * (o[:, 0] + o[:, 1] + o[:, 2] * np.cos(al))) / v.mass_kg
+    fz_model = ia(-(kt * (o_all[:, 0] + o_all[:, 1] + o_all[:, 2] * np.cos(fd.alpha_cmd))) / v.mass_kg)
     b, se, res, neff = _ols(fz_model[:, None], fd.acc[m, 2])
     theta, sth = float(b[0]), float(se[0])
     m_ref = mass_kg if mass_kg is not None else v.mass_kg
@@ -328,12 +360,13 @@ def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
                  kt_fit, kt, fitted["kt_n_per_rad2_s2"][1], "N/(rad/s)^2", ""])
     rows.append(["mass at the vehicle file's kt", v.mass_kg / theta, v.mass_kg, fitted["mass_kg_at_file_kt"][1], "kg", ""])
     kt_use = kt_fit
-    om = np.nan_to_num(fd.gyro[m])
+    om_all = np.nan_to_num(fd.gyro)
     jd = np.array([v.jxx_kg_m2, v.jyy_kg_m2, v.jzz_kg_m2])
-    gyro_t = -np.cross(om, om * jd)
+    gyro_t = np.column_stack([ia(c) for c in (-np.cross(om_all, om_all * jd)).T])
     # 2. roll and pitch inertia: dw = tau / J + gyroscopic / J + c
-    tx = l1 * kt_use * (o[:, 1] - o[:, 0])
-    ty = l2 * kt_use * (o[:, 0] + o[:, 1]) - l * kt_use * o[:, 2] * np.cos(al) - kd * o[:, 2] * np.sin(al)
+    ca_all = np.cos(fd.alpha_cmd)
+    tx = ia(l1 * kt_use * (o_all[:, 1] - o_all[:, 0]))
+    ty = ia(l2 * kt_use * (o_all[:, 0] + o_all[:, 1]) - l * kt_use * o_all[:, 2] * ca_all - kd * o_all[:, 2] * np.sin(fd.alpha_cmd))
     for name, tau, ax, j0 in (("jxx_kg_m2", tx, 0, v.jxx_kg_m2), ("jyy_kg_m2", ty, 1, v.jyy_kg_m2)):
         y = fd.dgyro[m, ax] - gyro_t[:, ax] / j0
         x = np.column_stack([tau, np.ones(len(tau))])
@@ -347,9 +380,9 @@ def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     # 3. yaw: servo effectiveness (sign) and lag, reaction-torque bias, Jzz
     best = None
     for tau_s in np.arange(0.0, 0.155, 0.005):
-        alf = _lag(fd.alpha_cmd, fd.t, tau_s)[m]
-        servo_term = l * kt_use * o[:, 2] * np.sin(alf)
-        drag_term = -kd * (o[:, 0] + o[:, 1] + o[:, 2] * np.cos(alf))
+        alf = _lag(fd.alpha_cmd, fd.t, tau_s)
+        servo_term = ia(l * kt_use * o_all[:, 2] * np.sin(alf))
+        drag_term = ia(-kd * (o_all[:, 0] + o_all[:, 1] + o_all[:, 2] * np.cos(alf)))
         y = fd.dgyro[m, 2] - gyro_t[:, 2] / v.jzz_kg_m2
         x = np.column_stack([servo_term, np.ones(len(y))])
         b, se, res, _ = _ols(x, y - drag_term / v.jzz_kg_m2)

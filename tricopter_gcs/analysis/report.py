@@ -150,9 +150,11 @@ def _checks(secs: dict, thr: dict, v, fitted: dict) -> list[dict]:
     r = secs.get("residuals", {})
     if r.get("available"):
         n = r["numbers"]
+        fast = (n.get("actuator_rate_hz") or 0) >= 40
         for ax in "xyz":
             add(f"residual specific force {ax} RMS", n.get(f"sf_{ax}_rms"), thr["residuals"]["specific_force_rms_m_s2"], "m/s^2")
-            add(f"residual angular acceleration {ax} RMS", n.get(f"dw_{ax}_rms"), thr["residuals"]["angular_accel_rms_rad_s2"], "rad/s^2")
+            if fast:
+                add(f"residual angular acceleration {ax} RMS", n.get(f"dw_{ax}_rms"), thr["residuals"]["angular_accel_rms_rad_s2"], "rad/s^2")
     h = secs.get("hover", {})
     if h.get("available"):
         n = h["numbers"]
