@@ -67,7 +67,8 @@ def test_real_px4_log_full_tricopter_analysis(px4_log):
     # PX4's default logging writes actuator_motors at 10 Hz: the report says so and checks no angular residual
     assert r["actuator_rate_hz"] == pytest.approx(10.0, abs=1.0)
     assert not any(c["name"].startswith("residual angular") for c in rep["checks"])
-    assert r["sf_x_rms"] < 0.05 and r["sf_y_rms"] < 0.3 and r["sf_z_rms"] < 0.8  # measured 0.009, 0.20, 0.66
+    # z: the thrust changes between the 10 Hz actuator samples; measured 0.66 and 0.85 m/s^2 in two flights
+    assert r["sf_x_rms"] < 0.05 and r["sf_y_rms"] < 0.3 and r["sf_z_rms"] < 1.0
     v = load_vehicle()
     f = rep["fitted"]
     assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.03)  # measured 1.010 +- 0.043

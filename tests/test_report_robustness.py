@@ -112,6 +112,7 @@ def _mutate(b: bytes, rnd: random.Random) -> bytes:
 
 
 @needs_logs
+@pytest.mark.slow
 def test_fuzz_1000_seeded_mutations_no_traceback(tmp_path):
     """Small real bases (prefixes of two logs with definitions and data) keep each case ~30 ms. pyulog
     loops forever on some damaged files: the loader's time limit (2 s here) turns that into a refusal."""
