@@ -51,6 +51,8 @@ def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int 
             state = {"t": 0.0}
 
             def pump() -> None:
+                if proc.poll() is not None:
+                    raise RuntimeError(f"sitl up exited with {proc.returncode}")
                 m = link.recv(types={"ATTITUDE"}, timeout_s=30.0)
                 if m is None:
                     raise RuntimeError(f"no ATTITUDE from instance {instance}")

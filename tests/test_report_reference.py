@@ -7,7 +7,7 @@ the generated PX4 parameters, a hover test with offboard steps in x, y, z and ya
   checks fail (exit code 1); --fit-vehicle writes a vehicle file with the fitted kt;
 - the same analysis on the HTML page in headless Chromium (test_report_browser.py uses these logs).
 
-Instances 50 and 51 (ports 4610/4611, 18620/18621, 14600/14601, 14630/14631)."""
+Instances 53 and 54 (ports 4613/4614, 18623/18624, 14603/14604, 14633/14634)."""
 from __future__ import annotations
 
 import json
@@ -41,9 +41,9 @@ def _modified_vehicle(tmp: Path) -> Path:
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report_ref")
-    nominal = fly(tmp, 50)
+    nominal = fly(tmp, 53)
     modified_file = _modified_vehicle(tmp)
-    modified = fly(tmp, 51, vehicle=modified_file)
+    modified = fly(tmp, 54, vehicle=modified_file)
     return {"tmp": tmp, "nominal": nominal, "modified": modified, "modified_file": modified_file}
 
 
