@@ -68,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
         r = report_one(args.logs[0], opts, keep_report=args.json)
         if not r.ok:
             raise InputError(r.error)
+        if args.fit_vehicle and "vehicle" not in r.files:
+            sys.stderr.write(f"tricopter-gcs: no vehicle file written: nothing was identified from {r.path} "
+                             "(see the Identification section)\n")
         if args.json:
             emit_json(r.report)
         else:
