@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "origin",
     "sitl",
     "hover_test",
+    "report",
 )
 
 
