@@ -2,6 +2,8 @@
 rollback, lossy links, quirks (duplicate echoes, type mismatch, unknown names), reboot and persistence."""
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from param_vehicle import link_to, lossy, snapshot_raw, vehicle
@@ -272,11 +274,13 @@ def test_absent_names_cost_three_reads_on_a_clean_link_and_full_retries_on_a_los
     with vehicle() as r, link_to(r.url) as link:
         n0 = link.frames_sent
         st: dict = {}
+        t0 = time.monotonic()
         found, missing = read_params(link, present + absent, probe=True, stats=st)
         sent = link.frames_sent - n0
+        heartbeats = int(time.monotonic() - t0) + 2  # the link sends a GCS heartbeat each second
         assert set(found) == set(present) and set(missing) == set(absent) and st["clean"]
-        # 20 reads + 3 per absent name, plus at most 2 GCS heartbeats
-        assert 20 + 5 * opts.quick_absent_attempts <= sent <= 20 + 5 * opts.quick_absent_attempts + 2
+        # 20 reads + 3 per absent name (not name_probe_attempts = 10), plus the GCS heartbeats
+        assert 20 + 5 * opts.quick_absent_attempts <= sent <= 20 + 5 * opts.quick_absent_attempts + heartbeats
         n0 = link.frames_sent
         found, missing = read_params(link, present + absent)  # not a probe: full retries
         assert link.frames_sent - n0 >= 20 + 5 * opts.read_attempts

@@ -27,6 +27,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--against", metavar="OTHER.ulg", help="compare with another log (one log)")
     p.add_argument("--csv", action="store_true", help="also write every topic on one 50 Hz time base as LOG.csv")
     p.add_argument("--workers", type=int, help="processes for several logs (default: the CPU count)")
+    from tricopter_gcs.parallel import SCHEDULER_HELP
+
+    p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
+                   help="several logs: " + SCHEDULER_HELP + " (the workers must see the log paths)")
     add_json_option(p)
     p.set_defaults(func=run)
 
@@ -76,10 +80,26 @@ def run(args: argparse.Namespace) -> int:
         else:
             _print_one(r.path, r.exit_code, r.files, None, r.summary)
         return r.exit_code
-    results = run_batch(args.logs, opts, workers=args.workers)
+    ran = None
+    if args.scheduler is None:
+        results = run_batch(args.logs, opts, workers=args.workers)
+    else:  # the same per-log function, in chunks of one log, on a Dask cluster (tricopter_gcs.parallel)
+        from tqdm import tqdm
+
+        from tricopter_gcs.parallel import Executor, describe, parse_scheduler
+
+        parse_scheduler(args.scheduler)  # a bad value: exit 2 before anything starts
+        with Executor(args.scheduler) as ex, tqdm(total=len(args.logs), unit="log", file=sys.stderr,
+                                                    disable=None) as bar:
+            def mapper(fn, items):
+                return ex.map_chunks(fn, items, 1, progress=bar.update).results
+
+            results = run_batch(args.logs, opts, mapper=mapper)
+            ran = ex.info()
+        sys.stderr.write(describe(ran, "logs") + "\n")
     if args.json:
         emit_json({"logs": [{"path": r.path, "exit_code": r.exit_code, "error": r.error, "files": r.files,
-                             "summary": r.summary} for r in results]})
+                             "summary": r.summary} for r in results], "ran_on": ran})
     else:
         for r in results:
             if r.ok:
