@@ -266,7 +266,7 @@ def test_value_changed_after_its_echo_is_caught_and_rolled_back():
 
 def test_absent_names_cost_three_reads_on_a_clean_link_and_full_retries_on_a_lossy_one():
     """Issue 9 (push speed): PX4 SITL lacks 13 names of the generated file. On a link that lost nothing, a name
-    is taken as absent after ProtocolOptions.quick_absent_attempts reads; on a lossy link every absent name gets
+    is taken as absent after ProtocolOptions.quick_absent_attempts reads spanning quick_absent_s; on a lossy link every absent name gets
     the full name_probe_attempts, so a lost reply is never mistaken for an absent parameter."""
     present = [p.name for p in list(DEFAULTS.values())[:20]]
     absent = [f"NO_SUCH_P{i}" for i in range(5)]
@@ -279,8 +279,10 @@ def test_absent_names_cost_three_reads_on_a_clean_link_and_full_retries_on_a_los
         sent = link.frames_sent - n0
         heartbeats = int(time.monotonic() - t0) + 2  # the link sends a GCS heartbeat each second
         assert set(found) == set(present) and set(missing) == set(absent) and st["clean"]
-        # 20 reads + 3 per absent name (not name_probe_attempts = 10), plus the GCS heartbeats
-        assert 20 + 5 * opts.quick_absent_attempts <= sent <= 20 + 5 * opts.quick_absent_attempts + heartbeats
+        # 20 reads + at least 3 per absent name, spanning quick_absent_s (4 measured: 30+45+68 ms < 0.15 s), far
+        # from name_probe_attempts = 10 each; plus the GCS heartbeats
+        q = opts.quick_absent_attempts
+        assert 20 + 5 * q <= sent <= 20 + 5 * (q + 2) + heartbeats < 20 + 5 * opts.name_probe_attempts
         n0 = link.frames_sent
         found, missing = read_params(link, present + absent)  # not a probe: full retries
         assert link.frames_sent - n0 >= 20 + 5 * opts.read_attempts
