@@ -158,8 +158,23 @@ def hover_test(tmp: Path, instance: int, plan: str | Path, *extra: str, mavsdk_u
     return proc.returncode, out_s, err_s, out
 
 
+def down_and_disarmed_in_truth(gt: dict[str, list[float]]) -> tuple[bool, bool]:
+    """(disarmed and at rest on the floor, upright on its feet). Since the plant has real ground contact
+    (issue 13) a crash is a crash: with its rear motor out a tricopter falls and may end on its back."""
+    import math
+
+    speed = math.sqrt(gt["vn_m_s"][-1] ** 2 + gt["ve_m_s"][-1] ** 2 + gt["vd_m_s"][-1] ** 2)
+    rates = math.sqrt(gt["p_rad_s"][-1] ** 2 + gt["q_rad_s"][-1] ** 2 + gt["r_rad_s"][-1] ** 2)
+    down = gt["armed"][-1] == 0 and speed < 0.02 and rates < 0.05 and gt["z_m"][-1] > -0.2
+    return down, bool(gt["landed"][-1] == 1)
+
+
 def landed_and_disarmed_in_truth(gt: dict[str, list[float]]) -> bool:
-    return gt["armed"][-1] == 0 and gt["landed"][-1] == 1
+    ok = gt["armed"][-1] == 0 and gt["landed"][-1] == 1
+    if not ok:
+        last = {k: v[-1] for k, v in gt.items()}
+        print("ground truth at the end:", {k: round(v, 3) for k, v in last.items()})
+    return ok
 
 
 #: the API-link proxy of each running loop (instance -> DropProxy)

@@ -201,6 +201,9 @@ class Pilot:
 
     def arm_when_possible(self, timeout_vehicle_s: float = 40.0) -> None:
         t0 = self.t
+        if self.mode not in ("AUTO_LOITER", ""):  # e.g. still in Land after the last flight: PX4 arms in Hold
+            C.set_mode(self.link, "AUTO_LOITER", on_message=self.on)
+            self.wait_s(1.0)
         while True:
             r = C.arm(self.link, on_message=self.on)
             self.f.acks["arm"] = r.name

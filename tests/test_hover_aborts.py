@@ -8,7 +8,7 @@ import signal
 
 import pytest
 
-from hover_harness import DATA, Loop, hover_test, landed_and_disarmed_in_truth
+from hover_harness import down_and_disarmed_in_truth, DATA, Loop, hover_test, landed_and_disarmed_in_truth
 
 pytest.importorskip("mavsdk")
 
@@ -65,12 +65,22 @@ def test_motor_failure_aborts_and_lands(tmp_path):
     d = json.loads(out_s)
     # a tricopter with its rear motor out falls: what trips first is a tilt, height or speed limit
     assert d["abort"]["reason"] in ("tilt", "min_height", "speed", "yaw_rate", "vehicle_failsafe"), d["abort"]
-    assert landed_and_disarmed_in_truth(gt)
+    # with real ground contact (issue 13) it does not land: it falls (measured: on its back, roll 180 deg);
+    # what the test can demand is that it ends disarmed and at rest on the floor, and that hover-test said so
+    down, upright = down_and_disarmed_in_truth(gt)
+    print(f"motor failure: down and disarmed {down}, upright {upright}; hover-test: {d['abort']}")
+    assert down
 
 
 def test_stuck_tilt_servo_trips_the_yaw_rate_limit(tmp_path):
-    d = _assert_aborted(*_fly_with_fault(tmp_path, 66, "servo_stuck_deg=12"), "yaw_rate")
-    assert d["abort"]["value"] > 30.0
+    rc, out_s, err, gt = _fly_with_fault(tmp_path, 66, "servo_stuck_deg=12")
+    assert rc == 4, err[-3000:]
+    d = json.loads(out_s)
+    assert d["status"] == "aborted" and d["abort"]["reason"] == "yaw_rate" and d["abort"]["value"] > 30.0, d["abort"]
+    # the landing with a servo stuck at 12 deg spins: it may come down on its feet or tip (real ground contact)
+    down, upright = down_and_disarmed_in_truth(gt)
+    print(f"stuck servo: down and disarmed {down}, upright {upright}")
+    assert down
 
 
 def test_wind_pushes_the_vehicle_out_of_the_box(tmp_path):

@@ -72,4 +72,7 @@ def test_real_px4_log_full_tricopter_analysis(px4_log):
     v = load_vehicle()
     f = rep["fitted"]
     assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.03)  # measured 1.010 +- 0.043
-    assert f["jyy_kg_m2"][0] == pytest.approx(v.jyy_kg_m2, rel=0.05)  # measured 0.002703 (file 0.00271)
+    # at 10 Hz the angular fits are not trustworthy (measured Jyy 0.0051 +- 0.0004 against 0.00271 once the plant
+    # had real ground contact; 0.0027 before): the report keeps them out of the fitted values and says why
+    assert not {"jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2", "servo_effectiveness"} & set(f)
+    assert any("not identified (actuators at 10 Hz)" in n for n in rep["sections"]["ident"]["notes"])

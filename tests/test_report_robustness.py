@@ -115,13 +115,13 @@ def _mutate(b: bytes, rnd: random.Random) -> bytes:
 @pytest.mark.slow
 def test_fuzz_1000_seeded_mutations_no_traceback(tmp_path):
     """Small real bases (prefixes of two logs with definitions and data) keep each case ~30 ms. pyulog
-    loops forever on some damaged files: the loader's time limit (2 s here) turns that into a refusal."""
+    loops forever on some damaged files: the loader's time limit (0.25 s here) turns that into a refusal."""
     bases = [(ULOG / "frrs_gps_interference.ulg").read_bytes()[:60_000],
              (ULOG / "frrs_motor_failure.ulg").read_bytes()[:100_000]]
     rnd = random.Random(20261217)
     outcomes = {"report": 0, "refused": 0}
     p = tmp_path / "fuzz.ulg"
-    opts = ReportOptions(parse_time_limit_s=2.0)
+    opts = ReportOptions(parse_time_limit_s=0.25)  # a 100 kB base parses in ~20 ms; an endless loop is cut
     for case in range(1000):
         data = _mutate(bases[case % 2], rnd)
         p.write_bytes(data)

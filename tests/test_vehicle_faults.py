@@ -50,7 +50,7 @@ def test_arming_without_flow_is_accepted_as_px4_does(tmp_path):
         lp.bridge.set_faults(flow_dropout=True)
         lp.run_for(2.0)
         assert lp.command(400, 1) == MAV_RESULT_ACCEPTED
-        lp.run_for(0.5)
+        lp.run_for(1.5)  # the next HEARTBEAT (1 Hz) shows it
         assert lp.armed()
         assert lp.command(400, 0, 21196) == MAV_RESULT_ACCEPTED  # force disarm
         lp.run_for(1.5)  # the next HEARTBEAT (1 Hz) shows it

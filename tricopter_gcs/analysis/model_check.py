@@ -401,6 +401,19 @@ def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
         rows.append(["jzz_kg_m2 (servo angle map assumed right)", fitted["jzz_kg_m2"][0], v.jzz_kg_m2, fitted["jzz_kg_m2"][1], "kg m^2", ""])
         rows.append(["tilt-servo lag (first order, grid 5 ms)", tau_s, v.servo_time_constant_s, 0.005, "s", ""])
         rows.append(["yaw torque bias (rear motor reaction / trim)", fitted["yaw_torque_bias_nm"][0], 0.0, fitted["yaw_torque_bias_nm"][1], "N m", ""])
+    if rate < 40:
+        # angular fits from actuator samples this sparse are not trustworthy (measured on PX4 v1.16.0 SITL's
+        # default 10 Hz logging: Jxx 17x, Jyy 0.0051 +- 0.0004 against 0.00271): shown, never used
+        angular = ("jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2", "servo_effectiveness", "servo_lag_s", "yaw_torque_bias_nm")
+        dropped = [k for k in angular if k in fitted]
+        for k in dropped:
+            del fitted[k]
+        for r in rows:
+            if isinstance(r[0], str) and (r[0].split(" ")[0] in angular or r[0].startswith(("tilt-servo", "yaw torque"))):
+                r[5] = (r[5] + "; " if r[5] else "") + f"not used: actuators logged at {rate:.0f} Hz (< 40 Hz)"
+        if dropped:
+            s["notes"].append(f"not identified (actuators at {rate:.0f} Hz): {', '.join(dropped)}; --fit-vehicle keeps "
+                              "the vehicle file's values for them")
     for k, (val, sd) in fitted.items():
         s["numbers"][k] = finite(val)
         s["numbers"][k + "_sigma"] = finite(sd)
