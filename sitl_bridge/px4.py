@@ -22,16 +22,15 @@ plays the simulator on TCP 4560+N and PX4 itself (``bin/px4`` of a ``px4_sitl_de
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.link.commands import DEFAULT_ORIGIN
 
 __all__ = ["Px4Build", "find_px4_build", "Px4Process", "gcs_port", "api_port", "simulator_port",
            "gcs_claim_url", "gcs_url", "api_url", "wait_ready", "ReadyState", "DEFAULT_AIRFRAME",
@@ -39,13 +38,10 @@ __all__ = ["Px4Build", "find_px4_build", "Px4Process", "gcs_port", "api_port", "
 
 DEFAULT_AIRFRAME = 10016  # none_iris: PX4 with the external (MAVLink) simulator, no Gazebo
 PX4_SITL_ENV = "PX4_SITL_DIR"
-#: where the EKF origin is put when there is no GPS (lat deg, lon deg, alt m AMSL): PX4's SITL home
-DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
 # SYS_STATUS onboard_control_sensors_health bit that PX4 sets while its pre-arm checks pass
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 # ESTIMATOR_STATUS flags
-ESTIMATOR_ATTITUDE, ESTIMATOR_VELOCITY_HORIZ, ESTIMATOR_POS_HORIZ_REL, ESTIMATOR_POS_HORIZ_ABS = 1, 2, 8, 16
-ESTIMATOR_CONST_POS_MODE = 128
+ESTIMATOR_ATTITUDE, ESTIMATOR_POS_HORIZ_REL = 1, 8
 
 
 def simulator_port(instance: int) -> int:

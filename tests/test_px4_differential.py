@@ -5,7 +5,6 @@ the reason. A new difference (or a listed one that went away) fails CI."""
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 import tempfile

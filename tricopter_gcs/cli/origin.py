@@ -12,8 +12,9 @@ from typing import Any
 
 from tricopter_gcs.cli.main import add_json_option, emit_json
 from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.link.commands import DEFAULT_ORIGIN
 
-DEFAULT_LAT, DEFAULT_LON, DEFAULT_ALT_M = 47.397742, 8.545594, 488.0  # PX4 SITL's home
+DEFAULT_LAT, DEFAULT_LON, DEFAULT_ALT_M = DEFAULT_ORIGIN  # PX4 SITL's home
 
 
 def register(subparsers: Any) -> None:

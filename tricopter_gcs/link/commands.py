@@ -10,7 +10,8 @@ PX4 facts used here (``../shared/docs/px4-reference.md`` H and I, PX4 ``src/modu
   "Resolve system health failures first". SET_GPS_GLOBAL_ORIGIN sets EKF2's origin; from then on the local
   position also gives a global one.
 - Time: every telemetry message carries the vehicle's boot time (``time_boot_ms`` or ``time_usec``); in
-  lockstep SITL it is the simulator's time. :func:`vehicle_time_s` reads it, so waits can be in vehicle time.
+  lockstep SITL it is the simulator's time. :func:`vehicle_time_s` reads it, so waits can be in vehicle time
+  (:func:`set_global_origin` times out in vehicle time).
 """
 from __future__ import annotations
 
@@ -18,13 +19,14 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from tricopter_gcs.errors import LinkError
 
 __all__ = [
     "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
-    "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "wait_until", "PX4_MODES",
+    "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "PX4_MODES", "DEFAULT_ORIGIN",
 ]
 
+#: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): PX4 SITL's home
+DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -155,26 +157,3 @@ def set_global_origin(link: Any, lat_deg: float, lon_deg: float, alt_m: float, t
         if t0 is not None and t_now - t0 > timeout_s:
             return False
     return False
-
-
-def wait_until(link: Any, predicate: Callable[[Any], bool], timeout_vehicle_s: float,
-               wall_timeout_s: float | None = None) -> Any:
-    """Read messages until ``predicate(msg)`` is true; return that message. The timeout is in VEHICLE time
-    (from the messages' own timestamps), so a slow or loaded host does not shorten it; ``wall_timeout_s``
-    (default 30 s + 5 x the vehicle timeout) only guards against a vehicle that stopped talking.
-    Raises LinkError on either timeout."""
-    wall_deadline = time.monotonic() + (wall_timeout_s if wall_timeout_s is not None else 30.0 + 5 * timeout_vehicle_s)
-    t0: float | None = None
-    while True:
-        m = link.recv(timeout_s=max(0.05, min(1.0, wall_deadline - time.monotonic())))
-        if m is not None:
-            if predicate(m):
-                return m
-            t = vehicle_time_s(m)
-            if t is not None:
-                if t0 is None:
-                    t0 = t
-                elif t - t0 > timeout_vehicle_s:
-                    raise LinkError(f"condition not met within {timeout_vehicle_s:g} s of vehicle time")
-        if time.monotonic() > wall_deadline:
-            raise LinkError("vehicle silent: condition not met before the wall-clock guard")
