@@ -97,7 +97,11 @@ def observe(tmp: Path, autopilot: str) -> dict:
                     C.disarm(p.link, force=True, on_message=p.on)
                 obs[f"ack_hold_after_{mode.lower()}"] = C.set_mode(p.link, "AUTO_LOITER", on_message=p.on).name
                 p.wait_s(1.0)
-            # flight 1: take-off, Hold, offboard step, back to Hold, range loss
+            # flight 1: take-off, Hold, offboard step, back to Hold, range loss. The logs before it are counted
+            # so that the flight's own log is compared: whether PX4 writes a log for an arming of a second or
+            # less (the refusal checks above) depends on when its logger polls (measured 2 and 3 logs after the
+            # same script), so those are not compared
+            logs_before = len(list_logs(p.link))
             p.arm_when_possible()
             obs["ack_takeoff"] = p.command("takeoff", 22, 0, 0, 0, NAN, NAN, NAN, NAN).name
             p.pump_until(lambda: p.mode == "AUTO_LOITER" and p.t > (p.f.t_armed or 0) + 1, 30, "takeoff -> Hold")
@@ -125,7 +129,7 @@ def observe(tmp: Path, autopilot: str) -> dict:
             # first" once the plant had real ground contact; not compared here, see the issue notes)
             # logs: one per flight (logging from arming), the newest downloads whole
             entries = list_logs(p.link)
-            obs["log_count"] = len(entries)
+            obs["logs_from_the_flight"] = len(entries) - logs_before
             newest = max(entries, key=lambda e: (e.time_utc_s, e.id))
             # (PX4's id order is its directory listing: neither oldest- nor newest-first across runs, measured
             # [3, 2, 1, 0] and [1, 0, 2, 3] by time; so nothing is compared on it: pick by time_utc)
@@ -179,7 +183,7 @@ def test_px4_itself_behaves_as_the_toolkit_documents(observations):
     assert px4["ack_unsupported_command"] == "UNSUPPORTED"
     assert px4["mode_after_takeoff"] == "AUTO_LOITER"
     assert px4["ack_offboard_with_setpoints"] == "ACCEPTED" and abs(px4["offboard_x_moved_m"] - 0.25) < 0.1
-    assert px4["log_count"] >= 1 and px4["log_download_whole_ulog"]
+    assert px4["logs_from_the_flight"] == 1 and px4["log_download_whole_ulog"]
 
 
 def _refusals(tmp: Path, autopilot: str) -> dict:
