@@ -11,8 +11,11 @@ plays the simulator on TCP 4560+N and PX4 itself (``bin/px4`` of a ``px4_sitl_de
 - Its GCS link binds UDP 18570+N and sends to 14550 for every instance, until the first ground station
   that talks to it: from then on it answers that address only, for the rest of the boot. So the loop
   claims the link once from UDP port 14550+N (:data:`gcs_port`): every later ground tool listens there
-  (``udpin:127.0.0.1:14550+N``), for either autopilot. The API/offboard link (MAVSDK) is
-  ``udpin://127.0.0.1:14540+N``.
+  (``udpin:127.0.0.1:14550+N``), for either autopilot. The API/offboard link (MAVSDK) binds 14580+N and
+  sends to 14540+N, but for instances above 9 to 14549 for all of them (``etc/init.d-posix/px4-rc.mavlink``:
+  ``[ "$px4_instance" -gt 9 ] && udp_offboard_port_remote=14549``); it too keeps the first partner it hears.
+  So for N > 9 the loop claims it from 14540+N (:func:`claim_api_link`): MAVSDK is
+  ``udpin://127.0.0.1:14540+N`` for every instance, as for the reference vehicle.
 - Parameters persist in ``parameters.bson`` of the working folder; EKF2_HGT_REF, SYS_HAS_GPS and others
   take effect only after a reboot. So the configuration is applied in a first boot (a parameter push: the
   same transaction a user runs against a Pixhawk), PX4 is restarted, a second push proves that nothing is
@@ -33,7 +36,7 @@ from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link.commands import DEFAULT_ORIGIN
 
 __all__ = ["Px4Build", "find_px4_build", "Px4Process", "gcs_port", "api_port", "simulator_port",
-           "gcs_claim_url", "gcs_url", "api_url", "wait_ready", "ReadyState", "DEFAULT_AIRFRAME",
+           "gcs_claim_url", "gcs_url", "api_url", "claim_api_link", "wait_ready", "ReadyState", "DEFAULT_AIRFRAME",
            "DEFAULT_ORIGIN", "PX4_SITL_ENV"]
 
 DEFAULT_AIRFRAME = 10016  # none_iris: PX4 with the external (MAVLink) simulator, no Gazebo
@@ -68,6 +71,37 @@ def api_url(instance: int) -> str:
 def gcs_claim_url(instance: int) -> str:
     """Talk first to PX4's GCS port 18570+N from 14550+N, so that PX4 answers there for the whole boot."""
     return f"udpout:127.0.0.1:{18570 + instance}?local_port={gcs_port(instance)}"
+
+
+def claim_api_link(instance: int, timeout_s: float = 10.0) -> bool:
+    """Make PX4's API link (UDP 14580+N) send to 14540+N: greet it from that port until it answers there,
+    then free the port for MAVSDK. Instances 0-9 send there already (returns False, nothing sent); above 9
+    PX4 would send to 14549. Raises LinkError when the port is taken or PX4 does not answer."""
+    import socket
+
+    from tricopter_gcs.link.codec import MavCodec
+
+    if instance <= 9:
+        return False
+    hello = MavCodec(255, 190).encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0,
+                                      system_status=4, mavlink_version=3)
+    px4 = ("127.0.0.1", 14580 + instance)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", api_port(instance)))
+        except OSError as exc:
+            raise LinkError(f"cannot claim PX4's API link: UDP port {api_port(instance)} is in use ({exc})") from None
+        s.settimeout(0.2)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                s.sendto(hello, px4)
+                _, addr = s.recvfrom(4096)
+                if addr[1] == px4[1]:
+                    return True
+            except (socket.timeout, ConnectionRefusedError):  # not started yet, or nothing within 0.2 s
+                continue
+    raise LinkError(f"PX4's API link (UDP {px4[1]}) did not answer on {api_port(instance)} within {timeout_s:g} s")
 
 
 @dataclass(frozen=True)

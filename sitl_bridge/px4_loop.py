@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from sitl_bridge.px4 import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_url, gcs_claim_url, gcs_url,
-                             simulator_port, wait_ready)
+from sitl_bridge.px4 import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_url, claim_api_link, gcs_claim_url,
+                             gcs_url, simulator_port, wait_ready)
 from tricopter_gcs.errors import InputError, LinkError
 
 __all__ = ["Px4LoopConfig", "Px4Loop", "default_configuration"]
@@ -128,6 +128,11 @@ class Px4Loop:
             tail = self.px4.console_tail() if self.px4 else ""
             raise LinkError(f"PX4 (instance {self.cfg.instance}) sent no heartbeat within {HEARTBEAT_TIMEOUT_S:g} s"
                             + (f"; its console ends with:\n{tail}" if tail else "")) from None
+        try:
+            claim_api_link(self.cfg.instance)
+        except LinkError:
+            link.close()
+            raise
         return link
 
     def _halt_px4(self) -> None:

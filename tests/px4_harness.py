@@ -107,6 +107,23 @@ class SitlUp:
             self.kill()
 
 
+def mavsdk_url_hears_the_vehicle(ready_line: str, timeout_s: float = 5.0) -> bool:
+    """Whether MAVLink arrives where the 'sitl up: ready' line tells MAVSDK to listen (a UDP bind there)."""
+    import re
+    import socket
+
+    m = re.search(r"MAVSDK udpin://127\.0\.0\.1:(\d+)", ready_line)
+    assert m, ready_line
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", int(m.group(1))))
+        s.settimeout(timeout_s)
+        try:
+            data, _ = s.recvfrom(65535)
+        except socket.timeout:
+            return False
+    return data[:1] in (b"\xfd", b"\xfe")
+
+
 def ground_truth(rootfs: Path) -> dict[str, list[float]]:
     files = sorted((rootfs / "groundtruth").glob("*.csv"))
     assert len(files) == 1, f"expected one ground-truth file in {rootfs / 'groundtruth'}: {files}"

@@ -43,6 +43,40 @@ def test_pull_is_complete_and_exact():
         assert rep.hash_check == r.server.hash_check() and rep.n_rerequested == 0
 
 
+def test_a_stalled_reader_still_takes_the_whole_list_stream():
+    """A reader stalled for longer than the list's idle window (a loaded machine, or a progress bar that
+    imports tqdm on its first call) finds the rest of the stream buffered: the stream is not over, and no
+    parameter is re-requested. Before the fix a 0.3 s stall after the first PARAM_VALUE made the pull
+    re-request 881 of PX4's 882 parameters."""
+    stalls = []
+
+    def progress(phase, done, total):
+        if not stalls:
+            stalls.append(done)
+            time.sleep(1.0)  # > list_idle_s (0.3 s) while the vehicle keeps sending
+
+    with vehicle() as r, link_to(r.url) as link:
+        rep = pull(link, progress=progress)
+        assert stalls == [1]
+        assert rep.params == r.server.params()
+        assert rep.n_from_list == rep.param_count and rep.n_rerequested == 0
+
+
+def test_udp_links_ask_for_a_large_receive_buffer():
+    import socket
+
+    from tricopter_gcs.link.connection import UDP_RCVBUF_BYTES
+
+    try:
+        rmem_max = int(open("/proc/sys/net/core/rmem_max").read())
+    except OSError:
+        pytest.skip("no /proc/sys/net/core/rmem_max to compare with")
+    with vehicle() as r, link_to(r.url) as link:
+        got = link._t.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    # Linux doubles the value asked for (bookkeeping) and caps the request at rmem_max
+    assert got >= min(UDP_RCVBUF_BYTES, rmem_max)
+
+
 def test_push_100_parameters_verified_bit_for_bit():
     desired = _hundred()
     backups = []

@@ -12,12 +12,15 @@ from pathlib import Path
 
 import pytest
 
-from px4_harness import HAVE_PX4, PX4_DIR, NAN, Pilot, SitlUp, bridge_fault
+from px4_harness import HAVE_PX4, PX4_DIR, NAN, Pilot, SitlUp, bridge_fault, mavsdk_url_hears_the_vehicle
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.log_download import download_log, list_logs
 from tricopter_gcs.link.param_protocol import pull
 
-pytestmark = [pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)"),
+# real PX4 in lockstep: about 90 s idle for this module's slowest test, over 300 s (the suite's timeout) with
+# four CPU-bound jobs beside it (measured 2026-12-17); still bounded
+PX4_TIMEOUT = pytest.mark.timeout(900)
+pytestmark = [PX4_TIMEOUT, pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)"),
               pytest.mark.sitl]
 
 CONTROL_PORT = {"px4": 47441, "reference": 47442}
@@ -68,6 +71,8 @@ def observe(tmp: Path, autopilot: str) -> dict:
     obs: dict = {}
     cport = CONTROL_PORT[autopilot]
     with SitlUp(tmp, INSTANCE[autopilot], autopilot, extra=["--control-port", str(cport)]) as up:
+        # the API link where the ready line says (PX4 sends to 14549 for instances above 9 unless claimed)
+        obs["mavsdk_url_hears_the_vehicle"] = mavsdk_url_hears_the_vehicle(up.ready_line)
         p = Pilot(up.url)
         try:
             rep = pull(p.link)
@@ -180,6 +185,7 @@ def test_px4_itself_behaves_as_the_toolkit_documents(observations):
     """Facts about PX4 the toolkit relies on (README, px4-reference.md H/I), checked on PX4 itself."""
     px4 = observations["px4"]
     assert px4["param_hash_check_present"] and px4["params_missing"] == []
+    assert px4["mavsdk_url_hears_the_vehicle"]
     assert px4["ack_unsupported_command"] == "UNSUPPORTED"
     assert px4["mode_after_takeoff"] == "AUTO_LOITER"
     assert px4["ack_offboard_with_setpoints"] == "ACCEPTED" and abs(px4["offboard_x_moved_m"] - 0.25) < 0.1

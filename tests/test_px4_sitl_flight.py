@@ -9,7 +9,10 @@ import pytest
 
 from px4_harness import SitlUp, Pilot, deg, ground_truth, needs_px4, touchdown, window, yaw_rate_fit
 
-pytestmark = [needs_px4, pytest.mark.sitl]
+# real PX4 in lockstep: about 90 s idle for this module's slowest test, over 300 s (the suite's timeout) with
+# four CPU-bound jobs beside it (measured 2026-12-17); still bounded
+PX4_TIMEOUT = pytest.mark.timeout(900)
+pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
 
 HOLD_S = 30.0
 TARGET_M = 0.45

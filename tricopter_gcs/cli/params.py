@@ -94,20 +94,21 @@ class _Bars:
     def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled
         self.bars: dict[str, Any] = {}
+        if enabled:  # imported here, before the link is busy: not inside the first progress call of a stream
+            from tqdm import tqdm
+
+            self._tqdm = tqdm
 
     def __call__(self, phase: str, done: int, total: int) -> None:
         if not self.enabled:
             return
-        from tqdm import tqdm
-
         bar = self.bars.get(phase)
         if bar is None:
-            bar = self.bars[phase] = tqdm(total=total, desc=f"{phase:<8}", unit="param", file=sys.stderr,
-                                          disable=None, leave=True)
+            bar = self.bars[phase] = self._tqdm(total=total, desc=f"{phase:<8}", unit="param", file=sys.stderr,
+                                                disable=None, leave=True)
         if total and bar.total != total:
             bar.total = total
-        bar.n = done
-        bar.refresh()
+        bar.update(done - bar.n)  # redraws at most every tqdm mininterval
 
     def close(self) -> None:
         for b in self.bars.values():

@@ -138,9 +138,25 @@ def load_signing_key(path: str | os.PathLike[str]) -> bytes:
 # transports: read(timeout_s) -> bytes, write(bytes), close()
 
 
+#: receive buffer asked for on UDP links (the kernel caps it at net.core.rmem_max). The default 208 KiB holds
+#: under 0.2 s of PX4 SITL's GCS streams at --speed max (about 1,800 messages/s at 4.7x measured): a reader
+#: that a loaded machine starves for longer loses datagrams, parameter replies among them (a pull under four
+#: CPU-bound jobs re-requested all 882 parameters and then missed 5 after 20 reads each, 2026-12-17)
+UDP_RCVBUF_BYTES = 4 << 20
+
+
+def _udp_socket() -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+    except OSError:  # refused: the default stays
+        pass
+    return sock
+
+
 class _UdpIn:
     def __init__(self, host: str, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock = _udp_socket()
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self.sock.bind((host, port))
@@ -177,7 +193,7 @@ class _UdpIn:
 
 class _UdpOut(_UdpIn):
     def __init__(self, host: str, port: int, local_port: int = 0) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock = _udp_socket()
         if local_port:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:

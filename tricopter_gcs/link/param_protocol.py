@@ -332,7 +332,7 @@ def pull(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS, progress: Progress 
     count: int | None = None
     hash_value: int | None = None
     n_requests = 0
-    last_new = time.monotonic()
+    idle = 0.0  # seconds waited on the link since the last new parameter
     first_deadline = 0.0
 
     def take(m: Any) -> bool:
@@ -360,13 +360,19 @@ def pull(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS, progress: Progress 
             link.send("PARAM_REQUEST_LIST", target_system=ts, target_component=tc)
             n_requests += 1
             first_deadline = now + opts.list_first_timeout_s
-            last_new = now
+            idle = 0.0
+        t_recv = time.monotonic()
         m = link.recv(types=("PARAM_VALUE",), timeout_s=0.05)
         if m is not None and m.get_srcComponent() == tc and take(m):
-            last_new = time.monotonic()
+            idle = 0.0
             if progress is not None:
                 progress("pull", len(by_index), count or 0)
-        if count is not None and time.monotonic() - last_new > opts.list_idle_s:
+        else:
+            # only the time spent waiting on the link counts: a reader that its machine (or its own progress
+            # bar) stalls finds the rest of the stream buffered, not over (measured: one 0.3 s stall under load
+            # after the first PARAM_VALUE made a pull re-request 881 of 882 parameters)
+            idle += time.monotonic() - t_recv
+        if count is not None and idle > opts.list_idle_s:
             break
         _check_link(link, opts, "parameter list")
     n_from_list = len(by_index)
