@@ -26,7 +26,12 @@ OFFBOARD_YAW = ("measured 2026-12-17 on PX4 v1.16.0 SITL with the generated conf
                 "still in PX4's own Hold and before any offboard set-point, a yaw oscillation of 3 Hz grows past "
                 "400 deg/s with the tilt servo saturating both ways; hover-test aborts on yaw_rate and lands it "
                 "(exit 4, landed and disarmed in the ground truth). With an offboard take-off the same divergence "
-                "starts at lift-off. Cause not found yet (PX4's yaw loop through the tilt servo)")
+                "starts at lift-off. Cause, in part (measured again at --speed 1, two runs): PX4's MC-tilt "
+                "allocation leaves rotor drag out of yaw, so the servo stands upright until lift-off and the yaw-rate "
+                "integrator must find the 0.27 rad hover tilt in the air: peak true yaw rate 1.23 and 1.08 rad/s "
+                "after the offboard take-off, over the paper plan's 60 deg/s envelope (abort at 63.4 and 61.6 "
+                "deg/s); then the yaw loop rings at 3 Hz (pinned as 'yaw_kick_at_liftoff' in "
+                "test_px4_differential.py). No fix yet")
 
 
 @pytest.mark.xfail(reason=OFFBOARD_YAW, strict=False)

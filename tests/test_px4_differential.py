@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from px4_harness import HAVE_PX4, PX4_DIR, NAN, Pilot, SitlUp, bridge_fault, mavsdk_url_hears_the_vehicle
+from px4_harness import (HAVE_PX4, PX4_DIR, NAN, Pilot, SitlUp, bridge_fault, ground_truth,
+                         mavsdk_url_hears_the_vehicle)
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.log_download import download_log, list_logs
 from tricopter_gcs.link.param_protocol import pull
@@ -144,7 +145,19 @@ def observe(tmp: Path, autopilot: str) -> dict:
             obs["log_download_whole_ulog"] = res.size_bytes == newest.size_bytes and data[:7] == b"ULog\x01\x12\x35"
         finally:
             p.close()
+    # a kick: over 0.15 rad/s (measured: PX4 0.37 in this flight, the reference vehicle 0.025)
+    obs["yaw_kick_at_liftoff"] = liftoff_yaw_kick_rad_s(ground_truth(up.rootfs)) > 0.15
     return obs
+
+
+def liftoff_yaw_kick_rad_s(gt: dict[str, list[float]]) -> float:
+    """The largest true |yaw rate| in the 2 s after the first lift-off (1 cm above the start)."""
+    z0 = gt["z_m"][0]
+    i = next(k for k, z in enumerate(gt["z_m"]) if z < z0 - 0.01)
+    t0 = gt["t_s"][i]
+    peak = max(abs(r) for t, r in zip(gt["t_s"][i:], gt["r_rad_s"][i:]) if t <= t0 + 2.0)
+    print(f"lift-off at {t0:.2f} s: peak |yaw rate| {peak:.3f} rad/s in the next 2 s")
+    return peak
 
 
 # key: (PX4 v1.16.0, reference vehicle, why). Measured; each entry is pinned: if either side changes, CI fails.
@@ -155,6 +168,13 @@ KNOWN_DIFFERENCES: dict[str, tuple[object, object, str]] = {
                              "PX4 with the generated EKF2_HGT_REF 0 holds on the barometer when the range finder "
                              "stops; the reference estimator takes its height from the range finder and lands "
                              "on baro height (its failsafe, tests/test_vehicle_faults.py)"),
+    "yaw_kick_at_liftoff": (True, False,
+                            "PX4's MC-tilt allocation leaves the rotors' drag out of yaw (the motors' yaw row is "
+                            "zeroed when a tilt servo controls yaw), so on the ground its servo stands upright and "
+                            "after lift-off its yaw-rate integrator must find the 0.27 rad hover tilt: peak true "
+                            "yaw rate 0.37 rad/s in this flight (Takeoff mode), 1.1-1.2 rad/s in hover-test's "
+                            "offboard take-off, which its 60 deg/s envelope aborts (issue 10). The reference "
+                            "vehicle allocates with the paper's eq. 13, which holds the drag torque: 0.025 rad/s"),
     "flow_loss_in_flight": (("AUTO_LOITER", False), "not flown: landed after the range loss",
                             "follows from the row above: the stand-in is on the ground by then (its own flow-loss "
                             "landing is tested in tests/test_vehicle_faults.py); PX4 lands and disarms within 15 s"),
