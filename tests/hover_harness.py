@@ -182,10 +182,10 @@ PROXIES: dict[int, "DropProxy"] = {}
 
 
 class DropProxy:
-    """UDP proxy on the vehicle's API link: the vehicle answers the address it last heard from (PX4 does the
-    same), so the proxy, on a free port, greets it and from then on relays between it and MAVSDK (udpin on
-    another free port). No fixed local port is bound: the API link's default remote 14540+N of instance
-    N (14540+N) is the bind port of instance N-40 (14580+N-40), which another session may be running.
+    """UDP proxy on the vehicle's API link, relaying between it and MAVSDK (udpin on a free port). It binds
+    the API link's own port 14540+N: `sitl up --autopilot px4` claims PX4's link from there (PX4 keeps its
+    first partner for the whole boot), and the reference vehicle sends there. It greets the vehicle from it too.
+    (For instances 25-29 that is 14565-14569: the GCS ports of instances 15-19, which no test runs.)
     :meth:`drop` stops forwarding both ways for a while (a telemetry loss)."""
 
     def __init__(self, instance: int) -> None:
@@ -193,7 +193,8 @@ class DropProxy:
 
         self.vehicle_addr = ("127.0.0.1", 14580 + instance)
         self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.a.bind(("127.0.0.1", 0))
+        self.a.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.a.bind(("127.0.0.1", 14540 + instance))
         self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.b.bind(("127.0.0.1", 0))
         probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -31,7 +31,13 @@ OFFBOARD_YAW = ("measured 2026-12-17 on PX4 v1.16.0 SITL with the generated conf
                 "integrator must find the 0.27 rad hover tilt in the air: peak true yaw rate 1.23 and 1.08 rad/s "
                 "after the offboard take-off, over the paper plan's 60 deg/s envelope (abort at 63.4 and 61.6 "
                 "deg/s); then the yaw loop rings at 3 Hz (pinned as 'yaw_kick_at_liftoff' in "
-                "test_px4_differential.py). No fix yet")
+                "test_px4_differential.py). Since then hover-test sends no yaw set-point during the take-off "
+                "(PX4 holds its heading, as in its own take-off) and takes the heading at its end as the plan's "
+                "reference: the take-off passes, and the divergence starts 1.5-3 s into the first hold, once a "
+                "yaw set-point engages PX4's yaw attitude loop (generated MC_YAW_P 5.0: the paper's 7.5 clamped). "
+                "Measured by hand at --speed 1 with only MC_YAW_P changed: 2.8 (PX4's default) aborts 16 s into "
+                "the hold, 1.5 passes all 19 criteria (two runs; PX4 turned -0.44 rad in the take-off). The "
+                "generated yaw gains need designing for PX4's yaw path through the tilt servo")
 
 
 @pytest.mark.xfail(reason=OFFBOARD_YAW, strict=False)
@@ -81,3 +87,4 @@ def test_telemetry_loss_on_real_px4(tmp_path):
     ev = _texts(proc.out_dir)
     print("PX4 said:", [e["text"] for e in ev if e["kind"] == "statustext"][-8:])
     assert landed_and_disarmed_in_truth(gt)
+

@@ -158,6 +158,11 @@ class HoverTest:
         self._direct: Any = None
         self._sp = (0.0, 0.0, 0.0, 0.0)
         self._t_last_sp: float | None = None
+        # during the take-off there is no yaw set-point (NaN: the autopilot holds its heading, as PX4's own
+        # take-off does); the heading at its end is the plan's yaw reference. PX4's MC-tilt allocation leaves rotor drag out of
+        # yaw, so the vehicle turns at lift-off until the yaw-rate integrator finds the hover tilt (0.4-2.5 rad/s
+        # measured): pulling it back to the arming heading made its yaw loop ring and diverge at 3 Hz
+        self._yaw_free = True
         self._segment_label = "gates"
         self._offboard_started = False
         self._logs_before: set[int] = set()
@@ -553,7 +558,9 @@ class HoverTest:
             return
         o = self._origin
         x, y, h, yaw = self._sp
-        self._offboard.set_position_ned(PositionNedYaw(o[0] + x, o[1] + y, o[2] - h, math.degrees(_wrap(o[3] + yaw))))
+        # NaN: no yaw set-point, the autopilot holds its heading (PX4 and the reference vehicle)
+        yaw_abs = math.nan if self._yaw_free else _wrap(o[3] + yaw)
+        self._offboard.set_position_ned(PositionNedYaw(o[0] + x, o[1] + y, o[2] - h, math.degrees(yaw_abs)))
         self._t_last_sp = now
         self.r.setpoints.append((now, x, y, h, yaw))
 
@@ -666,6 +673,8 @@ class HoverTest:
         r.segments.append(rec)
         self._event("segment_start", segment=seg.label, type=seg.type)
         t0 = rec.t_start_s
+        if seg.type != "takeoff" and self._yaw_free:
+            self._capture_heading()
         x, y, h, yaw = self._sp
         if seg.type == "land":
             self._land_and_confirm(reason=None)
@@ -737,6 +746,15 @@ class HoverTest:
         rec.completed = True
         self._event("segment_end", segment=seg.label)
 
+    def _capture_heading(self) -> None:
+        """End of the take-off: the heading now is the plan's yaw reference (yaw offsets count from it)."""
+        o = self._origin
+        self._yaw_free = False
+        if o is not None:
+            self._origin = (o[0], o[1], o[2], self._yaw)
+            self.r.origin["yaw_rad"] = self._yaw
+            self._event("heading_captured", yaw_rad=round(self._yaw, 4), turned_rad=round(_wrap(self._yaw - o[3]), 4))
+
     def _px4_takeoff(self, seg: Segment, target: tuple[float, float, float, float]) -> None:
         """PX4's own take-off (MAV_CMD_NAV_TAKEOFF through MAVSDK) to Hold at the height, then the plan's
         set-point mode: PX4 spools the motors up and handles its integrators on the ground itself."""
@@ -764,6 +782,7 @@ class HoverTest:
                 raise _Stop(Breach("setpoint_not_reached", self.s.height_m, target[2],
                                    f"PX4's take-off did not reach {target[2]:g} m in Hold"))
         self._sp = target
+        self._capture_heading()
         if self.plan.setpoints == "offboard" or self.plan.segments[1].type != "hold":
             self._start_offboard()
 
