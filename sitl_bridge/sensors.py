@@ -55,7 +55,8 @@ EARTH_RADIUS_M = 6371000.0  # PX4 CONSTANTS_RADIUS_OF_EARTH (map projection)
 @dataclass(frozen=True)
 class EarthField:
     """Earth magnetic field at the flying site. Default: approximate values for Manchester, UK (the
-    paper's lab), ~2025; not a WMM evaluation. PX4 without GPS uses EKF2_MAG_DECL for the declination."""
+    paper's lab), ~2025; not a WMM evaluation. PX4 takes the declination from its world magnetic model at the
+    EKF origin, so `sitl up` sets the origin there (``tricopter_gcs.link.commands.DEFAULT_ORIGIN``)."""
 
     intensity_gauss: float = 0.49
     inclination_deg: float = 67.0

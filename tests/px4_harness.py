@@ -151,6 +151,7 @@ class Flight:
     t_disarmed: float | None = None
     acks: dict[str, str] = field(default_factory=dict)
     est_z: list[tuple[float, float]] = field(default_factory=list)
+    est_yaw: list[tuple[float, float]] = field(default_factory=list)
 
 
 class Pilot:
@@ -187,6 +188,8 @@ class Pilot:
             self.armed = armed
         elif typ == "LOCAL_POSITION_NED":
             self.f.est_z.append((self.t, m.z))
+        elif typ == "ATTITUDE":
+            self.f.est_yaw.append((self.t, m.yaw))
 
     def pump_until(self, cond, timeout_vehicle_s: float, what: str) -> None:
         t0 = None  # from the first message read here: commands run elsewhere do not advance self.t

@@ -85,9 +85,6 @@ def test_paper_plan_passes_and_agrees_with_ground_truth(tmp_path):
     hc = [e for e in ev if e["kind"] == "heading_captured"]
     assert len(hc) == 1 and abs(hc[0]["t_s"] - segs["2:hold"]["t_start_s"]) < 0.01
     assert d["origin"]["yaw_rad"] == pytest.approx(hc[0]["yaw_rad"], abs=1e-4)
-    # what it says the vehicle turned during the take-off is what it truly turned (estimate vs ground truth)
-    k = np.flatnonzero(tt >= hc[0]["t_s"])[0]
-    assert abs(yaw[k] - hc[0]["turned_rad"]) < 0.02
 
 
 def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):

@@ -3,6 +3,7 @@ generated configuration pushed over MAVLink, restart, EKF origin), arms on flow 
 0.45 m, holds 30 s, lands and disarms. Judged on the bridge's ground truth, not on PX4's own estimate."""
 from __future__ import annotations
 
+import bisect
 import math
 
 import pytest
@@ -45,6 +46,13 @@ def test_generated_configuration_flies_real_px4_indoors(tmp_path):
     yaw_rate = yaw_rate_fit(t, window(gt, t_hold0, f.t_land_cmd, "yaw_rad"))
     print(f"hold: yaw drift {yaw_rate:+.5f} rad/s")
     assert abs(yaw_rate) < 0.01
+    # PX4's heading against the true one: the EKF origin's declination (PX4's world magnetic model) must match
+    # the bridge's Earth field (measured: 0.016 rad with the paper's lab as origin, 0.077 rad with Zurich)
+    gt_t, gt_yaw = gt["t_s"], gt["yaw_rad"]
+    errs = sorted(abs(math.remainder(y - gt_yaw[bisect.bisect_left(gt_t, t)], 2 * math.pi))
+                  for t, y in pilot.f.est_yaw if t_hold0 <= t <= f.t_land_cmd)
+    print(f"hold: |PX4 heading - true heading| median {errs[len(errs) // 2]:.4f} rad over {len(errs)} samples")
+    assert len(errs) > 100 and errs[len(errs) // 2] < 0.03
     # landing: touchdown, then nothing: no bounce, no slide, no tip, disarmed on the ground
     i = touchdown(gt, f.t_land_cmd)
     t_td = gt["t_s"][i]

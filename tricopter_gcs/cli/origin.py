@@ -14,7 +14,7 @@ from tricopter_gcs.cli.main import add_json_option, emit_json
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link.commands import DEFAULT_ORIGIN
 
-DEFAULT_LAT, DEFAULT_LON, DEFAULT_ALT_M = DEFAULT_ORIGIN  # PX4 SITL's home
+DEFAULT_LAT, DEFAULT_LON, DEFAULT_ALT_M = DEFAULT_ORIGIN  # the paper's lab (the bridge's Earth field)
 
 
 def register(subparsers: Any) -> None:

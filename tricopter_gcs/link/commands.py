@@ -25,8 +25,12 @@ __all__ = [
     "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "PX4_MODES", "DEFAULT_ORIGIN",
 ]
 
-#: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): PX4 SITL's home
-DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
+#: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): the paper's lab, the
+#: University of Manchester, whose Earth field the bridge's magnetometer models (declination -1 deg,
+#: ``sitl_bridge.sensors.EarthField``). PX4 takes the declination at the origin from its world magnetic model
+#: (EKF2_DECL_TYPE bit 0): with PX4 SITL's home in Zurich (+3.3 deg there) PX4's heading sat 0.076 rad (4.4 deg)
+#: off the true one for a whole flight (measured 2026-12-17)
+DEFAULT_ORIGIN = (53.4669, -2.2339, 50.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
