@@ -159,9 +159,9 @@ class HoverTest:
         self._sp = (0.0, 0.0, 0.0, 0.0)
         self._t_last_sp: float | None = None
         # during the take-off there is no yaw set-point (NaN: the autopilot holds its heading, as PX4's own
-        # take-off does); the heading at its end is the plan's yaw reference. PX4's MC-tilt allocation leaves rotor drag out of
-        # yaw, so the vehicle turns at lift-off until the yaw-rate integrator finds the hover tilt (0.4-2.5 rad/s
-        # measured): pulling it back to the arming heading made its yaw loop ring and diverge at 3 Hz
+        # take-off does); the heading at its end is the plan's yaw reference. PX4's MC-tilt allocation leaves
+        # rotor drag out of yaw, so the vehicle turns at lift-off until the yaw-rate integrator finds the hover
+        # tilt (0.4-2.5 rad/s measured): pulling it back to the arming heading made its yaw loop ring and diverge
         self._yaw_free = True
         self._segment_label = "gates"
         self._offboard_started = False
