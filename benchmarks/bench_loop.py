@@ -22,6 +22,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from tricopter_gcs.link.commands import command_long  # noqa: E402
 from tricopter_gcs.link.connection import open_link  # noqa: E402
 
 
@@ -41,15 +42,10 @@ def run_for(link, seconds: float) -> tuple[float, float]:
 
 
 def command(link, cmd: int, *p: float) -> int:
-    p = list(p) + [0.0] * (7 - len(p))
-    link.send("COMMAND_LONG", target_system=1, target_component=1, command=cmd, confirmation=0,
-              **{f"param{i + 1}": float(p[i]) for i in range(7)})
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        m = link.recv(types={"COMMAND_ACK"}, timeout_s=0.5)
-        if m is not None and m.command == cmd:
-            return int(m.result)
-    raise RuntimeError(f"no COMMAND_ACK for {cmd}")
+    r = command_long(link, cmd, *p, timeout_s=5.0, retries=0)
+    if r.result is None:
+        raise RuntimeError(f"no COMMAND_ACK for {cmd}")
+    return r.result
 
 
 def main() -> int:

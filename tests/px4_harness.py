@@ -27,6 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 PX4_DIR = Path(os.environ.get("PX4_SITL_DIR") or REPO.parent / "shared" / "px4-sitl" / "v1.16.0")
 HAVE_PX4 = (PX4_DIR / "bin" / "px4").is_file()
 needs_px4 = pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)")
+# real PX4 in lockstep: about 90 s idle for a module's slowest test, over 300 s (the suite's timeout) with
+# four CPU-bound jobs beside it (measured 2026-12-17); still bounded
+PX4_TIMEOUT = pytest.mark.timeout(900)
 READY_TIMEOUT_S = 240.0
 
 MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 21, 22

@@ -34,6 +34,7 @@ def fly(tmp: Path, instance: int, *args, attempts: int = 2, **kw) -> Path:
 
 def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int = 1, autopilot: str | None = None,
         steps: bool = True, hold_s: float = 4.0, wall_timeout_s: float = 600.0) -> Path:
+    from tricopter_gcs.link.commands import command_long
     from tricopter_gcs.link.connection import open_link
 
     tmp.mkdir(parents=True, exist_ok=True)
@@ -71,16 +72,10 @@ def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int 
                     pump()
 
             def command(c: int, *p: float) -> int:
-                p = list(p) + [0.0] * (7 - len(p))
-                for _ in range(3):
-                    link.send("COMMAND_LONG", target_system=1, target_component=1, command=c, confirmation=0,
-                              **{f"param{i + 1}": float(p[i]) for i in range(7)})
-                    deadline = time.monotonic() + 10.0
-                    while time.monotonic() < deadline:
-                        a = link.recv(types={"COMMAND_ACK"}, timeout_s=0.5)
-                        if a is not None and a.command == c:
-                            return int(a.result)
-                raise RuntimeError(f"no COMMAND_ACK for {c}")
+                r = command_long(link, c, *p, timeout_s=30.0, retries=2)  # 3 sends, 10 s each
+                if r.result is None:
+                    raise RuntimeError(f"no COMMAND_ACK for {c}")
+                return r.result
 
             def sp(x: float, y: float, z: float, yaw: float) -> None:
                 link.send("SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=0, target_system=1, target_component=1,

@@ -8,12 +8,10 @@ import json
 import pytest
 
 from hover_harness import Px4Loop, hover_test, landed_and_disarmed_in_truth, px4_skip_reason
+from px4_harness import PX4_TIMEOUT
 
 pytest.importorskip("mavsdk")
 _reason = px4_skip_reason()
-# real PX4 in lockstep: about 90 s idle for this module's slowest test, over 300 s (the suite's timeout) with
-# four CPU-bound jobs beside it (measured 2026-12-17); still bounded
-PX4_TIMEOUT = pytest.mark.timeout(900)
 pytestmark = [PX4_TIMEOUT, pytest.mark.sitl, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
 
 

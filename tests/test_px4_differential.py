@@ -12,15 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from px4_harness import (HAVE_PX4, PX4_DIR, NAN, Pilot, SitlUp, bridge_fault, ground_truth,
+from px4_harness import (HAVE_PX4, PX4_DIR, PX4_TIMEOUT, NAN, Pilot, SitlUp, bridge_fault, ground_truth,
                          mavsdk_url_hears_the_vehicle)
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.log_download import download_log, list_logs
 from tricopter_gcs.link.param_protocol import pull
 
-# real PX4 in lockstep: about 90 s idle for this module's slowest test, over 300 s (the suite's timeout) with
-# four CPU-bound jobs beside it (measured 2026-12-17); still bounded
-PX4_TIMEOUT = pytest.mark.timeout(900)
 pytestmark = [PX4_TIMEOUT, pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)"),
               pytest.mark.sitl]
 

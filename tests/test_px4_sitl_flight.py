@@ -8,11 +8,8 @@ import math
 
 import pytest
 
-from px4_harness import SitlUp, Pilot, deg, ground_truth, needs_px4, touchdown, window, yaw_rate_fit
+from px4_harness import PX4_TIMEOUT, SitlUp, Pilot, deg, ground_truth, needs_px4, touchdown, window, yaw_rate_fit
 
-# real PX4 in lockstep: about 90 s idle for this module's slowest test, over 300 s (the suite's timeout) with
-# four CPU-bound jobs beside it (measured 2026-12-17); still bounded
-PX4_TIMEOUT = pytest.mark.timeout(900)
 pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
 
 HOLD_S = 30.0

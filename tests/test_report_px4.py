@@ -12,13 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from px4_harness import PX4_DIR, Pilot, needs_px4
+from px4_harness import PX4_DIR, PX4_TIMEOUT, Pilot, needs_px4
 from tricopter_gcs.analysis.report import ReportOptions, build_report
 from tricopter_gcs.io import load_vehicle
 
-# real PX4 in lockstep: about 90 s idle for this module's slowest test, over 300 s (the suite's timeout) with
-# four CPU-bound jobs beside it (measured 2026-12-17); still bounded
-PX4_TIMEOUT = pytest.mark.timeout(900)
 pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
 INSTANCE = 30
 

@@ -563,12 +563,26 @@ class _StepModel:
         return _metrics("model", ax, t, y * step, 0.0, step, not np.all(np.isfinite(y)))
 
 
+_STEP_SETPOINT = {"x": 0, "y": 1, "z": 2, "yaw": 3}  # index in the (x, y, z, yaw) set-point
+_STEP_STATE = {"x": 0, "y": 1, "z": 2, "yaw": 8}  # index in the 12-state vector
+_STEP_COLUMN = {"x": "x_m", "y": "y_m", "z": "z_m", "yaw": "yaw_rad"}  # column of the simulation logs
+
+
+def _step_start(ht, ax: str, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Initial state (at rest in hover, with the hover roll) and the stepped set-point of a model step."""
+    from tricopter_gcs.px4.gain_check import HOVER_Z_M
+
+    x0 = np.zeros(12)
+    x0[2] = HOVER_Z_M
+    x0[6] = ht.roll_rad
+    sp = np.array([0.0, 0.0, HOVER_Z_M, 0.0])
+    sp[_STEP_SETPOINT[ax]] += step
+    return x0, sp
+
+
 def _step_model(d: ULogData, v: TricopterParams) -> _StepModel | None:
     """The model's closed loop for the same gains: the paper cascade with the log's gain set (reference
     vehicle) or PX4's structure with the log's MC_*/MPC_* parameters (px4.flight_sim)."""
-    from tricopter_gcs.px4.gain_check import HOVER_Z_M
-
-    cols = {"x": 0, "y": 1, "z": 2, "yaw": 3}
     gain_set = d.info.get("gain_set")
     if REFERENCE_VEHICLE_SW in str(d.info.get("ver_sw", "")) and gain_set:
         try:
@@ -585,18 +599,12 @@ def _step_model(d: ULogData, v: TricopterParams) -> _StepModel | None:
         ci = {c: i for i, c in enumerate(LOG_COLUMNS)}
 
         def run(ax, step, hold):
-            x0 = np.zeros(12)
-            x0[2] = HOVER_Z_M
-            x0[6] = ht.roll_rad
-            sp = np.array([0.0, 0.0, HOVER_Z_M, 0.0])
-            sp[cols[ax]] += step
+            x0, sp = _step_start(ht, ax, step)
             n = int(round(hold / 0.001))
             log, status, kk = run_closed_loop(x0, p, p, g.gains_array(), g.limits_array(), control_limits(v),
                                               mixer_inverse(v), sp, 0.001, 4, n, 10)
             log = log[:kk]
-            col = {"x": "x_m", "y": "y_m", "z": "z_m", "yaw": "yaw_rad"}[ax]
-            y0 = x0[{"x": 0, "y": 1, "z": 2, "yaw": 8}[ax]]
-            return log[:, ci["t_s"]], (log[:, ci[col]] - y0) / step
+            return log[:, ci["t_s"]], (log[:, ci[_STEP_COLUMN[ax]]] - x0[_STEP_STATE[ax]]) / step
 
         return _StepModel(f"model: the paper's cascade with gain set '{gain_set}' (the reference vehicle's controller), "
                           "ideal sensors, from rest at hover", run)
@@ -616,15 +624,9 @@ def _step_model(d: ULogData, v: TricopterParams) -> _StepModel | None:
     cf = {c: i for i, c in enumerate(FLIGHT_LOG_COLUMNS)}
 
     def run_px4(ax, step, hold):
-        x0 = np.zeros(12)
-        x0[2] = HOVER_Z_M
-        x0[6] = ht.roll_rad
-        sp = [0.0, 0.0, HOVER_Z_M, 0.0]
-        sp[cols[ax]] += step
-        lf, div = simulate_px4(v, fp, tuple(sp), hold, x0)
-        col = {"x": "x_m", "y": "y_m", "z": "z_m", "yaw": "yaw_rad"}[ax]
-        y0 = x0[{"x": 0, "y": 1, "z": 2, "yaw": 8}[ax]]
-        y = (lf[:, cf[col]] - y0) / step
+        x0, sp = _step_start(ht, ax, step)
+        lf, div = simulate_px4(v, fp, tuple(float(c) for c in sp), hold, x0)
+        y = (lf[:, cf[_STEP_COLUMN[ax]]] - x0[_STEP_STATE[ax]]) / step
         if div:
             y = y * np.nan
         return lf[:, cf["t_s"]], y
