@@ -91,6 +91,8 @@ param set MC_YAWRATE_D 0.0
 param set MC_YAW_P 2.7299
 # MC_YR_INT_LIM: [norm] max(PX4 default 0.3, 1.5 * abs(hover yaw trim 0.1725))
 param set MC_YR_INT_LIM 0.3
+# MC_YAW_TQ_CUTOFF: [Hz] 0 (off): the paper's rate loop has no torque filter; with tilt-servo yaw PX4's 2 Hz default only adds lag inside the yaw loop
+param set MC_YAW_TQ_CUTOFF 0.0
 # MPC_XY_VEL_P_ACC: [(m/s^2)/(m/s)] g * mean(kp_vx, kp_vy) = 9.8 * mean(1.67, 4.39) rad/(m/s) (PX4 has one x/y velocity gain set: mean of the paper's x and y; PX4 maximum 5.0: 29.69 clamped)
 param set MPC_XY_VEL_P_ACC 5.0
 # MPC_XY_VEL_I_ACC: [(m/s^2)/m] g * mean(ki_vx, ki_vy) = 9.8 * mean(0, 0.52) rad/(m/s) (PX4 has one x/y velocity gain set: mean of the paper's x and y)

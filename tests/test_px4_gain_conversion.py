@@ -149,3 +149,39 @@ def test_px4_structure_with_actuator_lag(paper_vehicle, gains_name):
         assert not div
         assert log[-1, col[k]] == pytest.approx(0.25, abs=5e-3)
         assert abs(log[-1, col["r_rad_s"]]) < 1e-3
+
+
+def _yaw_step(v, mix, trim, params, tq_hz):
+    """A 0.3 rad yaw step from hover in PX4's structure with the servo's and motors' dynamics."""
+    from tricopter_gcs.px4.flight_sim import FLIGHT_LOG_COLUMNS, simulate_px4
+    from tricopter_gcs.px4.gain_check import HOVER_Z_M
+
+    defaults = {n: m.default for n, m in param_table("1.16").items()}
+    fp = flight_params(dict(params, MC_YAW_TQ_CUTOFF=tq_hz), mix, defaults)
+    x0 = np.zeros(12)
+    x0[2], x0[6] = HOVER_Z_M, trim.roll_rad
+    lf, div = simulate_px4(v, fp, (0.0, 0.0, HOVER_Z_M, 0.3), 15.0, x0, actuator_lag=True,
+                           rate_int0=(0.0, 0.0, trim.control[2]))
+    cf = {c: i for i, c in enumerate(FLIGHT_LOG_COLUMNS)}
+    t, yaw, r = lf[:, cf["t_s"]], lf[:, cf["yaw_rad"]], lf[:, cf["r_rad_s"]]
+    tail = t >= 10.0
+    return div, float(np.max(np.abs(r[tail]))), float(yaw[-1]), float((np.max(yaw) / 0.3 - 1.0) * 100.0)
+
+
+def test_yaw_torque_filter_is_off_and_would_destabilise_the_tilt_yaw(paper_vehicle):
+    """v1.16's MC_YAW_TQ_CUTOFF (2 Hz default) adds lag inside the tilt servo's yaw loop. With the generated
+    MC_YAW_P 5.0 it diverges (as real PX4 v1.16.0 SITL did in hover-test's first hold); the generated 0
+    settles the same step with no overshoot. The 2 Hz case must fail, or the check proves nothing."""
+    from tricopter_gcs.io import load_gains
+
+    v = paper_vehicle
+    mix, trim, conv, params, _ = _setup(v, load_gains("tuned"))
+    assert params["MC_YAW_TQ_CUTOFF"] == 0.0 and params["MC_YAW_P"] == 5.0
+    assert "MC_YAW_TQ_CUTOFF" not in _setup(v, load_gains("tuned"), "1.15")[2].params  # absent before v1.16
+    div, r_tail, yaw_end, over = _yaw_step(v, mix, trim, params, 0.0)
+    assert not div and r_tail < 1e-3 and yaw_end == pytest.approx(0.3, abs=1e-3) and over < 5.0
+    div, r_tail, yaw_end, over = _yaw_step(v, mix, trim, params, 2.0)
+    assert div or r_tail > 1.0, (r_tail, yaw_end, over)  # measured: 24.7 rad/s after 15 s
+    # a gentler heading loop survives the filter (measured on PX4: MC_YAW_P 1.5 passed the paper plan)
+    div, r_tail, yaw_end, over = _yaw_step(v, mix, trim, dict(params, MC_YAW_P=1.5), 2.0)
+    assert not div and r_tail < 0.05 and over < 10.0

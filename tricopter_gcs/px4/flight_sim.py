@@ -15,7 +15,8 @@ The loops follow PX4 (v1.14-v1.16 source, read through the search tool):
 * ``RateControl``: torque = P e + integral - D d(omega)/dt (K already multiplied into P, I, D), the
   integral with the i-factor (1 - (e / 400 deg/s)^2), clamped to MC_*_INT_LIM, frozen in the direction of
   allocator saturation (MC-tilt: yaw saturated when the tilt servo sits at its limit). D acts on the
-  angular acceleration low-passed at 30 Hz (IMU_DGYRO_CUTOFF).
+  angular acceleration low-passed at 30 Hz (IMU_DGYRO_CUTOFF). The yaw torque then passes v1.16's first-order
+  low-pass at MC_YAW_TQ_CUTOFF (``MulticopterRateControl``'s ``_output_lpf_yaw``; 0 or absent: none).
 * Allocation: ``px4.allocation.allocate_kernel`` (sequential desaturation, airmode off) and the tilt offset;
   motor command m from THR_MDL_FAC, w = m omega_max, alpha = lerp(MINA, MAXA, (s + 1) / 2).
 
@@ -53,8 +54,8 @@ N_FLOG = len(FLIGHT_LOG_COLUMNS)
 (K_XY_P, K_Z_P, K_XY_VP, K_XY_VI, K_XY_VD, K_Z_VP, K_Z_VI, K_Z_VD, K_VXY_MAX, K_VZ_UP, K_VZ_DN, K_TILT_MAX,
  K_THR_MIN, K_THR_MAX, K_THR_HOVER, K_THR_XY_MARG, K_VELD_LP_HZ, K_ROLL_P, K_PITCH_P, K_YAW_P, K_YAW_W,
  K_RR_MAX, K_PR_MAX, K_YR_MAX, K_RP, K_RI, K_RD, K_PP, K_PI, K_PD, K_YP, K_YI, K_YD, K_RIL, K_PIL, K_YIL,
- K_THR_MDL, K_DGYRO_HZ) = range(38)
-N_K = 38
+ K_THR_MDL, K_DGYRO_HZ, K_YAW_TQ_HZ) = range(39)
+N_K = 39
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,7 @@ def flight_params(params: dict[str, float], mix: PX4Mix, defaults: dict[str, flo
     k[K_YIL] = g("MC_YR_INT_LIM")
     k[K_THR_MDL] = g("THR_MDL_FAC", 0.0)
     k[K_DGYRO_HZ] = g("IMU_DGYRO_CUTOFF", 30.0)
+    k[K_YAW_TQ_HZ] = g("MC_YAW_TQ_CUTOFF", 0.0)  # v1.16+ (default 2 Hz there); absent before: no filter
     t = mix.geometry.tilts[0]
     return Px4FlightParams(k, mix.mix.copy(), mix.tilt_offsets.copy(), mix.act_min.copy(), mix.act_max.copy(),
                            math.radians(t.min_deg), math.radians(t.max_deg))
@@ -248,6 +250,9 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
     sat_neg = np.zeros(3)
     a_v = dtc / (dtc + 1.0 / (2.0 * math.pi * k[K_VELD_LP_HZ])) if k[K_VELD_LP_HZ] > 0 else 1.0
     a_g = dtc / (dtc + 1.0 / (2.0 * math.pi * k[K_DGYRO_HZ])) if k[K_DGYRO_HZ] > 0 else 1.0
+    # mc_rate_control's AlphaFilter on the yaw torque (MC_YAW_TQ_CUTOFF; 0 = pass-through)
+    a_y = dtc / (dtc + 1.0 / (2.0 * math.pi * k[K_YAW_TQ_HZ])) if k[K_YAW_TQ_HZ] > 0 else 1.0
+    tau_yaw_f = int0[2]
     gain_pos = np.array([k[K_XY_P], k[K_XY_P], k[K_Z_P]])
     gvp = np.array([k[K_XY_VP], k[K_XY_VP], k[K_Z_VP]])
     gvi = np.array([k[K_XY_VI], k[K_XY_VI], k[K_Z_VI]])
@@ -384,6 +389,9 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
             err = rate_sp - rate
             for j in range(3):
                 tau[j] = rp[j] * err[j] + rate_int[j] - rd[j] * ang_acc[j]
+            # the yaw torque low-pass after the PID (MulticopterRateControl: _output_lpf_yaw), before allocation
+            tau_yaw_f += a_y * (tau[2] - tau_yaw_f)
+            tau[2] = tau_yaw_f
             for j in range(3):
                 e = err[j]
                 if sat_pos[j] > 0.0:

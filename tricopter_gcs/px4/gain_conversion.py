@@ -30,6 +30,8 @@ rad/(m/s); position x,y (m/s)/m; position z N/m):
   Pv Pp + Iv = kp/m, i.e. kd Pp^2 - kp Pp + ki = 0: exact when kp^2 >= 4 kd ki (the larger root is
   taken), otherwise Pp = kp / (2 kd) (nearest) and the mismatch is reported.
 * MPC_THR_HOVER = -Tz of the hover trim (the normalised collective thrust that holds the weight).
+* MC_YAW_TQ_CUTOFF (v1.16+) = 0: the paper's loop has no torque low-pass, and with the tilt servo making the
+  yaw torque PX4's 2 Hz default only adds lag inside the yaw loop (it diverges with MC_YAW_P 5.0 on PX4).
 * Integrator limits: MC_RR/PR/YR_INT_LIM >= margin * |hover trim| of that axis in normalised torque
   (the yaw trim is the servo command that holds the tilt against the rotors' drag torque).
 
@@ -179,6 +181,15 @@ def convert_gains(
         need = opts.trim_margin * abs(trim_c)
         b.add(lim_name, max(dflt, math.ceil(need * 100) / 100), "norm",
               f"max(PX4 default {dflt:g}, {opts.trim_margin:g} * abs(hover {ax} trim {abs(trim_c):.4f}))", digits=3)
+
+    if "MC_YAW_TQ_CUTOFF" in table:
+        # v1.16's yaw-torque low-pass (default 2 Hz) is not in the paper's rate loop. It is meant for the torque
+        # that spinning rotors up and down makes in a differential-thrust yaw; here the tilt servo makes the
+        # yaw torque and the filter only adds lag inside the yaw loop. Measured on PX4 v1.16.0 SITL with the
+        # tuned set: at 2 Hz MC_YAW_P 5.0 diverges in the first hold, 2.8 rings until the envelope aborts;
+        # at 0 the paper plan passes. ``px4.flight_sim`` with the servo's dynamics shows the same.
+        b.add("MC_YAW_TQ_CUTOFF", 0.0, "Hz", "0 (off): the paper's rate loop has no torque filter; with tilt-servo "
+              "yaw PX4's 2 Hz default only adds lag inside the yaw loop")
 
     # --- position / velocity
     vx, vy = g.pid("velocity", "x"), g.pid("velocity", "y")
