@@ -179,7 +179,7 @@ class Px4Loop:
     # -------------------------------------------------------------------- the whole start
     def start(self) -> dict[str, Any]:
         """Boot, configure, reboot, verify, set the origin, wait until PX4 may arm. Returns the report."""
-        from tricopter_gcs.link.commands import set_global_origin
+        from tricopter_gcs.link.commands import set_global_origin, wait_position_settled
 
         self.rootfs.mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
@@ -210,6 +210,13 @@ class Px4Loop:
             if not self.cfg.wait_ready:
                 self.report["origin"] = None
                 return self._finish(t0)
+            # not inside EKF2's first fake-position fusion (see wait_position_settled: the origin there leaves
+            # a 14 m horizontal uncertainty that keeps the pre-arm checks failing)
+            eph = wait_position_settled(link)
+            self.report["eph_before_origin_m"] = None if eph is None else round(eph, 4)
+            if eph is None:
+                self.report.setdefault("warnings", []).append(
+                    "EKF2's horizontal position accuracy did not settle below 1 m within 30 s before the origin")
             if not set_global_origin(link, *self.cfg.origin, timeout_s=60.0):
                 raise LinkError("PX4 did not confirm the EKF origin within 60 s of vehicle time (no GPS_GLOBAL_ORIGIN reply)")
             self.report["origin"] = list(self.cfg.origin)

@@ -2,6 +2,10 @@
 
 PX4 boots in Hold, which needs a global position for a multicopter; indoors, with no GPS, EKF2 has one only
 once it is given an origin (tricopter_gcs.px4.indoor explains the rest). Needed once per boot.
+
+Send it once EKF2 has settled, not in the first two seconds after boot: PX4 v1.16.0 SITL showed that an
+origin arriving inside EKF2's first 0.2 s of fake-position fusion leaves a 14 m horizontal uncertainty that
+keeps the pre-arm checks failing until a reboot (``link.commands.wait_position_settled``; `sitl up` waits).
 """
 from __future__ import annotations
 

@@ -23,6 +23,7 @@ from typing import Any, Callable
 __all__ = [
     "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
     "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "PX4_MODES", "DEFAULT_ORIGIN",
+    "wait_position_settled", "SETTLED_EPH_M",
 ]
 
 #: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): the paper's lab, the
@@ -127,6 +128,45 @@ def arm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
 
 def disarm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
     return command_long(link, MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0, **kw)
+
+
+#: EKF2's horizontal position accuracy (ESTIMATOR_STATUS.pos_horiz_accuracy, m) below which the origin is sent
+SETTLED_EPH_M = 1.0
+
+
+def wait_position_settled(link: Any, max_eph_m: float = SETTLED_EPH_M, hold_s: float = 0.5,
+                          timeout_s: float = 30.0, wall_timeout_s: float | None = None) -> float | None:
+    """Wait until the vehicle's ESTIMATOR_STATUS reports a horizontal position accuracy below ``max_eph_m``
+    for ``hold_s`` of vehicle time; returns that accuracy (m), or None after ``timeout_s`` of vehicle time.
+
+    Why, measured on PX4 v1.16.0 SITL without GPS (10 boots at --speed 1, logs from boot): EKF2 starts its
+    fake-position fusion about 1.16 s after boot with a 10 m standard deviation per axis (eph 14.14 m) and
+    brings it down to 0.014 m within 0.2 s. In the 4 boots where SET_GPS_GLOBAL_ORIGIN arrived inside that
+    0.2 s window (1.348-1.36 s, or 1.556 s when fusion started at 1.54 s) eph stayed at 14.14 m for good:
+    on the ground flow measures velocity only, nothing shrinks it again, and commander calls the local
+    position invalid (eph > COM_POS_FS_EPH, 5 m), so the pre-arm checks never pass. An origin sent later
+    (1.37-2.33 s) never did this."""
+    wall_end = time.monotonic() + (wall_timeout_s if wall_timeout_s is not None else 30.0 + 5 * timeout_s)
+    t0: float | None = None
+    good_since: float | None = None
+    while time.monotonic() < wall_end:
+        m = link.recv(types={"ESTIMATOR_STATUS"}, timeout_s=1.0)
+        if m is None:
+            continue
+        t = vehicle_time_s(m)
+        if t is None:
+            continue
+        t0 = t if t0 is None else t0
+        eph = float(m.pos_horiz_accuracy)
+        if eph == eph and 0.0 < eph < max_eph_m:
+            good_since = t if good_since is None else good_since
+            if t - good_since >= hold_s:
+                return eph
+        else:
+            good_since = None
+        if t - t0 > timeout_s:
+            return None
+    return None
 
 
 def set_global_origin(link: Any, lat_deg: float, lon_deg: float, alt_m: float, timeout_s: float = 60.0,
