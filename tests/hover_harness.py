@@ -268,7 +268,13 @@ def px4_skip_reason() -> str | None:
 
 class Px4Loop(Loop):
     """`sitl up --autopilot px4` (real PX4 v1.16.0 SITL + the bridge), with the bridge's control channel;
-    waits for its 'sitl up: ready' line. Instances 25-29."""
+    waits for its 'sitl up: ready' line. Instances 25-29.
+
+    PX4 runs in real time here (--speed 1), as on hardware. At --speed max on the loaded 2-core machine (twice,
+    2026-12-17, once with no other PX4 running) MAVSDK and the link could not keep up with PX4's ~10x message
+    rate: PX4 took the arm command 97 s of its time after it was sent, disarmed itself 11 s later
+    (COM_DISARM_PRFLT) before the take-off command arrived, and the log download lost 30,619 of 47,788
+    chunks. At --speed 1 the same four tests flew."""
 
     def __init__(self, tmp: Path, instance: int) -> None:  # noqa: D401 - not calling Loop.__init__
         assert 25 <= instance <= 29
@@ -278,7 +284,7 @@ class Px4Loop(Loop):
         self.control_port = 24600 + instance
         self.gt_path = None
         self.stderr_lines: list[str] = []
-        cmd = CLI + ["sitl", "up", "--autopilot", "px4", "--instance", str(instance), "--speed", "max", "--rootfs",
+        cmd = CLI + ["sitl", "up", "--autopilot", "px4", "--instance", str(instance), "--speed", "1", "--rootfs",
                      str(self.rootfs), "--px4-params", str(PARAMS), "--control-port", str(self.control_port)]
         self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                    text=True)
