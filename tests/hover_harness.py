@@ -169,6 +169,47 @@ def down_and_disarmed_in_truth(gt: dict[str, list[float]]) -> tuple[bool, bool]:
     return down, bool(gt["landed"][-1] == 1)
 
 
+def truth_frame(gt: dict, res: dict):
+    """Ground truth in the take-off frame, on the autopilot's clock (aligned at the arming instant)."""
+    import numpy as np
+
+    t = np.array(gt["t_s"])
+    armed = np.array(gt["armed"])
+    i0 = int(np.flatnonzero(armed > 0)[0])
+    off = t[i0] - res["t_armed_s"]
+    x = np.array(gt["x_m"]) - gt["x_m"][i0]
+    y = np.array(gt["y_m"]) - gt["y_m"][i0]
+    h = -(np.array(gt["z_m"]) - gt["z_m"][i0])
+    yaw = np.unwrap(np.array(gt["yaw_rad"])) - gt["yaw_rad"][i0]
+    return t - off, x, y, h, yaw
+
+
+def check_acceptance_truth(d: dict, tt, x, y, h, yaw) -> None:
+    """The acceptance plan's figures in the ground truth (take-off frame, autopilot clock): 0.6 m after the
+    60 s hold, true steps 0.3/0.3/0.2 m +- 3 cm and 20 deg +- 2 deg, back within 0.1 m of the take-off point."""
+    import math
+
+    import numpy as np
+
+    segs = d["segments"]
+    assert [s["segment"] for s in segs][1] == "2:hold"
+    assert abs((segs[1]["t_end_s"] - segs[1]["t_start_s"]) - 60.0) < 0.1
+
+    def mean_end(i, arr):  # the last 2 s of segment i
+        s = segs[i]
+        k = (tt >= s["t_end_s"] - 2.0) & (tt <= s["t_end_s"])
+        return float(np.mean(arr[k]))
+
+    assert abs(mean_end(1, h) - 0.6) < 0.03
+    assert abs(mean_end(2, x) - mean_end(1, x) - 0.3) < 0.03
+    assert abs(mean_end(3, y) - mean_end(2, y) - 0.3) < 0.03
+    assert abs(mean_end(4, h) - mean_end(3, h) - 0.2) < 0.03
+    assert abs(np.degrees(mean_end(5, yaw) - mean_end(4, yaw)) - 20.0) < 2.0
+    # back to the take-off point by the estimate: the truth is within the flow odometry's drift (about 5 cm
+    # after 100 s measured), not at a random place
+    assert math.hypot(mean_end(6, x), mean_end(6, y)) < 0.1
+
+
 def landed_and_disarmed_in_truth(gt: dict[str, list[float]]) -> bool:
     ok = gt["armed"][-1] == 0 and gt["landed"][-1] == 1
     if not ok:

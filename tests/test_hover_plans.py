@@ -3,27 +3,12 @@
 from __future__ import annotations
 
 import json
-import math
-
 import numpy as np
 import pytest
 
-from hover_harness import Loop, hover_test, landed_and_disarmed_in_truth
+from hover_harness import Loop, check_acceptance_truth, hover_test, landed_and_disarmed_in_truth, truth_frame
 
 pytest.importorskip("mavsdk")
-
-
-def _truth_frame(gt: dict, res: dict):
-    """Ground truth in the take-off frame, on the autopilot's clock (aligned at the arming instant)."""
-    t = np.array(gt["t_s"])
-    armed = np.array(gt["armed"])
-    i0 = int(np.flatnonzero(armed > 0)[0])
-    off = t[i0] - res["t_armed_s"]
-    x = np.array(gt["x_m"]) - gt["x_m"][i0]
-    y = np.array(gt["y_m"]) - gt["y_m"][i0]
-    h = -(np.array(gt["z_m"]) - gt["z_m"][i0])
-    yaw = np.unwrap(np.array(gt["yaw_rad"])) - gt["yaw_rad"][i0]
-    return t - off, x, y, h, yaw
 
 
 def _window(tt, seg, settle):
@@ -55,7 +40,7 @@ def test_paper_plan_passes_and_agrees_with_ground_truth(tmp_path):
     assert d["status"] == "passed" and d["setpoint_mode"] == "offboard"
     _check_bundle(out, d)
     assert landed_and_disarmed_in_truth(gt)
-    tt, x, y, h, yaw = _truth_frame(gt, d)
+    tt, x, y, h, yaw = truth_frame(gt, d)
     segs = {s["segment"]: s for s in d["segments"]}
     h1 = _window(tt, segs["2:hold"], 2.0)
     h2 = _window(tt, segs["4:hold"], 2.0)
@@ -97,24 +82,8 @@ def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
     d = json.loads(out_s)
     assert d["status"] == "passed"
     assert landed_and_disarmed_in_truth(gt)
-    tt, x, y, h, yaw = _truth_frame(gt, d)
-    segs = d["segments"]
-    assert [s["segment"] for s in segs][1] == "2:hold"
-    assert abs((segs[1]["t_end_s"] - segs[1]["t_start_s"]) - 60.0) < 0.1
-
-    def mean_end(i, arr):  # the last 2 s of segment i
-        s = segs[i]
-        k = (tt >= s["t_end_s"] - 2.0) & (tt <= s["t_end_s"])
-        return float(np.mean(arr[k]))
-
-    assert abs(mean_end(1, h) - 0.6) < 0.03
-    assert abs(mean_end(2, x) - mean_end(1, x) - 0.3) < 0.03
-    assert abs(mean_end(3, y) - mean_end(2, y) - 0.3) < 0.03
-    assert abs(mean_end(4, h) - mean_end(3, h) - 0.2) < 0.03
-    assert abs(np.degrees(mean_end(5, yaw) - mean_end(4, yaw)) - 20.0) < 2.0
-    # back to the take-off point by the estimate: the truth is within the flow odometry's drift (about 5 cm
-    # after 100 s measured), not at a random place
-    assert math.hypot(mean_end(6, x), mean_end(6, y)) < 0.1
+    tt, x, y, h, yaw = truth_frame(gt, d)
+    check_acceptance_truth(d, tt, x, y, h, yaw)
 
 
 @pytest.mark.xfail(strict=False, reason=(

@@ -1,5 +1,5 @@
 """The hover test against real PX4 v1.16.0 SITL (`sitl up --autopilot px4`, the bridge and PX4 in lockstep):
-the paper plan passes, and three aborts show what PX4's own failsafes do and what the hover test does about
+both shipped plans pass, and three aborts show what PX4's own failsafes do and what the hover test does about
 it. Skipped with the reason where ../shared/px4-sitl is absent (or this tree's sitl up has no --autopilot)."""
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from hover_harness import (Px4Loop, down_and_disarmed_in_truth, hover_test, landed_and_disarmed_in_truth,
-                           px4_skip_reason)
+from hover_harness import (Px4Loop, check_acceptance_truth, down_and_disarmed_in_truth, hover_test,
+                           landed_and_disarmed_in_truth, px4_skip_reason, truth_frame)
 from px4_harness import PX4_TIMEOUT
 
 pytest.importorskip("mavsdk")
@@ -30,6 +30,21 @@ def test_paper_plan_on_real_px4(tmp_path):
     assert d["vehicle"]["system_id"] == 26  # PX4 SITL instance N is system N+1
     assert d["log"]["ok"] and d["log"]["size_verified"]
     assert landed_and_disarmed_in_truth(gt)
+
+
+def test_acceptance_plan_on_real_px4(tmp_path):
+    """The longer plan (60 s hold, x/y/z steps, a 20 deg yaw step) on PX4, its figures checked in the ground
+    truth as on the reference vehicle. Measured by hand first: all 40 criteria passed. No log download here
+    (the paper plan's test checks it; this log took 108 s on the loaded machine)."""
+    with Px4Loop(tmp_path, 29) as lp:
+        rc, out_s, err, out = hover_test(tmp_path, 29, "acceptance", "--allow-diff", "--no-plots", "--no-log")
+        lp.stop()
+        gt = lp.ground_truth()
+    d = json.loads(out_s)
+    assert rc == 0, (d["status"], d["message"], d["abort"])
+    assert d["n_passed"] == d["n_criteria"] >= 40
+    assert landed_and_disarmed_in_truth(gt)
+    check_acceptance_truth(d, *truth_frame(gt, d))
 
 
 @pytest.mark.parametrize("inst, fault", [(26, "flow_dropout"), (27, "motor_failed=3")])
