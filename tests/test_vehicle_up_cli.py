@@ -8,16 +8,26 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 INSTANCE = 39  # ports 4599, 14589, 18609, 14579, 14619: used by no other test
 
 
-def test_sitl_up_runs_in_lockstep_and_stops_cleanly(tmp_path):
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("background", [False, True], ids=["foreground", "background-job"])
+def test_sitl_up_runs_in_lockstep_and_stops_cleanly(tmp_path, background):
+    """background-job: started as a script's `sitl up &` is, with SIGINT inherited as ignored (POSIX shells do
+    that to background jobs): SIGINT must still stop it. Before the fix it ran on (measured: 30 minutes)."""
     from tricopter_gcs.link.connection import open_link
 
     rootfs = tmp_path / "rootfs"
     proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(INSTANCE),
                              "--speed", "max", "--rootfs", str(rootfs), "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            preexec_fn=_ignore_sigint if background else None)
     # the vehicle is up (its heartbeat) before the 6 s start: on a busy machine starting two Python
     # processes can take longer than that, and a stop before the vehicle connected waits for the bridge
     with open_link(f"udpin:127.0.0.1:{14550 + INSTANCE}", heartbeat_timeout_s=120):

@@ -108,7 +108,10 @@ def _serve(cfg: Any, as_json: bool = False) -> int:
     def _term(_sig: int, _frm: Any) -> None:
         veh.stop()
 
-    old = signal.signal(signal.SIGTERM, _term)
+    # SIGINT as well as SIGTERM, explicitly: started as a script's background job (`sitl up &`) a process
+    # inherits SIGINT ignored and Python installs no KeyboardInterrupt, so Ctrl-C semantics would be lost
+    # (measured: the tests' SIGINT left `sitl up` and its bridge running for 30 minutes)
+    old, old_int = signal.signal(signal.SIGTERM, _term), signal.signal(signal.SIGINT, _term)
     try:
         try:
             veh.open()
@@ -127,6 +130,7 @@ def _serve(cfg: Any, as_json: bool = False) -> int:
     finally:
         veh.close()
         signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGINT, old_int)
     if as_json:
         from tricopter_gcs.cli.main import emit_json
 

@@ -249,7 +249,9 @@ def run_bridge(args: argparse.Namespace) -> int:
     def _term(_signum, _frame):  # SIGTERM stops like Ctrl-C: the session ends and its log is renamed into place
         raise KeyboardInterrupt
 
-    old_term = signal.signal(signal.SIGTERM, _term)
+    # SIGINT too, explicitly: a process started as a script's background job (`cmd &`) inherits SIGINT ignored,
+    # and Python then installs no KeyboardInterrupt for it (measured: `sitl up` ran on after SIGINT)
+    old_term, old_int = signal.signal(signal.SIGTERM, _term), signal.signal(signal.SIGINT, _term)
     try:
         while handle.is_alive():
             handle.join(0.5)
@@ -258,6 +260,7 @@ def run_bridge(args: argparse.Namespace) -> int:
         handle.stop()
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
     stats = bridge.stats()
     cost = stats.cost_summary()
     summary = {
