@@ -41,7 +41,7 @@ class Loop:
 
     def __init__(self, tmp: Path, instance: int, *, control: bool = False, wind: str | None = None,
                  drag: float | None = None, faults: str = "", params: Path | None = PARAMS) -> None:
-        assert 60 <= instance <= 69
+        assert 60 <= instance <= 71  # 70, 71: the disarm-abort tests
         self.instance = instance
         self.tmp = Path(tmp)
         self.rootfs = self.tmp / f"rootfs{instance}"

@@ -157,3 +157,40 @@ def test_link_lost_for_good_exits_5_and_says_so(tmp_path):
     # meanwhile the vehicle's own offboard-loss failsafe held it in the air or landed it: it was not left
     # flying the last set-point blindly (the ground truth shows it either landed or hovering near it)
     assert abs(gt["x_m"][-1]) < 0.5 and abs(gt["y_m"][-1]) < 0.5
+
+
+def _kill_plan(tmp_path, below_m):
+    plan = tmp_path / "kill.toml"
+    plan.write_text(SHORT.read_text().replace(
+        "max_time_s = 60", f'max_time_s = 14\nabort_action = "disarm"\ndisarm_below_m = {below_m}'))
+    return plan
+
+
+def _abort_actions(tmp_path, inst):
+    ev = [json.loads(x) for x in (tmp_path / f"results{inst}" / "events.jsonl").read_text().splitlines()]
+    return [e for e in ev if e["kind"] == "abort_action"]
+
+
+def test_disarm_abort_kills_the_motors_below_its_height(tmp_path):
+    """abort_action = "disarm" below disarm_below_m: the motors stop in the air (MAVSDK kill), the vehicle
+    drops from the 0.45 m hover, and hover-test still waits until it is down and disarmed (exit 4)."""
+    rc, out_s, err, gt = _fly_with_fault(tmp_path, 70, None, plan=_kill_plan(tmp_path, 1.0))
+    assert rc == 4, err[-3000:]
+    d = json.loads(out_s)
+    assert d["abort"]["reason"] == "time_limit" and d["abort"]["action"] == "disarm", d["abort"]
+    acts = _abort_actions(tmp_path, 70)
+    assert [a["action"] for a in acts] == ["kill"] and 0.3 < acts[0]["height_m"] < 1.0, acts
+    # the ground truth: disarmed while still in the air (a kill, not a landing), then at rest on the floor
+    i_arm = gt["armed"].index(1)
+    i_off = next(i for i in range(i_arm, len(gt["armed"])) if gt["armed"][i] == 0)
+    assert -gt["z_m"][i_off] > 0.3, -gt["z_m"][i_off]
+    down, upright = down_and_disarmed_in_truth(gt)
+    print(f"killed at {-gt['z_m'][i_off]:.2f} m true height; down {down}, upright {upright}")
+    assert down and d["landed_and_disarmed"] is True
+
+
+def test_disarm_abort_lands_above_its_height(tmp_path):
+    """Above disarm_below_m the same abort lands instead (the motors are never cut high up)."""
+    d = _assert_aborted(*_fly_with_fault(tmp_path, 71, None, plan=_kill_plan(tmp_path, 0.1)), "time_limit")
+    assert d["abort"]["action"] == "disarm"
+    assert [a["action"] for a in _abort_actions(tmp_path, 71)] == ["land"]
