@@ -64,7 +64,10 @@ def hover_run(instance: int) -> dict:
     tmp = tempfile.mkdtemp(prefix="bench_hover_")
     proc = _up(instance, str(Path(tmp) / "rootfs"))
     try:
-        with open_link(f"udpout:127.0.0.1:{18570 + instance}", heartbeat_timeout_s=60.0):
+        # listen where the vehicle sends (14550+N), as hover-test does: a udpout client would become the
+        # vehicle's GCS partner (PX4 keeps its first one; the reference vehicle does as PX4) and hover-test's
+        # own udpin link would then hear nothing ("no heartbeat within 10 s", measured)
+        with open_link(f"udpin:127.0.0.1:{14550 + instance}", heartbeat_timeout_s=60.0):
             pass
         time.sleep(1.0)  # sensors settle (the gates need a second of flow and range)
         t0 = time.monotonic()
@@ -74,9 +77,13 @@ def hover_run(instance: int) -> dict:
         wall = time.monotonic() - t0
     finally:
         _stop(proc)
+    try:
+        d = json.loads(r.stdout)
+    except ValueError:
+        d = {}
     if r.returncode != 0:
-        raise RuntimeError(f"hover-test exit {r.returncode}: {r.stderr[-2000:]}")
-    d = json.loads(r.stdout)
+        failed = [c for c in d.get("criteria", []) if c.get("verdict") != "pass"]
+        raise RuntimeError(f"hover-test exit {r.returncode}: {d.get('message')}; {failed or r.stderr[-1500:]}")
     return {"total_wall_s": wall, "flight_sim_s": d["t_disarmed_s"] - d["t_armed_s"], "wall_s": d["wall_s"],
             "log_bytes": d["log"]["size_bytes"]}
 
