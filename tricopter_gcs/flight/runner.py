@@ -61,6 +61,8 @@ GATE_WALL_TIMEOUT_S = 20.0
 COMMAND_RETRY_WALL_S = 1.0
 #: a take-off, step or goto that has not reached its set-point this long after its ramp: abort
 SETPOINT_TIMEOUT_S = 15.0
+#: wall seconds to wait after disarm for the flight's log to be listed (and its size to hold still)
+LOG_APPEAR_TIMEOUT_S = 15.0
 TAKEOFF_REACHED_M = 0.05
 #: autopilot seconds of offboard set-points before asking for offboard
 OFFBOARD_PRESTREAM_S = 0.3
@@ -165,7 +167,7 @@ class HoverTest:
         self._yaw_free = True
         self._segment_label = "gates"
         self._offboard_started = False
-        self._logs_before: set[int] = set()
+        self._logs_before: set[tuple[int, int]] = set()
         self._sysid: int | None = None
         self._takeoff_alt_before: float | None = None
 
@@ -514,7 +516,7 @@ class HoverTest:
                 rep = pull(link)
                 if self.opt.download_log:
                     try:
-                        self._logs_before = {e.id for e in list_logs(link)}
+                        self._logs_before = {(e.time_utc_s, e.size_bytes) for e in list_logs(link)}
                     except LinkError as exc:
                         self._event("log_list_failed", detail=str(exc))
         except LinkError as exc:
@@ -878,16 +880,25 @@ class HoverTest:
         out = Path(self.opt.out_dir)
         try:
             with open_link(self.opt.link_url, heartbeat_timeout_s=10.0) as link:
-                entries = []
-                for _ in range(10):  # the vehicle closes the log file at disarm: wait until it is listed
-                    entries = [e for e in list_logs(link) if e.id not in self._logs_before and e.size_bytes > 0]
-                    if entries:
-                        break
-                    time.sleep(0.2)
-                if not entries:
-                    self.r.log = {"ok": False, "detail": "no new log on the vehicle after the flight"}
+                # The vehicle closes the log file at disarm: wait until the new log is listed with the same size
+                # twice (still being written otherwise). New = not in the list taken before arming, by (time,
+                # size): PX4 numbers its logs by date, so ids can shift when one is added. Measured in CI at
+                # --speed 1: 10 lists in 3 s did not show PX4's new 18 MB log yet.
+                entry, last_size, deadline = None, -1, time.monotonic() + LOG_APPEAR_TIMEOUT_S
+                while time.monotonic() < deadline:
+                    new = [e for e in list_logs(link) if (e.time_utc_s, e.size_bytes) not in self._logs_before
+                           and e.size_bytes > 0]
+                    if new:
+                        cand = max(new, key=lambda e: (e.time_utc_s, e.id))
+                        if entry is not None and cand.time_utc_s == entry.time_utc_s and cand.size_bytes == last_size:
+                            entry = cand
+                            break
+                        entry, last_size = cand, cand.size_bytes
+                    time.sleep(0.5)
+                if entry is None:
+                    self.r.log = {"ok": False, "detail": f"no new log on the vehicle within {LOG_APPEAR_TIMEOUT_S:g} s "
+                                                         "after the flight"}
                     return
-                entry = max(entries, key=lambda e: e.id)
                 res = download_log(link, entry, out / "flight.ulg")
                 self.r.log = {"ok": True, "id": entry.id, "size_bytes": res.size_bytes, "path": "flight.ulg",
                               "duration_s": res.duration_s, "size_verified": res.size_bytes == entry.size_bytes}
