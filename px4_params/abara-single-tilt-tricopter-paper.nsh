@@ -139,6 +139,8 @@ param set EKF2_RNG_CTRL 1
 param set SDLOG_MODE 0
 # MIS_TAKEOFF_ALT: indoor flow (PX4 v1.16): take off to the paper's hover height (Section 5); PX4's 2.5 m is too high under a ceiling
 param set MIS_TAKEOFF_ALT 0.45
+# NAV_MC_ALT_RAD: indoor flow (PX4 v1.16): the take-off ends within 5 cm of MIS_TAKEOFF_ALT: with PX4's 0.8 m it ended at once and Hold climbed on slowly (true 0.27 m at the switch)
+param set NAV_MC_ALT_RAD 0.05
 # EKF2_HGT_REF: indoor flow (PX4 v1.16): barometer as height reference: with range as reference v1.15-v1.16.0 never start flow fusion without GPS (PX4 #25248, fixed by #26960)
 param set EKF2_HGT_REF 0
 # EKF2_GND_EFF_DZ: indoor flow (PX4 v1.16): no ground-effect dead zone: it zeroes negative baro innovations below EKF2_GND_MAX_HGT, and the estimate walks away from the true height

@@ -55,6 +55,8 @@ _COMMON = (
     IndoorSetting("SDLOG_MODE", 0, "log from arming to disarming"),
     IndoorSetting("MIS_TAKEOFF_ALT", 0.45, "take off to the paper's hover height (Section 5); PX4's 2.5 m is "
                                            "too high under a ceiling"),
+    IndoorSetting("NAV_MC_ALT_RAD", 0.05, "the take-off ends within 5 cm of MIS_TAKEOFF_ALT: with PX4's 0.8 m "
+                                          "it ended at once and Hold climbed on slowly (true 0.27 m at the switch)"),
 )
 
 _BARO_REF = (
