@@ -882,7 +882,7 @@ class HoverTest:
             with open_link(self.opt.link_url, heartbeat_timeout_s=10.0) as link:
                 # The vehicle closes the log file at disarm: wait until the new log is listed with the same size
                 # twice (still being written otherwise). New = not in the list taken before arming, by (time,
-                # size): PX4 numbers its logs by date, so ids can shift when one is added. Measured in CI at
+                # size): PX4's ids follow its directory listing (measured [3, 2, 1, 0] and [1, 0, 2, 3]), so they can shift. Measured in CI at
                 # --speed 1: 10 lists in 3 s did not show PX4's new 18 MB log yet.
                 entry, last_size, deadline = None, -1, time.monotonic() + LOG_APPEAR_TIMEOUT_S
                 while time.monotonic() < deadline:
