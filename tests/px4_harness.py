@@ -236,14 +236,24 @@ class Pilot:
             assert self.t - t0 < timeout_vehicle_s, f"arming refused for {timeout_vehicle_s} s: {self.f.texts[-5:]}"
             self.wait_s(1.0)
 
-    def takeoff_hold_land(self, hold_s: float) -> Flight:
-        self.arm_when_possible()
+    def takeoff_into_hold(self) -> None:
+        """MAV_CMD_NAV_TAKEOFF, then wait for PX4's Takeoff mode and after it Hold: PX4 switches from Takeoff
+        to Hold when it reaches MIS_TAKEOFF_ALT. Hold alone is not enough: PX4 arms in Hold, and the
+        heartbeats read right after the command's ACK can still say Hold from before the take-off (CI failed
+        on that once: the 'hold' began at the lift-off and the test judged the climb)."""
+        n_modes = len(self.f.modes)
         r = self.command("takeoff", MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
         assert r.accepted, f"takeoff {r.name}: {self.f.texts[-5:]}"
-        # PX4 switches from Takeoff to Hold when it reaches MIS_TAKEOFF_ALT
-        self.pump_until(lambda: self.mode == "AUTO_LOITER" and self.f.t_armed is not None
-                        and self.t > self.f.t_armed + 1.0, 30, "take-off done (Hold)")
+
+        def in_hold_after_takeoff() -> bool:
+            seen = [m for _, m in self.f.modes[n_modes:]]
+            return "AUTO_TAKEOFF" in seen and self.mode == "AUTO_LOITER"
+        self.pump_until(in_hold_after_takeoff, 30, "take-off done (Takeoff, then Hold)")
         self.f.t_hold_start = self.t
+
+    def takeoff_hold_land(self, hold_s: float) -> Flight:
+        self.arm_when_possible()
+        self.takeoff_into_hold()
         self.wait_s(hold_s)
         self.f.t_land_cmd = self.t
         r = self.command("land", MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)

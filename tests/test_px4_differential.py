@@ -106,8 +106,8 @@ def observe(tmp: Path, autopilot: str) -> dict:
             # same script), so those are not compared
             logs_before = len(list_logs(p.link))
             p.arm_when_possible()
-            obs["ack_takeoff"] = p.command("takeoff", 22, 0, 0, 0, NAN, NAN, NAN, NAN).name
-            p.pump_until(lambda: p.mode == "AUTO_LOITER" and p.t > (p.f.t_armed or 0) + 1, 30, "takeoff -> Hold")
+            p.takeoff_into_hold()
+            obs["ack_takeoff"] = p.f.acks["takeoff"]
             obs["mode_after_takeoff"] = p.mode
             p.wait_s(5.0)
             obs["ack_offboard_with_setpoints"], obs["offboard_x_moved_m"] = _offboard_step(p, 0.25, 6.0)

@@ -368,6 +368,7 @@ class Link:
         deadline = time.monotonic() + max(0.0, timeout_s)
         while True:
             while self._queue:
+                self._heartbeat_tick()  # also while a backlog is read: a busy reader must not go silent
                 m = self._queue.popleft()
                 if not self._accept(m):
                     continue
