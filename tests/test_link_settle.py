@@ -11,6 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from tricopter_gcs.link.commands import wait_position_settled
 from tricopter_gcs.link.connection import open_link
+from udp_ports import free_udp_port
 
 
 def _vehicle(port: int, eph_at, stop: threading.Event, dt_s: float = 0.02, speed: float = 10.0) -> None:
@@ -30,16 +31,8 @@ def _vehicle(port: int, eph_at, stop: threading.Event, dt_s: float = 0.02, speed
         s.close()
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _run(eph_at, **kw):
-    port = _free_port()
+    port = free_udp_port()
     stop = threading.Event()
     th = threading.Thread(target=_vehicle, args=(port, eph_at, stop), daemon=True)
     th.start()

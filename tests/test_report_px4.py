@@ -20,15 +20,21 @@ pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
 INSTANCE = 30
 
 
-@pytest.fixture(scope="module")
-def px4_log(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("report_px4")
+REPO = Path(__file__).resolve().parents[1]
+#: PX4's logger profile: default set (bit 0) + "high rate" (bit 4: actuator_motors, actuator_servos and the
+#: rate-loop topics at full rate, `add_high_rate_topics` in v1.16's logged_topics.cpp)
+SDLOG_PROFILE_HIGH_RATE = 17
+
+
+def _fly(tmp: Path, px4_params: Path | None = None) -> Path:
     rootfs = tmp / "rootfs"
     err = tmp / "sitl-up.err"
+    extra = ["--px4-params", str(px4_params)] if px4_params else []
     with open(err, "w") as fh:
         proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--autopilot", "px4",
                                  "--px4-dir", str(PX4_DIR), "--instance", str(INSTANCE), "--speed", "max",
-                                 "--rootfs", str(rootfs)], cwd=tmp, stdout=subprocess.DEVNULL, stderr=fh, text=True)
+                                 "--rootfs", str(rootfs), *extra], cwd=tmp, stdout=subprocess.DEVNULL, stderr=fh,
+                                text=True)
         try:
             end = time.monotonic() + 240
             while "sitl up: ready" not in err.read_text(errors="replace"):
@@ -52,6 +58,22 @@ def px4_log(tmp_path_factory):
     return max(logs, key=lambda p: p.stat().st_size)
 
 
+@pytest.fixture(scope="module")
+def px4_log(tmp_path_factory):
+    """The generated configuration as it is: PX4's default logging (actuators at 10 Hz)."""
+    return _fly(tmp_path_factory.mktemp("report_px4"))
+
+
+@pytest.fixture(scope="module")
+def px4_log_high_rate(tmp_path_factory):
+    """The generated configuration with SDLOG_PROFILE 17, as the report's note tells the user to set."""
+    tmp = tmp_path_factory.mktemp("report_px4_high_rate")
+    params = tmp / "tuned-high-rate.params"
+    text = (REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params").read_text()
+    params.write_text(text + f"1\t1\tSDLOG_PROFILE\t{SDLOG_PROFILE_HIGH_RATE}\t6\n")
+    return _fly(tmp, params)
+
+
 def test_real_px4_log_full_tricopter_analysis(px4_log):
     rep = build_report(px4_log, ReportOptions())
     print({k: (s["available"], s["reason"][:120]) for k, s in rep["sections"].items()})
@@ -67,12 +89,41 @@ def test_real_px4_log_full_tricopter_analysis(px4_log):
     # PX4's default logging writes actuator_motors at 10 Hz: the report says so and checks no angular residual
     assert r["actuator_rate_hz"] == pytest.approx(10.0, abs=1.0)
     assert not any(c["name"].startswith("residual angular") for c in rep["checks"])
-    # z: the thrust changes between the 10 Hz actuator samples; measured 0.66 and 0.85 m/s^2 in two flights
-    assert r["sf_x_rms"] < 0.05 and r["sf_y_rms"] < 0.3 and r["sf_z_rms"] < 1.0
+    # the rows on the ground before the lift-off are left out (PX4's land detector clears "landed" during the
+    # spool-up): with them, sf_z was 0.66 and 0.85 m/s^2 and kt/m 1.010 +- 0.043; without, one flight: 0.010,
+    # 0.010, 0.032 m/s^2 and kt/m 0.9985 +- 0.0003
+    assert r["sf_x_rms"] < 0.05 and r["sf_y_rms"] < 0.05 and r["sf_z_rms"] < 0.1
     v = load_vehicle()
     f = rep["fitted"]
-    assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.03)  # measured 1.010 +- 0.043
-    # at 10 Hz the angular fits are not trustworthy (measured Jyy 0.0051 +- 0.0004 against 0.00271 once the plant
-    # had real ground contact; 0.0027 before): the report keeps them out of the fitted values and says why
+    assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.01)
+    # at 10 Hz the angular fits are biased (one flight: Jxx +11 %, Jyy +18 %): the report keeps them out of the
+    # fitted values and says why
     assert not {"jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2", "servo_effectiveness"} & set(f)
     assert any("not identified (actuators at 10 Hz)" in n for n in rep["sections"]["ident"]["notes"])
+    assert rep["failed"] == [], rep["failed"]
+
+
+def test_real_px4_log_at_full_rate_identifies_the_inertias_and_the_servo(px4_log_high_rate):
+    """With PX4 logging actuators at full rate (SDLOG_PROFILE 17) the angular accelerations are usable: the
+    inertias and the tilt servo's effectiveness of the nominal vehicle come out as in the vehicle file, and
+    the angular residuals are checked. Measured on two flights: Jxx +1.5 / +2.6 %, Jyy +3.5 / +2.0 %, Jzz -2.1 /
+    -1.5 %, servo effectiveness 1.021 / 1.015 (+- 0.020), kt/m 0.9984 +- 0.0001, angular residual RMS 0.29-0.30
+    rad/s^2 per axis."""
+    rep = build_report(px4_log_high_rate, ReportOptions())
+    print(rep["fitted"])
+    print(rep["sections"]["residuals"]["numbers"])
+    assert rep["model"]["applies"], rep["model"]["reason"]
+    r = rep["sections"]["residuals"]["numbers"]
+    assert r["actuator_rate_hz"] == pytest.approx(250.0, rel=0.05)
+    assert rep["sections"]["ident"]["numbers"]["samples"] > 4000  # about 25 s in the air at 250 Hz
+    angular = [c for c in rep["checks"] if c["name"].startswith("residual angular")]
+    assert len(angular) == 3 and all(c["passed"] for c in angular), angular
+    assert max(r["dw_x_rms"], r["dw_y_rms"], r["dw_z_rms"]) < 1.0
+    v = load_vehicle()
+    f = rep["fitted"]
+    assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.01)
+    for k in ("jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2"):
+        assert f[k][0] == pytest.approx(getattr(v, k), rel=0.08), (k, f[k], getattr(v, k))
+    assert f["servo_effectiveness"][0] == pytest.approx(1.0, abs=0.06)
+    assert not rep["sections"]["servo"]["numbers"]["reversed"]
+    assert rep["failed"] == [], rep["failed"]

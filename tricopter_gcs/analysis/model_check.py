@@ -33,6 +33,8 @@ __all__ = ["tricopter_applies", "prepare", "FlightData", "hover_section", "resid
 
 #: the reference vehicle logs the ESC command (after THR_MDL_FAC) in actuator_motors, PX4 the thrust set-point
 REFERENCE_VEHICLE_SW = "tricopter-gcs reference vehicle"
+#: rows count as flown once the estimated height is this far above where the vehicle armed
+LIFTOFF_HEIGHT_M = 0.05
 
 
 def tricopter_applies(d: ULogData) -> tuple[bool, str]:
@@ -159,15 +161,39 @@ def prepare(d: ULogData, v: TricopterParams) -> FlightData:
         idx = np.searchsorted(ld["t_s"], t, side="right") - 1
         lv = np.asarray(ld["landed"]).astype(bool) | np.asarray(ld.get("maybe_landed", ld["landed"])).astype(bool)
         landed = np.where(idx >= 0, lv[np.clip(idx, 0, None)], True)
-    air = armed & ~landed & np.all(frac > 0.05, axis=1) & np.all(np.isfinite(acc), axis=1) & np.all(np.isfinite(gyro), axis=1)
-    # drop the first/last 0.5 s of each airborne stretch (take-off and touchdown transients)
-    air = _erode(air, t, 0.5)
+    # off the ground: PX4's land detector clears "landed" during the spool-up, while the feet still carry the
+    # weight and the torques (a PX4 v1.16 SITL flight: 1 s on the ground with a predicted yaw acceleration
+    # of -20 rad/s^2 and none measured), so the estimated height above the arming point must show a lift-off
+    off_ground = _above_arming_height(d, t, armed, LIFTOFF_HEIGHT_M)
+    # drop the first/last 0.5 s of each airborne stretch (take-off and touchdown transients); then the rows
+    # without a measurement. Not the other way round: at full-rate logging single actuator intervals hold no
+    # IMU sample, and eroding around each of those gaps kept 8 of 9,000 rows of a PX4 flight
+    air = _erode(armed & ~landed & off_ground & np.all(frac > 0.05, axis=1), t, 0.5)
+    air &= np.all(np.isfinite(acc), axis=1) & np.all(np.isfinite(gyro), axis=1)
     steady = air & (np.linalg.norm(np.nan_to_num(gyro), axis=1) < 0.15)
     if has(d, "vehicle_local_position", "vx", "vy", "vz"):
         lp = d.topics["vehicle_local_position"]
         vel = np.column_stack([resample(lp["t_s"], lp[k], t) for k in ("vx", "vy", "vz")])
         steady &= np.nan_to_num(np.linalg.norm(vel, axis=1), nan=9.0) < 0.15
     return FlightData(t, w_cmd, w, s, alpha_cmd, frac, acc, gyro, dgyro, air, steady, omap, esc, v)
+
+
+def _above_arming_height(d: ULogData, t: np.ndarray, armed: np.ndarray, height_m: float) -> np.ndarray:
+    """True where the estimated height (vehicle_local_position z) is more than ``height_m`` above its value
+    at the start of the armed stretch; everywhere True when the log has no usable local position."""
+    out = np.ones(len(t), dtype=bool)
+    if not has(d, "vehicle_local_position", "z") or not len(t):
+        return out
+    lp = d.topics["vehicle_local_position"]
+    z = resample(lp["t_s"], lp["z"], t)
+    a = armed.astype(np.int8)
+    starts = np.flatnonzero(np.diff(np.concatenate([[0], a])) == 1)
+    ends = np.flatnonzero(np.diff(np.concatenate([a, [0]])) == -1) + 1
+    for i0, i1 in zip(starts, ends):
+        z0 = z[i0]
+        if math.isfinite(z0):
+            out[i0:i1] = np.nan_to_num(z0 - z[i0:i1], nan=-1.0) > height_m
+    return out
 
 
 def _erode(mask: np.ndarray, t: np.ndarray, margin_s: float) -> np.ndarray:
@@ -402,8 +428,9 @@ def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
         rows.append(["tilt-servo lag (first order, grid 5 ms)", tau_s, v.servo_time_constant_s, 0.005, "s", ""])
         rows.append(["yaw torque bias (rear motor reaction / trim)", fitted["yaw_torque_bias_nm"][0], 0.0, fitted["yaw_torque_bias_nm"][1], "N m", ""])
     if rate < 40:
-        # angular fits from actuator samples this sparse are not trustworthy (measured on PX4 v1.16.0 SITL's
-        # default 10 Hz logging: Jxx 17x, Jyy 0.0051 +- 0.0004 against 0.00271): shown, never used
+        # angular fits from actuator samples this sparse are biased: averages over 100 ms of a loop that moves in
+        # 4 ms (PX4 v1.16.0 SITL's default 10 Hz logging, nominal vehicle: Jxx +11 %, Jyy +18 %, about 2.5 sigma;
+        # at 250 Hz the same flight's fits are within 4 %): shown, never used
         angular = ("jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2", "servo_effectiveness", "servo_lag_s", "yaw_torque_bias_nm")
         dropped = [k for k in angular if k in fitted]
         for k in dropped:

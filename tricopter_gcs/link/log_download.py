@@ -6,7 +6,10 @@ LOG_DATA / LOG_REQUEST_END), as QGroundControl and MAVSDK do with PX4.
   re-requests each missing range (a gap, or silence for ``chunk_timeout_s``) until every byte is there; it
   verifies the size against LOG_ENTRY and writes the file atomically (temp file + rename).
 
-Every wait has a deadline; a vehicle that stops answering raises :class:`~tricopter_gcs.errors.LinkError`.
+Every wait has a deadline; a vehicle that stops answering raises :class:`~tricopter_gcs.errors.LinkError`. A
+download gives up when no new chunk has come for ``stall_timeout_s``, not after a fixed total time: a slow
+link (a Pixhawk's USB, a telemetry radio, a loaded machine) still finishes, as in QGroundControl. Measured:
+an 18.9 MB PX4 SITL log came at 56 kB/s on a loaded machine, and a 120 s total limit failed it half-way.
 """
 from __future__ import annotations
 
@@ -26,7 +29,8 @@ log = logging.getLogger(__name__)
 LOG_DATA_CHUNK = 90
 LIST_TIMEOUT_S = 3.0
 CHUNK_TIMEOUT_S = 0.3
-DOWNLOAD_TIMEOUT_S = 120.0
+#: give up when no new chunk has arrived for this long (re-requests included)
+STALL_TIMEOUT_S = 20.0
 #: chunks one re-request spans at most
 REREQUEST_WINDOW = 128
 
@@ -84,10 +88,11 @@ def erase_logs(link: Any) -> None:
     link.send("LOG_ERASE", **_targets(link))
 
 
-def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: float = DOWNLOAD_TIMEOUT_S,
-                 chunk_timeout_s: float = CHUNK_TIMEOUT_S) -> DownloadResult:
-    """Download log ``entry`` to ``path`` (atomic). Raises LinkError on timeout, VerificationError if the
-    bytes do not add up to the size the vehicle announced."""
+def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: float | None = None,
+                 stall_timeout_s: float = STALL_TIMEOUT_S, chunk_timeout_s: float = CHUNK_TIMEOUT_S) -> DownloadResult:
+    """Download log ``entry`` to ``path`` (atomic). Raises LinkError when no new chunk comes for
+    ``stall_timeout_s`` or, if given, after ``timeout_s`` in all; VerificationError if the bytes do not add
+    up to the size the vehicle announced."""
     size = int(entry.size_bytes)
     n_chunks = (size + LOG_DATA_CHUNK - 1) // LOG_DATA_CHUNK
     buf = bytearray(size)
@@ -97,7 +102,8 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
     received = 0
     dups = 0
     t0 = time.monotonic()
-    deadline = t0 + timeout_s
+    deadline = t0 + timeout_s if timeout_s is not None else float("inf")
+    last_new = t0
 
     req_end = [size]
 
@@ -126,9 +132,11 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
     last_rx = time.monotonic()
     while missing > 0:
         now = time.monotonic()
-        if now > deadline:
+        if now > deadline or now - last_new > stall_timeout_s:
             link.send("LOG_REQUEST_END", **_targets(link))
-            raise LinkError(f"log {entry.id}: {missing} of {n_chunks} chunks still missing after {timeout_s:g} s")
+            why = (f"after {timeout_s:g} s" if now > deadline else
+                   f"and no new chunk for {stall_timeout_s:g} s ({now - t0:.0f} s in all)")
+            raise LinkError(f"log {entry.id}: {missing} of {n_chunks} chunks still missing {why}")
         m = link.recv(types={"LOG_DATA"}, timeout_s=chunk_timeout_s)
         if m is None or int(m.id) != entry.id:
             if m is None or time.monotonic() - last_rx > chunk_timeout_s:
@@ -152,6 +160,7 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
         have[k] = 1
         missing -= 1
         received += 1
+        last_new = last_rx
         # the end of the current request (or of the file) with holes left: ask for the first gap
         if ofs + count >= req_end[0] or count < LOG_DATA_CHUNK:
             gap = first_gap()
