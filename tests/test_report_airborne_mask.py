@@ -22,7 +22,7 @@ RATE_HZ = 250.0
 T_ARM, T_NOT_LANDED, T_LIFTOFF, T_TOUCHDOWN, T_DISARM = 1.0, 2.0, 3.0, 8.0, 9.0
 
 
-def _log(gap_every: int = 0, with_position: bool = True) -> ULogData:
+def _log(gap_every: int = 0, with_position: bool = True, start_s: float = 0.0) -> ULogData:
     t = np.arange(0.0, 10.0, 1.0 / RATE_HZ)
     thrust = np.where((t > T_ARM) & (t < T_DISARM), 0.55, 0.0)
     climb = np.clip((t - T_LIFTOFF) / 1.0, 0.0, 1.0) * 0.45
@@ -46,6 +46,13 @@ def _log(gap_every: int = 0, with_position: bool = True) -> ULogData:
     }
     if with_position:
         topics["vehicle_local_position"] = {"t_s": t, "z": z, "vx": zeros, "vy": zeros, "vz": np.gradient(z, t)}
+    if start_s:  # the log begins later (a log that starts in flight: armed and in the air from its first row)
+        for top in topics.values():
+            k = top["t_s"] >= start_s
+            if len(top["t_s"]) <= 3:  # the state topics: their state at start_s as the first row
+                k[np.searchsorted(top["t_s"], start_s, side="right") - 1] = True
+            for f in list(top):
+                top[f] = top[f][k]
     return ULogData(path=Path("synthetic.ulg"), topics=topics, initial_parameters={}, changed_parameters=[], info={})
 
 
@@ -80,3 +87,11 @@ def test_intervals_without_an_imu_sample_drop_only_themselves():
     missing = int((full.air & ~np.all(np.isfinite(gappy.acc), axis=1)).sum())
     assert missing > 10  # the gaps fall inside the airborne stretch
     assert int(gappy.air.sum()) == int(full.air.sum()) - missing
+
+
+def test_a_log_that_starts_in_the_air_keeps_its_flight():
+    # begins at 5 s: armed, not landed, at 0.45 m; nothing to climb above, the land detector decides
+    fd = prepare(_log(start_s=5.0), load_vehicle())
+    t0, t1, _ = _air_span(fd)
+    assert t0 == pytest.approx(5.0 + 0.5, abs=3 / RATE_HZ)
+    assert t1 == pytest.approx(T_TOUCHDOWN + 0.5 - 0.5, abs=3 / RATE_HZ)  # "landed" 0.5 s after touchdown

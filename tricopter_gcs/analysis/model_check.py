@@ -164,7 +164,7 @@ def prepare(d: ULogData, v: TricopterParams) -> FlightData:
     # off the ground: PX4's land detector clears "landed" during the spool-up, while the feet still carry the
     # weight and the torques (a PX4 v1.16 SITL flight: 1 s on the ground with a predicted yaw acceleration
     # of -20 rad/s^2 and none measured), so the estimated height above the arming point must show a lift-off
-    off_ground = _above_arming_height(d, t, armed, LIFTOFF_HEIGHT_M)
+    off_ground = _above_arming_height(d, t, armed, landed, LIFTOFF_HEIGHT_M)
     # drop the first/last 0.5 s of each airborne stretch (take-off and touchdown transients); then the rows
     # without a measurement. Not the other way round: at full-rate logging single actuator intervals hold no
     # IMU sample, and eroding around each of those gaps kept 8 of 9,000 rows of a PX4 flight
@@ -178,9 +178,11 @@ def prepare(d: ULogData, v: TricopterParams) -> FlightData:
     return FlightData(t, w_cmd, w, s, alpha_cmd, frac, acc, gyro, dgyro, air, steady, omap, esc, v)
 
 
-def _above_arming_height(d: ULogData, t: np.ndarray, armed: np.ndarray, height_m: float) -> np.ndarray:
+def _above_arming_height(d: ULogData, t: np.ndarray, armed: np.ndarray, landed: np.ndarray,
+                         height_m: float) -> np.ndarray:
     """True where the estimated height (vehicle_local_position z) is more than ``height_m`` above its value
-    at the start of the armed stretch; everywhere True when the log has no usable local position."""
+    at the start of the armed stretch; everywhere True when the log has no usable local position, and over
+    a stretch that the land detector says began in the air (a log that starts in flight)."""
     out = np.ones(len(t), dtype=bool)
     if not has(d, "vehicle_local_position", "z") or not len(t):
         return out
@@ -189,9 +191,10 @@ def _above_arming_height(d: ULogData, t: np.ndarray, armed: np.ndarray, height_m
     a = armed.astype(np.int8)
     starts = np.flatnonzero(np.diff(np.concatenate([[0], a])) == 1)
     ends = np.flatnonzero(np.diff(np.concatenate([a, [0]])) == -1) + 1
+    detector = has(d, "vehicle_land_detected", "landed")
     for i0, i1 in zip(starts, ends):
         z0 = z[i0]
-        if math.isfinite(z0):
+        if math.isfinite(z0) and (landed[i0] or not detector):
             out[i0:i1] = np.nan_to_num(z0 - z[i0:i1], nan=-1.0) > height_m
     return out
 
