@@ -86,17 +86,19 @@ def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
     check_acceptance_truth(d, tt, x, y, h, yaw)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured 2026-12-17 after the merges: in about 1 run of 4 the reference vehicle's Hold after its take-off sits "
-    "4-5 cm from the plan's height (hold height RMS 0.045 m, max 0.061 m, against the 0.04 m criterion); a "
-    "stand-in flake in its take-off-to-Hold hand-over, open in issue 10's note"))
 def test_hold_mode_plan_uses_px4_hold_and_passes(tmp_path):
-    """setpoints = "hold": the holds fly in PX4's own Hold mode (AUTO/LOITER), and the results say so."""
+    """setpoints = "hold": the holds fly in PX4's own Hold mode (AUTO/LOITER), and the results say so.
+
+    Hold holds where the vehicle is when it engages (PX4: navigator/loiter.h, set_loiter_position "based on the
+    current local position"), so the take-off settles 3 s first:
+    with the abort plan's 1 s the 1 m/s climb's overshoot (to 0.515 m, still 0.47 m 3 s later) was handed to
+    Hold in about 1 run of 4, hold height RMS 0.030-0.045 m against the 0.04 m criterion (this test was a
+    non-strict xfail for it); with 3 s, 0.021-0.027 m in 4 runs (2026-12-18)."""
     from hover_harness import DATA
 
     plan = tmp_path / "holdmode.toml"
     plan.write_text((DATA / "hover_short.toml").read_text().replace('setpoints = "offboard"', 'setpoints = "hold"')
-                    .replace("duration_s = 12", "duration_s = 6"))
+                    .replace("duration_s = 12", "duration_s = 6").replace("duration_s = 1.0", "duration_s = 3.0"))
     inst = 62
     with Loop(tmp_path, inst) as lp:
         rc, out_s, err, out = hover_test(tmp_path, inst, plan, "--no-plots", "--no-log")
