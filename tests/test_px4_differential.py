@@ -142,8 +142,10 @@ def observe(tmp: Path, autopilot: str) -> dict:
             obs["log_download_whole_ulog"] = res.size_bytes == newest.size_bytes and data[:7] == b"ULog\x01\x12\x35"
         finally:
             p.close()
-    # a kick: over 0.15 rad/s (measured: PX4 0.37 in this flight, the reference vehicle 0.025)
-    obs["yaw_kick_at_liftoff"] = liftoff_yaw_kick_rad_s(ground_truth(up.rootfs)) > 0.15
+    # a kick: over 0.075 rad/s, three times the reference vehicle's 0.025-0.027 and half of PX4's least.
+    # Measured on PX4: 0.37 rad/s with the 2 Hz yaw-torque filter, 0.148-0.214 rad/s since MC_YAW_TQ_CUTOFF 0
+    # (0.148 failed the earlier 0.15 bound in a loaded full run)
+    obs["yaw_kick_at_liftoff"] = liftoff_yaw_kick_rad_s(ground_truth(up.rootfs)) > 0.075
     return obs
 
 
@@ -169,7 +171,8 @@ KNOWN_DIFFERENCES: dict[str, tuple[object, object, str]] = {
                             "PX4's MC-tilt allocation leaves the rotors' drag out of yaw (the motors' yaw row is "
                             "zeroed when a tilt servo controls yaw), so on the ground its servo stands upright and "
                             "after lift-off its yaw-rate integrator must find the 0.27 rad hover tilt: peak true "
-                            "yaw rate 0.37 rad/s in this flight (Takeoff mode), 1.1-1.2 rad/s in hover-test's "
+                            "yaw rate in this flight (Takeoff mode) 0.37 rad/s with PX4's 2 Hz yaw-torque filter, "
+                            "0.148-0.214 rad/s with MC_YAW_TQ_CUTOFF 0; 1.1-1.2 rad/s (filter on) in hover-test's "
                             "offboard take-off, which its 60 deg/s envelope aborts (issue 10). The reference "
                             "vehicle allocates with the paper's eq. 13, which holds the drag torque: 0.025 rad/s"),
     "flow_loss_in_flight": (("AUTO_LOITER", False), "not flown: landed after the range loss",
