@@ -130,3 +130,26 @@ def test_fuzz_1000_seeded_mutations_no_traceback(tmp_path):
         outcomes["report" if r.ok else "refused"] += 1
     assert outcomes["report"] > 500  # most mutations leave a readable prefix: it is reported
     assert outcomes["refused"] > 0
+
+
+def test_the_parse_time_limit_fires_again_when_its_first_exception_is_dropped():
+    """Python drops an exception raised inside a weakref or GC callback ("Exception ignored in ..."): a loaded
+    CI run's fuzz test printed that for the loader's _ParseTimeout. A one-shot timer then never fires again
+    and an endless parse runs on. Here the body drops the first timeout itself and must see a second one."""
+    import time
+
+    from tricopter_gcs.analysis.ulog_loader import _ParseTimeout, _time_limit
+
+    seen = []
+    t0 = time.monotonic()
+    with pytest.raises(_ParseTimeout):
+        with _time_limit(0.1):
+            while time.monotonic() - t0 < 5.0:  # the "endless" parse, bounded so the old timer fails, not hangs
+                try:
+                    time.sleep(0.01)
+                except _ParseTimeout:
+                    if seen:
+                        raise
+                    seen.append(time.monotonic() - t0)  # the first is dropped, as in a callback
+    assert len(seen) == 1 and 0.09 < seen[0] < 0.5, seen
+    assert time.monotonic() - t0 < 1.5  # the repeat came 0.5 s after the first

@@ -77,14 +77,21 @@ def _time_limit(seconds: float | None):
         yield
         return
 
+    armed = [True]
+
     def _raise(signum, frame):
-        raise _ParseTimeout()
+        if armed[0]:
+            raise _ParseTimeout()
 
     old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    # the timer repeats every 0.5 s after the first expiry: an exception raised while the interpreter runs a
+    # weakref or GC callback is printed and dropped ("Exception ignored in ... _ParseTimeout", seen once in a
+    # loaded CI run's fuzz test), and a one-shot timer would then leave a looping parse running for ever
+    signal.setitimer(signal.ITIMER_REAL, seconds, 0.5)
     try:
         yield
     finally:
+        armed[0] = False
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
 
