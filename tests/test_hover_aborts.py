@@ -10,7 +10,7 @@ import pytest
 
 from hover_harness import down_and_disarmed_in_truth, DATA, Loop, hover_test, landed_and_disarmed_in_truth
 
-pytest.importorskip("mavsdk")
+import mavsdk  # noqa: E402,F401  a hard dependency: a broken wheel fails these tests, never skips them
 
 SHORT = DATA / "hover_short.toml"
 

@@ -10,7 +10,7 @@ import pytest
 
 from hover_harness import Loop, hover_test
 
-pytest.importorskip("mavsdk")
+import mavsdk  # noqa: E402,F401  a hard dependency: a broken wheel fails these tests, never skips them
 
 INST = 62
 
