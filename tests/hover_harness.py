@@ -20,6 +20,13 @@ REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
 DATA = Path(__file__).resolve().parent / "data"
 CLI = [sys.executable, "-m", "tricopter_gcs.cli"]
+#: the reference loop's pace for hover tests (``--speed``), not ``max``. hover-test and MAVSDK are outside the
+#: lockstep and stream offboard set-points at 20 Hz of *wall* time, while COM_OF_LOSS_T (1 s) counts *vehicle*
+#: time: at ``--speed max`` (7.7x idle, 6.4x with two CPU-bound jobs) a client or relay stalled for 0.13-0.16 s of
+#: wall time tripped "Failsafe activated: offboard connection lost" (a loaded full run, 2026-12-22,
+#: test_acceptance_plan_passes_and_agrees_with_ground_truth, 18 s into the hold). At 4x the same failsafe needs a
+#: 0.25 s stall, and load only slows the loop further below 4x, which widens the margin (as in test_vehicle_mavsdk)
+REFERENCE_SPEED = "4"
 
 
 def _env() -> dict[str, str]:
@@ -50,7 +57,7 @@ class Loop:
         p = ["--px4-params", str(params)] if params else []
         if control:
             self.gt_path = self.tmp / f"groundtruth{instance}.csv"
-            cmd = CLI + ["sitl", "bridge", "--instance", str(instance), "--speed", "max", "--sessions", "1",
+            cmd = CLI + ["sitl", "bridge", "--instance", str(instance), "--speed", REFERENCE_SPEED, "--sessions", "1",
                          "--control-port", str(self.control_port), "--log", str(self.gt_path)] + p
             if wind:
                 cmd += ["--wind", wind, "--drag", str(drag or 0.0)]
@@ -65,7 +72,7 @@ class Loop:
             self.procs = [self.vehicle, self.bridge]
         else:
             self.gt_path = None
-            cmd = CLI + ["sitl", "up", "--instance", str(instance), "--speed", "max", "--rootfs", str(self.rootfs)] + p
+            cmd = CLI + ["sitl", "up", "--instance", str(instance), "--speed", REFERENCE_SPEED, "--rootfs", str(self.rootfs)] + p
             if faults:
                 cmd += ["--faults", faults]
             self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,

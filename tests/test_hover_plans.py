@@ -1,5 +1,5 @@
-"""The two shipped plans fly on the reference vehicle with the generated configuration (`sitl up --speed max
---px4-params`), pass, and their figures agree with the bridge's ground truth."""
+"""The two shipped plans fly on the reference vehicle with the generated configuration (`sitl up --speed 4
+--px4-params`; why 4, not max: hover_harness.REFERENCE_SPEED), pass, and their figures agree with the bridge's ground truth."""
 from __future__ import annotations
 
 import json
