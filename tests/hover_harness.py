@@ -22,7 +22,7 @@ DATA = Path(__file__).resolve().parent / "data"
 CLI = [sys.executable, "-m", "tricopter_gcs.cli"]
 #: the reference loop's pace for hover tests (``--speed``), not ``max``. hover-test and MAVSDK are outside the
 #: lockstep and stream offboard set-points at 20 Hz of *wall* time, while COM_OF_LOSS_T (1 s) counts *vehicle*
-#: time: at ``--speed max`` (7.7x idle, 6.4x with two CPU-bound jobs) a client or relay stalled for 0.13-0.16 s of
+#: time: at ``--speed max`` (7.7x idle, 7.3x in a loaded run) a client or relay stalled for 0.13-0.14 s of
 #: wall time tripped "Failsafe activated: offboard connection lost" (a loaded full run, 2026-12-22,
 #: test_acceptance_plan_passes_and_agrees_with_ground_truth, 18 s into the hold). At 4x the same failsafe needs a
 #: 0.25 s stall, and load only slows the loop further below 4x, which widens the margin (as in test_vehicle_mavsdk)
