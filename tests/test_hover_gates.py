@@ -6,11 +6,10 @@ import json
 import struct
 import time
 
-import pytest
 
 from hover_harness import Loop, hover_test
 
-import mavsdk  # noqa: E402,F401  a hard dependency: a broken wheel fails these tests, never skips them
+import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
 
 INST = 62
 

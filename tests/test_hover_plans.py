@@ -8,7 +8,7 @@ import pytest
 
 from hover_harness import Loop, check_acceptance_truth, hover_test, landed_and_disarmed_in_truth, truth_frame
 
-import mavsdk  # noqa: E402,F401  a hard dependency: a broken wheel fails these tests, never skips them
+import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
 
 
 def _window(tt, seg, settle):
