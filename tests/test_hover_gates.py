@@ -6,7 +6,6 @@ import json
 import struct
 import time
 
-
 from hover_harness import Loop, hover_test
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
