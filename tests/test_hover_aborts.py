@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import signal
 
-
 from hover_harness import down_and_disarmed_in_truth, DATA, Loop, hover_test, landed_and_disarmed_in_truth
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
