@@ -166,6 +166,7 @@ class Pilot:
         self.t = 0.0
         self.armed = False
         self.mode = ""
+        self.heartbeats = 0  # from the autopilot, counted so that a reader can wait for a fresh one
 
     def close(self) -> None:
         self.link.close()
@@ -179,6 +180,7 @@ class Pilot:
             txt = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
             self.f.texts.append((self.t, txt.rstrip("\x00")))
         elif typ == "HEARTBEAT" and m.get_srcComponent() == self.link.target_component:
+            self.heartbeats += 1
             armed = bool(m.base_mode & 128)
             mode = C.px4_mode_name(m.custom_mode)
             if mode != self.mode:
@@ -207,6 +209,15 @@ class Pilot:
                 raise AssertionError(f"{what}: not within {timeout_vehicle_s} s vehicle time (from {t0}, now "
                                      f"{self.t:.1f} s, wall {time.monotonic() - wall_end:+.0f} s past the guard); "
                                      f"modes {self.f.modes[-6:]}, texts {self.f.texts[-8:]}")
+
+    def next_heartbeat_mode(self, timeout_vehicle_s: float = 3.0) -> str:
+        """The mode in the next HEARTBEAT from the autopilot, not the last one seen. PX4 v1.16.0 sent its 1 Hz
+        heartbeat 0.988-0.992 s of vehicle time after it acked a mode change (measured 4 of 4, idle), so a 1 s
+        wait followed by ``self.mode`` read the mode from before the change whenever load delayed that
+        heartbeat by about 10 ms (a loaded full run, 2026-12-22: 'AUTO_LOITER' while PX4 was in OFFBOARD)."""
+        n = self.heartbeats
+        self.pump_until(lambda: self.heartbeats > n, timeout_vehicle_s, "the next heartbeat")
+        return self.mode
 
     def wait_s(self, dt: float) -> None:
         m = None

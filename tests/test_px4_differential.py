@@ -93,7 +93,7 @@ def observe(tmp: Path, autopilot: str) -> dict:
             for mode in ("OFFBOARD", "POSCTL"):
                 obs[f"ack_{mode.lower()}_on_ground_no_setpoints_no_rc"] = C.set_mode(p.link, mode, on_message=p.on).name
                 p.wait_s(1.0)
-                obs[f"mode_after_{mode.lower()}_request"] = p.mode
+                obs[f"mode_after_{mode.lower()}_request"] = p.next_heartbeat_mode()
                 r = C.arm(p.link, on_message=p.on)
                 obs[f"arm_in_{mode.lower()}_request"] = r.name
                 if r.accepted:
