@@ -12,6 +12,7 @@ from hover_harness import (Px4Loop, check_acceptance_truth, down_and_disarmed_in
 from px4_harness import PX4_TIMEOUT
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
+
 _reason = px4_skip_reason()
 pytestmark = [PX4_TIMEOUT, pytest.mark.sitl, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
 
