@@ -181,6 +181,38 @@ KNOWN_DIFFERENCES: dict[str, tuple[object, object, str]] = {
 }
 
 
+# key: (bound, why). Measurements, not categories: PX4 and the stand-in agree when they differ by no more than
+# the bound. Exact equality of a rounded measurement fails by chance (CI on d02f926: 0.24 m against 0.25 m).
+AGREE_WITHIN: dict[str, tuple[float, str]] = {
+    "offboard_x_moved_m": (0.05, "both follow a 0.25 m offboard step and have settled by 6 s (PX4 0.24-0.25 m, "
+                                 "the stand-in 0.25 m); a vehicle that did not follow it moves 0 m"),
+}
+
+
+def unexplained_differences(px4: dict, ref: dict) -> dict:
+    """Observations on which the two disagree, beyond KNOWN_DIFFERENCES and the bounds of AGREE_WITHIN."""
+    out = {}
+    for key in sorted(px4):
+        if key in KNOWN_DIFFERENCES:
+            continue
+        if key in AGREE_WITHIN:
+            if abs(px4[key] - ref[key]) > AGREE_WITHIN[key][0]:
+                out[key] = (px4[key], ref[key])
+        elif px4[key] != ref[key]:
+            out[key] = (px4[key], ref[key])
+    return out
+
+
+def test_the_comparison_catches_a_real_difference():
+    """The comparison itself: a measurement inside its bound agrees, one outside it or a changed category fails."""
+    base = {"offboard_x_moved_m": 0.25, "mode_after_takeoff": "AUTO_LOITER", "param_count": 882}
+    assert unexplained_differences(base, {**base, "offboard_x_moved_m": 0.24, "param_count": 1193}) == {}
+    assert unexplained_differences(base, {**base, "offboard_x_moved_m": 0.0}) == {"offboard_x_moved_m": (0.25, 0.0)}
+    assert unexplained_differences(base, {**base, "offboard_x_moved_m": 0.31}) == {"offboard_x_moved_m": (0.25, 0.31)}
+    assert unexplained_differences(base, {**base, "mode_after_takeoff": "AUTO_LAND"}) == {
+        "mode_after_takeoff": ("AUTO_LOITER", "AUTO_LAND")}
+
+
 @pytest.fixture(scope="module")
 def observations(tmp_path_factory):
     return {a: observe(tmp_path_factory.mktemp(a), a) for a in ("px4", "reference")}
@@ -191,13 +223,10 @@ def test_the_reference_vehicle_behaves_like_px4(observations):
     print("PX4:", px4)
     print("reference:", ref)
     assert set(px4) == set(ref)
-    unexplained = {}
-    for key in sorted(px4):
-        if key in KNOWN_DIFFERENCES:
-            want_px4, want_ref, why = KNOWN_DIFFERENCES[key]
-            assert (px4[key], ref[key]) == (want_px4, want_ref), f"known difference {key} changed ({why})"
-        elif px4[key] != ref[key]:
-            unexplained[key] = (px4[key], ref[key])
+    for key in sorted(set(px4) & set(KNOWN_DIFFERENCES)):
+        want_px4, want_ref, why = KNOWN_DIFFERENCES[key]
+        assert (px4[key], ref[key]) == (want_px4, want_ref), f"known difference {key} changed ({why})"
+    unexplained = unexplained_differences(px4, ref)
     assert not unexplained, f"differences not in KNOWN_DIFFERENCES (PX4, reference): {unexplained}"
 
 
