@@ -1,7 +1,7 @@
 """The HTML report in a real browser: headless Chromium (Debian's package, `.ci/install-chromium`) opens the
-page with every network request logged; every figure decodes (the DOM after load lists each <img> with its
-natural size), no request leaves the file (only data: URLs), and a screenshot is kept as a test artifact
-(tests/artifacts/report-screenshot.png, git-ignored)."""
+page with every network request logged; every figure (an SVG image; a malformed one would not decode) decodes
+(the DOM after load lists each <img> with its natural size), no request leaves the file (only data: URLs), and
+a screenshot is kept as a test artifact (tests/artifacts/report-screenshot.png, git-ignored)."""
 from __future__ import annotations
 
 import json
@@ -67,6 +67,22 @@ def test_the_request_check_sees_an_outside_request(tmp_path):
     assert _page_requests(netlog) == {"https://example.invalid/x.png"}
 
 
+def test_the_decode_check_sees_a_malformed_svg(tmp_path):
+    """Negative control: a figure whose SVG is not well-formed XML does not decode (natural size 0x0)."""
+    import base64
+
+    good = base64.b64encode(b"<svg xmlns='http://www.w3.org/2000/svg' width='300' height='100'/>").decode()
+    bad = base64.b64encode(b"<svg xmlns='http://www.w3.org/2000/svg' width='300' height='100'><text>a & b</text></svg>").decode()
+    page = tmp_path / "svg.html"
+    page.write_text(f"<html><body><img id='good' src='data:image/svg+xml;base64,{good}'>"
+                    f"<img id='bad' src='data:image/svg+xml;base64,{bad}'>{PROBE}</body></html>")
+    r = _run([f"--user-data-dir={tmp_path / 'p'}", "--virtual-time-budget=3000", "--dump-dom", page.as_uri()])
+    m = re.search(r"<pre id=\"probe\">([^<]*)</pre>", r.stdout)
+    assert m, r.stdout[-2000:]
+    sizes = {x.split(":")[0]: x.split(":")[1] for x in m.group(1).split(";") if x}
+    assert sizes == {"good": "300x100", "bad": "0x0"}
+
+
 def _page(tmp: Path) -> tuple[Path, int]:
     log = ULOG / "frrs_gps_interference.ulg"
     if not log.is_file():
@@ -85,7 +101,7 @@ def test_page_is_self_contained_text():
     page = render.html(build_report(ULOG / "roboto_test_v1.12.3_fmuv5.ulg", ReportOptions()))
     assert "<script" not in page and "<link" not in page and "@font-face" not in page and "url(" not in page
     srcs = re.findall(r"src='([^']*)'", page)
-    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert srcs and all(s.startswith("data:image/svg+xml;base64,") for s in srcs)
     assert not re.search(r"https?://", page)
 
 

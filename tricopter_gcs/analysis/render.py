@@ -1,5 +1,5 @@
-"""Render a report dict (``analysis.report``) as one self-contained HTML page (figures as base64 PNG, inline
-CSS, no scripts, no fonts, no links out), as Markdown, and as JSON. Index pages for a batch."""
+"""Render a report dict (``analysis.report``) as one self-contained HTML page (figures as SVG images in data:
+URLs, ``analysis.svg``; inline CSS, no scripts, no fonts, no links out), as Markdown, and as JSON. Index pages for a batch."""
 from __future__ import annotations
 
 import base64
@@ -135,7 +135,7 @@ def _html_table(t: dict, max_rows: int = 80) -> str:
 
 
 def html(rep: dict) -> str:
-    from tricopter_gcs.report import figure_png
+    from tricopter_gcs.analysis.svg import figure_svg
 
     e = _h.escape
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight report {e(rep['name'])}</title>"
@@ -155,8 +155,8 @@ def html(rep: dict) -> str:
         for t in s.get("tables", []):
             parts.append(_html_table(t))
         for fg in s.get("figures", []):
-            png = base64.b64encode(figure_png(fg)).decode("ascii")
-            parts.append(f"<img class='figure' id='fig-{e(fg['id'])}' alt='{e(fg['title'])}' src='data:image/png;base64,{png}'>")
+            svg = base64.b64encode(figure_svg(fg).encode("utf-8")).decode("ascii")
+            parts.append(f"<img class='figure' id='fig-{e(fg['id'])}' alt='{e(fg['title'])}' src='data:image/svg+xml;base64,{svg}'>")
         parts.append("</section>")
     if rep["checks"]:
         rows = "".join(f"<tr><td>{e(c['name'])}</td><td>{e(_fmt(c['value']))}</td><td>{e(_fmt(c['limit']))}</td>"
