@@ -36,7 +36,9 @@ def _clean(o: Any) -> Any:
 
 
 def to_json(rep: dict) -> str:
-    return json.dumps(_clean(rep), default=_default, indent=1, allow_nan=False) + "\n"
+    """Compact JSON (one line): the indented form needs Python's pure-Python encoder, 4x slower, and on a small
+    log that alone took a third of the parse time (issue 11's 3x target). ``jq .`` indents it."""
+    return json.dumps(_clean(rep), default=_default, separators=(",", ":"), allow_nan=False) + "\n"
 
 
 def _fmt(v: Any) -> str:
