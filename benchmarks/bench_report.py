@@ -20,9 +20,11 @@ sys.path.insert(0, str(REPO / "tests"))
 ULOG = REPO.parent / "shared" / "data" / "ulog"
 
 
-def _best(fn, n: int = 3) -> float:
+def _best(fn, n: int = 3, budget_s: float = 2.0, n_max: int = 30) -> float:
+    """Best (minimum) of at least ``n`` runs, more while under ``budget_s`` in all (up to ``n_max``): a 0.04 s
+    parse timed 3 times on a busy machine is mostly the other jobs' noise (as timeit, the minimum)."""
     ts = []
-    for _ in range(n):
+    while len(ts) < n or (sum(ts) < budget_s and len(ts) < n_max):
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
