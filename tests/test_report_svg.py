@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 from hypothesis import given, settings, strategies as st
 
 from tricopter_gcs.analysis.base import figure, series
-from tricopter_gcs.analysis.svg import figure_svg, nice_ticks
+from tricopter_gcs.analysis.svg import figure_svg, nice_ticks, tick_labels
 
 NS = {"s": "http://www.w3.org/2000/svg"}
 
@@ -131,3 +131,22 @@ def test_nice_ticks_are_round_evenly_spaced_and_inside(lo, span, n):
         assert all(abs((b - a) - step) < 1e-6 * step for a, b in zip(t, t[1:]))
         assert step * n >= (hi - lo) * 0.999  # never more than about n + 1 ticks
     assert nice_ticks(0.0, 1.0, 4) == [0.0, 0.25, 0.5, 0.75, 1.0]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-1e5, 1e5, allow_nan=False), st.floats(1e-3, 1e4, allow_nan=False))
+def test_tick_labels_read_back_as_the_ticks_and_differ(lo, span):
+    """A label parses back to its tick within a hundredth of the step, and neighbours never read alike (a narrow
+    range far from zero, such as a barometric altitude of 488.30-488.42 m, is the case that breaks fixed digits)."""
+    t = nice_ticks(lo, lo + span, 4)
+    labels = tick_labels(t)
+    assert len(set(labels)) == len(labels)
+    if len(t) >= 2:
+        step = t[1] - t[0]
+        assert all(abs(float(lab) - v) <= 0.01 * step for lab, v in zip(labels, t)), (t, labels)
+
+
+def test_tick_labels_of_a_narrow_range_far_from_zero():
+    t = nice_ticks(488.30, 488.42, 4)
+    assert tick_labels(t) == ["488.30", "488.35", "488.40"]  # step 0.05; 4 significant digits gave 488.4 twice
+    assert tick_labels([0.0, 0.25, 0.5]) == ["0", "0.25", "0.50"]

@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["figure_svg", "nice_ticks"]
+__all__ = ["figure_svg", "nice_ticks", "tick_labels"]
 
 WIDTH = 800
 PANEL_H = 140
@@ -38,10 +38,20 @@ def nice_ticks(lo: float, hi: float, n: int = 4) -> list[float]:
     return ticks
 
 
-def _label(v: float) -> str:
-    if v == 0:
-        return "0"
-    return f"{v:.4g}"
+def tick_labels(ticks: list[float]) -> list[str]:
+    """Labels with as many decimals as the step needs, so neighbours never read alike (488.3 and 488.35, not
+    488.3 and 488.4 as a fixed number of significant digits gives)."""
+    if not ticks:
+        return []
+    step = ticks[1] - ticks[0] if len(ticks) > 1 else abs(ticks[0]) or 1.0
+    big = max(abs(t) for t in ticks)
+    if big >= 1e6 or step < 1e-4:
+        return [f"{t:.6g}" for t in ticks]
+    dec = max(0, -math.floor(math.log10(step) + 1e-9))
+    if round(step / 10.0 ** math.floor(math.log10(step) + 1e-9), 6) == 2.5:
+        dec += 1
+    out = [f"{t:.{dec}f}" for t in ticks]
+    return ["0" if float(x) == 0 else x for x in out]
 
 
 def _range(values: list[np.ndarray]) -> tuple[float, float] | None:
@@ -122,10 +132,11 @@ def figure_svg(spec: dict) -> str:
             def sy(y: np.ndarray | float, ylo=ylo, yhi=yhi, top=top):
                 return top + PANEL_H - (np.asarray(y, dtype=float) - ylo) / (yhi - ylo) * PANEL_H
 
-            for t in nice_ticks(ylo, yhi, 4):
+            yticks = nice_ticks(ylo, yhi, 4)
+            for t, lab in zip(yticks, tick_labels(yticks)):
                 y = float(sy(t))
                 parts.append(f"<line x1='{LEFT}' y1='{y:.1f}' x2='{LEFT + pw}' y2='{y:.1f}' stroke='#ddd'/>"
-                             f"<text class='ytick' x='{LEFT - 4}' y='{y + 4:.1f}' text-anchor='end' font-size='10'>{_label(t)}</text>")
+                             f"<text class='ytick' x='{LEFT - 4}' y='{y + 4:.1f}' text-anchor='end' font-size='10'>{lab}</text>")
             for i, (s, (x, y)) in enumerate(zip(panel.get("series", []), series_xy[k])):
                 style = s.get("style", "-")
                 d = _path(sx(x), sy(y), style == "steps")
@@ -152,9 +163,9 @@ def figure_svg(spec: dict) -> str:
                              f"<text x='{lx - 104}' y='{ly}' font-size='10'>{e(lab)}</text>")
         parts.append("</g>")
     bottom = TOP + n * PANEL_H + (n - 1) * GAP
-    for t in xticks:
+    for t, lab in zip(xticks, tick_labels(xticks)):
         x = float(sx(t))
-        parts.append(f"<text class='xtick' x='{x:.1f}' y='{bottom + 14}' text-anchor='middle' font-size='10'>{_label(t)}</text>")
+        parts.append(f"<text class='xtick' x='{x:.1f}' y='{bottom + 14}' text-anchor='middle' font-size='10'>{lab}</text>")
     parts.append(f"<text x='{LEFT + pw / 2:.0f}' y='{bottom + 32}' text-anchor='middle'>{e(spec.get('xlabel', ''))}</text>")
     parts.append("</svg>")
     return "".join(parts)
