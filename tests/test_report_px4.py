@@ -106,9 +106,9 @@ def test_real_px4_log_full_tricopter_analysis(px4_log):
 def test_real_px4_log_at_full_rate_identifies_the_inertias_and_the_servo(px4_log_high_rate):
     """With PX4 logging actuators at full rate (SDLOG_PROFILE 17) the angular accelerations are usable: the
     inertias and the tilt servo's effectiveness of the nominal vehicle come out as in the vehicle file, and
-    the angular residuals are checked. Measured on two flights: Jxx +1.5 / +2.6 %, Jyy +3.5 / +2.0 %, Jzz -2.1 /
-    -1.5 %, servo effectiveness 1.021 / 1.015 (+- 0.020), kt/m 0.9984 +- 0.0001, angular residual RMS 0.29-0.30
-    rad/s^2 per axis."""
+    the angular residuals are checked. Measured on two flights (2026-12-22): Jxx +3.9 / +1.6 %, Jyy +3.8 / +2.6 %,
+    Jzz -2.2 / -1.1 %, servo effectiveness 1.023 / 1.011 (+- 0.020), kt/m 0.9984 +- 0.0001, angular residual RMS
+    0.28-0.30 rad/s^2 per axis."""
     rep = build_report(px4_log_high_rate, ReportOptions())
     print(rep["fitted"])
     print(rep["sections"]["residuals"]["numbers"])

@@ -62,14 +62,16 @@ def test_nominal_flight_agrees_with_the_model(flights):
     v = load_vehicle()
     assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.01)
     assert f["kt_over_m_scale"][1] < 0.01
-    # The angular fits read this flight within about 6 % (two loaded runs, 2026-12-22: Jxx +0.6/+1.4 %, Jyy
-    # +5.1/+5.9 % (not asserted), Jzz -4.5/-5.0 %, servo effectiveness 1.047/1.053 +- 0.004; the yaw pair is one
-    # number, eff = Jzz_file / Jzz_fit). A 5 % bound failed run 3 at Jzz -5.0 %; 8 % as in test_report_px4.py.
-    # A reversed servo (eff < 0) fails; with the yaw bias of about +5 %, an error that cancels it (up to -13 %)
-    # would pass: the yaw fit is only as good as that bias, whose cause is not found (README).
-    assert f["jxx_kg_m2"][0] == pytest.approx(v.jxx_kg_m2, rel=0.08)
-    assert f["jzz_kg_m2"][0] == pytest.approx(v.jzz_kg_m2, rel=0.08)
-    assert f["servo_effectiveness"][0] == pytest.approx(1.0, abs=0.08)
+    # The angular fits, six flights on 2026-12-22 (after the interval-mean commands in model_check.prepare):
+    # Jxx -0.9 to -2.3 %, Jyy +0.1 to -2.0 %, Jzz -0.5 to +4.0 %, servo effectiveness 0.962-1.005 (the yaw pair
+    # is one number, eff = Jzz_file / Jzz_fit), lag 0.020-0.025 s (file 0.020). With the end sample held over
+    # each interval, as before, the same six logs read eff 0.987-1.059, Jzz to -5.6 % and lag 0.035 s: the
+    # lag bound below fails that code on all six. The flight-to-flight scatter (about 0.017 in eff) is
+    # several times the fit's stated 1-sigma (0.002-0.006).
+    for k in ("jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2"):
+        assert f[k][0] == pytest.approx(getattr(v, k), rel=0.06), (k, f[k], getattr(v, k))
+    assert f["servo_effectiveness"][0] == pytest.approx(1.0, abs=0.06)
+    assert f["servo_lag_s"][0] == pytest.approx(v.servo_time_constant_s, abs=0.0101)  # the 5 ms grid: 0.010-0.030 s
     assert not s["servo"]["numbers"]["reversed"] and not s["servo"]["numbers"]["mis_trimmed"]
     assert s["steps"]["available"] and s["steps"]["numbers"]["steps"] >= 6
     assert rep["failed"] == []

@@ -67,7 +67,8 @@ def tricopter_applies(d: ULogData) -> tuple[bool, str]:
 
 @dataclass
 class FlightData:
-    """Everything on one time base (actuator_motors' timestamps)."""
+    """Everything on one time base (actuator_motors' timestamps); the commands of row k are those of the
+    interval (t[k-1], t[k]]: the mean of its two samples."""
 
     t: np.ndarray
     w_cmd: np.ndarray  # (n, 3) commanded rotor speeds, rad/s
@@ -131,7 +132,13 @@ def prepare(d: ULogData, v: TricopterParams) -> FlightData:
     t = np.asarray(am["t_s"], dtype=float)
     u = np.column_stack([np.asarray(am[f"control[{i}]"], dtype=float) for i in range(3)])
     esc = REFERENCE_VEHICLE_SW in str(d.info.get("ver_sw", ""))
-    u0 = np.nan_to_num(u, nan=0.0)
+    # The logged commands are samples of a faster control loop (the reference vehicle and PX4 SITL: 250 Hz,
+    # logged at 50 Hz by default). Over an interval (t[k-1], t[k]] the actuators ran on the commands between
+    # its two samples, so the interval's input is their mean (_iavg), held over it; holding the end sample
+    # instead leads the input by half an interval, which the servo-lag fit took up as lag (0.035 s for the
+    # file's 0.020 s at 50 Hz) and, a lag attenuating where a delay does not, read the yaw gain high (by 3 % on
+    # average over six flights, up to 6 %)
+    u0 = _iavg(np.nan_to_num(u, nan=0.0))
     if esc:  # ESC command m: relative thrust f m^2 + (1 - f) m
         frac = omap.esc_to_thrust(u0)
     else:
@@ -140,7 +147,7 @@ def prepare(d: ULogData, v: TricopterParams) -> FlightData:
     w = np.column_stack([_lag(w_cmd[:, i], t, v.motor_time_constant_s) for i in range(3)])
     sv = d.topics["actuator_servos"]
     s = resample(sv["t_s"], np.asarray(sv["control[0]"], dtype=float), t)
-    s = np.nan_to_num(s, nan=0.0)
+    s = _iavg(np.nan_to_num(s, nan=0.0))  # the interval's mean, as the motors' above
     alpha_cmd = omap.tilt_rad(s)
     sc = d.topics["sensor_combined"]
     acc = np.column_stack([_window_mean(sc["t_s"], sc[f"accelerometer_m_s2[{i}]"], t) for i in range(3)])
