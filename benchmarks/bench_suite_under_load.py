@@ -1,0 +1,133 @@
+"""The whole test suite, run several times with CPU-bound jobs beside it (issues 9 and 15: "run the whole
+suite five times under load"), as the loaded runs in the README were made by hand until now.
+
+Each run clones this repository at one commit into a fresh folder, makes its own virtual environment
+(``pip install -e '.[dev]'``, as the README's second command) and runs ``python -m pytest -q`` there, one run
+after another, with ``--hogs`` processes of ``while True: pass`` running all the time. With ``--ci`` the last
+run is ``.ci/run`` instead (both README commands in one fresh environment). ``/proc/loadavg`` is sampled
+every 30 s. Prints one line per run and a summary table; exit code 0 when every run passed.
+
+    python benchmarks/bench_suite_under_load.py --runs 5 --hogs 2 --ci
+    python benchmarks/bench_suite_under_load.py --runs 5 --hogs 4 --record loaded-runs.jsonl
+
+``--record FILE`` appends one JSON object per run (commit, result line, wall time, maximum load) as it ends,
+so the figures of a series survive a session that stops half-way. ``--python PY`` runs pytest with an
+existing interpreter instead of a fresh environment (a quick check of this script, not a loaded run as
+the issues mean it); ``--pytest-args`` replaces ``-q`` (e.g. a single test file for that check).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SUMMARY = re.compile(r"^=*\s*(\d+ (passed|failed|error).*?) in [0-9.]+s", re.M)
+
+
+class LoadSampler(threading.Thread):
+    """The 1-minute load average every ``period_s`` seconds while it runs."""
+
+    def __init__(self, period_s: float = 30.0) -> None:
+        super().__init__(daemon=True)
+        self.period_s = period_s
+        self.samples: list[float] = []
+        self._halt = threading.Event()
+
+    def run(self) -> None:
+        while not self._halt.is_set():
+            self.samples.append(float(Path("/proc/loadavg").read_text().split()[0]))
+            self._halt.wait(self.period_s)
+
+    def stop(self) -> float:
+        self._halt.set()
+        self.join(timeout=5)
+        return max(self.samples, default=float("nan"))
+
+
+def summary_line(output: str) -> str:
+    """pytest's last summary line ('530 passed, 1 warning'), or the output's last line when there is none."""
+    found = SUMMARY.findall(output)
+    if found:
+        return found[-1][0]
+    lines = [l for l in output.strip().splitlines() if l.strip()]
+    return lines[-1][:200] if lines else "(no output)"
+
+
+def one_run(k: int, commit: str, work: Path, ci: bool, python: str | None, pytest_args: list[str],
+            log_dir: Path) -> dict:
+    d = work / f"run{k}"
+    subprocess.run(["rm", "-rf", str(d)], check=True)
+    subprocess.run(["git", "clone", "-q", str(REPO), str(d)], check=True)
+    subprocess.run(["git", "-C", str(d), "checkout", "-q", commit], check=True)
+    if ci:
+        cmd = "CI=true .ci/run"
+    elif python:
+        cmd = shlex.join([python, "-m", "pytest", *pytest_args])
+    else:
+        cmd = ("python3 -m venv .venv && . .venv/bin/activate && python -m pip install -q --upgrade pip && "
+               "pip install -q -e '.[dev]' && " + shlex.join(["python", "-m", "pytest", *pytest_args]))
+    log = log_dir / f"run{k}.log"
+    sampler = LoadSampler()
+    sampler.start()
+    t0 = time.monotonic()
+    with open(log, "w") as f:
+        rc = subprocess.run(["bash", "-c", cmd], cwd=d, stdout=f, stderr=subprocess.STDOUT).returncode
+    wall = time.monotonic() - t0
+    max_load = sampler.stop()
+    return {"run": k, "commit": commit, "kind": ".ci/run" if ci else "pytest", "rc": rc,
+            "result": summary_line(log.read_text(errors="replace")), "wall_s": round(wall, 1),
+            "max_load_1min": max_load, "log": str(log), "end_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--hogs", type=int, default=2, help="CPU-bound jobs beside the suite (default 2)")
+    ap.add_argument("--commit", default="HEAD", help="commit to test (default HEAD of this checkout)")
+    ap.add_argument("--ci", action="store_true", help="make the last run .ci/run")
+    ap.add_argument("--work", type=Path, default=Path("/tmp/suite-under-load"), help="folder for the clones and logs")
+    ap.add_argument("--record", type=Path, help="append one JSON line per run to this file")
+    ap.add_argument("--python", help="run pytest with this interpreter instead of a fresh environment")
+    ap.add_argument("--pytest-args", default="-q", help="pytest's arguments (default -q)")
+    a = ap.parse_args(argv)
+    commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", a.commit], check=True,
+                            capture_output=True, text=True).stdout.strip()
+    a.work.mkdir(parents=True, exist_ok=True)
+    log_dir = a.work / "logs"
+    log_dir.mkdir(exist_ok=True)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(a.hogs)]
+    print(f"{a.runs} runs of {commit} beside {a.hogs} CPU-bound jobs, {os.cpu_count()} CPUs; logs in {log_dir}",
+          flush=True)
+    results = []
+    try:
+        for k in range(1, a.runs + 1):
+            r = one_run(k, commit, a.work, a.ci and k == a.runs, a.python, shlex.split(a.pytest_args), log_dir)
+            results.append(r)
+            print(f"run {k} ({r['kind']}): rc {r['rc']}, {r['result']}, {r['wall_s']:.0f} s, max load "
+                  f"{r['max_load_1min']:.2f}", flush=True)
+            if a.record:
+                with open(a.record, "a") as f:
+                    f.write(json.dumps({**r, "hogs": a.hogs}) + "\n")
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    print("\n| run | commit | kind | result | wall | max load (1 min) |\n|---|---|---|---|---|---|")
+    for r in results:
+        print(f"| {r['run']} | {r['commit']} | {r['kind']} | {r['result']} | {r['wall_s']:.0f} s | "
+              f"{r['max_load_1min']:.2f} |")
+    ok = all(r["rc"] == 0 for r in results)
+    print(f"\n{sum(r['rc'] == 0 for r in results)} of {len(results)} runs passed")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
