@@ -1,7 +1,8 @@
 """The whole test suite, run several times with CPU-bound jobs beside it (issues 9 and 15: "run the whole
 suite five times under load"), as the loaded runs in the README were made by hand until now.
 
-Each run clones this repository at one commit into a fresh folder, makes its own virtual environment
+Each run clones this repository at one commit into a fresh folder (``--work``/suite-runK, by default beside this
+checkout so that the clone's ``../shared`` holds real PX4 and the shared logs, as here), makes its own virtual environment
 (``pip install -e '.[dev]'``, as the README's second command) and runs ``python -m pytest -q`` there, one run
 after another, with ``--hogs`` processes of ``while True: pass`` running all the time. With ``--ci`` the last
 run is ``.ci/run`` instead (both README commands in one fresh environment). ``/proc/loadavg`` is sampled
@@ -63,7 +64,7 @@ def summary_line(output: str) -> str:
 
 def one_run(k: int, commit: str, work: Path, ci: bool, python: str | None, pytest_args: list[str],
             log_dir: Path) -> dict:
-    d = work / f"run{k}"
+    d = work / f"suite-run{k}"
     subprocess.run(["rm", "-rf", str(d)], check=True)
     subprocess.run(["git", "clone", "-q", str(REPO), str(d)], check=True)
     subprocess.run(["git", "-C", str(d), "checkout", "-q", commit], check=True)
@@ -93,15 +94,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hogs", type=int, default=2, help="CPU-bound jobs beside the suite (default 2)")
     ap.add_argument("--commit", default="HEAD", help="commit to test (default HEAD of this checkout)")
     ap.add_argument("--ci", action="store_true", help="make the last run .ci/run")
-    ap.add_argument("--work", type=Path, default=Path("/tmp/suite-under-load"), help="folder for the clones and logs")
+    ap.add_argument("--work", type=Path, default=REPO.parent,
+                    help="folder for the clones (suite-runK) and logs (suite-logs); default this checkout's parent, "
+                         "so that each clone's ../shared is this checkout's ../shared")
     ap.add_argument("--record", type=Path, help="append one JSON line per run to this file")
     ap.add_argument("--python", help="run pytest with this interpreter instead of a fresh environment")
     ap.add_argument("--pytest-args", default="-q", help="pytest's arguments (default -q)")
     a = ap.parse_args(argv)
     commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", a.commit], check=True,
                             capture_output=True, text=True).stdout.strip()
+    if (REPO.parent / "shared").is_dir() and not (a.work / "shared").is_dir():
+        # the tests find real PX4 and the shared logs at ../shared; a clone without it skips them quietly
+        print(f"--work {a.work}: no {a.work / 'shared'} beside the clones, so the real-PX4 and shared-data tests "
+              f"would skip (this checkout has {REPO.parent / 'shared'})", file=sys.stderr)
+        return 2
     a.work.mkdir(parents=True, exist_ok=True)
-    log_dir = a.work / "logs"
+    log_dir = a.work / "suite-logs"
     log_dir.mkdir(exist_ok=True)
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(a.hogs)]
     print(f"{a.runs} runs of {commit} beside {a.hogs} CPU-bound jobs, {os.cpu_count()} CPUs; logs in {log_dir}",
