@@ -12,7 +12,8 @@ every 30 s. Prints one line per run and a summary table; exit code 0 when every 
     python benchmarks/bench_suite_under_load.py --runs 5 --hogs 4 --record loaded-runs.jsonl
 
 ``--record FILE`` appends one JSON object per run (commit, result line, wall time, maximum load) as it ends,
-so the figures of a series survive a session that stops half-way. ``--python PY`` runs pytest with an
+so the figures of a series survive a session that stops half-way (keep FILE in the checkout, e.g.
+``benchmarks/records/suite-under-load.jsonl``, which holds the series behind the README's figures). ``--python PY`` runs pytest with an
 existing interpreter instead of a fresh environment (a quick check of this script, not a loaded run as
 the issues mean it); ``--pytest-args`` replaces ``-q`` (e.g. a single test file for that check).
 """
