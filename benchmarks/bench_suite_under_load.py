@@ -9,7 +9,7 @@ run is ``.ci/run`` instead (both README commands in one fresh environment). ``/p
 every 30 s. Prints one line per run and a summary table; exit code 0 when every run passed.
 
     python benchmarks/bench_suite_under_load.py --runs 5 --hogs 2 --ci
-    python benchmarks/bench_suite_under_load.py --runs 5 --hogs 4 --record loaded-runs.jsonl
+    python benchmarks/bench_suite_under_load.py --runs 5 --hogs 4 --ci --record benchmarks/records/suite-under-load.jsonl
 
 ``--record FILE`` appends one JSON object per run (commit, result line, wall time, maximum load) as it ends,
 so the figures of a series survive a session that stops half-way (keep FILE in the checkout, e.g.
