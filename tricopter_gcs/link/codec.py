@@ -13,7 +13,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["MavCodec", "mavlink2", "enum_value", "BAD_DATA"]
+__all__ = ["MavCodec", "mavlink2", "enum_value", "message_id", "BAD_DATA"]
 
 BAD_DATA = "BAD_DATA"
 _CLASSES: dict[str, type] = {}
@@ -34,6 +34,8 @@ class MavCodec:
         self._dec.robust_parsing = True
         self.bad_frames = 0
         self.messages_parsed = 0
+        self.frames_skipped = 0
+        self.skipped_systems: set[int] = set()
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError("MAVLink 2 signing key must be 32 bytes")
@@ -70,9 +72,19 @@ class MavCodec:
         self._enc.seq = (self._enc.seq + 1) % 256
         return data
 
-    def parse(self, data: bytes) -> list[Any]:
+    def parse(self, data: bytes, only: frozenset[int] | None = None) -> list[Any]:
         """All complete messages in ``data`` (partial frames are kept for the next call). Corrupt frames are
-        counted in :attr:`bad_frames` and dropped; unknown message ids are dropped too."""
+        counted in :attr:`bad_frames` and dropped; unknown message ids are dropped too.
+
+        ``only``: the message ids the caller keeps. Whole frames of other ids are stepped over from their
+        headers, not decoded (no CRC, no message object): 0.5 us a frame instead of 11 us
+        (``benchmarks/bench_link_recv.py``), which is what lets a starved reader keep up with PX4 SITL's
+        telemetry at lockstep speed. They are counted in :attr:`frames_skipped`, their senders' system ids kept in
+        :attr:`skipped_systems` (for "last heard" book-keeping). Anything the walk cannot frame (a partial
+        frame, another start byte) goes to the full parser as it is."""
+        self.skipped_systems = set()
+        if only is not None and not self._dec.buf_len():
+            data = self._step_over(data, only)
         out = []
         try:
             msgs = self._dec.parse_buffer(data) or []
@@ -86,6 +98,37 @@ class MavCodec:
             self.messages_parsed += 1
             out.append(m)
         return out
+
+
+    def _step_over(self, data: bytes, only: frozenset[int]) -> bytes:
+        kept = bytearray()
+        i, n = 0, len(data)
+        while i < n:
+            stx = data[i]
+            if stx == 0xFD and i + 10 <= n:  # MAVLink 2: len, incompat, compat, seq, sys, comp, id (3 bytes)
+                end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+                msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            elif stx == 0xFE and i + 6 <= n:  # MAVLink 1: len, seq, sys, comp, id
+                end = i + 8 + data[i + 1]
+                msgid = data[i + 5]
+            else:
+                break
+            if end > n:
+                break
+            if msgid in only:
+                kept += data[i:end]
+            else:
+                self.frames_skipped += 1
+                self.skipped_systems.add(data[i + 5] if stx == 0xFD else data[i + 3])
+            i = end
+        if i < n:
+            kept += data[i:]
+        return bytes(kept)
+
+
+def message_id(name: str) -> int:
+    """The MAVLink message id of ``name`` (e.g. ``"LOG_DATA"`` -> 120)."""
+    return int(getattr(mavlink2, f"MAVLINK_MSG_ID_{name.upper()}"))
 
 
 def float_bits_of_int32(v: int) -> float:

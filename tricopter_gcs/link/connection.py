@@ -25,6 +25,7 @@ about us. pymavlink stays inside this package.
 from __future__ import annotations
 
 import collections
+import functools
 import logging
 import os
 import select
@@ -36,6 +37,7 @@ from typing import Any, Iterable
 
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link import serial_port
+from tricopter_gcs.link.codec import message_id
 from tricopter_gcs.link.param_wire import ParamCodec
 
 __all__ = ["Link", "open_link", "parse_url", "Endpoint", "load_signing_key", "DEFAULT_URL", "DEFAULT_BAUD",
@@ -293,6 +295,15 @@ class _Serial:
 # --------------------------------------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=64)
+def _ids_of(names: frozenset[str]) -> frozenset[int] | None:
+    """Message ids of ``names`` plus HEARTBEAT's; None (decode everything) if a name is not a message."""
+    try:
+        return frozenset({message_id(n) for n in names} | {message_id("HEARTBEAT")})
+    except AttributeError:
+        return None
+
+
 class Link:
     """A MAVLink 2 connection to one vehicle component. Create it with :func:`open_link`.
 
@@ -336,11 +347,14 @@ class Link:
                       custom_mode=0, system_status=4, mavlink_version=3)
 
     # -- receiving -----------------------------------------------------------------------------------
-    def _pump(self, timeout_s: float) -> None:
+    def _pump(self, timeout_s: float, only: frozenset[int] | None = None) -> None:
         data = self._t.read(timeout_s)
         if data:
             addr = getattr(self._t, "last_addr", None)
-            for m in self.codec.parse(data):
+            msgs = self.codec.parse(data, only)
+            if self.target_system and self.target_system in self.codec.skipped_systems:
+                self.last_rx_s = time.monotonic()  # heard from, though nothing of it was kept
+            for m in msgs:
                 # udpin with several vehicles on one port: send to the one that is the target
                 if addr is not None:
                     m.link_addr = addr
@@ -365,6 +379,8 @@ class Link:
         """Next message from the target system (of one of ``types`` if given), or None after ``timeout_s``.
         Messages of other types are consumed (book-keeping only)."""
         want = None if types is None else {t.upper() for t in ([types] if isinstance(types, str) else types)}
+        # frames of other types are not decoded at all (HEARTBEAT always is: the book-keeping needs it)
+        only = None if want is None else _ids_of(frozenset(want))
         deadline = time.monotonic() + max(0.0, timeout_s)
         while True:
             while self._queue:
@@ -378,7 +394,7 @@ class Link:
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
-            self._pump(min(left, GCS_HEARTBEAT_PERIOD_S))
+            self._pump(min(left, GCS_HEARTBEAT_PERIOD_S), only)
 
     @property
     def armed(self) -> bool:
