@@ -11,6 +11,13 @@ every 30 s. Prints one line per run and a summary table; exit code 0 when every 
     python benchmarks/bench_suite_under_load.py --runs 5 --hogs 2 --ci
     python benchmarks/bench_suite_under_load.py --runs 5 --hogs 4 --ci --record benchmarks/records/suite-under-load.jsonl
 
+``--lanes N`` runs the pytest runs N at a time, each in its own network and mount namespace (``unshare``:
+its own loopback, so that two suites' fixed ports and SITL instances do not meet, and its own ``/tmp``,
+where PX4 SITL keeps its lock and socket files by instance), so that each has the CPU-bound jobs AND the other
+lanes' suites beside it: more load than ``--hogs`` alone, never less. The environment is made outside the
+namespace (pip needs the registry); ``--ci``'s ``.ci/run`` installs for itself, so it runs last and alone.
+Needs root (or user namespaces); each lane's ``/tmp`` is kept in ``--work``/suite-runK.tmp.
+
 ``--record FILE`` appends one JSON object per run (commit, result line, wall time, maximum load) as it ends,
 so the figures of a series survive a session that stops half-way (keep FILE in the checkout, e.g.
 ``benchmarks/records/suite-under-load.jsonl``, which holds the series behind the README's figures). ``--python PY`` runs pytest with an
@@ -63,30 +70,47 @@ def summary_line(output: str) -> str:
     return lines[-1][:200] if lines else "(no output)"
 
 
+def isolated(cmd: str, tmp: Path) -> list[str]:
+    """``cmd`` in new network and mount namespaces: loopback up, ``tmp`` bound over /tmp."""
+    inner = (f"ip link set lo up && mount --bind {shlex.quote(str(tmp))} /tmp && exec bash -c {shlex.quote(cmd)}")
+    return ["unshare", "--net", "--mount", "--propagation", "private", "bash", "-c", inner]
+
+
 def one_run(k: int, commit: str, work: Path, ci: bool, python: str | None, pytest_args: list[str],
-            log_dir: Path) -> dict:
+            log_dir: Path, isolate: bool = False) -> dict:
     d = work / f"suite-run{k}"
-    subprocess.run(["rm", "-rf", str(d)], check=True)
+    subprocess.run(["rm", "-rf", str(d), f"{d}.tmp"], check=True)
     subprocess.run(["git", "clone", "-q", str(REPO), str(d)], check=True)
     subprocess.run(["git", "-C", str(d), "checkout", "-q", commit], check=True)
+    setup = ""
     if ci:
         cmd = "CI=true .ci/run"
     elif python:
         cmd = shlex.join([python, "-m", "pytest", *pytest_args])
     else:
-        cmd = ("python3 -m venv .venv && . .venv/bin/activate && python -m pip install -q --upgrade pip && "
-               "pip install -q -e '.[dev]' && " + shlex.join(["python", "-m", "pytest", *pytest_args]))
+        setup = ("python3 -m venv .venv && . .venv/bin/activate && python -m pip install -q --upgrade pip && "
+                 "pip install -q -e '.[dev]'")
+        cmd = ". .venv/bin/activate && " + shlex.join(["python", "-m", "pytest", *pytest_args])
     log = log_dir / f"run{k}.log"
     sampler = LoadSampler()
     sampler.start()
     t0 = time.monotonic()
     with open(log, "w") as f:
-        rc = subprocess.run(["bash", "-c", cmd], cwd=d, stdout=f, stderr=subprocess.STDOUT).returncode
+        rc = subprocess.run(["bash", "-c", setup], cwd=d, stdout=f, stderr=subprocess.STDOUT).returncode if setup else 0
+        if rc == 0:
+            if isolate:
+                tmp = Path(f"{d}.tmp")
+                tmp.mkdir()
+                argv = isolated(cmd, tmp)
+            else:
+                argv = ["bash", "-c", cmd]
+            rc = subprocess.run(argv, cwd=d, stdout=f, stderr=subprocess.STDOUT).returncode
     wall = time.monotonic() - t0
     max_load = sampler.stop()
     return {"run": k, "commit": commit, "kind": ".ci/run" if ci else "pytest", "rc": rc,
             "result": summary_line(log.read_text(errors="replace")), "wall_s": round(wall, 1),
-            "max_load_1min": max_load, "log": str(log), "end_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+            "max_load_1min": max_load, "log": str(log), "isolated": isolate,
+            "end_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=REPO.parent,
                     help="folder for the clones (suite-runK) and logs (suite-logs); default this checkout's parent, "
                          "so that each clone's ../shared is this checkout's ../shared")
+    ap.add_argument("--lanes", type=int, default=1,
+                    help="pytest runs at a time, each in its own network and mount namespace (default 1)")
     ap.add_argument("--record", type=Path, help="append one JSON line per run to this file")
     ap.add_argument("--python", help="run pytest with this interpreter instead of a fresh environment")
     ap.add_argument("--pytest-args", default="-q", help="pytest's arguments (default -q)")
@@ -115,22 +141,39 @@ def main(argv: list[str] | None = None) -> int:
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(a.hogs)]
     print(f"{a.runs} runs of {commit} beside {a.hogs} CPU-bound jobs, {os.cpu_count()} CPUs; logs in {log_dir}",
           flush=True)
-    results = []
-    try:
-        for k in range(1, a.runs + 1):
-            r = one_run(k, commit, a.work, a.ci and k == a.runs, a.python, shlex.split(a.pytest_args), log_dir)
+    results: list[dict] = []
+    lock = threading.Lock()
+
+    def run(k: int, ci: bool, isolate: bool) -> None:
+        r = one_run(k, commit, a.work, ci, a.python, shlex.split(a.pytest_args), log_dir, isolate)
+        with lock:
             results.append(r)
-            print(f"run {k} ({r['kind']}): rc {r['rc']}, {r['result']}, {r['wall_s']:.0f} s, max load "
-                  f"{r['max_load_1min']:.2f}", flush=True)
+            print(f"run {k} ({r['kind']}{', own namespaces' if isolate else ''}): rc {r['rc']}, {r['result']}, "
+                  f"{r['wall_s']:.0f} s, max load {r['max_load_1min']:.2f}", flush=True)
             if a.record:
                 with open(a.record, "a") as f:
-                    f.write(json.dumps({**r, "hogs": a.hogs}) + "\n")
+                    f.write(json.dumps({**r, "hogs": a.hogs, "lanes": a.lanes}) + "\n")
+
+    try:
+        plain = list(range(1, a.runs + (0 if a.ci else 1)))
+        if a.lanes <= 1:
+            for k in plain:
+                run(k, False, False)
+        else:
+            for i in range(0, len(plain), a.lanes):
+                lanes = [threading.Thread(target=run, args=(k, False, True)) for k in plain[i:i + a.lanes]]
+                for t in lanes:
+                    t.start()
+                for t in lanes:
+                    t.join()
+        if a.ci:
+            run(a.runs, True, False)
     finally:
         for h in hogs:
             h.kill()
             h.wait()
     print("\n| run | commit | kind | result | wall | max load (1 min) |\n|---|---|---|---|---|---|")
-    for r in results:
+    for r in sorted(results, key=lambda r: r["run"]):
         print(f"| {r['run']} | {r['commit']} | {r['kind']} | {r['result']} | {r['wall_s']:.0f} s | "
               f"{r['max_load_1min']:.2f} |")
     ok = all(r["rc"] == 0 for r in results)
