@@ -157,6 +157,13 @@ class Flight:
     est_yaw: list[tuple[float, float]] = field(default_factory=list)
 
 
+#: what a Pilot reads; the link steps over everything else undecoded. A pilot that decoded all of PX4 SITL's
+#: telemetry at lockstep speed (about 2,750 messages/s) fell behind it beside four CPU-bound jobs in its own
+#: session: its offboard set-points, keyed on the LOCAL_POSITION_NED it had read, came late (a four-job run
+#: on 20017da: the 0.25 m offboard step moved -0.05 m, then PX4 landed on the range loss)
+PILOT_TYPES = frozenset({"HEARTBEAT", "STATUSTEXT", "LOCAL_POSITION_NED", "ATTITUDE"})
+
+
 class Pilot:
     """Flies with the toolkit's link: waits are in vehicle time (message timestamps)."""
 
@@ -200,7 +207,7 @@ class Pilot:
         t0 = None  # from the first message read here: commands run elsewhere do not advance self.t
         wall_end = time.monotonic() + 60 + 10 * timeout_vehicle_s
         while not cond():
-            m = self.link.recv(timeout_s=1.0)
+            m = self.link.recv(types=PILOT_TYPES, timeout_s=1.0)
             if m is not None:
                 self.on(m)
                 if t0 is None and C.vehicle_time_s(m) is not None:
@@ -222,7 +229,7 @@ class Pilot:
     def wait_s(self, dt: float) -> None:
         m = None
         while m is None or C.vehicle_time_s(m) is None:  # the vehicle's time now, not when this pilot last looked
-            m = self.link.recv(timeout_s=1.0)
+            m = self.link.recv(types=PILOT_TYPES, timeout_s=1.0)
             if m is not None:
                 self.on(m)
         t_end = self.t + dt

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from px4_harness import (HAVE_PX4, PX4_DIR, PX4_TIMEOUT, NAN, Pilot, SitlUp, bridge_fault, ground_truth,
-                         mavsdk_url_hears_the_vehicle)
+from px4_harness import (HAVE_PX4, PILOT_TYPES, PX4_DIR, PX4_TIMEOUT, NAN, Pilot, SitlUp, bridge_fault,
+                         ground_truth, mavsdk_url_hears_the_vehicle)
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.log_download import download_log, list_logs
 from tricopter_gcs.link.param_protocol import pull
@@ -55,7 +55,7 @@ def _offboard_step(p: Pilot, dx: float, seconds: float) -> tuple[str, float]:
     t_end = p.t + seconds
     x = x0
     while p.t < t_end:
-        m = p.link.recv(timeout_s=1.0)
+        m = p.link.recv(types=PILOT_TYPES, timeout_s=1.0)
         if m is None:
             continue
         p.on(m)
