@@ -259,3 +259,47 @@ def test_signing(tmp_path):
         with link_to(r.url) as link:  # unsigned: heartbeats are heard, but the vehicle refuses our requests
             got, missing = read_params(link, ["SYS_AUTOSTART"], attempts=2)
             assert not got and missing == ("SYS_AUTOSTART",)
+
+
+def test_recv_of_one_type_steps_over_the_rest_and_still_hears_the_vehicle():
+    """`recv(types=...)` over real UDP: the wanted frames come in order, the telemetry between them is stepped
+    over undecoded, and a vehicle that sends only unwanted frames still counts as heard (``last_rx_s``)."""
+    from udp_ports import free_udp_port
+    port = free_udp_port()
+    veh = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    veh.bind(("127.0.0.1", 0))
+    codec = ParamCodec(7, 1)
+    hb = codec.encode("HEARTBEAT", type=15, autopilot=12, base_mode=29, custom_mode=0, system_status=3,
+                      mavlink_version=3)
+
+    def attitude(k):
+        return codec.encode("ATTITUDE", time_boot_ms=k, roll=0, pitch=0, yaw=0, rollspeed=0, pitchspeed=0, yawspeed=0)
+
+    stop = threading.Event()
+
+    def beat():
+        while not stop.is_set():
+            veh.sendto(hb, ("127.0.0.1", port))
+            time.sleep(0.05)
+
+    th = threading.Thread(target=beat, daemon=True)
+    th.start()
+    try:
+        with open_link(f"udpin:127.0.0.1:{port}", heartbeat_timeout_s=3) as link:
+            stop.set()
+            th.join()
+            for k in range(5):
+                veh.sendto(attitude(k) + codec.encode("LOG_DATA", id=0, ofs=90 * k, count=90, data=[k] * 90)
+                           + attitude(k), ("127.0.0.1", port))
+            got = [link.recv(types={"LOG_DATA"}, timeout_s=2.0) for _ in range(5)]
+            assert [m.ofs for m in got] == [0, 90, 180, 270, 360] and got[4].data[0] == 4
+            assert link.codec.frames_skipped >= 10
+            before = link.last_rx_s
+            time.sleep(0.05)
+            veh.sendto(attitude(9), ("127.0.0.1", port))
+            assert link.recv(types={"PARAM_VALUE"}, timeout_s=0.3) is None
+            assert link.last_rx_s > before  # heard, though nothing of it was decoded
+    finally:
+        stop.set()
+        th.join()
+        veh.close()

@@ -99,7 +99,6 @@ class MavCodec:
             out.append(m)
         return out
 
-
     def _step_over(self, data: bytes, only: frozenset[int]) -> bytes:
         kept = bytearray()
         i, n = 0, len(data)
