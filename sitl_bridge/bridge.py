@@ -180,6 +180,8 @@ class SpawnState:
 
 
 @dataclass(frozen=True)
+
+
 class BridgeConfig:
     """Options of the bridge. ``port`` is the base port; the bridge listens on ``port + instance``
     (``port=0``: the OS picks a free port, see :attr:`Bridge.port`)."""
@@ -393,6 +395,25 @@ class _GroundTruthLog:
 
 
 # ============================================================================================ bridge
+_kernels_warm = False
+
+
+def _warm_up_kernels(vehicle: TricopterParams, config: PlantConfig) -> None:
+    """Step a throw-away plant once, on the ground, before the bridge listens (once a process): the first
+    call of the compiled (numba) plant kernel compiles it, or loads it from the cache. A fresh checkout
+    has no cache, and the compile took 46 s of wall time beside four CPU-bound jobs (2 cores). Paid at
+    the first lockstep step instead, that stall outlasted the 20 s a client (tests/bridge_standin.py) gives
+    the first half-second of simulated time."""
+    global _kernels_warm
+    if _kernels_warm:
+        return
+    plant = Plant(vehicle, config)
+    plant.step(0.004)
+    plant.snapshot()
+    quat_to_euler(plant.x[6:10])
+    _kernels_warm = True
+
+
 class Bridge:
     """The simulator server. One plant, one sensor suite, one autopilot connection at a time.
 
@@ -408,6 +429,7 @@ class Bridge:
         self.config = (config or BridgeConfig()).validate()
         c = self.config
         self.plant = Plant(vehicle, c.plant)
+        _warm_up_kernels(vehicle, c.plant)
         self.sensors = SensorSuite(c.sensors, seed=c.seed)
         self._lock = threading.Lock()
         self._stats = BridgeStats()

@@ -14,7 +14,7 @@ from bridge_standin import Px4StandIn
 from tricopter_gcs.cli.main import main
 
 
-def _start(args, timeout_s=60.0):
+def _start(args, timeout_s=180.0):  # a wall-clock guard: a fresh checkout compiles the plant before the banner
     proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "bridge", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + timeout_s
@@ -59,6 +59,20 @@ def test_cli_bridge_serves_one_session_and_writes_the_log(tmp_path):
     assert summary["log_files"] == [str(log)]
     assert log.read_text().startswith("t_s,x_m,y_m,z_m")
     assert len(rx.sensors) >= 125
+
+
+def test_the_plant_kernel_is_compiled_before_the_bridge_listens():
+    """In a fresh process, building a Bridge compiles (or loads) the plant's numba kernel, so the stall of a
+    fresh checkout (16 s idle, 46 s beside four CPU-bound jobs) comes before the banner, not in the first
+    lockstep step, where the client's 20 s wait ran out."""
+    code = ("from sitl_bridge.plant import advance\n"
+            "from sitl_bridge.bridge import Bridge, BridgeConfig\n"
+            "from tricopter_gcs.io import load_vehicle\n"
+            "before = len(advance.signatures)\n"
+            "Bridge(load_vehicle(), BridgeConfig(port=0))\n"
+            "print(before, len(advance.signatures))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True).stdout
+    assert out.split() == ["0", "1"]
 
 
 def test_cli_bridge_px4_params_file_sets_channel_map(tmp_path):
