@@ -116,3 +116,22 @@ def _no_leftover_processes(request):
         if not left:
             break
     _reap()
+
+
+# ----------------------------------------------------------------------------- free loop instances
+@pytest.fixture
+def loop_instance():
+    """A free loop instance (ports locked against every other test process; see harness.instances)."""
+    from harness.instances import instance
+
+    with instance() as n:
+        yield n
+
+
+@pytest.fixture(scope="module")
+def module_instance():
+    """A free loop instance held for a whole module (module-scoped loops)."""
+    from harness.instances import instance
+
+    with instance() as n:
+        yield n

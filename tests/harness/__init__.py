@@ -1,0 +1,1 @@
+"""Test harness shared by every test that starts a loop: free instances and ports, processes, fixtures."""
