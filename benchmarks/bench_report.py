@@ -58,9 +58,10 @@ def main() -> int:
     elif not a.fly and ULOG.is_dir():
         long_log = ULOG / "pyulog_sample_log_small.ulg"
     else:
-        from report_flight import fly
+        from harness.instances import take_instance
+        from harness.report_flight import fly
 
-        long_log = fly(tmp, 52, repeat=18)  # 8 steps x 4 s x 18 + take-off: ~10 min of flight
+        long_log = fly(tmp, take_instance(), repeat=18)  # 8 steps x 4 s x 18 + take-off: ~10 min of flight
     one(long_log, tmp / "long")
     if ULOG.is_dir():
         longest = max(ULOG.glob("*.ulg"), key=lambda p: p.stat().st_size)  # the biggest file

@@ -1,12 +1,26 @@
-"""Shared fixtures. Real PX4 data is read from ../shared/data (never copied); tests skip without it."""
+"""Shared fixtures. Real PX4 data is read from ../shared/data (never copied); tests skip without it.
+
+This folder is on sys.path (rootdir conftest, prepend import mode, no ``__init__.py`` in the test folders), so
+the harness package imports as ``harness`` from every test folder."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = (REPO.parent / "shared" / "data").resolve()
+from harness.paths import GENERATED_PARAMS, REPO, SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def repo() -> Path:
+    """The repository the tests run from."""
+    return REPO
+
+
+@pytest.fixture(scope="session")
+def generated_params() -> Path:
+    """The committed generated PX4 parameter file (tuned gains)."""
+    return GENERATED_PARAMS
 
 
 @pytest.fixture(scope="session")

@@ -5,8 +5,8 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from harness.paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 def test_import_contracts_hold():
@@ -52,7 +52,7 @@ def test_no_test_skips_when_a_hard_dependency_fails_to_import():
     flights). Optional extras (the cluster's dask) may still skip, with their reason."""
     hard = _hard_dependencies()
     bad = [f"{p.name}:{line}: importorskip({mod!r})"
-           for p in sorted((REPO / "tests").glob("*.py"))
+           for p in sorted((REPO / "tests").rglob("*.py"))
            for line, mod in _importorskips(p.read_text())
            if mod.split(".")[0].lower() in hard]
     assert not bad, "hard dependencies must be imported plainly: " + "; ".join(bad)

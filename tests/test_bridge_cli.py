@@ -10,13 +10,14 @@ import time
 
 import pytest
 
-from bridge_standin import Px4StandIn
+from harness import process
+from harness.paths import CLI
+from harness.bridge_standin import Px4StandIn
 from tricopter_gcs.cli.main import main
 
 
 def _start(args, timeout_s=180.0):  # a wall-clock guard: a fresh checkout compiles the plant before the banner
-    proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "bridge", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = process.start(CLI + ["sitl", "bridge", *args])
     deadline = time.monotonic() + timeout_s
     line = ""
     while (left := deadline - time.monotonic()) > 0:
@@ -103,7 +104,7 @@ def test_cli_bridge_bad_input_exits_2(argv, needle, capsys):
 
 
 def test_cli_fault_command_changes_a_running_bridge(capsys):
-    from bridge_standin import running_bridge
+    from harness.bridge_standin import running_bridge
     from tricopter_gcs.io import load_vehicle
 
     with running_bridge(load_vehicle(), control_port=0) as (bridge, h):

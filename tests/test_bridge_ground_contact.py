@@ -21,9 +21,9 @@ from tricopter_gcs.errors import InputError
 from tricopter_gcs.io import load_vehicle
 from tricopter_gcs.model.frames import euler_to_quat, quat_to_rot_frd_to_ned
 from tricopter_gcs.model.vehicle import LandingGear, TricopterParams
+from harness.paths import DATA, REPO
 
 DT = 0.004  # the bridge's sensor period
-REPO = Path(__file__).resolve().parents[1]
 PAPER_TOML = REPO / "tricopter_gcs" / "vehicles" / "paper.toml"
 
 
@@ -341,7 +341,7 @@ def test_at_rest_with_motors_idle_the_imu_reads_gravity_at_the_feets_attitude(pa
 
 
 def test_four_feet_from_a_vehicle_file_stand_level(tmp_path):
-    v = load_vehicle(REPO / "tests" / "data" / "vehicle_large_tricopter.toml")
+    v = load_vehicle(DATA / "vehicle_large_tricopter.toml")
     assert v.gear.n_feet == 4 and not v.gear.derived
     rec = drop(v, height_m=0.05, seconds=1.0)
     p = rec["plant"]
@@ -352,7 +352,7 @@ def test_four_feet_from_a_vehicle_file_stand_level(tmp_path):
 
 # ------------------------------------------------------------------------------------------ through the bridge
 def test_bridge_csv_has_foot_forces_and_contact_state_and_px4_feels_the_touchdown(paper_vehicle, tmp_path):
-    from bridge_standin import Px4StandIn, running_bridge
+    from harness.bridge_standin import Px4StandIn, running_bridge
     from sitl_bridge.bridge import SpawnState
 
     log = tmp_path / "gt.csv"

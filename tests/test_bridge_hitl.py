@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from bridge_standin import SerialPx4StandIn, hover_spawn
+from harness.bridge_standin import SerialPx4StandIn, hover_spawn
 from sitl_bridge.bridge import Bridge, BridgeConfig
 from tricopter_gcs.model.allocation import hover_trim
 

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from bridge_standin import Px4StandIn, euler_of, hover_spawn, running_bridge
+from harness.bridge_standin import Px4StandIn, euler_of, hover_spawn, running_bridge
 from tricopter_gcs.model.allocation import hover_trim
 from tricopter_gcs.px4.allocation import YAW, build_mix, geometry_from_params
 

@@ -30,8 +30,8 @@ from tricopter_gcs.io import builtin_path, load_gains, load_vehicle  # noqa: E40
 from tricopter_gcs.parallel import Executor, lean_environment, map_chunks  # noqa: E402
 from tricopter_gcs.sim.monte_carlo import monte_carlo  # noqa: E402
 from tricopter_gcs.sim.scenario import PAPER_SCENARIO  # noqa: E402
+from harness.paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 DASK = str(Path(sys.executable).with_name("dask"))
 START_TIMEOUT_S = 90.0
 #: the runs fly 15 s of the paper scenario (every loop settles by then), to keep the module's CI time small

@@ -9,8 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from harness.paths import ULOG
+
 pytest.importorskip("distributed", reason="the cluster extra (tricopter-gcs[cluster]) is not installed")
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ulog"
+DATA = ULOG
 LOGS = ["pyulog_sample.ulg", "pyulog_sample_log_small.ulg", "roboto_test_v1.12.3_fmuv5.ulg"]
 
 

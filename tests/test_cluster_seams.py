@@ -17,8 +17,8 @@ from tricopter_gcs.io import load_gains, load_vehicle
 from tricopter_gcs.parallel import describe, map_chunks, parse_scheduler
 from tricopter_gcs.sim.monte_carlo import N_DRAWS, monte_carlo, run_draws
 from tricopter_gcs.sim.scenario import PAPER_SCENARIO
+from harness.paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 SHORT = replace(PAPER_SCENARIO, duration_s=15.0)
 
 

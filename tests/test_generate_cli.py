@@ -11,9 +11,9 @@ from tricopter_gcs.cli.main import main
 from tricopter_gcs.px4.metadata import param_table
 from tricopter_gcs.px4.param_file import parse_nsh, parse_qgc_params
 from tricopter_gcs.px4.params import ParamType
+from harness.paths import DATA, GENERATED_PARAMS, REPO
 
-REPO = Path(__file__).resolve().parents[1]
-LARGE = REPO / "tests" / "data" / "vehicle_large_tricopter.toml"
+LARGE = DATA / "vehicle_large_tricopter.toml"
 
 
 def _run(capsys, *argv):
@@ -126,7 +126,7 @@ def test_committed_rotor_geometry_matches_the_paper_geometry_independently():
     CT = kt omega_max^2; KM = -kd / kt (every rotor turns the same way)."""
     from tricopter_gcs.io import load_vehicle
 
-    path = Path(__file__).resolve().parents[1] / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+    path = GENERATED_PARAMS
     ps, _ = parse_qgc_params(path.read_text("utf-8"), str(path))
     v = load_vehicle()
     pos = [(v.l2_m, v.l1_m, 0.0), (v.l2_m, -v.l1_m, 0.0), (-v.arm_length_m, 0.0, 0.0)]

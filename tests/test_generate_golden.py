@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from tricopter_gcs.cli.main import main
+from harness.paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")

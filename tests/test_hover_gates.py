@@ -6,12 +6,9 @@ import json
 import struct
 import time
 
-from hover_harness import Loop, hover_test
+from harness.hover_harness import Loop, hover_test
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
-
-INST = 62
-
 
 def _refused(rc, out_s, err, gate):
     assert rc == 1, err[-3000:]
@@ -27,9 +24,9 @@ def _events(out):
     return [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
 
 
-def test_parameter_mismatch_refuses_and_lists_the_differences(tmp_path):
-    with Loop(tmp_path, INST, params=None) as lp:  # the vehicle's stock values, not the generated configuration
-        rc, out_s, err, out = hover_test(tmp_path, INST, "paper")
+def test_parameter_mismatch_refuses_and_lists_the_differences(tmp_path, loop_instance):
+    with Loop(tmp_path, loop_instance, params=None) as lp:  # the vehicle's stock values, not the generated configuration
+        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "paper")
         lp.stop()
         gt = lp.ground_truth()
     d = _refused(rc, out_s, err, "parameters")
@@ -40,9 +37,9 @@ def test_parameter_mismatch_refuses_and_lists_the_differences(tmp_path):
     assert max(gt["armed"]) == 0
 
 
-def test_no_flow_refuses(tmp_path):
-    with Loop(tmp_path, INST, faults="flow_dropout") as lp:
-        rc, out_s, err, out = hover_test(tmp_path, INST, "paper")
+def test_no_flow_refuses(tmp_path, loop_instance):
+    with Loop(tmp_path, loop_instance, faults="flow_dropout") as lp:
+        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "paper")
         lp.stop()
         gt = lp.ground_truth()
     d = _refused(rc, out_s, err, "optical_flow")
@@ -51,11 +48,11 @@ def test_no_flow_refuses(tmp_path):
     assert max(gt["armed"]) == 0
 
 
-def test_already_armed_refuses(tmp_path):
+def test_already_armed_refuses(tmp_path, loop_instance):
     from tricopter_gcs.link.connection import open_link
 
-    with Loop(tmp_path, INST) as lp:
-        with open_link(f"udpout:127.0.0.1:{18570 + INST}", heartbeat_timeout_s=30) as link:
+    with Loop(tmp_path, loop_instance) as lp:
+        with open_link(f"udpout:127.0.0.1:{18570 + loop_instance}", heartbeat_timeout_s=30) as link:
             link.send("PARAM_SET", target_system=1, target_component=1, param_id="COM_DISARM_PRFLT",
                       param_value_raw=struct.pack("<f", 0.0), param_type=9)  # stay armed on the ground
             assert link.recv(types={"PARAM_VALUE"}, timeout_s=5.0) is not None
@@ -75,7 +72,7 @@ def test_already_armed_refuses(tmp_path):
             assert tel.armed()
         finally:
             m.destroy()
-        rc, out_s, err, out = hover_test(tmp_path, INST, "paper")
+        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "paper")
         lp.stop()
         gt = lp.ground_truth()
     d = _refused(rc, out_s, err, "disarmed")

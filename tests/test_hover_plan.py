@@ -75,10 +75,10 @@ def test_order_of_segments():
         parse_plan(GOOD.replace('type = "takeoff"\nheight_m = 0.5', 'type = "hold"\nduration_s = 1'), "o.toml")
 
 
-def test_cli_bad_plan_exits_2_before_any_link(tmp_path):
+def test_cli_bad_plan_exits_2_before_any_link(tmp_path, loop_instance):
     bad = tmp_path / "bad.toml"
     bad.write_text(GOOD.replace("height_m = 0.5", "height_cm = 50"))
-    p = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", "hover-test", str(bad), "--instance", "62",
+    p = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", "hover-test", str(bad), "--instance", str(loop_instance),
                         "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "height_cm" in p.stderr and "Traceback" not in p.stderr

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from hover_harness import Loop, check_acceptance_truth, hover_test, landed_and_disarmed_in_truth, truth_frame
+from harness.hover_harness import Loop, check_acceptance_truth, hover_test, landed_and_disarmed_in_truth, truth_frame
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
 
@@ -29,8 +29,8 @@ def _check_bundle(out, d):
         [c for c in d["criteria"] if c["verdict"] != "pass"]
 
 
-def test_paper_plan_passes_and_agrees_with_ground_truth(tmp_path):
-    inst = 60
+def test_paper_plan_passes_and_agrees_with_ground_truth(tmp_path, loop_instance):
+    inst = loop_instance
     with Loop(tmp_path, inst) as lp:
         rc, out_s, err, out = hover_test(tmp_path, inst, "paper")
         lp.stop()
@@ -72,8 +72,8 @@ def test_paper_plan_passes_and_agrees_with_ground_truth(tmp_path):
     assert d["origin"]["yaw_rad"] == pytest.approx(hc[0]["yaw_rad"], abs=1e-4)
 
 
-def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
-    inst = 61
+def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path, loop_instance):
+    inst = loop_instance
     with Loop(tmp_path, inst) as lp:
         rc, out_s, err, out = hover_test(tmp_path, inst, "acceptance", "--no-plots")
         lp.stop()
@@ -86,7 +86,7 @@ def test_acceptance_plan_passes_and_agrees_with_ground_truth(tmp_path):
     check_acceptance_truth(d, tt, x, y, h, yaw)
 
 
-def test_hold_mode_plan_uses_px4_hold_and_passes(tmp_path):
+def test_hold_mode_plan_uses_px4_hold_and_passes(tmp_path, loop_instance):
     """setpoints = "hold": the holds fly in PX4's own Hold mode (AUTO/LOITER), and the results say so.
 
     Hold holds where the vehicle is when it engages (PX4: navigator/loiter.h, set_loiter_position "based on the
@@ -94,12 +94,12 @@ def test_hold_mode_plan_uses_px4_hold_and_passes(tmp_path):
     with the abort plan's 1 s the 1 m/s climb's overshoot (to 0.515 m, still 0.47 m 3 s later) was handed to
     Hold in about 1 run of 4, hold height RMS 0.030-0.045 m against the 0.04 m criterion (this test was a
     non-strict xfail for it); with 3 s, 0.021-0.027 m in 4 runs (2026-12-18)."""
-    from hover_harness import DATA
+    from harness.hover_harness import DATA
 
     plan = tmp_path / "holdmode.toml"
     plan.write_text((DATA / "hover_short.toml").read_text().replace('setpoints = "offboard"', 'setpoints = "hold"')
                     .replace("duration_s = 12", "duration_s = 6").replace("duration_s = 1.0", "duration_s = 3.0"))
-    inst = 62
+    inst = loop_instance
     with Loop(tmp_path, inst) as lp:
         rc, out_s, err, out = hover_test(tmp_path, inst, plan, "--no-plots", "--no-log")
     d = json.loads(out_s)

@@ -7,9 +7,9 @@ import json
 
 import pytest
 
-from hover_harness import (Px4Loop, check_acceptance_truth, down_and_disarmed_in_truth, hover_test,
+from harness.hover_harness import (Px4Loop, check_acceptance_truth, down_and_disarmed_in_truth, hover_test,
                            landed_and_disarmed_in_truth, px4_skip_reason, truth_frame)
-from px4_harness import PX4_TIMEOUT
+from harness.px4_harness import PX4_TIMEOUT
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
 
@@ -21,24 +21,24 @@ def _texts(d_out):
     return [json.loads(x) for x in (d_out / "events.jsonl").read_text().splitlines()]
 
 
-def test_paper_plan_on_real_px4(tmp_path):
-    with Px4Loop(tmp_path, 25) as lp:
-        rc, out_s, err, out = hover_test(tmp_path, 25, "paper", "--allow-diff")
+def test_paper_plan_on_real_px4(tmp_path, loop_instance):
+    with Px4Loop(tmp_path, loop_instance) as lp:
+        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "paper", "--allow-diff")
         lp.stop()
         gt = lp.ground_truth()
     d = json.loads(out_s)
     assert rc == 0, (d["status"], d["message"], d["abort"])
-    assert d["vehicle"]["system_id"] == 26  # PX4 SITL instance N is system N+1
+    assert d["vehicle"]["system_id"] == loop_instance + 1  # PX4 SITL instance N is system N+1
     assert d["log"]["ok"] and d["log"]["size_verified"]
     assert landed_and_disarmed_in_truth(gt)
 
 
-def test_acceptance_plan_on_real_px4(tmp_path):
+def test_acceptance_plan_on_real_px4(tmp_path, loop_instance):
     """The longer plan (60 s hold, x/y/z steps, a 20 deg yaw step) on PX4, its figures checked in the ground
     truth as on the reference vehicle. Measured by hand first: all 40 criteria passed. No log download here
     (the paper plan's test checks it; this log took 108 s on the loaded machine)."""
-    with Px4Loop(tmp_path, 29) as lp:
-        rc, out_s, err, out = hover_test(tmp_path, 29, "acceptance", "--allow-diff", "--no-plots", "--no-log")
+    with Px4Loop(tmp_path, loop_instance) as lp:
+        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "acceptance", "--allow-diff", "--no-plots", "--no-log")
         lp.stop()
         gt = lp.ground_truth()
     d = json.loads(out_s)
@@ -48,8 +48,9 @@ def test_acceptance_plan_on_real_px4(tmp_path):
     check_acceptance_truth(d, *truth_frame(gt, d))
 
 
-@pytest.mark.parametrize("inst, fault", [(26, "flow_dropout"), (27, "motor_failed=3")])
-def test_fault_on_real_px4(tmp_path, inst, fault):
+@pytest.mark.parametrize("fault", ["flow_dropout", "motor_failed=3"])
+def test_fault_on_real_px4(tmp_path, fault, loop_instance):
+    inst = loop_instance
     with Px4Loop(tmp_path, inst) as lp:
         proc = hover_test(tmp_path, inst, "paper", "--allow-diff", "--no-plots", wait=False)
         lp.wait_airborne(4.0)
@@ -77,9 +78,9 @@ def test_fault_on_real_px4(tmp_path, inst, fault):
         assert down
 
 
-def test_telemetry_loss_on_real_px4(tmp_path):
-    with Px4Loop(tmp_path, 28) as lp:
-        proc = hover_test(tmp_path, 28, "paper", "--allow-diff", "--no-plots", wait=False)
+def test_telemetry_loss_on_real_px4(tmp_path, loop_instance):
+    with Px4Loop(tmp_path, loop_instance) as lp:
+        proc = hover_test(tmp_path, loop_instance, "paper", "--allow-diff", "--no-plots", wait=False)
         lp.wait_airborne(4.0)
         lp.proxy.drop(6.0)
         out_s, err = proc.communicate(timeout=300)

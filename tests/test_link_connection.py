@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from param_vehicle import link_to, vehicle
+from harness.param_vehicle import link_to, vehicle
 from sitl_bridge.vehicle.param_server import PX4ParamServer
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.errors import InputError, LinkError
@@ -264,7 +264,7 @@ def test_signing(tmp_path):
 def test_recv_of_one_type_steps_over_the_rest_and_still_hears_the_vehicle():
     """`recv(types=...)` over real UDP: the wanted frames come in order, the telemetry between them is stepped
     over undecoded, and a vehicle that sends only unwanted frames still counts as heard (``last_rx_s``)."""
-    from udp_ports import free_udp_port
+    from harness.udp_ports import free_udp_port
     port = free_udp_port()
     veh = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     veh.bind(("127.0.0.1", 0))

@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from tricopter_gcs.link.commands import wait_position_settled
 from tricopter_gcs.link.connection import open_link
-from udp_ports import free_udp_port
+from harness.udp_ports import free_udp_port
 
 
 def _vehicle(port: int, eph_at, stop: threading.Event, dt_s: float = 0.02, speed: float = 10.0) -> None:

@@ -17,7 +17,7 @@ from sitl_bridge.vehicle.log_server import LogServer
 from tricopter_gcs.errors import LinkError
 from tricopter_gcs.link.connection import open_link
 from tricopter_gcs.link.log_download import LOG_DATA_CHUNK, download_log, list_logs
-from udp_ports import free_udp_port
+from harness.udp_ports import free_udp_port
 
 SIZE = 40_000  # 445 chunks
 

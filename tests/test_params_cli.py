@@ -6,7 +6,7 @@ import socket
 
 import pytest
 
-from param_vehicle import snapshot_raw, vehicle
+from harness.param_vehicle import snapshot_raw, vehicle
 from tricopter_gcs.cli.main import main
 from tricopter_gcs.px4.param_file import parse_qgc_params
 

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from param_vehicle import link_to, lossy, snapshot_raw, vehicle
+from harness.param_vehicle import link_to, lossy, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.link.param_protocol import (

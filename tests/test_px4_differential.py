@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from px4_harness import (HAVE_PX4, PILOT_TYPES, PX4_DIR, PX4_TIMEOUT, NAN, Pilot, SitlUp, bridge_fault,
+from harness.instances import instance
+from harness.px4_harness import (HAVE_PX4, PILOT_TYPES, PX4_DIR, PX4_TIMEOUT, NAN, Pilot, SitlUp, bridge_fault,
                          ground_truth, mavsdk_url_hears_the_vehicle)
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.log_download import download_log, list_logs
@@ -21,8 +22,6 @@ from tricopter_gcs.link.param_protocol import pull
 pytestmark = [PX4_TIMEOUT, pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)"),
               pytest.mark.sitl]
 
-CONTROL_PORT = {"px4": 47441, "reference": 47442}
-INSTANCE = {"px4": 41, "reference": 42}
 MAV_CMD_USER_1 = 31010
 POS_YAW_MASK = 0b0000_1001_1111_1000
 # names whose type both must agree on (a sample across the modules the toolkit configures)
@@ -67,8 +66,8 @@ def _offboard_step(p: Pilot, dx: float, seconds: float) -> tuple[str, float]:
 
 def observe(tmp: Path, autopilot: str) -> dict:
     obs: dict = {}
-    cport = CONTROL_PORT[autopilot]
-    with SitlUp(tmp, INSTANCE[autopilot], autopilot, extra=["--control-port", str(cport)]) as up:
+    with instance() as inst, SitlUp(tmp, inst, autopilot, extra=["--control-port", str(24600 + inst)]) as up:
+        cport = 24600 + inst
         # the API link where the ready line says (PX4 sends to 14549 for instances above 9 unless claimed)
         obs["mavsdk_url_hears_the_vehicle"] = mavsdk_url_hears_the_vehicle(up.ready_line)
         p = Pilot(up.url)
@@ -246,7 +245,7 @@ def _refusals(tmp: Path, autopilot: str) -> dict:
     origin set (`sitl up --no-wait`)."""
     obs: dict = {}
     tmp.mkdir(parents=True, exist_ok=True)
-    with SitlUp(tmp, INSTANCE[autopilot] + 2, autopilot, extra=["--no-wait"]) as up:
+    with instance() as inst, SitlUp(tmp, inst, autopilot, extra=["--no-wait"]) as up:
         p = Pilot(up.url)
         try:
             r = C.arm(p.link, on_message=p.on)

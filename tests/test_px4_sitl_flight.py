@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from px4_harness import PX4_TIMEOUT, SitlUp, Pilot, deg, ground_truth, needs_px4, touchdown, window, yaw_rate_fit
+from harness.px4_harness import PX4_TIMEOUT, SitlUp, Pilot, deg, ground_truth, needs_px4, touchdown, window, yaw_rate_fit
 
 pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
 
@@ -16,8 +16,8 @@ HOLD_S = 30.0
 TARGET_M = 0.45
 
 
-def test_generated_configuration_flies_real_px4_indoors(tmp_path):
-    with SitlUp(tmp_path, 40, "px4") as up:
+def test_generated_configuration_flies_real_px4_indoors(tmp_path, loop_instance):
+    with SitlUp(tmp_path, loop_instance, "px4") as up:
         pilot = Pilot(up.url)
         try:
             f = pilot.takeoff_hold_land(HOLD_S)

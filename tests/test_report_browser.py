@@ -14,9 +14,8 @@ import pytest
 
 from tricopter_gcs.analysis import render
 from tricopter_gcs.analysis.report import ReportOptions, build_report
+from harness.paths import REPO, ULOG
 
-REPO = Path(__file__).resolve().parents[1]
-ULOG = REPO.parent / "shared" / "data" / "ulog"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 ARTIFACTS = REPO / "tests" / "artifacts"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",

@@ -12,9 +12,8 @@ import pytest
 
 from tricopter_gcs.analysis.report import ReportOptions, build_report, report_one
 from tricopter_gcs.analysis.ulog_loader import load_ulog
+from harness.paths import ULOG
 
-REPO = Path(__file__).resolve().parents[1]
-ULOG = REPO.parent / "shared" / "data" / "ulog"
 LOGS = sorted(ULOG.glob("*.ulg")) if ULOG.is_dir() else []
 needs_logs = pytest.mark.skipif(not LOGS, reason=f"{ULOG} not present (shared real ULogs)")
 

@@ -13,12 +13,12 @@ from tricopter_gcs.io import load_vehicle, read_text
 from tricopter_gcs.px4.allocation import thrust_to_motor_command
 from tricopter_gcs.px4.output_map import output_map_from_params
 from tricopter_gcs.px4.param_file import parse_param_text
+from harness.paths import GENERATED_PARAMS
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _params(td: int | None = None, fac: float | None = None) -> dict:
-    ps, _ = parse_param_text(read_text(REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"))
+    ps, _ = parse_param_text(read_text(GENERATED_PARAMS))
     d = {k: p.value for k, p in ps.items()}
     if td is not None:
         d["CA_SV_TL0_TD"] = td

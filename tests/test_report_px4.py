@@ -1,26 +1,25 @@
 """The full tricopter analysis on a log that real PX4 v1.16.0 SITL writes when it flies the bridge
 (`sitl up --autopilot px4`, the generated configuration, take-off, 20 s hold, land): PX4's actuator_motors are
 thrust set-points (not ESC commands), and the nominal vehicle's residuals are small and the fitted values
-agree with the vehicle file. Instance 30. Skips where ../shared/px4-sitl is absent."""
+agree with the vehicle file. Skips where ../shared/px4-sitl is absent."""
 from __future__ import annotations
 
 import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from px4_harness import PX4_DIR, PX4_TIMEOUT, Pilot, needs_px4
+from harness import process
+from harness.instances import instance
+from harness.paths import CLI, GENERATED_PARAMS, PX4_DIR
+from harness.process import READY_TIMEOUT_S
+from harness.px4_harness import PX4_TIMEOUT, Pilot, needs_px4
 from tricopter_gcs.analysis.report import ReportOptions, build_report
 from tricopter_gcs.io import load_vehicle
 
 pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
-INSTANCE = 30
 
-
-REPO = Path(__file__).resolve().parents[1]
 #: PX4's logger profile: default set (bit 0) + "high rate" (bit 4: actuator_motors, actuator_servos and the
 #: rate-loop topics at full rate, `add_high_rate_topics` in v1.16's logged_topics.cpp)
 SDLOG_PROFILE_HIGH_RATE = 17
@@ -30,29 +29,20 @@ def _fly(tmp: Path, px4_params: Path | None = None) -> Path:
     rootfs = tmp / "rootfs"
     err = tmp / "sitl-up.err"
     extra = ["--px4-params", str(px4_params)] if px4_params else []
-    with open(err, "w") as fh:
-        proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--autopilot", "px4",
-                                 "--px4-dir", str(PX4_DIR), "--instance", str(INSTANCE), "--speed", "max",
-                                 "--rootfs", str(rootfs), *extra], cwd=tmp, stdout=subprocess.DEVNULL, stderr=fh,
-                                text=True)
+    with instance() as inst, open(err, "w") as fh:
+        proc = process.start(CLI + ["sitl", "up", "--autopilot", "px4", "--px4-dir", str(PX4_DIR), "--instance",
+                                    str(inst), "--speed", "max", "--rootfs", str(rootfs), *extra], cwd=tmp,
+                             stdout=subprocess.DEVNULL, stderr=fh)
         try:
-            end = time.monotonic() + 240
-            while "sitl up: ready" not in err.read_text(errors="replace"):
-                assert proc.poll() is None and time.monotonic() < end, err.read_text()[-3000:]
-                time.sleep(0.25)
-            pilot = Pilot(f"udpin:127.0.0.1:{14550 + INSTANCE}")
+            process.wait_ready_line(proc, lambda: err.read_text(errors="replace"), READY_TIMEOUT_S)
+            pilot = Pilot(f"udpin:127.0.0.1:{14550 + inst}")
             try:
                 pilot.takeoff_hold_land(20.0)
                 pilot.wait_s(2.0)
             finally:
                 pilot.close()
         finally:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
+            process.stop(proc, signal.SIGINT, 60.0)
     logs = sorted(rootfs.glob("log/**/*.ulg"))
     assert logs, f"no PX4 log under {rootfs}/log"
     return max(logs, key=lambda p: p.stat().st_size)
@@ -69,7 +59,7 @@ def px4_log_high_rate(tmp_path_factory):
     """The generated configuration with SDLOG_PROFILE 17, as the report's note tells the user to set."""
     tmp = tmp_path_factory.mktemp("report_px4_high_rate")
     params = tmp / "tuned-high-rate.params"
-    text = (REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params").read_text()
+    text = GENERATED_PARAMS.read_text()
     params.write_text(text + f"1\t1\tSDLOG_PROFILE\t{SDLOG_PROFILE_HIGH_RATE}\t6\n")
     return _fly(tmp, params)
 

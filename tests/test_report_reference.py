@@ -6,8 +6,7 @@ the generated PX4 parameters, a hover test with offboard steps in x, y, z and ya
   with the nominal file): the identification recovers kt/m = 1.08 / 0.92 and, at the weighed mass, kt; the
   checks fail (exit code 1); --fit-vehicle writes a vehicle file with the fitted kt;
 - the same analysis on the HTML page in headless Chromium (test_report_browser.py uses these logs).
-
-Instances 53 and 54 (ports 4613/4614, 18623/18624, 14603/14604, 14633/14634)."""
+"""
 from __future__ import annotations
 
 import json
@@ -18,11 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from report_flight import fly
+from harness.instances import instance
+from harness.report_flight import fly
 from tricopter_gcs.analysis.report import ReportOptions, build_report
 from tricopter_gcs.io import load_vehicle
 
-REPO = Path(__file__).resolve().parents[1]
 MASS_F, KT_F = 0.92, 1.08
 
 
@@ -41,9 +40,11 @@ def _modified_vehicle(tmp: Path) -> Path:
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report_ref")
-    nominal = fly(tmp, 53)
+    with instance() as a:
+        nominal = fly(tmp, a)
     modified_file = _modified_vehicle(tmp)
-    modified = fly(tmp, 54, vehicle=modified_file)
+    with instance() as b:
+        modified = fly(tmp, b, vehicle=modified_file)
     return {"tmp": tmp, "nominal": nominal, "modified": modified, "modified_file": modified_file}
 
 

@@ -10,9 +10,8 @@ import pytest
 
 from tricopter_gcs.analysis.report import ReportOptions, report_one
 from tricopter_gcs.analysis.ulog_loader import load_ulog
+from harness.paths import ULOG
 
-REPO = Path(__file__).resolve().parents[1]
-ULOG = REPO.parent / "shared" / "data" / "ulog"
 needs_logs = pytest.mark.skipif(not ULOG.is_dir(), reason=f"{ULOG} not present (shared real ULogs)")
 
 

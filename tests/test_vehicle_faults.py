@@ -10,7 +10,8 @@ import struct
 import numpy as np
 import pytest
 
-from vehicle_loop import (
+from harness.paths import GENERATED_PARAMS
+from harness.vehicle_loop import (
     MAIN_AUTO, MAIN_OFFBOARD, MAIN_POSCTL, MAV_RESULT_ACCEPTED, SUB_LAND, SUB_LOITER, Loop,
 )
 
@@ -43,10 +44,10 @@ def _land_and_disarm(lp: Loop) -> None:
     assert not lp.armed()
 
 
-def test_arming_without_flow_is_accepted_as_px4_does(tmp_path):
+def test_arming_without_flow_is_accepted_as_px4_does(tmp_path, loop_instance):
     """PX4 v1.16.0 (measured in tests/test_px4_differential.py) arms without optical flow on the ground: the
     stand-in used to refuse, which no real PX4 does with SYS_HAS_NUM_OF 0."""
-    with Loop(tmp_path, 82) as lp:
+    with Loop(tmp_path, loop_instance) as lp:
         lp.bridge.set_faults(flow_dropout=True)
         lp.run_for(2.0)
         assert lp.command(400, 1) == MAV_RESULT_ACCEPTED
@@ -67,11 +68,11 @@ def test_arming_without_flow_is_accepted_as_px4_does(tmp_path):
         assert lp.bridge.truth().landed
 
 
-@pytest.mark.parametrize("fault,instance", [("flow_dropout", 83), ("range_dropout", 77)])
-def test_sensor_dropout_in_flight_lands_instead_of_flying_away(tmp_path, fault, instance):
+@pytest.mark.parametrize("fault", ["flow_dropout", "range_dropout"])
+def test_sensor_dropout_in_flight_lands_instead_of_flying_away(tmp_path, fault, loop_instance):
     """Without flow, or without the range finder the flow needs, there is no position aiding: after
     EKF2_NOAID_TOUT the vehicle lands (height from the barometer when the range finder is gone)."""
-    with Loop(tmp_path, instance) as lp:
+    with Loop(tmp_path, loop_instance) as lp:
         _takeoff(lp)
         p0 = lp.bridge.truth().pos_ned_m.copy()
         lp.bridge.set_faults(**{fault: True})
@@ -88,8 +89,8 @@ def test_sensor_dropout_in_flight_lands_instead_of_flying_away(tmp_path, fault, 
 
 
 @pytest.mark.parametrize("obl_act,expect", [(0, (MAIN_POSCTL, 0)), (4, (MAIN_AUTO, SUB_LAND))])
-def test_lost_offboard_stream_leaves_offboard(tmp_path, obl_act, expect):
-    with Loop(tmp_path, 84 + obl_act // 4) as lp:
+def test_lost_offboard_stream_leaves_offboard(tmp_path, obl_act, expect, loop_instance):
+    with Loop(tmp_path, loop_instance) as lp:
         if obl_act:
             echo = lp.param_set("COM_OBL_RC_ACT", obl_act, 6)
             assert struct.unpack("<i", struct.pack("<f", echo.param_value))[0] == obl_act
@@ -111,14 +112,14 @@ def test_lost_offboard_stream_leaves_offboard(tmp_path, obl_act, expect):
         _land_and_disarm(lp)
 
 
-def test_parameters_persist_across_restart_and_reboot(tmp_path):
-    with Loop(tmp_path, 86) as lp:
+def test_parameters_persist_across_restart_and_reboot(tmp_path, loop_instance):
+    with Loop(tmp_path, loop_instance) as lp:
         echo = lp.param_set("TRI_PZ_P", 7.25, 9)
         assert echo.param_value == pytest.approx(7.25)
         echo = lp.param_set("COM_DISARM_PRFLT", 4.0, 9)
         lp.run_for(1.0)  # the vehicle saves changed parameters after 0.3 s
     # restart the vehicle with the same rootfs
-    with Loop(tmp_path, 86, actuator_timeout_s=2.0) as lp:
+    with Loop(tmp_path, loop_instance, actuator_timeout_s=2.0) as lp:
         lp.allowed_timeouts = 10 ** 6  # nothing flies here; its times are the vehicle's own (messages)
         lp.link.send("PARAM_REQUEST_READ", target_system=1, target_component=1, param_id="TRI_PZ_P", param_index=-1)
         m = lp.link.recv(types={"PARAM_VALUE"}, timeout_s=5.0)
@@ -142,9 +143,9 @@ def test_parameters_persist_across_restart_and_reboot(tmp_path):
         assert not lp.armed()
 
 
-def test_parameter_push_changes_how_it_flies(tmp_path):
+def test_parameter_push_changes_how_it_flies(tmp_path, loop_instance):
     """TRI_MAX_VXY (the position loop's speed limit) pushed over MAVLink slows the 0.25 m offboard step."""
-    with Loop(tmp_path, 78) as lp:
+    with Loop(tmp_path, loop_instance) as lp:
         echo = lp.param_set("TRI_MAX_VXY", 0.05, 9)
         assert echo.param_value == pytest.approx(0.05)
         _takeoff(lp)
@@ -172,7 +173,7 @@ def test_generated_px4_parameter_file_matches_the_vehicle_table():
     from tricopter_gcs.io import load_gains, load_vehicle
     from tricopter_gcs.px4.param_file import parse_qgc_params
 
-    path = Path(__file__).resolve().parents[1] / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+    path = GENERATED_PARAMS
     if not path.exists():
         pytest.skip(f"{path} not generated in this tree")
     ps, _ = parse_qgc_params(path.read_text("utf-8"), str(path))

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from vehicle_loop import (
+from harness.vehicle_loop import (
     MAIN_AUTO, MAIN_OFFBOARD, MAV_RESULT_ACCEPTED, SUB_LOITER, Loop,
 )
 from sitl_bridge.vehicle.param_udp import LossyUdpProxy
@@ -18,7 +18,6 @@ from tricopter_gcs.analysis.ulog_loader import load_ulog
 from tricopter_gcs.link.connection import open_link
 from tricopter_gcs.link.log_download import download_log, list_logs
 
-INSTANCE = 80
 TAKEOFF_ALT_M = 0.45
 HOLD_S = 10.0
 STEP_X_M = 0.25
@@ -26,11 +25,11 @@ TOL_M = 0.1
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory):
+def flight(tmp_path_factory, module_instance):
     tmp = tmp_path_factory.mktemp("vehicle_flight")
     rec: dict = {"hold": [], "step": [], "tmp": tmp}
     wall0 = time.monotonic()
-    with Loop(tmp, INSTANCE, speed=None) as lp:
+    with Loop(tmp, module_instance, speed=None) as lp:
         hb = lp.heartbeat()
         rec["heartbeat"] = (hb.type, hb.autopilot)
         lp.run_for(2.0)
@@ -72,7 +71,7 @@ def flight(tmp_path_factory):
         rec["download"] = download_log(lp.link, entries[-1], tmp / "downloaded.ulg", timeout_s=90)
         # again over the API link through a proxy that drops 10 % of the datagrams (both ways),
         # duplicates and reorders some: the client must re-request what is missing
-        with LossyUdpProxy(14580 + INSTANCE, drop=0.1, duplicate=0.05, reorder=0.05, seed=3) as px:
+        with LossyUdpProxy(14580 + module_instance, drop=0.1, duplicate=0.05, reorder=0.05, seed=3) as px:
             lossy = open_link(px.url, heartbeat_timeout_s=10)
             try:
                 rec["lossy_download"] = download_log(lossy, entries[-1], tmp / "lossy.ulg", timeout_s=90,

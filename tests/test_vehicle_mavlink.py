@@ -8,14 +8,12 @@ import struct
 
 import pytest
 
-from vehicle_loop import Loop
-
-INSTANCE = 87
+from harness.vehicle_loop import Loop
 
 
 @pytest.fixture(scope="module")
-def lp(tmp_path_factory):
-    with Loop(tmp_path_factory.mktemp("mavlink"), INSTANCE) as loop:
+def lp(tmp_path_factory, module_instance):
+    with Loop(tmp_path_factory.mktemp("mavlink"), module_instance) as loop:
         loop.run_for(2.0)
         yield loop
 

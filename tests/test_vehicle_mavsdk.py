@@ -15,9 +15,8 @@ import mavsdk
 import numpy as np
 import pytest
 
-from vehicle_loop import Loop
+from harness.vehicle_loop import Loop
 
-INSTANCE = 81
 WAIT_S = 90.0  # wall-clock limits only (a loaded machine runs the simulation far below 4x)
 
 
@@ -30,17 +29,17 @@ def _wait(pred, timeout_s: float, what: str) -> None:
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
-def test_mavsdk_flies_the_reference_vehicle(tmp_path):
+def test_mavsdk_flies_the_reference_vehicle(tmp_path, loop_instance):
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.offboard import Offboard, PositionNedYaw
     from mavsdk.plugins.param import Param
     from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
-    with Loop(tmp_path, INSTANCE, speed=4.0, open_client=False) as lp:
+    with Loop(tmp_path, loop_instance, speed=4.0, open_client=False) as lp:
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
-            m.add_any_connection(f"udpin://127.0.0.1:{14540 + INSTANCE}")
+            m.add_any_connection(f"udpin://127.0.0.1:{14540 + loop_instance}")
             system = m.first_autopilot(WAIT_S)
             assert system is not None, "MAVSDK found no autopilot"
             assert int(system.autopilot_type()) == int(mavsdk.Autopilot.PX4)

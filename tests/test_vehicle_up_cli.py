@@ -10,27 +10,25 @@ import time
 
 import pytest
 
-INSTANCE = 39  # ports 4599, 14589, 18609, 14579, 14619: used by no other test
-
 
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @pytest.mark.parametrize("background", [False, True], ids=["foreground", "background-job"])
-def test_sitl_up_runs_in_lockstep_and_stops_cleanly(tmp_path, background):
+def test_sitl_up_runs_in_lockstep_and_stops_cleanly(tmp_path, background, loop_instance):
     """background-job: started as a script's `sitl up &` is, with SIGINT inherited as ignored (POSIX shells do
     that to background jobs): SIGINT must still stop it. Before the fix it ran on (measured: 30 minutes)."""
     from tricopter_gcs.link.connection import open_link
 
     rootfs = tmp_path / "rootfs"
-    proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(INSTANCE),
+    proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(loop_instance),
                              "--speed", "max", "--rootfs", str(rootfs), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
                             preexec_fn=_ignore_sigint if background else None)
     # the vehicle is up (its heartbeat) before the 6 s start: on a busy machine starting two Python
     # processes can take longer than that, and a stop before the vehicle connected waits for the bridge
-    with open_link(f"udpin:127.0.0.1:{14550 + INSTANCE}", heartbeat_timeout_s=120):
+    with open_link(f"udpin:127.0.0.1:{14550 + loop_instance}", heartbeat_timeout_s=120):
         pass
     t0 = time.monotonic()
     time.sleep(6.0)
@@ -39,7 +37,7 @@ def test_sitl_up_runs_in_lockstep_and_stops_cleanly(tmp_path, background):
     wall = time.monotonic() - t0
     assert proc.returncode == 0, err
     d = json.loads(out)  # stdout carries exactly one JSON object
-    assert d["instance"] == INSTANCE and d["steps"] > 1000
+    assert d["instance"] == loop_instance and d["steps"] > 1000
     # lockstep at 250 Hz: 4 ms of simulated time per step plus the 14 boot sensor messages PX4 does not answer
     # (how much faster than the wall clock is a figure of the machine: benchmarks/bench_loop.py)
     print(f"sitl up: {d['sim_time_s']:.1f} s simulated in {wall:.1f} s of wall time")
@@ -51,7 +49,7 @@ def test_sitl_up_runs_in_lockstep_and_stops_cleanly(tmp_path, background):
     assert not list(tmp_path.glob("sitl-groundtruth-*.csv"))  # nothing dropped into the current folder
 
 
-def test_generated_px4_configuration_flies_in_the_loop(tmp_path):
+def test_generated_px4_configuration_flies_in_the_loop(tmp_path, loop_instance):
     """`generate` -> the committed px4_params file (servo on MAIN5, tilt -90..90 deg towards 270, THR_MDL_FAC 1)
     loaded into both the reference vehicle and the bridge: the loop hovers at MIS_TAKEOFF_ALT with a steady
     heading. A mismatch of output mapping between the two (e.g. the servo on the wrong channel) crashes it."""
@@ -60,9 +58,8 @@ def test_generated_px4_configuration_flies_in_the_loop(tmp_path):
 
     from tricopter_gcs.link.connection import open_link
 
-    repo = Path(__file__).resolve().parents[1]
-    params = repo / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
-    inst = 38  # ports 4598, 14588, 18608, 14578, 14618
+    from harness.paths import GENERATED_PARAMS as params
+    inst = loop_instance
     proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(inst),
                              "--speed", "max", "--rootfs", str(tmp_path / "rf"), "--px4-params", str(params)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)

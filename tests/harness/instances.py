@@ -26,6 +26,8 @@ LOCK_DIR = Path(tempfile.gettempdir()) / "tricopter-gcs-test-ports"
 FIRST, LAST = 20, 199
 
 _held: dict[int, list[int]] = {}  # instance -> open lock file descriptors
+#: how many instances this process has taken (conftest checks that a test which takes one is marked ``loop``)
+taken = 0
 
 
 def instance_ports(n: int) -> dict[str, tuple[str, int]]:
@@ -73,7 +75,9 @@ def take_instance() -> int:
                 break
             fds.append(fd)
         if ok and all(_bindable(proto, port) for proto, port in instance_ports(n).values()):
+            global taken
             _held[n] = fds
+            taken += 1
             return n
         for fd in fds:
             os.close(fd)

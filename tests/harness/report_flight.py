@@ -14,8 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-PARAMS = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
+from harness import process
+from harness.paths import CLI, GENERATED_PARAMS as PARAMS
 POS_YAW_MASK = 0b0000_1001_1111_1000
 TAKEOFF_M = 0.8
 
@@ -39,13 +39,13 @@ def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int 
 
     tmp.mkdir(parents=True, exist_ok=True)
     rootfs = tmp / f"rf{instance}"
-    cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--instance", str(instance), "--speed", "max",
-           "--rootfs", str(rootfs), "--px4-params", str(PARAMS), "--cpu", "none"]
+    cmd = CLI + ["sitl", "up", "--instance", str(instance), "--speed", "max", "--rootfs", str(rootfs),
+                 "--px4-params", str(PARAMS), "--cpu", "none"]
     if autopilot:
         cmd += ["--autopilot", autopilot]
     if vehicle is not None:
         cmd += ["--vehicle", str(vehicle)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp)
+    proc = process.start(cmd, cwd=tmp)
     wall_end = time.monotonic() + wall_timeout_s
     try:
         with open_link(f"udpin:127.0.0.1:{14550 + instance}", heartbeat_timeout_s=90) as link:
@@ -118,10 +118,8 @@ def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int 
                     break
             wait(1.0)
     except Exception as exc:
-        proc.send_signal(signal.SIGINT)
         out, err = _stop(proc)
         raise RuntimeError(f"flight on instance {instance} failed: {exc}; sitl up said: {err[-3000:]}") from exc
-    proc.send_signal(signal.SIGINT)
     out, err = _stop(proc)
     logs = sorted(rootfs.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
     if not logs:
@@ -131,23 +129,19 @@ def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int 
 
 def _stop(proc: subprocess.Popen) -> tuple[str, str]:
     """SIGINT, then SIGTERM, then SIGKILL (each after a wait): never leave the loop running."""
-    for sig, wait_s in ((signal.SIGINT, 60), (signal.SIGTERM, 20), (signal.SIGKILL, 10)):
-        if proc.poll() is None:
-            proc.send_signal(sig)
-        try:
-            return proc.communicate(timeout=wait_s)
-        except subprocess.TimeoutExpired:
-            continue
-    return "", ""
+    return process.stop(proc, signal.SIGINT, 60.0, term_s=20.0, kill_s=10.0)
 
 
-if __name__ == "__main__":  # python tests/report_flight.py OUTDIR INSTANCE [REPEAT] [VEHICLE]
+if __name__ == "__main__":  # (cd tests && python -m harness.report_flight OUTDIR [REPEAT] [VEHICLE])
     import shutil
+
+    from harness.instances import take_instance
 
     out = Path(sys.argv[1])
     out.mkdir(parents=True, exist_ok=True)
-    veh = Path(sys.argv[4]) if len(sys.argv) > 4 else None
-    log = fly(out, int(sys.argv[2]), vehicle=veh, repeat=int(sys.argv[3]) if len(sys.argv) > 3 else 1)
-    dst = out / f"flight{sys.argv[2]}.ulg"
+    veh = Path(sys.argv[3]) if len(sys.argv) > 3 else None
+    inst = take_instance()
+    log = fly(out, inst, vehicle=veh, repeat=int(sys.argv[2]) if len(sys.argv) > 2 else 1)
+    dst = out / f"flight{inst}.ulg"
     shutil.copy(log, dst)
     print(dst)

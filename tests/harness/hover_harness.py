@@ -1,25 +1,23 @@
 """Test harness for `tricopter-gcs hover-test`: the loop as a user starts it (`sitl up`, or `sitl bridge` with
 its run-time control channel plus `sitl vehicle`), the hover test as a subprocess, a UDP proxy that can stop
-forwarding, and the bridge's ground truth. Not a test module. Instances 60-69 only."""
+forwarding, and the bridge's ground truth. Not a test module. The loop instance comes from the caller, taken
+with :mod:`harness.instances` (fixture ``loop_instance``)."""
 from __future__ import annotations
 
 import csv
 import json
-import os
 import select
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-PARAMS = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
-DATA = Path(__file__).resolve().parent / "data"
-CLI = [sys.executable, "-m", "tricopter_gcs.cli"]
+from harness import process
+from harness.process import READY_TIMEOUT_S
+from harness.paths import CLI, DATA, GENERATED_PARAMS as PARAMS, PX4_DIR, REPO, env as _env  # noqa: F401
 #: the reference loop's pace for hover tests (``--speed``), not ``max``. hover-test and MAVSDK are outside the
 #: lockstep and stream offboard set-points at 20 Hz of *wall* time, while COM_OF_LOSS_T (1 s) counts *vehicle*
 #: time: at ``--speed max`` (7.7x idle, 7.3x in a loaded run) a client or relay stalled for 0.13-0.14 s of
@@ -27,12 +25,6 @@ CLI = [sys.executable, "-m", "tricopter_gcs.cli"]
 #: test_acceptance_plan_passes_and_agrees_with_ground_truth, 18 s into the hold). At 4x the same failsafe needs a
 #: 0.25 s stall, and load only slows the loop further below 4x, which widens the margin (as in test_vehicle_mavsdk)
 REFERENCE_SPEED = "4"
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
 
 
 def wait_heartbeat(instance: int, timeout_s: float = 60.0) -> None:
@@ -48,7 +40,6 @@ class Loop:
 
     def __init__(self, tmp: Path, instance: int, *, control: bool = False, wind: str | None = None,
                  drag: float | None = None, faults: str = "", params: Path | None = PARAMS) -> None:
-        assert 60 <= instance <= 71  # 70, 71: the disarm-abort tests
         self.instance = instance
         self.tmp = Path(tmp)
         self.rootfs = self.tmp / f"rootfs{instance}"
@@ -63,20 +54,16 @@ class Loop:
                 cmd += ["--wind", wind, "--drag", str(drag or 0.0)]
             if faults:
                 cmd += ["--faults", faults]
-            self.bridge = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE,
-                                           stderr=subprocess.PIPE, text=True)
-            self.vehicle = subprocess.Popen(CLI + ["sitl", "vehicle", "--instance", str(instance), "--rootfs",
-                                                   str(self.rootfs), "--connect-timeout-s", "30"] + p,
-                                            cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                            text=True)
+            self.bridge = process.start(cmd, cwd=self.tmp)
+            self.vehicle = process.start(CLI + ["sitl", "vehicle", "--instance", str(instance), "--rootfs",
+                                                str(self.rootfs), "--connect-timeout-s", "30"] + p, cwd=self.tmp)
             self.procs = [self.vehicle, self.bridge]
         else:
             self.gt_path = None
             cmd = CLI + ["sitl", "up", "--instance", str(instance), "--speed", REFERENCE_SPEED, "--rootfs", str(self.rootfs)] + p
             if faults:
                 cmd += ["--faults", faults]
-            self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                       text=True)
+            self.up = process.start(cmd, cwd=self.tmp)
             self.procs = [self.up]
 
     def __enter__(self) -> "Loop":
@@ -129,12 +116,7 @@ class Loop:
             proxy.close()
         for p in self.procs:
             if p.poll() is None:
-                p.send_signal(signal.SIGTERM if p is getattr(self, "vehicle", None) else signal.SIGINT)
-                try:
-                    p.communicate(timeout=30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.communicate(timeout=10)
+                process.stop(p, signal.SIGTERM if p is getattr(self, "vehicle", None) else signal.SIGINT, 30.0)
 
     def ground_truth(self) -> dict[str, list[float]]:
         if self.gt_path is None:
@@ -153,11 +135,11 @@ def hover_test(tmp: Path, instance: int, plan: str | Path, *extra: str, mavsdk_u
     out = Path(tmp) / f"results{instance}"
     # the reference vehicle answers whoever sent last (udpout to its GCS port); PX4 keeps the partner that
     # 'sitl up --autopilot px4' claimed for it (udpin on 14550+N)
-    link = f"udpin:127.0.0.1:{14550 + instance}" if 25 <= instance <= 29 else f"udpout:127.0.0.1:{18570 + instance}"
+    link = f"udpin:127.0.0.1:{14550 + instance}" if instance in PX4_INSTANCES else f"udpout:127.0.0.1:{18570 + instance}"
     cmd = CLI + ["hover-test", str(plan), "--instance", str(instance), "--params", str(PARAMS), "--out", str(out),
                  "--json", "--link-url", link, *extra]
     cmd += ["--mavsdk-url", mavsdk_url or PROXIES[instance].mavsdk_url]
-    proc = subprocess.Popen(cmd, cwd=tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = process.start(cmd, cwd=tmp)
     proc.out_dir = out  # type: ignore[attr-defined]
     if not wait:
         return proc
@@ -227,13 +209,15 @@ def landed_and_disarmed_in_truth(gt: dict[str, list[float]]) -> bool:
 
 #: the API-link proxy of each running loop (instance -> DropProxy)
 PROXIES: dict[int, "DropProxy"] = {}
+#: the instances a :class:`Px4Loop` runs on now (real PX4: hover-test listens on the GCS port instead)
+PX4_INSTANCES: set[int] = set()
 
 
 class DropProxy:
     """UDP proxy on the vehicle's API link, relaying between it and MAVSDK (udpin on a free port). It binds
     the API link's own port 14540+N: `sitl up --autopilot px4` claims PX4's link from there (PX4 keeps its
     first partner for the whole boot), and the reference vehicle sends there. It greets the vehicle from it too.
-    (For instances 25-29 that is 14565-14569: the GCS ports of instances 15-19, which no test runs.)
+    (14540+N is also the GCS port of instance N-10: :mod:`harness.instances` locks ports, not numbers.)
     :meth:`drop` stops forwarding both ways for a while (a telemetry loss)."""
 
     def __init__(self, instance: int) -> None:
@@ -301,9 +285,6 @@ class DropProxy:
         self.b.close()
 
 
-PX4_DIR = REPO.parent / "shared" / "px4-sitl" / "v1.16.0"
-
-
 def px4_skip_reason() -> str | None:
     """Why the real-PX4 tests cannot run here, or None."""
     if not (PX4_DIR / "bin" / "px4").exists():
@@ -316,7 +297,7 @@ def px4_skip_reason() -> str | None:
 
 class Px4Loop(Loop):
     """`sitl up --autopilot px4` (real PX4 v1.16.0 SITL + the bridge), with the bridge's control channel;
-    waits for its 'sitl up: ready' line. Instances 25-29.
+    waits for its 'sitl up: ready' line.
 
     PX4 runs in real time here (--speed 1), as on hardware. At --speed max on the loaded 2-core machine (twice,
     2026-12-17, once with no other PX4 running) MAVSDK and the link could not keep up with PX4's ~10x message
@@ -325,8 +306,8 @@ class Px4Loop(Loop):
     chunks. At --speed 1 the same four tests flew."""
 
     def __init__(self, tmp: Path, instance: int) -> None:  # noqa: D401 - not calling Loop.__init__
-        assert 25 <= instance <= 29
         self.instance = instance
+        PX4_INSTANCES.add(instance)
         self.tmp = Path(tmp)
         self.rootfs = self.tmp / f"px4root{instance}"
         self.control_port = 24600 + instance
@@ -334,8 +315,7 @@ class Px4Loop(Loop):
         self.stderr_lines: list[str] = []
         cmd = CLI + ["sitl", "up", "--autopilot", "px4", "--instance", str(instance), "--speed", "1", "--rootfs",
                      str(self.rootfs), "--px4-params", str(PARAMS), "--control-port", str(self.control_port)]
-        self.up = subprocess.Popen(cmd, cwd=self.tmp, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                   text=True)
+        self.up = process.start(cmd, cwd=self.tmp, stdout=subprocess.DEVNULL)
         self.procs = [self.up]
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -345,12 +325,11 @@ class Px4Loop(Loop):
             self.stderr_lines.append(line)
 
     def __enter__(self) -> "Px4Loop":
-        deadline = time.monotonic() + 180.0
-        while not any(l.startswith("sitl up: ready") for l in self.stderr_lines):
-            if self.up.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError("PX4 did not get ready: " + "".join(self.stderr_lines[-30:]))
-            time.sleep(0.2)
+        try:
+            process.wait_ready_line(self.up, lambda: "".join(self.stderr_lines), READY_TIMEOUT_S)
+        except AssertionError as exc:
+            self.stop()
+            raise RuntimeError(f"PX4 did not get ready: {exc}") from None
         self.proxy = PROXIES[self.instance] = DropProxy(self.instance)
         deadline = time.monotonic() + 20.0
         while self.proxy.forwarded[0] < 50 and time.monotonic() < deadline:
@@ -362,10 +341,6 @@ class Px4Loop(Loop):
         proxy = PROXIES.pop(self.instance, None)
         if proxy is not None:
             proxy.close()
+        PX4_INSTANCES.discard(self.instance)
         if self.up.poll() is None:
-            self.up.send_signal(signal.SIGTERM)
-            try:
-                self.up.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                self.up.kill()
-                self.up.wait(timeout=10)
+            process.stop(self.up, signal.SIGTERM, 60.0, read=False)

@@ -2,7 +2,8 @@
 injection), the vehicle as a separate process (``tricopter-gcs sitl vehicle``, exactly as a user runs
 it), and a MAVLink client over real UDP (``tricopter_gcs.link.connection.open_link``).
 
-Not a test module (no ``test_`` prefix). Instances 70-89 only, so ports never clash with other tests.
+Not a test module (no ``test_`` prefix). The loop instance comes from the caller, taken with
+:mod:`harness.instances` (fixtures ``loop_instance``, ``module_instance``), so ports never clash with other tests.
 
 Clocks. The client is outside the lockstep, so on a loaded machine it can fall behind the simulation. The
 harness therefore (1) waits for lockstep before it returns from ``__enter__`` (nothing is commanded while the
@@ -17,19 +18,17 @@ actuator timeout) after the start fails the test (:meth:`Loop.check_lockstep`).
 from __future__ import annotations
 
 import math
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
+from harness import process
+from harness.paths import CLI
 from sitl_bridge.bridge import Bridge, BridgeConfig
 from tricopter_gcs.io import load_vehicle
 from tricopter_gcs.link.connection import open_link
 
-REPO = Path(__file__).resolve().parents[1]
 VEHICLE_START_TIMEOUT_S = 60.0
 COMMAND_TIMEOUT_S = 5.0
 
@@ -86,18 +85,14 @@ class Loop:
     def __init__(self, tmp: Path, instance: int, speed: float | None = None, seed: int = 0,
                  extra_args: list[str] | None = None, link_port_base: int = 14550, open_client: bool = True,
                  actuator_timeout_s: float = ACTUATOR_TIMEOUT_S) -> None:
-        assert 70 <= instance <= 89
         self.instance = instance
         self.rootfs = tmp / f"rootfs{instance}"
         self.bridge = PacedBridge(load_vehicle(), BridgeConfig(port=0, speed=speed, seed=seed,
                                                                 actuator_timeout_s=actuator_timeout_s))
         self.handle = self.bridge.run_in_thread()
-        env = dict(os.environ)
-        env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-        cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "vehicle", "--instance", str(instance),
-               "--bridge-port", str(self.handle.port), "--rootfs", str(self.rootfs), "--connect-timeout-s", "30"]
-        self.proc = subprocess.Popen(cmd + (extra_args or []), cwd=str(tmp), env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
+        cmd = CLI + ["sitl", "vehicle", "--instance", str(instance), "--bridge-port", str(self.handle.port),
+                     "--rootfs", str(self.rootfs), "--connect-timeout-s", "30"]
+        self.proc = process.start(cmd + (extra_args or []), cwd=tmp)
         self.link: Any = None
         self.link_port = link_port_base + instance
         self.statustexts: list[str] = []
@@ -146,12 +141,7 @@ class Loop:
             self.link.close()
             self.link = None
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                out, err = self.proc.communicate(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                out, err = self.proc.communicate(timeout=10)
+            out, err = process.stop(self.proc, signal.SIGTERM, 20.0)
         elif self.proc.stdout is not None:
             out, err = self.proc.communicate(timeout=10)
         self.handle.stop()

@@ -2,17 +2,14 @@
 either autopilot (``reference`` or a real ``px4`` SITL build), then ground tools over real UDP.
 
 Not a test module. Real-PX4 tests skip with the reason where no PX4 build is present (``PX4_DIR``).
-Instances 40-49 are reserved for the tests that use this harness (ports 4600-4609, 14590-14599, ...).
+The loop instance comes from the caller, taken with :mod:`harness.instances`.
 """
 from __future__ import annotations
 
 import csv
 import json
 import math
-import os
 import signal
-import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,17 +17,17 @@ from typing import Any
 
 import pytest
 
+from harness import process
+from harness.paths import CLI, PX4_DIR, REPO  # noqa: F401
+from harness.process import READY_TIMEOUT_S
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.connection import open_link
 
-REPO = Path(__file__).resolve().parents[1]
-PX4_DIR = Path(os.environ.get("PX4_SITL_DIR") or REPO.parent / "shared" / "px4-sitl" / "v1.16.0")
 HAVE_PX4 = (PX4_DIR / "bin" / "px4").is_file()
 needs_px4 = pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)")
 # real PX4 in lockstep: about 90 s idle for a module's slowest test, over 300 s (the suite's timeout) with
 # four CPU-bound jobs beside it (measured 2026-12-17); still bounded
 PX4_TIMEOUT = pytest.mark.timeout(900)
-READY_TIMEOUT_S = 240.0
 
 MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 21, 22
 NAN = float("nan")
@@ -41,31 +38,22 @@ class SitlUp:
 
     def __init__(self, tmp: Path, instance: int, autopilot: str = "px4", extra: list[str] | None = None,
                  speed: str = "max") -> None:
-        assert 40 <= instance <= 49
         self.instance, self.autopilot = instance, autopilot
         self.rootfs = tmp / f"{autopilot}-rootfs{instance}"
         self.err_path = tmp / f"sitl-up-{autopilot}-{instance}.err"
-        cmd = [sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--autopilot", autopilot, "--instance",
-               str(instance), "--speed", speed, "--rootfs", str(self.rootfs), "--json"] + (extra or [])
+        cmd = CLI + ["sitl", "up", "--autopilot", autopilot, "--instance", str(instance), "--speed", speed,
+                     "--rootfs", str(self.rootfs), "--json"] + (extra or [])
         if autopilot == "px4":
             cmd += ["--px4-dir", str(PX4_DIR)]
         self._err = open(self.err_path, "w")
-        self.proc = subprocess.Popen(cmd, cwd=tmp, stdout=subprocess.PIPE, stderr=self._err, text=True)
+        self.proc = process.start(cmd, cwd=tmp, stderr=self._err)
         self.summary: dict[str, Any] | None = None
         self.ready_line = ""
 
     def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> str:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            txt = self.err_path.read_text(errors="replace")
-            for ln in txt.splitlines():
-                if ln.startswith("sitl up: ready"):
-                    self.ready_line = ln
-                    return ln
-            if self.proc.poll() is not None:
-                raise AssertionError(f"sitl up exited {self.proc.returncode} before ready:\n{txt[-3000:]}")
-            time.sleep(0.25)
-        raise AssertionError(f"sitl up not ready within {timeout_s} s:\n{self.err_path.read_text()[-3000:]}")
+        self.ready_line = process.wait_ready_line(self.proc, lambda: self.err_path.read_text(errors="replace"),
+                                                  timeout_s)
+        return self.ready_line
 
     @property
     def url(self) -> str:
@@ -74,13 +62,7 @@ class SitlUp:
     def stop(self) -> dict[str, Any]:
         if self.summary is not None:
             return self.summary
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            out, _ = self.proc.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, _ = self.proc.communicate(timeout=10)
+        out, _ = process.stop(self.proc, signal.SIGINT, 60.0)
         self._err.close()
         assert self.proc.returncode == 0, self.err_path.read_text()[-3000:]
         self.summary = json.loads(out)
@@ -95,12 +77,7 @@ class SitlUp:
         return self
 
     def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
+        process.stop(self.proc, signal.SIGINT, 30.0)
         self._err.close()
 
     def __exit__(self, *exc: Any) -> None:
