@@ -9,7 +9,7 @@ from the same data). From it the script takes the parameters the toolkit generat
 configuration sets (SELECT below), adds the hardware-only output parameters a SITL build does not list
 (written by hand from src/drivers/pwm_out/module.yaml), and derives the v1.14 and v1.15 tables by applying
 the differences listed in VERSION_CHANGES (each with its source). Run it once when the selection changes;
-the result is committed and checked by tests/test_px4_metadata.py.
+the result is committed and checked by tests/px4/test_px4_metadata.py.
 """
 from __future__ import annotations
 

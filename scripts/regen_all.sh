@@ -1,6 +1,6 @@
 #!/bin/sh
 # Regenerate the committed PX4 configuration files in mixer/ and px4_params/ (paper vehicle, both gain sets).
-# tests/test_generate_golden.py runs the same commands into a temporary folder and fails on any difference.
+# tests/px4/test_generate_golden.py runs the same commands into a temporary folder and fails on any difference.
 set -e
 cd "$(dirname "$0")/.."
 TRICOPTER_GCS="${TRICOPTER_GCS:-tricopter-gcs}"

@@ -165,7 +165,7 @@ KNOWN_DIFFERENCES: dict[str, tuple[object, object, str]] = {
     "range_loss_in_flight": (("AUTO_LOITER", True), ("AUTO_LOITER", False),
                              "PX4 with the generated EKF2_HGT_REF 0 holds on the barometer when the range finder "
                              "stops; the reference estimator takes its height from the range finder and lands "
-                             "on baro height (its failsafe, tests/test_vehicle_faults.py)"),
+                             "on baro height (its failsafe, tests/vehicle/test_vehicle_faults.py)"),
     "yaw_kick_at_liftoff": (True, False,
                             "PX4's MC-tilt allocation leaves the rotors' drag out of yaw (the motors' yaw row is "
                             "zeroed when a tilt servo controls yaw), so on the ground its servo stands upright and "
@@ -176,7 +176,7 @@ KNOWN_DIFFERENCES: dict[str, tuple[object, object, str]] = {
                             "vehicle allocates with the paper's eq. 13, which holds the drag torque: 0.025 rad/s"),
     "flow_loss_in_flight": (("AUTO_LOITER", False), "not flown: landed after the range loss",
                             "follows from the row above: the stand-in is on the ground by then (its own flow-loss "
-                            "landing is tested in tests/test_vehicle_faults.py); PX4 lands and disarms within 15 s"),
+                            "landing is tested in tests/vehicle/test_vehicle_faults.py); PX4 lands and disarms within 15 s"),
 }
 
 

@@ -45,7 +45,7 @@ def _land_and_disarm(lp: Loop) -> None:
 
 
 def test_arming_without_flow_is_accepted_as_px4_does(tmp_path, loop_instance):
-    """PX4 v1.16.0 (measured in tests/test_px4_differential.py) arms without optical flow on the ground: the
+    """PX4 v1.16.0 (measured in tests/loop/test_px4_differential.py) arms without optical flow on the ground: the
     stand-in used to refuse, which no real PX4 does with SYS_HAS_NUM_OF 0."""
     with Loop(tmp_path, loop_instance) as lp:
         lp.bridge.set_faults(flow_dropout=True)

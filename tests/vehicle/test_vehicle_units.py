@@ -195,7 +195,7 @@ def test_px4_custom_mode_encoding():
 
 
 def test_arming_follows_px4_v1_16_without_flow_and_in_modes_that_cannot_run():
-    """Measured on PX4 v1.16.0 SITL (tests/test_px4_differential.py): no flow or range does not stop arming;
+    """Measured on PX4 v1.16.0 SITL (tests/loop/test_px4_differential.py): no flow or range does not stop arming;
     Position mode without RC and Offboard without set-points do (TEMPORARILY_REJECTED, with the reason)."""
     c = Commander(PARAMS.__getitem__)
     c.step(1.0, _healthy(flow=False, rng=False))

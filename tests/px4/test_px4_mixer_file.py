@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from harness.paths import REPO
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.model.allocation import hover_trim, mixer_inverse
 from tricopter_gcs.model.dynamics import wrench
@@ -80,7 +81,7 @@ def test_generated_mixer_matches_model_allocation(vehicle_file):
     (M^-1 of eq. 13) for roll/pitch/yaw/thrust demands, and the servo holds the model's hover tilt."""
     from tricopter_gcs.io import load_vehicle
 
-    v = load_vehicle(vehicle_file)
+    v = load_vehicle(vehicle_file and REPO / vehicle_file)  # the repository's tests/data, from any folder
     text = legacy_main_mix(v, "# test", servo_output=4)
     mf = parse_mixer(text, "gen.main.mix")
     assert mf.n_outputs == 4

@@ -1,7 +1,7 @@
 """Issue 9: the generated configuration carries what a Pixhawk with a PX4Flow and a Lidar-Lite needs indoors,
 per PX4 version: no GPS, flow and range fusion, the height reference that works on that version, arming
 without GPS, logging from arming. Values are checked against PX4's own metadata for the version (the
-defaults they change) and against the reasons measured on PX4 v1.16.0 (tests/test_px4_sitl_flight.py)."""
+defaults they change) and against the reasons measured on PX4 v1.16.0 (tests/loop/test_px4_sitl_flight.py)."""
 from __future__ import annotations
 
 import pytest
