@@ -149,3 +149,77 @@ def module_instance():
 
     with instance() as n:
         yield n
+
+
+# ----------------------------------------------------------------------------- markers: the loop and PX4 tiers
+# loop: the test starts a loop (bridge + reference vehicle, `sitl up`, or real PX4). A test is one when
+#   (1) it sits in tests/loop/, (2) it takes a loop instance (fixtures loop_instance, module_instance), or
+#   (3) its module imports a loop harness (harness.hover_harness, px4_harness, vehicle_loop, report_flight).
+#   A test that takes an instance without being marked fails (_loop_marker_guard below), so the rule cannot
+#   silently miss one. `python -m pytest -m "not loop"` is the fast tier.
+# px4: needs real PX4 SITL (marked explicitly in the module, pytestmark); every px4 test is a loop test.
+# xdist: the px4 tests share one xdist_group, so that one real PX4 runs at a time (whichever worker has the
+#   group); a module with a module-scoped fixture of its own (a loop or a flight shared by its tests) is
+#   one group too, so that the fixture runs once, not once per worker. `--dist loadgroup` (pyproject).
+LOOP_HARNESSES = ("harness.hover_harness", "harness.px4_harness", "harness.vehicle_loop", "harness.report_flight")
+INSTANCE_FIXTURES = ("loop_instance", "module_instance")
+
+
+def _imports_a_loop_harness(module) -> bool:
+    import inspect
+
+    for v in vars(module).values():
+        name = v.__name__ if inspect.ismodule(v) else getattr(v, "__module__", None)
+        if isinstance(name, str) and name.startswith(LOOP_HARNESSES):
+            return True
+    return False
+
+
+def _has_own_module_fixture(item) -> bool:
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    for name, defs in info.name2fixturedefs.items():
+        for d in defs:
+            if d.scope == "module" and (name == "module_instance"
+                                        or getattr(d.func, "__module__", None) == item.module.__name__):
+                return True
+    return False
+
+
+def pytest_collection_modifyitems(config, items):
+    loop_dir = Path(__file__).resolve().parent / "loop"
+    harness_modules: dict[str, bool] = {}
+    for item in items:
+        mod = getattr(item, "module", None)
+        if mod is None:
+            continue
+        if mod.__name__ not in harness_modules:
+            harness_modules[mod.__name__] = _imports_a_loop_harness(mod)
+        is_px4 = item.get_closest_marker("px4") is not None
+        if (is_px4 or loop_dir in Path(str(item.path)).parents or harness_modules[mod.__name__]
+                or any(f in item.fixturenames for f in INSTANCE_FIXTURES)):
+            item.add_marker(pytest.mark.loop)
+        if is_px4:
+            item.add_marker(pytest.mark.xdist_group("px4"))
+        elif _has_own_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):  # before the fixtures are set up
+    from harness import instances
+
+    item.stash[_TAKEN] = instances.taken
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item):  # after the fixtures are torn down (an error here stops nothing)
+    from harness import instances
+
+    before = item.stash.get(_TAKEN, instances.taken)
+    if instances.taken > before and item.get_closest_marker("loop") is None:
+        raise AssertionError(f"{item.nodeid} took a loop instance but is not marked loop (see conftest's rules)")
+
+
+_TAKEN = pytest.StashKey[int]()

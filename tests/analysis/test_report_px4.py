@@ -18,7 +18,7 @@ from harness.px4_harness import PX4_TIMEOUT, Pilot, needs_px4
 from tricopter_gcs.analysis.report import ReportOptions, build_report
 from tricopter_gcs.io import load_vehicle
 
-pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
+pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.px4]
 
 #: PX4's logger profile: default set (bit 0) + "high rate" (bit 4: actuator_motors, actuator_servos and the
 #: rate-loop topics at full rate, `add_high_rate_topics` in v1.16's logged_topics.cpp)

@@ -14,7 +14,7 @@ from harness.px4_harness import PX4_TIMEOUT
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
 
 _reason = px4_skip_reason()
-pytestmark = [PX4_TIMEOUT, pytest.mark.sitl, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
+pytestmark = [PX4_TIMEOUT, pytest.mark.px4, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
 
 
 def _texts(d_out):

@@ -20,7 +20,7 @@ from tricopter_gcs.link.log_download import download_log, list_logs
 from tricopter_gcs.link.param_protocol import pull
 
 pytestmark = [PX4_TIMEOUT, pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)"),
-              pytest.mark.sitl]
+              pytest.mark.px4]
 
 MAV_CMD_USER_1 = 31010
 POS_YAW_MASK = 0b0000_1001_1111_1000

@@ -10,7 +10,7 @@ import pytest
 
 from harness.px4_harness import PX4_TIMEOUT, SitlUp, Pilot, deg, ground_truth, needs_px4, touchdown, window, yaw_rate_fit
 
-pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.sitl]
+pytestmark = [PX4_TIMEOUT, needs_px4, pytest.mark.px4]
 
 HOLD_S = 30.0
 TARGET_M = 0.45
