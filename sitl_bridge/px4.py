@@ -37,7 +37,7 @@ from tricopter_gcs.link.commands import DEFAULT_ORIGIN
 
 __all__ = ["Px4Build", "find_px4_build", "Px4Process", "gcs_port", "api_port", "simulator_port",
            "gcs_claim_url", "gcs_url", "api_url", "claim_api_link", "wait_ready", "ReadyState", "DEFAULT_AIRFRAME",
-           "DEFAULT_ORIGIN", "PX4_SITL_ENV"]
+           "DEFAULT_ORIGIN", "PX4_SITL_ENV", "read_parameters_bson", "unsaved", "wait_saved"]
 
 DEFAULT_AIRFRAME = 10016  # none_iris: PX4 with the external (MAVLink) simulator, no Gazebo
 PX4_SITL_ENV = "PX4_SITL_DIR"
@@ -73,7 +73,7 @@ def gcs_claim_url(instance: int) -> str:
     return f"udpout:127.0.0.1:{18570 + instance}?local_port={gcs_port(instance)}"
 
 
-def claim_api_link(instance: int, timeout_s: float = 10.0) -> bool:
+def claim_api_link(instance: int, timeout_s: float = 30.0) -> bool:
     """Make PX4's API link (UDP 14580+N) send to 14540+N: greet it from that port until it answers there,
     then free the port for MAVSDK. Instances 0-9 send there already (returns False, nothing sent); above 9
     PX4 would send to 14549. Raises LinkError when the port is taken or PX4 does not answer."""
@@ -102,6 +102,76 @@ def claim_api_link(instance: int, timeout_s: float = 10.0) -> bool:
             except (socket.timeout, ConnectionRefusedError):  # not started yet, or nothing within 0.2 s
                 continue
     raise LinkError(f"PX4's API link (UDP {px4[1]}) did not answer on {api_port(instance)} within {timeout_s:g} s")
+
+
+def read_parameters_bson(path: str | os.PathLike[str]) -> dict[str, int | float] | None:
+    """The parameters PX4 SITL stored in ``parameters.bson`` (its default parameter file in the working folder):
+    a BSON document of INT32 (0x10) and double (0x01, PX4's float32 widened) elements, one a parameter. None
+    while the file is absent, short or not a whole document (PX4 may be writing it)."""
+    import struct
+
+    try:
+        b = Path(path).read_bytes()
+    except OSError:
+        return None
+    if len(b) < 5 or struct.unpack_from("<i", b, 0)[0] != len(b) or b[-1] != 0:
+        return None
+    out: dict[str, int | float] = {}
+    i = 4
+    try:
+        while b[i] != 0:
+            t = b[i]
+            j = b.index(0, i + 1)
+            name = b[i + 1:j].decode("ascii")
+            i = j + 1
+            if t == 0x10:
+                out[name] = struct.unpack_from("<i", b, i)[0]
+                i += 4
+            elif t == 0x01:
+                out[name] = struct.unpack_from("<d", b, i)[0]
+                i += 8
+            elif t == 0x08:  # BSON boolean (not used for parameters, skipped like PX4's decoder would read it)
+                i += 1
+            else:
+                return None
+    except (IndexError, ValueError, struct.error):
+        return None
+    return out
+
+
+def unsaved(stored: dict[str, int | float] | None, expected: dict[str, int | float]) -> list[str]:
+    """Names in ``expected`` whose value is not in ``stored`` (floats compared as float32, as PX4 holds them)."""
+    import struct
+
+    if stored is None:
+        return sorted(expected)
+
+    def f32(x: float) -> float:
+        return struct.unpack("<f", struct.pack("<f", float(x)))[0]
+
+    bad = []
+    for n, v in expected.items():
+        if n not in stored:
+            bad.append(n)
+        elif isinstance(v, float) or isinstance(stored[n], float):
+            if f32(stored[n]) != f32(v):
+                bad.append(n)
+        elif int(stored[n]) != int(v):
+            bad.append(n)
+    return sorted(bad)
+
+
+def wait_saved(path: str | os.PathLike[str], expected: dict[str, int | float], timeout_s: float = 30.0,
+               poll_s: float = 0.1) -> list[str]:
+    """Wait until PX4's ``parameters.bson`` holds every value in ``expected``; returns the names still missing
+    (empty when saved). PX4 saves on its own ~0.3-2 s after a change (its autosave is rate-limited to one save
+    in 2 s) and on MAV_CMD_PREFLIGHT_STORAGE; a SIGKILL before that write loses the changes."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        missing = unsaved(read_parameters_bson(path), expected)
+        if not missing or time.monotonic() >= deadline:
+            return missing
+        time.sleep(poll_s)
 
 
 @dataclass(frozen=True)

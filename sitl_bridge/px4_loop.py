@@ -2,8 +2,11 @@
 the generated files with the toolkit's own parameter push, left ready to arm on flow and range.
 
 Sequence (why: :mod:`sitl_bridge.px4`): boot 1 (bridge without a log) -> push the configuration ->
-stop PX4 -> boot 2 (bridge with the ground-truth log) -> push again (must find nothing to change) ->
-set the EKF origin -> wait for PX4's pre-arm checks. Returns data; the CLI prints.
+store it (MAV_CMD_PREFLIGHT_STORAGE) and wait until ``parameters.bson`` holds it -> stop PX4 -> boot 2
+(bridge with the ground-truth log) -> push again, which must find nothing to change: a value that had to be
+set again means PX4 booted without it (boot-time parameters such as EKF2_HGT_REF would then be PX4's), so
+it is stored and PX4 restarted once more, up to :data:`MAX_FLIGHT_BOOTS`, and failing that the start fails
+-> set the EKF origin -> wait for PX4's pre-arm checks. Returns data; the CLI prints.
 """
 from __future__ import annotations
 
@@ -17,13 +20,16 @@ from pathlib import Path
 from typing import Any, Callable
 
 from sitl_bridge.px4 import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_url, claim_api_link, gcs_claim_url,
-                             gcs_url, simulator_port, wait_ready)
+                             gcs_url, simulator_port, wait_ready, wait_saved)
 from tricopter_gcs.errors import InputError, LinkError
 
 __all__ = ["Px4LoopConfig", "Px4Loop", "default_configuration"]
 
 BRIDGE_START_TIMEOUT_S = 60.0
 HEARTBEAT_TIMEOUT_S = 120.0  # wall: PX4's boot on a loaded 2-core machine
+#: flight boots tried before the start fails when PX4 comes up without its stored configuration
+MAX_FLIGHT_BOOTS = 3
+SAVE_TIMEOUT_S = 10.0  # wall: PX4 writes parameters.bson within ~2 s of the last change (autosave) or the command
 
 
 @dataclass
@@ -123,17 +129,30 @@ class Px4Loop:
         self.report["boots"] += 1
         self.report["px4_pid"] = self.px4.pid
         try:
-            link = open_link(gcs_claim_url(self.cfg.instance), heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S)
-        except LinkError:
+            link = open_link(gcs_claim_url(self.cfg.instance), heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S,
+                             give_up=self._exited)
+        except LinkError as exc:
             tail = self.px4.console_tail() if self.px4 else ""
-            raise LinkError(f"PX4 (instance {self.cfg.instance}) sent no heartbeat within {HEARTBEAT_TIMEOUT_S:g} s"
-                            + (f"; its console ends with:\n{tail}" if tail else "")) from None
+            why = self._exited()
+            if why and why.startswith("the bridge") and self.bridge is not None and self.bridge.returncode == 2:
+                raise InputError(why) from None  # the bridge refused its input (it printed the line itself)
+            raise LinkError((f"{why} while PX4 booted" if why else
+                             f"PX4 (instance {self.cfg.instance}) sent no heartbeat within {HEARTBEAT_TIMEOUT_S:g} s")
+                            + (f"; its console ends with:\n{tail}" if tail else "")) from exc
         try:
             claim_api_link(self.cfg.instance)
         except LinkError:
             link.close()
             raise
         return link
+
+    def _exited(self) -> str | None:
+        """Why the start cannot go on: the bridge or PX4 has exited (None while both run)."""
+        if self.bridge is not None and self.bridge.poll() is not None:
+            return f"the bridge exited (exit code {self.bridge.returncode})"
+        if self.px4 is not None and self.px4.proc is not None and self.px4.proc.poll() is not None:
+            return f"PX4 exited (exit code {self.px4.proc.returncode})"
+        return None
 
     def _halt_px4(self) -> None:
         if self.px4 is not None:
@@ -177,8 +196,24 @@ class Px4Loop:
         return desired
 
     # -------------------------------------------------------------------- the whole start
+    def _store(self, link: Any, desired: Any, names: Any, what: str) -> None:
+        """Ask PX4 to store its parameters and wait until ``parameters.bson`` holds ``names`` at their desired
+        values, so that the SIGKILL that stops this boot cannot lose them."""
+        from tricopter_gcs.link.commands import store_parameters
+
+        res = store_parameters(link, timeout_s=6.0)
+        expected = {n: desired[n].value for n in names if n in desired}
+        missing = wait_saved(self.rootfs / "parameters.bson", expected, timeout_s=SAVE_TIMEOUT_S)
+        self.report.setdefault("stores", []).append(
+            {"after": what, "ack": res.result, "checked": len(expected), "missing": missing})
+        if missing:  # the restart's verify push decides: a value PX4 lost is stored again and PX4 restarted
+            self.report.setdefault("warnings", []).append(
+                f"after {SAVE_TIMEOUT_S:g} s {self.rootfs / 'parameters.bson'} still lacked {len(missing)} value(s) "
+                f"({', '.join(missing[:8])}; MAV_CMD_PREFLIGHT_STORAGE result {res.result})")
+
     def start(self) -> dict[str, Any]:
-        """Boot, configure, reboot, verify, set the origin, wait until PX4 may arm. Returns the report."""
+        """Boot, configure, store, reboot, verify (reboot again if PX4 lost it), set the origin, wait until PX4
+        may arm. Returns the report."""
         from tricopter_gcs.link.commands import set_global_origin, wait_position_settled
 
         self.rootfs.mkdir(parents=True, exist_ok=True)
@@ -189,24 +224,47 @@ class Px4Loop:
         link = self._boot(None)
         try:
             desired = self._desired(link)
-            self._push(link, desired, "configure_push")
+            rep = self._push(link, desired, "configure_push")
+            self._store(link, desired, rep.verified, "configure_push")
         finally:
             link.close()
             self._halt_px4()
             self._stop_bridge()
-        # the configuration boot's own log (PX4 SITL logs from boot until SDLOG_MODE 0 applies) is no flight
-        for p in self._new_logs(logs_before):
-            p.unlink()
-        # boot 2: fly
-        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-        self.ground_truth = self.rootfs / "groundtruth" / f"{stamp}.csv"
-        self.say("restarting PX4 with its saved configuration")
-        link = self._boot(self.ground_truth)
+        # boot 2 (and more if PX4 came up without its stored configuration): fly
+        redone: list[list[str]] = []
+        for flight_boot in range(1, MAX_FLIGHT_BOOTS + 1):
+            # the configuration boots' own logs (PX4 SITL logs from boot until SDLOG_MODE 0 applies) are no flight
+            for p in self._new_logs(logs_before):
+                p.unlink()
+            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+            self.ground_truth = self.rootfs / "groundtruth" / f"{stamp}-{flight_boot}.csv"
+            self.say("restarting PX4 with its saved configuration" if flight_boot == 1 else
+                     f"PX4 booted without {len(redone[-1])} stored value(s) ({', '.join(redone[-1][:4])}); "
+                     f"stored again, restarting it (flight boot {flight_boot} of {MAX_FLIGHT_BOOTS})")
+            link = self._boot(self.ground_truth)
+            try:
+                rep = self._push(link, desired, "verify_push")
+                if rep.status == "nothing_to_do":
+                    break
+                redone.append(sorted(rep.verified))
+                self.report["reboots_for_lost_configuration"] = redone
+                if flight_boot == MAX_FLIGHT_BOOTS:
+                    raise LinkError(f"PX4 came up without its stored configuration in {MAX_FLIGHT_BOOTS} boots: "
+                                    f"{len(redone[-1])} value(s) had to be set again after the last "
+                                    f"({', '.join(redone[-1][:8])}); {self.rootfs / 'parameters.bson'} is not "
+                                    "being kept")
+                self._store(link, desired, rep.verified, f"verify_push {flight_boot}")
+            except BaseException:
+                link.close()
+                self._halt_px4()
+                self._stop_bridge()
+                raise
+            link.close()
+            self._halt_px4()
+            self._stop_bridge()
+            if self.ground_truth.exists():
+                self.ground_truth.unlink()
         try:
-            self._push(link, desired, "verify_push")
-            if self.report["verify_push"]["status"] != "nothing_to_do":
-                self.report.setdefault("warnings", []).append(
-                    "the configuration changed again after the reboot: " + str(self.report["verify_push"]))
             if not self.cfg.wait_ready:
                 self.report["origin"] = None
                 return self._finish(t0)

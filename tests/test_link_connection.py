@@ -53,6 +53,29 @@ def test_no_vehicle_is_a_link_error_after_the_timeout():
         s.close()
 
 
+def test_give_up_ends_the_heartbeat_wait_with_its_reason():
+    """A start-up whose vehicle process has exited stops waiting at once (issue 27: start-up failures are
+    fast), with the reason; while give_up says nothing the wait runs to its timeout."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    asked = []
+
+    def give_up():
+        asked.append(time.monotonic())
+        return "PX4 exited (exit code 1)" if len(asked) >= 3 else None
+
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(LinkError, match=r"stopped waiting for a heartbeat: PX4 exited \(exit code 1\)"):
+            open_link(f"udpout:127.0.0.1:{port}", heartbeat_timeout_s=60.0, give_up=give_up)
+        assert len(asked) == 3 and time.monotonic() - t0 < 30.0  # asked every 0.5 s, not after the 60 s
+        with pytest.raises(LinkError, match="no heartbeat from vehicle within 0.6 s"):
+            open_link(f"udpout:127.0.0.1:{port}", heartbeat_timeout_s=0.6, give_up=lambda: None)
+    finally:
+        s.close()
+
+
 def test_udpin_waits_for_the_vehicle_and_speaks_mavlink2():
     # the GCS listens (PX4 sends to 14550); a raw socket plays the vehicle and records what comes back
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -23,7 +23,7 @@ from typing import Any, Callable
 __all__ = [
     "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
     "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "PX4_MODES", "DEFAULT_ORIGIN",
-    "wait_position_settled", "SETTLED_EPH_M",
+    "wait_position_settled", "SETTLED_EPH_M", "store_parameters", "MAV_CMD_PREFLIGHT_STORAGE",
 ]
 
 #: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): the paper's lab, the
@@ -34,6 +34,7 @@ __all__ = [
 DEFAULT_ORIGIN = (53.4669, -2.2339, 50.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_PREFLIGHT_STORAGE = 245  # param1 1: write the parameters to persistent storage
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
@@ -111,6 +112,15 @@ def command_long(link: Any, command: int, *params: float, timeout_s: float = 3.0
                     continue
                 return CommandResult(command, int(m.result), last_t)
     return CommandResult(command, None, last_t)
+
+
+def store_parameters(link: Any, **kw: Any) -> CommandResult:
+    """MAV_CMD_PREFLIGHT_STORAGE, param1 1 (write parameters to storage), as QGroundControl sends it.
+
+    PX4 v1.16 acknowledges it before the write: Commander answers ACCEPTED and hands the save to its worker
+    thread (``src/modules/commander/Commander.cpp``, ``WorkerThread::Request::ParamSaveDefault``), so an ACK
+    says the save was started, not that it is on disk."""
+    return command_long(link, MAV_CMD_PREFLIGHT_STORAGE, 1.0, **kw)
 
 
 def set_mode(link: Any, mode: str, **kw: Any) -> CommandResult:

@@ -33,7 +33,7 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link import serial_port
@@ -450,8 +450,11 @@ def open_link(
     target_system: int | None = None,
     target_component: int | None = None,
     heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
+    give_up: Callable[[], str | None] | None = None,
 ) -> Link:
     """Open ``url``, wait up to ``heartbeat_timeout_s`` for a vehicle HEARTBEAT and return the :class:`Link`.
+    ``give_up`` is asked every 0.5 s of the wait: a reason (e.g. the vehicle's process has exited) ends it at
+    once with a LinkError that says so.
 
     The target is the first heartbeat from an autopilot (autopilot field not MAV_AUTOPILOT_INVALID), or the
     given ``target_system`` / ``target_component``. Raises LinkError (exit 3) when no vehicle answers and
@@ -476,7 +479,10 @@ def open_link(
             if left <= 0:
                 who = "" if target_system is None else f" {target_system}"
                 raise LinkError(f"{url}: no heartbeat from vehicle{who} within {heartbeat_timeout_s:g} s")
-            m = link.recv(types={"HEARTBEAT"}, timeout_s=left)
+            why = give_up() if give_up is not None else None
+            if why:
+                raise LinkError(f"{url}: stopped waiting for a heartbeat: {why}")
+            m = link.recv(types={"HEARTBEAT"}, timeout_s=min(left, 0.5) if give_up is not None else left)
             if m is None:
                 continue
             if target_system is not None and m.get_srcSystem() != target_system:
