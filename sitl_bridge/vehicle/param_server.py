@@ -237,6 +237,16 @@ class PX4ParamServer:
     def _statustext(self, due_s: float, text: str, severity: int = MAV_SEVERITY_INFO) -> None:
         self._emit(due_s, "STATUSTEXT", severity=severity, text=text.encode("ascii")[:50], id=0, chunk_seq=0)
 
+    def send_value(self, name: str, now_s: float) -> list[Outgoing]:
+        """Queue a PARAM_VALUE of ``name``'s current value (a refused set's answer); returns what is due now."""
+        self._param_value(name, now_s)
+        return self.poll(now_s)
+
+    def send_statustext(self, text: str, now_s: float, severity: int = MAV_SEVERITY_INFO) -> list[Outgoing]:
+        """Queue a STATUSTEXT (at most 50 characters); returns what is due now."""
+        self._statustext(now_s, text, severity)
+        return self.poll(now_s)
+
     def poll(self, now_s: float) -> list[Outgoing]:
         """Messages due at ``now_s`` (in order). Stale list-stream entries are dropped."""
         out = []

@@ -9,6 +9,27 @@ and capabilities (PARAM_ENCODE_BYTEWISE), and MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN 
 ``reboot_s`` and coming back with the values it saved (``persist_path``, a QGC .params file written
 atomically), as PX4 does with ``parameters.bson``.
 
+Faults for tests (all off by default; constructor arguments, or the methods below at run time; they are
+guarded by ``responder.lock`` and survive reboots):
+
+* :meth:`ParamResponder.reject_sets` (``reject_sets=``): a PARAM_SET of the named parameters is refused: the
+  value stays, the answer is a PARAM_VALUE with the unchanged value (PX4 v1.16 echoes the value it has) and a
+  STATUSTEXT, by default ``[pm] unknown param: NAME``, the one rejection text PX4 sends and clients parse
+  (``text=None``: no STATUSTEXT; ``echo=False``: no PARAM_VALUE; ``after_sets=n``: only once n sets that
+  changed it were accepted).
+* :meth:`ParamResponder.silence` (``silent_params=``): the vehicle goes silent on a parameter it had: no
+  PARAM_VALUE for it at all (reads by name or index, sets, list streams), and its sets change nothing;
+  ``after_sets=n``: only from the (n+1)-th set that would change its value (a retry of the same value does not
+  count), e.g. after the push's set and the rollback's, so that a re-set fails; ``after_reboot``: from the next
+  reboot on (``silent_after_reboot=``).
+* :meth:`ParamResponder.rewrite_after_sets`: a module of the vehicle changes the parameter to another value
+  right after the n-th set that changed it was echoed (what a read-back after the settle time catches).
+* ``params_after_boot_s``: after a reboot the heartbeat comes back after ``reboot_s`` but parameter messages
+  are ignored for this long more (``math.inf``: for ever; PX4 sends parameters only once boot is complete).
+  ``reboot_s=math.inf``: the vehicle never comes back at all (no heartbeat).
+* ``appear_at_reboot`` / ``vanish_at_reboot``: parameters the firmware has only after (or no more after) the
+  next reboot (a module started or stopped by a changed parameter).
+
 :class:`LossyUdpProxy` sits between a client and a UDP server and drops, duplicates and reorders datagrams
 in both directions with a seeded random generator.
 """
@@ -23,17 +44,18 @@ import socket
 import threading
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from sitl_bridge.vehicle.param_server import PX4ParamServer
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.io import write_text_atomic
-from tricopter_gcs.link.param_wire import ParamCodec, param_value_raw
+from tricopter_gcs.link.param_wire import ParamCodec, param_id_str, param_value_raw
 from tricopter_gcs.px4.param_file import QgcHeader, format_qgc_params, parse_qgc_params
 from tricopter_gcs.px4.params import PX4Param
 
-__all__ = ["ParamResponder", "LossyUdpProxy", "PX4_V1_16_0_SW_VERSION", "PX4_V1_16_0_CAPABILITIES"]
+__all__ = ["ParamResponder", "LossyUdpProxy", "PX4_V1_16_0_SW_VERSION", "PX4_V1_16_0_CAPABILITIES",
+           "PX4_REJECT_TEXT"]
 
 log = logging.getLogger(__name__)
 
@@ -45,13 +67,16 @@ MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MAV_CMD_REQUEST_MESSAGE = 512
 MSG_ID_AUTOPILOT_VERSION = 148
+#: the STATUSTEXT PX4 sends for a PARAM_SET it cannot take (mavlink_parameters.cpp), the one clients parse
+PX4_REJECT_TEXT = "[pm] unknown param: {name}"
 
 
 class ParamResponder:
     """PX4 parameter vehicle on ``127.0.0.1:port`` in a background thread. Use as a context manager.
 
     ``server`` is the :class:`PX4ParamServer` (switch ``server.armed``, ``server.accept_sets``,
-    ``server.stop_accepting_sets_after(n)`` from a test; guard with ``responder.lock``).
+    ``server.stop_accepting_sets_after(n)`` from a test; guard with ``responder.lock``). A reboot makes a new
+    server (its switches reset, as on PX4); the responder's own faults (module docstring) survive it.
     """
 
     def __init__(
@@ -70,6 +95,12 @@ class ParamResponder:
         signing_key: bytes | None = None,
         seed: int = 0,
         duplicate_delay_s: tuple[float, float] = (0.010, 0.020),
+        reject_sets: Iterable[str] = (),
+        silent_params: Iterable[str] = (),
+        silent_after_reboot: Iterable[str] = (),
+        params_after_boot_s: float = 0.0,
+        appear_at_reboot: Iterable[PX4Param] = (),
+        vanish_at_reboot: Iterable[str] = (),
     ) -> None:
         self._params = params if params is not None else default_px4_params()
         self._kw = dict(system_id=system_id, component_id=component_id, list_rate_hz=list_rate_hz, seed=seed,
@@ -88,7 +119,23 @@ class ParamResponder:
         self._silent_until = 0.0
         self.reboots = 0
         self.received: dict[str, int] = {}
+        # faults (see the module docstring)
+        self._reject: dict[str, list] = {}  # name -> [text, echo, changing sets still taken]
+        self._silence_left: dict[str, int] = {}  # name -> value-changing sets still taken before it goes silent
+        self._silenced: set[str] = set()
+        self._silence_at_reboot: set[str] = set(silent_after_reboot)
+        self._rewrites: dict[str, list] = {}  # name -> [changing sets left, value]
+        self.params_after_boot_s = float(params_after_boot_s)
+        self._params_until = 0.0
+        self.appear_at_reboot: dict[str, PX4Param] = {p.name: p for p in appear_at_reboot}
+        self.vanish_at_reboot: set[str] = set(vanish_at_reboot)
+        self.sets_of: dict[str, int] = {}  # every PARAM_SET received, by name (faults included)
+        self.rejected: dict[str, int] = {}  # refused sets, by name
         self.server = self._boot()
+        if reject_sets:
+            self.reject_sets(*reject_sets)
+        if silent_params:
+            self.silence(*silent_params)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"param-responder-{self.port}", daemon=True)
 
@@ -107,6 +154,14 @@ class ParamResponder:
     def _changed(self, _p: PX4Param) -> None:
         self._dirty = True
 
+    def _raw_or_none(self, name: str | None) -> bytes | None:
+        if name is None:
+            return None
+        try:
+            return self.server.raw(name)
+        except KeyError:
+            return None
+
     def save(self) -> None:
         """Write the changed parameters to ``persist_path`` atomically (no-op without a path)."""
         if self.persist_path is None:
@@ -119,6 +174,92 @@ class ParamResponder:
     def go_silent(self, duration_s: float) -> None:
         """Stop answering and sending anything for ``duration_s`` (a lost link, from the client's view)."""
         self._silent_until = time.monotonic() + duration_s
+
+    # -- faults ------------------------------------------------------------------------------------
+    def reject_sets(self, *names: str, text: str | None = PX4_REJECT_TEXT, echo: bool = True,
+                    after_sets: int = 0) -> None:
+        """Refuse every PARAM_SET of ``names`` (value unchanged): answer with a PARAM_VALUE of the unchanged
+        value (``echo``) and STATUSTEXT ``text`` (``{name}`` is replaced; None: no STATUSTEXT); with
+        ``after_sets`` = n only once n sets that changed the value were accepted."""
+        with self.lock:
+            for n in names:
+                self._reject[n] = [text, echo, int(after_sets)]
+
+    def silence(self, *names: str, after_sets: int = 0, after_reboot: bool = False) -> None:
+        """Go silent on ``names`` (no PARAM_VALUE for them, their sets change nothing): now, from the
+        (``after_sets``+1)-th set that would change the value, or from the next reboot on."""
+        with self.lock:
+            for n in names:
+                if after_reboot:
+                    self._silence_at_reboot.add(n)
+                elif after_sets <= 0:
+                    self._silenced.add(n)
+                else:
+                    self._silence_left[n] = int(after_sets)
+
+    def rewrite_after_sets(self, name: str, value: int | float, after_sets: int = 1) -> None:
+        """After the ``after_sets``-th accepted set that changes ``name`` (echo sent), the vehicle itself sets
+        it to ``value`` (no message), once."""
+        with self.lock:
+            self._rewrites[name] = [int(after_sets), value]
+
+    def clear_faults(self) -> None:
+        """Every parameter fault off (answers again, accepts sets again)."""
+        with self.lock:
+            self._reject.clear()
+            self._silence_left.clear()
+            self._silenced.clear()
+            self._silence_at_reboot.clear()
+            self._rewrites.clear()
+            self.params_after_boot_s = 0.0
+            self._params_until = 0.0
+
+    @property
+    def silenced(self) -> frozenset[str]:
+        """The parameters the vehicle is silent on now."""
+        return frozenset(self._silenced)
+
+    def _set_fault(self, m: Any, now_s: float) -> bool:
+        """Apply the set faults to a received PARAM_SET; True when it was consumed (not for the server)."""
+        s = self.server
+        if m.target_system != s.system_id or m.target_component not in (s.component_id, 0):
+            return False
+        name = param_id_str(m)
+        self.sets_of[name] = self.sets_of.get(name, 0) + 1
+        if name in self._silenced:
+            return True
+        if name not in s.used_names():
+            return False  # unknown (or not used now): the server says so
+        changes = int(m.param_type) == int(s.param(name).type) and bytes(param_value_raw(m)) != s.raw(name)
+        if changes and self._silence_left.get(name) == 0:
+            del self._silence_left[name]
+            self._silenced.add(name)
+            return True
+        if name in self._reject and self._reject[name][2] <= 0:
+            text, echo, _ = self._reject[name]
+            self.rejected[name] = self.rejected.get(name, 0) + 1
+            out = s.send_value(name, now_s) if echo else []
+            if text is not None:
+                out += s.send_statustext(text.format(name=name), now_s)
+            for o in out:
+                self._send(o.name, **o.fields)
+            return True
+        return False
+
+    def _after_set(self, name: str, changed: bool) -> None:
+        if not changed:
+            return
+        if name in self._silence_left:
+            self._silence_left[name] = max(0, self._silence_left[name] - 1)
+        if name in self._reject:
+            self._reject[name][2] -= 1
+        rw = self._rewrites.get(name)
+        if rw is not None:
+            rw[0] -= 1
+            if rw[0] <= 0:
+                del self._rewrites[name]
+                self.server.set_local(name, rw[1])
+                self._dirty = True
 
     def start(self) -> "ParamResponder":
         self._thread.start()
@@ -146,6 +287,8 @@ class ParamResponder:
     # -- loop --------------------------------------------------------------------------------------
     def _send(self, name: str, **fields: Any) -> None:
         if self.peer is None:
+            return
+        if name == "PARAM_VALUE" and self._silenced and fields.get("param_id") in self._silenced:
             return
         try:
             self.sock.sendto(self.codec.encode(name, **fields), self.peer)
@@ -185,6 +328,14 @@ class ParamResponder:
         self.save()
         self.reboots += 1
         self._silent_until = time.monotonic() + self.reboot_s
+        self._params_until = self._silent_until + self.params_after_boot_s
+        if self.appear_at_reboot or self.vanish_at_reboot:
+            ps = {n: p for n, p in self._params.items() if n not in self.vanish_at_reboot}
+            ps.update(self.appear_at_reboot)
+            self._params = ps
+            self.appear_at_reboot, self.vanish_at_reboot = {}, set()
+        self._silenced |= self._silence_at_reboot
+        self._silence_at_reboot = set()
         self.server = self._boot()
 
     def _run(self) -> None:
@@ -214,9 +365,17 @@ class ParamResponder:
                             if kind == "COMMAND_LONG":
                                 self._command(m)
                                 continue
+                            if kind.startswith("PARAM_") and now < self._params_until:
+                                continue  # rebooted, but not booted far enough to serve parameters
+                            if kind == "PARAM_SET" and self._set_fault(m, now - t0):
+                                continue
                             raw = param_value_raw(m) if kind == "PARAM_SET" else None
+                            name = param_id_str(m) if kind == "PARAM_SET" else None
+                            old = self._raw_or_none(name)
                             for o in self.server.handle(m, now - t0, raw_value=raw):
                                 self._send(o.name, **o.fields)
+                            if name is not None:
+                                self._after_set(name, old is not None and self._raw_or_none(name) != old)
             if time.monotonic() < self._silent_until:
                 continue
             with self.lock:
