@@ -20,7 +20,8 @@ guarded by ``responder.lock`` and survive reboots):
 * :meth:`ParamResponder.silence` (``silent_params=``): the vehicle goes silent on a parameter it had: no
   PARAM_VALUE for it at all (reads by name or index, sets, list streams), and its sets change nothing;
   ``after_sets=n``: only from the (n+1)-th set that would change its value (a retry of the same value does not
-  count), e.g. after the push's set and the rollback's, so that a re-set fails; ``after_reboot``: from the next
+  count), e.g. after the push's set and the rollback's, so that a re-set fails (``immediately``: right after the
+  n-th one's echo, so that a read-back gets nothing); ``after_reboot``: from the next
   reboot on (``silent_after_reboot=``).
 * :meth:`ParamResponder.rewrite_after_sets`: a module of the vehicle changes the parameter to another value
   right after the n-th set that changed it was echoed (what a read-back after the settle time catches).
@@ -123,6 +124,7 @@ class ParamResponder:
         self._reject: dict[str, list] = {}  # name -> [text, echo, changing sets still taken]
         self._silence_left: dict[str, int] = {}  # name -> value-changing sets still taken before it goes silent
         self._silenced: set[str] = set()
+        self._silence_now: set[str] = set()  # names of _silence_left silent right after their last taken set
         self._silence_at_reboot: set[str] = set(silent_after_reboot)
         self._rewrites: dict[str, list] = {}  # name -> [changing sets left, value]
         self.params_after_boot_s = float(params_after_boot_s)
@@ -185,9 +187,11 @@ class ParamResponder:
             for n in names:
                 self._reject[n] = [text, echo, int(after_sets)]
 
-    def silence(self, *names: str, after_sets: int = 0, after_reboot: bool = False) -> None:
+    def silence(self, *names: str, after_sets: int = 0, immediately: bool = False,
+                after_reboot: bool = False) -> None:
         """Go silent on ``names`` (no PARAM_VALUE for them, their sets change nothing): now, from the
-        (``after_sets``+1)-th set that would change the value, or from the next reboot on."""
+        (``after_sets``+1)-th set that would change the value (``immediately``: right after the ``after_sets``-th
+        one was echoed; its delayed duplicate is not sent), or from the next reboot on."""
         with self.lock:
             for n in names:
                 if after_reboot:
@@ -196,6 +200,8 @@ class ParamResponder:
                     self._silenced.add(n)
                 else:
                     self._silence_left[n] = int(after_sets)
+                    if immediately:
+                        self._silence_now.add(n)
 
     def rewrite_after_sets(self, name: str, value: int | float, after_sets: int = 1) -> None:
         """After the ``after_sets``-th accepted set that changes ``name`` (echo sent), the vehicle itself sets
@@ -209,6 +215,7 @@ class ParamResponder:
             self._reject.clear()
             self._silence_left.clear()
             self._silenced.clear()
+            self._silence_now.clear()
             self._silence_at_reboot.clear()
             self._rewrites.clear()
             self.params_after_boot_s = 0.0
@@ -251,6 +258,10 @@ class ParamResponder:
             return
         if name in self._silence_left:
             self._silence_left[name] = max(0, self._silence_left[name] - 1)
+            if self._silence_left[name] == 0 and name in self._silence_now:
+                del self._silence_left[name]
+                self._silence_now.discard(name)
+                self._silenced.add(name)
         if name in self._reject:
             self._reject[name][2] -= 1
         rw = self._rewrites.get(name)

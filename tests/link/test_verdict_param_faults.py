@@ -88,6 +88,15 @@ def test_silent_after_n_changing_sets_a_retry_does_not_count():
         assert r.silenced == {"MC_ROLL_P"}
 
 
+def test_silent_right_after_the_nth_changing_set_was_echoed():
+    with vehicle() as r, link_to(r.url) as link:
+        r.silence("MC_ROLL_P", after_sets=1, immediately=True)
+        assert _set(link, "MC_ROLL_P", 7.0)[0] == [encode_bits(7.0, F)]  # the echo, not the duplicate
+        assert r.server.value("MC_ROLL_P") == 7.0 and r.silenced == {"MC_ROLL_P"}
+        found, missing = read_params(link, ["MC_ROLL_P"], FAST)
+        assert not found and missing == ("MC_ROLL_P",)
+
+
 def test_rewrite_after_the_echo():
     with vehicle() as r, link_to(r.url) as link:
         r.rewrite_after_sets("MC_ROLL_P", 3.25, after_sets=1)
