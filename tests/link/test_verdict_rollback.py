@@ -69,9 +69,35 @@ def test_a_failed_re_set_after_the_read_back_is_not_restored():
         assert _changed(before, r) == {"MC_ROLL_P"} and r.server.value("MC_ROLL_P") == 3.25
 
 
+def test_a_parameter_silent_in_the_rollback_read_back_is_not_restored():
+    """MC_ROLL_P echoes the rollback's set, then says nothing: the read-back cannot confirm it, so the
+    rollback does not count it restored (nor gone: it never appeared)."""
+    with vehicle() as r, link_to(r.url) as link:
+        r.silence("MC_ROLL_P", after_sets=2, immediately=True)
+        r.reject_sets("MC_PITCH_P")
+        rep = push(link, _three(), opts=FAST)
+        assert rep.status == "rollback_failed" and rep.failed == ("MC_PITCH_P",)
+        assert rep.rollback.failed == ("MC_ROLL_P",) and rep.rollback.gone == ()
+        assert sorted(rep.rollback.restored) == ["MC_PITCH_P", "MC_YAW_P"]
+
+
+# -- gone ---------------------------------------------------------------------------------------------------
 def _rotors() -> ParamSet:
     return ParamSet([PX4Param("CA_ROTOR_COUNT", 6, I), PX4Param("CA_ROTOR4_PX", -0.3, F),
                      PX4Param("CA_ROTOR5_PY", 0.4, F)])
+
+
+def test_appeared_parameters_gone_again_when_the_rollback_restores_their_count():
+    """CA_ROTOR4_PX / CA_ROTOR5_PY appear after CA_ROTOR_COUNT 6 (stage 2); CA_ROTOR5_PY is refused, the rollback
+    sets CA_ROTOR_COUNT back to 4 and both vanish again: gone, as before the push."""
+    with vehicle(reject_sets=["CA_ROTOR5_PY"]) as r, link_to(r.url) as link:
+        before = snapshot_raw(r)
+        rep = push(link, _rotors(), opts=FAST)
+        assert rep.status == "rolled_back" and rep.failed == ("CA_ROTOR5_PY",)
+        assert rep.appeared == ("CA_ROTOR4_PX", "CA_ROTOR5_PY") and len(rep.stages) == 2
+        assert sorted(rep.rollback.gone) == ["CA_ROTOR4_PX", "CA_ROTOR5_PY"]
+        assert rep.rollback.restored == ("CA_ROTOR_COUNT",) and rep.rollback.failed == ()
+        assert snapshot_raw(r) == before and "CA_ROTOR4_PX" not in r.server.used_names()
 
 
 def test_appeared_parameters_gone_after_a_reboot_that_forgot_everything():

@@ -576,15 +576,23 @@ def _settle(link: Any, opts: ProtocolOptions) -> None:
         link.recv(timeout_s=min(left, 0.05))
 
 
+def _settled_read_back(link: Any, expected: Mapping[str, PX4Param], opts: ProtocolOptions,
+                       what: str) -> tuple[list[str], list[str]]:
+    """Wait ``opts.settle_s`` for delayed sets, then read every name of ``expected`` once more: (the names whose
+    value on the vehicle now differs, the names that did not answer)."""
+    if not expected:
+        return [], []
+    _settle(link, opts)
+    found, _ = read_params(link, expected.keys(), opts, what=what)
+    return ([n for n, p in expected.items() if n in found and not found[n].same_value(p)],
+            [n for n in expected if n not in found])
+
+
 def settled_mismatches(link: Any, expected: Mapping[str, PX4Param], opts: ProtocolOptions = DEFAULT_OPTIONS,
                        what: str = "final read-back") -> list[str]:
     """Wait ``opts.settle_s`` for delayed sets, then read every name of ``expected`` once more: the names whose
     value on the vehicle now differs (a name that does not answer is not counted: its echo was verified)."""
-    if not expected:
-        return []
-    _settle(link, opts)
-    found, _ = read_params(link, expected.keys(), opts, what=what)
-    return [n for n, p in expected.items() if n in found and not found[n].same_value(p)]
+    return _settled_read_back(link, expected, opts, what)[0]
 
 
 def _rollback(link: Any, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
@@ -593,17 +601,20 @@ def _rollback(link: Any, backup: Mapping[str, PX4Param], order: list[str], appea
     targets = [backup[n] for n in order if n in backup]
     res = _set_and_verify(link, targets, opts, opts.rollback_attempts, "rollback", progress, stop_on_failure=False)
     restored = set(res.verified)
-    # a delayed set of the push may land after its rollback was echoed: read back, set again what moved
+    # a delayed set of the push may land after its rollback was echoed: read back, set again what moved. A name
+    # that does not answer the read-back is not confirmed: it is checked below with the others not restored
+    # (an appeared parameter that vanished when its count was set back is gone, not restored)
     for _ in range(3):
-        moved = settled_mismatches(link, {n: backup[n] for n in restored}, opts, what="rollback read-back")
+        moved, silent = _settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back")
+        restored.difference_update(silent)
         if not moved:
             break
         again = _set_and_verify(link, [backup[n] for n in moved], opts, opts.rollback_attempts, "rollback",
                                 progress, stop_on_failure=False)
         restored.difference_update(set(moved) - set(again.verified))
     else:
-        restored.difference_update(
-            settled_mismatches(link, {n: backup[n] for n in restored}, opts, what="rollback read-back"))
+        moved, silent = _settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back")
+        restored.difference_update(moved + silent)
     # parameters that appeared during the push vanish again when their count is restored: that is "as before"
     missing = [n for n in order if n in backup and n not in restored]
     gone: list[str] = []
