@@ -78,6 +78,20 @@ def test_not_done_when_a_refusal_has_a_text_the_client_does_not_know():
         assert snapshot_raw(r) == before
 
 
+def test_not_done_when_a_verified_value_is_changed_after_its_echo():
+    """A module of the vehicle rewrites MC_YAW_P right after echoing the push's set: the final read-back
+    catches it, it is failed (not verified), and everything is rolled back."""
+    with vehicle() as r, link_to(r.url) as link:
+        r.rewrite_after_sets("MC_YAW_P", 0.125, after_sets=1)
+        before = snapshot_raw(r)
+        rep = push(link, _three(), opts=FAST)
+        assert rep.status == "rolled_back" and rep.failed == ("MC_YAW_P",)
+        assert sorted(rep.verified) == ["MC_PITCH_P", "MC_ROLL_P"]
+        assert rep.mismatches["MC_YAW_P"]["vehicle"] == "changed after its echo"
+        assert sorted(rep.rollback.restored) == sorted(NAMES) and rep.rollback.failed == ()
+        assert snapshot_raw(r) == before
+
+
 # -- nothing_to_do ------------------------------------------------------------------------------------------
 def test_nothing_to_do_when_every_value_is_already_there():
     desired = ParamSet([DEFAULTS[n] for n in NAMES] + [PX4Param("NO_SUCH_PARAM", 1, I)])
