@@ -24,7 +24,8 @@ guarded by ``responder.lock`` and survive reboots):
   n-th one's echo, so that a read-back gets nothing); ``after_reboot``: from the next
   reboot on (``silent_after_reboot=``).
 * :meth:`ParamResponder.rewrite_after_sets`: a module of the vehicle changes the parameter to another value
-  right after the n-th set that changed it was echoed (what a read-back after the settle time catches).
+  right after the n-th set that changed it was echoed (what a read-back after the settle time catches), once or
+  after every n-th (``repeat``).
 * ``params_after_boot_s``: after a reboot the heartbeat comes back after ``reboot_s`` but parameter messages
   are ignored for this long more (``math.inf``: for ever; PX4 sends parameters only once boot is complete).
   ``reboot_s=math.inf``: the vehicle never comes back at all (no heartbeat).
@@ -203,11 +204,11 @@ class ParamResponder:
                     if immediately:
                         self._silence_now.add(n)
 
-    def rewrite_after_sets(self, name: str, value: int | float, after_sets: int = 1) -> None:
+    def rewrite_after_sets(self, name: str, value: int | float, after_sets: int = 1, repeat: bool = False) -> None:
         """After the ``after_sets``-th accepted set that changes ``name`` (echo sent), the vehicle itself sets
-        it to ``value`` (no message), once."""
+        it to ``value`` (no message), once (``repeat``: again after every ``after_sets`` more)."""
         with self.lock:
-            self._rewrites[name] = [int(after_sets), value]
+            self._rewrites[name] = [int(after_sets), value, int(after_sets) if repeat else 0]
 
     def clear_faults(self) -> None:
         """Every parameter fault off (answers again, accepts sets again)."""
@@ -268,7 +269,10 @@ class ParamResponder:
         if rw is not None:
             rw[0] -= 1
             if rw[0] <= 0:
-                del self._rewrites[name]
+                if rw[2]:
+                    rw[0] = rw[2]
+                else:
+                    del self._rewrites[name]
                 self.server.set_local(name, rw[1])
                 self._dirty = True
 

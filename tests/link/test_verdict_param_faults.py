@@ -104,6 +104,10 @@ def test_rewrite_after_the_echo():
         assert r.server.value("MC_ROLL_P") == 3.25  # ... the vehicle has 3.25
         _set(link, "MC_ROLL_P", 7.0)
         assert r.server.value("MC_ROLL_P") == 7.0  # once
+        r.rewrite_after_sets("MC_ROLL_P", 3.5, repeat=True)
+        for v in (1.0, 2.0):
+            _set(link, "MC_ROLL_P", v)
+            assert r.server.value("MC_ROLL_P") == 3.5  # every time
 
 
 def test_silent_after_reboot_and_params_after_boot():

@@ -75,6 +75,9 @@ def test_not_done_when_a_refusal_has_a_text_the_client_does_not_know():
         assert sorted(rep.failed) == ["MC_ROLL_P", "MC_YAW_P"] and rep.verified == ("MC_PITCH_P",)
         assert sorted(rep.rollback.restored) == sorted(NAMES) and rep.rollback.failed == ()
         assert r.sets_of["MC_YAW_P"] >= FAST.set_attempts  # no known rejection text: retried
+        # the re-read after the attempts shows the old value: that is what the report says the vehicle has
+        for n in ("MC_ROLL_P", "MC_YAW_P"):
+            assert rep.mismatches[n] == {"target": desired[n].value, "vehicle": DEFAULTS[n].value}
         assert snapshot_raw(r) == before
 
 

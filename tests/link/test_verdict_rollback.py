@@ -69,6 +69,33 @@ def test_a_failed_re_set_after_the_read_back_is_not_restored():
         assert _changed(before, r) == {"MC_ROLL_P"} and r.server.value("MC_ROLL_P") == 3.25
 
 
+def test_a_refused_re_set_after_the_read_back_is_failed_and_not_sent_again():
+    """The read-back finds MC_ROLL_P moved; its re-set is refused (the vehicle keeps 3.25 and says so): failed,
+    and not set again in the later read-back rounds (one refusal)."""
+    with vehicle() as r, link_to(r.url) as link:
+        r.rewrite_after_sets("MC_ROLL_P", 3.25, after_sets=2)
+        r.reject_sets("MC_ROLL_P", after_sets=2)
+        r.reject_sets("MC_PITCH_P")
+        before = snapshot_raw(r)
+        rep = push(link, _three(), opts=FAST)
+        assert rep.status == "rollback_failed" and rep.failed == ("MC_PITCH_P",)
+        assert rep.rollback.failed == ("MC_ROLL_P",) and sorted(rep.rollback.restored) == ["MC_PITCH_P", "MC_YAW_P"]
+        assert r.rejected["MC_ROLL_P"] == 1
+        assert _changed(before, r) == {"MC_ROLL_P"} and r.server.value("MC_ROLL_P") == 3.25
+
+
+def test_a_value_moved_after_every_re_set_is_failed_after_the_read_back_rounds():
+    """A module rewrites MC_ROLL_P after every set: each re-set is echoed, each read-back finds it moved
+    again; after the last round it is failed, never restored."""
+    with vehicle() as r, link_to(r.url) as link:
+        r.rewrite_after_sets("MC_ROLL_P", 3.25, after_sets=1, repeat=True)
+        rep = push(link, _three(), opts=FAST)
+        assert rep.status == "rollback_failed" and rep.failed == ("MC_ROLL_P",)
+        assert rep.rollback.failed == ("MC_ROLL_P",) and "MC_ROLL_P" not in rep.rollback.restored
+        assert sorted(rep.rollback.restored) == ["MC_PITCH_P", "MC_YAW_P"] and rep.rollback.gone == ()
+        assert r.server.value("MC_ROLL_P") == 3.25
+
+
 def test_a_parameter_silent_in_the_rollback_read_back_is_not_restored():
     """MC_ROLL_P echoes the rollback's set, then says nothing: the read-back cannot confirm it, so the
     rollback does not count it restored (nor gone: it never appeared)."""
