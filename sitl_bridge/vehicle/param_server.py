@@ -150,6 +150,10 @@ class PX4ParamServer:
     def used_names(self) -> list[str]:
         return list(self._used)
 
+    def is_used(self, name: str) -> bool:
+        """``name`` is a parameter the vehicle has now (listed, answered)."""
+        return name in self._index
+
     def value(self, name: str) -> int | float:
         return decode_bits(self._raw[name], self._types[name])
 

@@ -236,7 +236,7 @@ class ParamResponder:
         self.sets_of[name] = self.sets_of.get(name, 0) + 1
         if name in self._silenced:
             return True
-        if name not in s.used_names():
+        if not s.is_used(name):
             return False  # unknown (or not used now): the server says so
         changes = int(m.param_type) == int(s.param(name).type) and bytes(param_value_raw(m)) != s.raw(name)
         if changes and self._silence_left.get(name) == 0:
