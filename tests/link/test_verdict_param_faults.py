@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from param_vehicle import link_to, snapshot_raw, vehicle
+from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_udp import PX4_REJECT_TEXT
 from tricopter_gcs.link.param_protocol import ProtocolOptions, read_params, reboot_and_wait
 from tricopter_gcs.link.param_wire import param_id_str, param_value_raw

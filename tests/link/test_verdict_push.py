@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from param_vehicle import link_to, snapshot_raw, vehicle
+from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.errors import LinkError
 from tricopter_gcs.link.param_protocol import ProtocolOptions, push

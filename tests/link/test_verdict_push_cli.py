@@ -4,15 +4,13 @@ appeared parameters gone again (in process, --json)."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
-from param_vehicle import snapshot_raw, vehicle
+from harness.param_vehicle import snapshot_raw, vehicle
+from harness.paths import CLI, env
 from tricopter_gcs.cli.main import main
 
-REPO = Path(__file__).resolve().parents[2]
 ROWS = "1\t1\tMC_ROLL_P\t7.5\t9\n1\t1\tMC_PITCH_P\t7.5\t9\n1\t1\tMC_YAW_P\t3.5\t9\n"
 
 
@@ -21,9 +19,8 @@ def test_cli_refused_set_exit_1_rolled_back_vehicle_unchanged(tmp_path):
     f.write_text(ROWS)
     with vehicle(reject_sets=["MC_PITCH_P"]) as r:
         before = snapshot_raw(r)
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-        p = subprocess.run([sys.executable, "-m", "tricopter_gcs.cli", "params", "push", str(f), "--url", r.url],
-                           capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+        p = subprocess.run([*CLI, "params", "push", str(f), "--url", r.url],
+                           capture_output=True, text=True, timeout=120, env=env(), cwd=tmp_path)
         assert p.returncode == 1, p.stderr
         out = p.stdout.splitlines()
         assert [ln.split()[:2] for ln in out if ln.startswith("FAILED")] == [["FAILED", "MC_PITCH_P"]]

@@ -3,7 +3,7 @@
 vehicle on loopback UDP. The push fails on purpose (a refused set) to make it roll back."""
 from __future__ import annotations
 
-from param_vehicle import link_to, snapshot_raw, vehicle
+from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.link.param_protocol import ProtocolOptions, push
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType

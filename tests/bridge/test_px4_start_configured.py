@@ -4,18 +4,13 @@ parameters before PX4 is stopped, the flight boot starts from them, and a boot t
 The BSON reader is tested on hand-made files; the start-up on the real PX4 v1.16.0 SITL (skips without it)."""
 from __future__ import annotations
 
-import os
 import struct
-from pathlib import Path
 
 import pytest
 
+from harness.paths import PX4_DIR
+from harness.px4_harness import PX4_TIMEOUT, needs_px4
 from sitl_bridge.px4 import read_parameters_bson, unsaved
-
-REPO = Path(__file__).resolve().parents[1]
-PX4_DIR = Path(os.environ.get("PX4_SITL_DIR") or REPO.parent / "shared" / "px4-sitl" / "v1.16.0")
-HAVE_PX4 = (PX4_DIR / "bin" / "px4").is_file()
-needs_px4 = pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)")
 
 
 def bson(items: dict) -> bytes:
@@ -65,7 +60,8 @@ def _loop(tmp_path, n):
 
 
 @needs_px4
-@pytest.mark.timeout(900)
+@PX4_TIMEOUT
+@pytest.mark.px4
 def test_px4_flight_boot_starts_from_the_stored_configuration(tmp_path, loop_instance):
     from sitl_bridge.px4 import wait_saved
     from tricopter_gcs.px4.param_file import parse_param_text
@@ -92,7 +88,8 @@ def test_px4_flight_boot_starts_from_the_stored_configuration(tmp_path, loop_ins
 
 
 @needs_px4
-@pytest.mark.timeout(900)
+@PX4_TIMEOUT
+@pytest.mark.px4
 def test_px4_boot_that_lost_its_configuration_is_restarted_not_ready(tmp_path, loop_instance):
     """The configuration boot's store is undone (parameters.bson removed before PX4 is stopped, as a SIGKILL
     before PX4's save would leave it): the flight boot finds PX4 on its defaults, sets them again, stores
