@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 
-from hover_harness import DATA, Loop, hover_test, landed_and_disarmed_in_truth
+from harness.hover_harness import DATA, Loop, hover_test, landed_and_disarmed_in_truth
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails this test, never skips it
 

@@ -29,7 +29,10 @@ from typing import Any, Callable
 import numpy as np
 
 from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.flight import gates as G
 from tricopter_gcs.flight.envelope import Breach, VehicleState, check_envelope
+from tricopter_gcs.flight.gates import (EST_POS_HORIZ_REL, EXIT_ABORTED, EXIT_FAIL, EXIT_INPUT, EXIT_NO_VEHICLE,
+                                        EXIT_PASS, EXIT_UNCONFIRMED, MAIN_OFFBOARD, Gate)
 from tricopter_gcs.flight.metrics import Criterion, SegmentRecord, Series, evaluate_segment
 from tricopter_gcs.flight.plan import Plan, Segment
 
@@ -38,19 +41,12 @@ __all__ = ["RunOptions", "RunResult", "HoverTest", "EXIT_PASS", "EXIT_FAIL", "EX
 
 log = logging.getLogger(__name__)
 
-EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_ABORTED, EXIT_UNCONFIRMED = 0, 1, 2, 3, 4, 5
-
-MAV_TYPE_TRICOPTER = 15
-MAV_AUTOPILOT_PX4 = 12
+# the exit codes, the vehicle and sensor constants the gates judge and the gate verdicts: flight/gates.py
 ARMED_FLAG = 128
-# PX4 custom modes
-MAIN_AUTO, MAIN_OFFBOARD = 4, 6
+# PX4 custom modes (MAIN_OFFBOARD: flight/gates.py)
+MAIN_AUTO = 4
 SUB_LOITER, SUB_LAND = 3, 6
 LANDED_ON_GROUND = 1
-# SYS_STATUS sensor bits
-SENSOR_OPTICAL_FLOW, SENSOR_LASER, SENSOR_PREARM = 64, 256, 268435456
-# ESTIMATOR_STATUS flags: horizontal position relative (flow), vertical position
-EST_POS_HORIZ_REL, EST_POS_VERT_ABS = 8, 32
 
 TELEMETRY_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED",
                       "OPTICAL_FLOW_RAD", "DISTANCE_SENSOR", "BATTERY_STATUS", "ESTIMATOR_STATUS", "STATUSTEXT",
@@ -66,8 +62,6 @@ LOG_APPEAR_TIMEOUT_S = 15.0
 TAKEOFF_REACHED_M = 0.05
 #: autopilot seconds of offboard set-points before asking for offboard
 OFFBOARD_PRESTREAM_S = 0.3
-#: when the vehicle's failsafe acts first, a sensor silent this long (autopilot time) is named as the cause
-FAILSAFE_CAUSE_AGE_S = 0.25
 
 
 @dataclass
@@ -125,10 +119,6 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _is_loopback(url: str | None) -> bool:
-    return url is not None and ("127.0.0.1" in url or "localhost" in url)
-
-
 class HoverTest:
     """``HoverTest(plan, options).run()`` -> :class:`RunResult`. :meth:`request_stop` (any thread, e.g. a
     signal handler) aborts the flight like an envelope breach."""
@@ -183,9 +173,10 @@ class HoverTest:
                 r.exit_code, r.status = EXIT_NO_VEHICLE, "no_vehicle"
                 return r
             r.wall_s["connect"] = time.monotonic() - t0
-            if not self._gates():
+            gates = self._gates()
+            if not G.gates_passed(gates):
                 r.exit_code, r.status = EXIT_FAIL, "gate_failed"
-                r.message = "; ".join(g["detail"] for g in r.gates if not g["passed"])
+                r.message = G.failed_gates_message(gates)
                 return r
             r.wall_s["gates"] = time.monotonic() - t0 - r.wall_s["connect"]
             t_fly = time.monotonic()
@@ -427,82 +418,51 @@ class HoverTest:
             self._mav = None
 
     # ------------------------------------------------------------------ gates
-    def _gate(self, name: str, passed: bool, detail: str, **kw: Any) -> bool:
-        g = {"gate": name, "passed": bool(passed), "detail": detail, **kw}
-        self.r.gates.append(g)
-        self._event("gate", **g)
-        return passed
+    def _gate(self, g: Gate) -> Gate:
+        d = g.to_dict()
+        self.r.gates.append(d)
+        self._event("gate", **d)
+        return g
 
-    def _gates(self) -> bool:
-        plan, r, s = self.plan, self.r, self.s
+    def _gates(self) -> list[Gate]:
+        """Every gate, recorded as it is judged (the verdicts: flight/gates.py); the operator is asked only
+        when every other gate passed."""
+        plan, s = self.plan, self.s
         gw = plan.gates.sensor_window_s
         t_start = self._now() or 0.0
         # sensors need a window of autopilot time to be judged
         self._wait(lambda: (self._now() or 0.0) - t_start >= gw + 0.2, GATE_WALL_TIMEOUT_S)
         hb = self._heartbeat or {}
         vt, ap = int(hb.get("type", -1)), int(hb.get("autopilot", -1))
-        r.vehicle = {"system_id": self._sysid, "mav_type": vt, "autopilot": ap, "url": self.opt.mavsdk_url}
-        ok = self._gate("vehicle", vt == MAV_TYPE_TRICOPTER and ap == MAV_AUTOPILOT_PX4,
-                        f"HEARTBEAT type {vt}, autopilot {ap} (a PX4 tricopter is type 15, autopilot 12)")
-        ok &= self._gate("disarmed", not self._armed,
-                         "the vehicle is disarmed" if not self._armed else "the vehicle is already armed")
-        ok &= self._param_gate()
-        now = self._now() or 0.0
+        self.r.vehicle = {"system_id": self._sysid, "mav_type": vt, "autopilot": ap, "url": self.opt.mavsdk_url}
+        out = [self._gate(g) for g in G.vehicle_gates(vt, ap, self._armed)]
+        out.append(self._gate(self._param_gate()))
         ss = self._sys_status or {}
-        present = int(ss.get("onboard_control_sensors_present", 0))
-        health = int(ss.get("onboard_control_sensors_health", 0))
-
-        def fresh(t: float | None) -> bool:
-            return t is not None and now - t <= gw
-
-        flow_ok = fresh(s.t_flow_s) and (not (present & SENSOR_OPTICAL_FLOW) or bool(health & SENSOR_OPTICAL_FLOW))
-        ok &= self._gate("optical_flow", flow_ok,
-                         "optical flow arriving and healthy" if flow_ok else
-                         f"no healthy optical flow within {gw:g} s (last message "
-                         f"{'never' if s.t_flow_s is None else f'{now - s.t_flow_s:.2f} s ago'}, SYS_STATUS health "
-                         f"{'ok' if health & SENSOR_OPTICAL_FLOW else 'bad'})", quality=s.flow_quality)
-        range_ok = fresh(s.t_range_s) and (not (present & SENSOR_LASER) or bool(health & SENSOR_LASER))
-        ok &= self._gate("range_finder", range_ok,
-                         "range finder valid and within its limits" if range_ok else
-                         f"no valid range reading within {gw:g} s")
-        pos_ok = fresh(s.t_position_s) and (self._est_flags is None or bool(self._est_flags & EST_POS_HORIZ_REL))
-        ok &= self._gate("local_position", pos_ok,
-                         ("local position valid" + (" (ESTIMATOR_STATUS: relative horizontal position)"
-                                                    if self._est_flags is not None else "")) if pos_ok else
-                         "the estimator's local position is not valid or not arriving")
-        fails = [e["text"] for e in r.events if e["kind"] == "statustext" and
-                 ("Preflight Fail" in e["text"] or "Arming denied" in e["text"])]
-        prearm_ok = (not (present & SENSOR_PREARM) or bool(health & SENSOR_PREARM)) and not fails
-        ok &= self._gate("arming_checks", prearm_ok, "no arming-check failure" if prearm_ok else
-                         "arming checks fail: " + ("; ".join(fails) if fails else "SYS_STATUS pre-arm check unhealthy"))
-        b = s.battery_pct
-        bat_ok = b is not None and b >= plan.gates.min_battery_pct
-        ok &= self._gate("battery", bat_ok, f"battery {'unknown' if b is None else f'{b:.0f} %'} "
-                         f"(plan minimum {plan.gates.min_battery_pct:g} %)", battery_pct=b)
-        sim = self.opt.simulation
-        if sim is None:
-            sim = _is_loopback(self.opt.mavsdk_url) and (self.opt.link_url is None or _is_loopback(self.opt.link_url))
+        inputs = G.SensorInputs(
+            now_s=self._now() or 0.0, window_s=gw, t_flow_s=s.t_flow_s, t_range_s=s.t_range_s,
+            t_position_s=s.t_position_s, flow_quality=s.flow_quality,
+            sensors_present=int(ss.get("onboard_control_sensors_present", 0)),
+            sensors_health=int(ss.get("onboard_control_sensors_health", 0)), estimator_flags=self._est_flags,
+            arming_failures=G.arming_failures(e["text"] for e in self.r.events if e["kind"] == "statustext"),
+            battery_pct=s.battery_pct, min_battery_pct=plan.gates.min_battery_pct)
+        out += [self._gate(g) for g in G.readiness_gates(inputs)]
+        sim = G.is_simulation(self.opt.mavsdk_url, self.opt.link_url, self.opt.simulation)
         if sim or self.opt.yes:
-            ok &= self._gate("operator", True, "simulation (loopback links)" if sim else "--yes given")
-        elif not ok:
-            pass  # no confirmation is asked for a test that will not fly
-        else:
+            out.append(self._gate(G.operator_gate(sim, self.opt.yes, None, "")))
+        elif G.gates_passed(out):  # no confirmation is asked for a test that will not fly
             want = f"fly {plan.name}"
             typed = self.opt.confirm(f"Not a simulation. Type '{want}' to arm and fly: ") if self.opt.confirm else None
-            ok &= self._gate("operator", typed is not None and typed.strip() == want,
-                             "operator confirmed" if typed is not None and typed.strip() == want else
-                             "no operator confirmation (type it at the prompt, or --yes)")
-        return bool(ok)
+            out.append(self._gate(G.operator_gate(False, False, typed, want)))
+        return out
 
-    def _param_gate(self) -> bool:
+    def _param_gate(self) -> Gate:
         from tricopter_gcs.io import read_text
         from tricopter_gcs.px4.param_file import format_qgc_params, parse_param_text
         from tricopter_gcs.px4.params import diff
 
         path = self.opt.params_file or self.plan.params_file
         if self.opt.link_url is None:
-            return self._gate("parameters", path is None, "no parameter link given" +
-                              ("" if path is None else f": cannot compare with {path}"))
+            return G.parameters_gate_without_link(path)
         from tricopter_gcs.link.connection import open_link
         from tricopter_gcs.link.log_download import list_logs
         from tricopter_gcs.link.param_protocol import pull, vehicle_info
@@ -520,28 +480,19 @@ class HoverTest:
                     except LinkError as exc:
                         self._event("log_list_failed", detail=str(exc))
         except LinkError as exc:
-            return self._gate("parameters", False, f"cannot pull the parameters: {exc}")
+            return Gate("parameters", False, f"cannot pull the parameters: {exc}")
         self.r.params_text = format_qgc_params(rep.params)
         self.r.vehicle["px4_version"] = info.version_string
         vals = {p.name: p.value for p in rep.params.values()}
-        motors = sorted((int(v) - 101, n) for n, v in vals.items() if n.startswith("PWM_MAIN_FUNC") and 101 <= int(v) <= 103)
-        servo = [n for n, v in vals.items() if n.startswith("PWM_MAIN_FUNC") and int(v) == 201]
-        if len(motors) == 3 and servo:
-            self.r.motor_channels = [int(n[len("PWM_MAIN_FUNC"):]) for _, n in motors]
-            self.r.servo_channels = sorted(int(n[len("PWM_MAIN_FUNC"):]) for n in servo)
+        channels = G.output_channels(vals)
+        if channels is not None:
+            self.r.motor_channels, self.r.servo_channels = channels
         if expected is None:
-            return self._gate("parameters", True, f"{len(rep.params)} parameters pulled (no configuration file named)")
+            return Gate("parameters", True, f"{len(rep.params)} parameters pulled (no configuration file named)")
         d = diff(expected, rep.params)
-        rows = [{"name": a.name, "file": a.value, "vehicle": b.value} for a, b in d.changed]
-        rows += [{"name": a.name, "file": a.value, "vehicle": f"type {b.type.name}"} for a, b in d.type_mismatch]
-        rows += [{"name": a.name, "file": a.value, "vehicle": None} for a in d.only_in_a]
+        rows = G.param_diff_rows(d)
         self.r.param_diff = rows
-        allow = self.opt.allow_diff or self.plan.gates.allow_param_diff
-        detail = (f"vehicle parameters equal {path} ({d.n_equal} compared)" if not rows else
-                  f"{len(rows)} parameter(s) differ from {path}: " +
-                  ", ".join(f"{x['name']} {x['vehicle']} (file {x['file']})" for x in rows[:8]) +
-                  (" ..." if len(rows) > 8 else "") + (" (--allow-diff: flying anyway)" if allow else ""))
-        return self._gate("parameters", not rows or allow, detail, differences=len(rows))
+        return G.parameters_gate(rows, path, d.n_equal, self.opt.allow_diff or self.plan.gates.allow_param_diff)
 
     # ------------------------------------------------------------------ flight
     def _progress(self, seg: str) -> None:
@@ -570,29 +521,19 @@ class HoverTest:
         """Envelope, link silence and operator stop; raises _Stop(breach) on the first."""
         if self._stop_reason is not None:
             raise _Stop(Breach("operator", 0.0, 0.0, f"stopped by the operator ({self._stop_reason})"))
-        silent = time.monotonic() - self._last_rx_wall
-        if silent > self.plan.envelope.telemetry_timeout_s:
-            raise _Stop(Breach("telemetry_lost", silent, self.plan.envelope.telemetry_timeout_s,
-                               f"telemetry silent for {silent:.1f} s of wall time "
-                               f"(> {self.plan.envelope.telemetry_timeout_s:g} s)"))
-        airborne = phase in ("hold", "step", "goto")
-        flow_checked = airborne and self.s.height_m >= self.plan.envelope.flow_min_height_m
-        b = check_envelope(self.s, self.plan.envelope, airborne=airborne, flow_checked=flow_checked)
+        env = self.plan.envelope
+        b = G.telemetry_breach(time.monotonic() - self._last_rx_wall, env)
         if b is not None:
             raise _Stop(b)
-        offboard_expected = self.plan.setpoints == "offboard" or phase in ("step", "goto", "takeoff")
-        if self._offboard_started and self._armed and offboard_expected and self._mode[0] != MAIN_OFFBOARD:
+        airborne, flow_checked = G.envelope_flags(phase, self.s.height_m, env)
+        b = check_envelope(self.s, env, airborne=airborne, flow_checked=flow_checked)
+        if b is not None:
+            raise _Stop(b)
+        if (self._offboard_started and self._armed and G.offboard_expected(self.plan.setpoints, phase)
+                and self._mode[0] != MAIN_OFFBOARD):
             # the vehicle's own failsafe took over (it may act on a sensor loss before the envelope's timeout
             # runs out): name the cause the telemetry shows, if any
-            took = f"the vehicle left offboard mode by itself (mode {self._mode[0]}/{self._mode[1]}): its own failsafe took over"
-            s, now = self.s, self._now() or 0.0
-            for key, t_last, what in (("range_lost", s.t_range_s, "range finder"), ("flow_lost", s.t_flow_s, "optical flow")):
-                if key == "flow_lost" and s.height_m < self.plan.envelope.flow_min_height_m:
-                    continue
-                age = math.inf if t_last is None else now - t_last
-                if age > FAILSAFE_CAUSE_AGE_S:
-                    raise _Stop(Breach(key, age, FAILSAFE_CAUSE_AGE_S, f"{what} silent for {age:.2f} s; {took}"))
-            raise _Stop(Breach("vehicle_failsafe", float(self._mode[0]), float(MAIN_OFFBOARD), took))
+            raise _Stop(G.failsafe_breach(self.s, self._now() or 0.0, env, self._mode))
         if self._armed is False and self.r.t_armed_s is not None:
             raise _Stop(Breach("disarmed_in_flight", 0.0, 0.0, "the vehicle disarmed during the test"))
 
@@ -928,11 +869,4 @@ class HoverTest:
         if r.t_armed_s is not None and r.t_disarmed_s is not None:
             r.figures["flight_s"] = r.t_disarmed_s - r.t_armed_s
         if r.status == "completed":
-            failed = [c for c in r.criteria if not c.passed]
-            if failed:
-                r.exit_code, r.status = EXIT_FAIL, "failed"
-                r.message = f"{len(failed)} of {len(r.criteria)} criteria failed: " + ", ".join(
-                    f"{c.segment} {c.name}" for c in failed[:6])
-            else:
-                r.exit_code, r.status = EXIT_PASS, "passed"
-                r.message = f"all {len(r.criteria)} criteria passed"
+            r.exit_code, r.status, r.message = G.run_verdict(r.criteria)

@@ -1,0 +1,250 @@
+"""The verdicts of a hover test that are not the envelope or a criterion (pure: plain data in, results out):
+the gates before arming, which envelope checks apply in which phase, the cause named when the vehicle's own
+failsafe acts first, and the run's verdict from its criteria. The runner (:mod:`.runner`) gathers the data
+over MAVSDK and the parameter link, calls these, and records what they return.
+
+Every time here is autopilot time (seconds), except ``silent_s`` of :func:`telemetry_breach`, which is the
+ground side's wall time (a silent link brings no autopilot time to measure its silence with).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping, Sequence
+
+from tricopter_gcs.flight.envelope import Breach, VehicleState
+from tricopter_gcs.flight.metrics import Criterion
+from tricopter_gcs.flight.plan import Envelope
+
+__all__ = ["Gate", "SensorInputs", "EXIT_PASS", "EXIT_FAIL", "EXIT_INPUT", "EXIT_NO_VEHICLE", "EXIT_ABORTED",
+           "EXIT_UNCONFIRMED", "MAV_TYPE_TRICOPTER", "MAV_AUTOPILOT_PX4", "MAIN_OFFBOARD", "SENSOR_OPTICAL_FLOW",
+           "SENSOR_LASER", "SENSOR_PREARM", "EST_POS_HORIZ_REL", "FAILSAFE_CAUSE_AGE_S", "vehicle_gates", "fresh",
+           "arming_failures", "readiness_gates", "gates_passed", "failed_gates_message", "param_diff_rows", "parameters_gate",
+           "parameters_gate_without_link", "output_channels", "is_simulation", "operator_gate", "envelope_flags",
+           "offboard_expected", "telemetry_breach", "failsafe_breach", "run_verdict"]
+
+EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_ABORTED, EXIT_UNCONFIRMED = 0, 1, 2, 3, 4, 5
+
+MAV_TYPE_TRICOPTER = 15
+MAV_AUTOPILOT_PX4 = 12
+MAIN_OFFBOARD = 6                  # PX4 main mode
+# SYS_STATUS sensor bits
+SENSOR_OPTICAL_FLOW, SENSOR_LASER, SENSOR_PREARM = 64, 256, 268435456
+# ESTIMATOR_STATUS flag: horizontal position relative (flow)
+EST_POS_HORIZ_REL = 8
+#: when the vehicle's failsafe acts first, a sensor silent this long (autopilot time) is named as the cause
+FAILSAFE_CAUSE_AGE_S = 0.25
+#: the phases in which the vehicle is airborne under the plan's control (the minimum height, the range
+#: finder, the estimator and, above flow_min_height_m, the optical flow are checked)
+AIRBORNE_PHASES = ("hold", "step", "goto")
+#: the phases flown offboard whatever the plan's set-point mode (in "hold" mode only holds are not)
+OFFBOARD_PHASES = ("step", "goto", "takeoff")
+#: at most this many differing parameters are listed in the gate's detail (all are in the results)
+PARAM_DETAIL_MAX = 8
+#: at most this many failed criteria are named in the run's message (all are in the results)
+FAILED_NAMED_MAX = 6
+
+
+@dataclass(frozen=True)
+class Gate:
+    """One gate's verdict; ``extra`` goes into the results beside it (a value the gate judged)."""
+
+    name: str
+    passed: bool
+    detail: str
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"gate": self.name, "passed": bool(self.passed), "detail": self.detail, **self.extra}
+
+
+# ------------------------------------------------------------------------------------------ gates
+def vehicle_gates(mav_type: int, autopilot: int, armed: bool) -> list[Gate]:
+    """The vehicle is a PX4 tricopter (HEARTBEAT type and autopilot), and it is disarmed."""
+    return [Gate("vehicle", mav_type == MAV_TYPE_TRICOPTER and autopilot == MAV_AUTOPILOT_PX4,
+                 f"HEARTBEAT type {mav_type}, autopilot {autopilot} (a PX4 tricopter is type {MAV_TYPE_TRICOPTER}, "
+                 f"autopilot {MAV_AUTOPILOT_PX4})"),
+            Gate("disarmed", not armed, "the vehicle is already armed" if armed else "the vehicle is disarmed")]
+
+
+def fresh(now_s: float, t_s: float | None, window_s: float) -> bool:
+    """A message of autopilot time ``t_s`` arrived within ``window_s`` before ``now_s`` (the edge counts)."""
+    return t_s is not None and now_s - t_s <= window_s
+
+
+def _reported_healthy(present: int, health: int, bit: int) -> bool:
+    """SYS_STATUS: a sensor the vehicle does not report is not judged; one it reports must be healthy."""
+    return not (present & bit) or bool(health & bit)
+
+
+@dataclass(frozen=True)
+class SensorInputs:
+    """What the gates before arming judge, as the runner last saw it."""
+
+    now_s: float                        # autopilot time of the newest message
+    window_s: float                     # plan.gates.sensor_window_s
+    t_flow_s: float | None = None       # newest OPTICAL_FLOW_RAD
+    t_range_s: float | None = None      # newest valid DISTANCE_SENSOR
+    t_position_s: float | None = None   # newest LOCAL_POSITION_NED
+    flow_quality: int | None = None
+    sensors_present: int = 0            # SYS_STATUS onboard_control_sensors_present
+    sensors_health: int = 0             # SYS_STATUS onboard_control_sensors_health
+    estimator_flags: int | None = None  # ESTIMATOR_STATUS flags (None: the vehicle sends none)
+    arming_failures: tuple[str, ...] = ()   # STATUSTEXTs saying an arming check failed
+    battery_pct: float | None = None
+    min_battery_pct: float = 50.0       # plan.gates.min_battery_pct
+
+
+def arming_failures(texts: Iterable[str]) -> tuple[str, ...]:
+    """The STATUSTEXTs that say an arming check failed."""
+    return tuple(t for t in texts if "Preflight Fail" in t or "Arming denied" in t)
+
+
+def readiness_gates(i: SensorInputs) -> list[Gate]:
+    """optical_flow, range_finder, local_position, arming_checks, battery (in this order)."""
+    now, gw = i.now_s, i.window_s
+    present, health = i.sensors_present, i.sensors_health
+    out: list[Gate] = []
+    flow_ok = fresh(now, i.t_flow_s, gw) and _reported_healthy(present, health, SENSOR_OPTICAL_FLOW)
+    out.append(Gate("optical_flow", flow_ok,
+                    "optical flow arriving and healthy" if flow_ok else
+                    f"no healthy optical flow within {gw:g} s (last message "
+                    f"{'never' if i.t_flow_s is None else f'{now - i.t_flow_s:.2f} s ago'}, SYS_STATUS health "
+                    f"{'ok' if health & SENSOR_OPTICAL_FLOW else 'bad'})", {"quality": i.flow_quality}))
+    range_ok = fresh(now, i.t_range_s, gw) and _reported_healthy(present, health, SENSOR_LASER)
+    out.append(Gate("range_finder", range_ok, "range finder valid and within its limits" if range_ok else
+                    f"no valid range reading within {gw:g} s"))
+    est = i.estimator_flags
+    pos_ok = fresh(now, i.t_position_s, gw) and (est is None or bool(est & EST_POS_HORIZ_REL))
+    out.append(Gate("local_position", pos_ok,
+                    ("local position valid" + (" (ESTIMATOR_STATUS: relative horizontal position)"
+                                               if est is not None else "")) if pos_ok else
+                    "the estimator's local position is not valid or not arriving"))
+    fails = i.arming_failures
+    prearm_ok = _reported_healthy(present, health, SENSOR_PREARM) and not fails
+    out.append(Gate("arming_checks", prearm_ok, "no arming-check failure" if prearm_ok else
+                    "arming checks fail: " + ("; ".join(fails) if fails else "SYS_STATUS pre-arm check unhealthy")))
+    b = i.battery_pct
+    bat_ok = b is not None and b >= i.min_battery_pct
+    out.append(Gate("battery", bat_ok, f"battery {'unknown' if b is None else f'{b:.0f} %'} "
+                    f"(plan minimum {i.min_battery_pct:g} %)", {"battery_pct": b}))
+    return out
+
+
+def gates_passed(gates: Sequence[Gate]) -> bool:
+    """Every gate passed."""
+    return all(g.passed for g in gates)
+
+
+def failed_gates_message(gates: Sequence[Gate]) -> str:
+    return "; ".join(g.detail for g in gates if not g.passed)
+
+
+# ------------------------------------------------------------------------------------------ parameters
+def param_diff_rows(d: Any) -> list[dict[str, Any]]:
+    """The differences of a :class:`tricopter_gcs.px4.params.ParamDiff` (file = side A, vehicle = side B):
+    changed values, type mismatches and parameters in the file the vehicle does not have (vehicle None).
+    Parameters only on the vehicle are not differences: the file names what the test depends on."""
+    rows = [{"name": a.name, "file": a.value, "vehicle": b.value} for a, b in d.changed]
+    rows += [{"name": a.name, "file": a.value, "vehicle": f"type {b.type.name}"} for a, b in d.type_mismatch]
+    rows += [{"name": a.name, "file": a.value, "vehicle": None} for a in d.only_in_a]
+    return rows
+
+
+def parameters_gate(rows: Sequence[Mapping[str, Any]], path: str, n_equal: int, allow: bool) -> Gate:
+    """The vehicle's parameters against the file ``path``: passes with no difference, or when differences are
+    allowed (--allow-diff, gates.allow_param_diff), and says so."""
+    if not rows:
+        detail = f"vehicle parameters equal {path} ({n_equal} compared)"
+    else:
+        detail = (f"{len(rows)} parameter(s) differ from {path}: " +
+                  ", ".join(f"{x['name']} {x['vehicle']} (file {x['file']})" for x in rows[:PARAM_DETAIL_MAX]) +
+                  (" ..." if len(rows) > PARAM_DETAIL_MAX else "") + (" (--allow-diff: flying anyway)" if allow else ""))
+    return Gate("parameters", not rows or allow, detail, {"differences": len(rows)})
+
+
+def parameters_gate_without_link(path: str | None) -> Gate:
+    """No parameter link: passes only when no configuration file is to be compared."""
+    return Gate("parameters", path is None,
+                "no parameter link given" + ("" if path is None else f": cannot compare with {path}"))
+
+
+def output_channels(values: Mapping[str, float]) -> tuple[list[int], list[int]] | None:
+    """(motor channels in motor order 1, 2, 3; tilt-servo channels) from the PWM_MAIN_FUNCn values (101-103:
+    motors 1-3, 201: servo 1), or None unless there are exactly three motors and a servo."""
+    prefix = "PWM_MAIN_FUNC"
+    motors = sorted((int(v) - 101, n) for n, v in values.items() if n.startswith(prefix) and 101 <= int(v) <= 103)
+    servo = [n for n, v in values.items() if n.startswith(prefix) and int(v) == 201]
+    if len(motors) != 3 or not servo:
+        return None
+    return [int(n[len(prefix):]) for _, n in motors], sorted(int(n[len(prefix):]) for n in servo)
+
+
+# ------------------------------------------------------------------------------------------ the operator
+def _is_loopback(url: str | None) -> bool:
+    return url is not None and ("127.0.0.1" in url or "localhost" in url)
+
+
+def is_simulation(mavsdk_url: str, link_url: str | None, simulation: bool | None = None) -> bool:
+    """``simulation`` if given; otherwise a simulation when every link is on loopback."""
+    if simulation is not None:
+        return simulation
+    return _is_loopback(mavsdk_url) and (link_url is None or _is_loopback(link_url))
+
+
+def operator_gate(simulation: bool, yes: bool, typed: str | None, want: str) -> Gate:
+    """A simulation or --yes passes; otherwise the operator must have typed ``want`` (``typed``: what was
+    typed, None when nothing could be asked)."""
+    if simulation or yes:
+        return Gate("operator", True, "simulation (loopback links)" if simulation else "--yes given")
+    ok = typed is not None and typed.strip() == want
+    return Gate("operator", ok, "operator confirmed" if ok else
+                "no operator confirmation (type it at the prompt, or --yes)")
+
+
+# ------------------------------------------------------------------------------------------ in flight
+def envelope_flags(phase: str, height_m: float, env: Envelope) -> tuple[bool, bool]:
+    """(airborne, flow_checked) for :func:`tricopter_gcs.flight.envelope.check_envelope`: airborne in the
+    plan's hold, step and goto phases; the optical flow checked while airborne at or above
+    ``flow_min_height_m`` (below it the sensor reports quality 0 by design)."""
+    airborne = phase in AIRBORNE_PHASES
+    return airborne, airborne and height_m >= env.flow_min_height_m
+
+
+def offboard_expected(setpoints: str, phase: str) -> bool:
+    """The vehicle must be in offboard mode in this phase (once offboard has started)."""
+    return setpoints == "offboard" or phase in OFFBOARD_PHASES
+
+
+def telemetry_breach(silent_s: float, env: Envelope) -> Breach | None:
+    """The link silent longer than ``telemetry_timeout_s`` (wall time)."""
+    lim = env.telemetry_timeout_s
+    if silent_s > lim:
+        return Breach("telemetry_lost", silent_s, lim, f"telemetry silent for {silent_s:.1f} s of wall time "
+                                                       f"(> {lim:g} s)")
+    return None
+
+
+def failsafe_breach(s: VehicleState, now_s: float, env: Envelope, mode: tuple[int, int]) -> Breach:
+    """The vehicle left offboard mode by itself: its own failsafe acted (perhaps on a sensor loss before the
+    envelope's timeout ran out). Names a silent range finder or optical flow (the flow only at or above
+    ``flow_min_height_m``) as the cause, else the failsafe itself."""
+    took = f"the vehicle left offboard mode by itself (mode {mode[0]}/{mode[1]}): its own failsafe took over"
+    for key, t_last, what in (("range_lost", s.t_range_s, "range finder"), ("flow_lost", s.t_flow_s, "optical flow")):
+        if key == "flow_lost" and s.height_m < env.flow_min_height_m:
+            continue
+        age = math.inf if t_last is None else now_s - t_last
+        if age > FAILSAFE_CAUSE_AGE_S:
+            return Breach(key, age, FAILSAFE_CAUSE_AGE_S, f"{what} silent for {age:.2f} s; {took}")
+    return Breach("vehicle_failsafe", float(mode[0]), float(MAIN_OFFBOARD), took)
+
+
+# ------------------------------------------------------------------------------------------ the run's verdict
+def run_verdict(criteria: Sequence[Criterion]) -> tuple[int, str, str]:
+    """(exit code, status, message) of a completed flight: passed (exit 0) when every criterion passed,
+    failed (exit 1) naming the failed ones otherwise."""
+    failed = [c for c in criteria if not c.passed]
+    if failed:
+        return EXIT_FAIL, "failed", (f"{len(failed)} of {len(criteria)} criteria failed: " +
+                                     ", ".join(f"{c.segment} {c.name}" for c in failed[:FAILED_NAMED_MAX]))
+    return EXIT_PASS, "passed", f"all {len(criteria)} criteria passed"
