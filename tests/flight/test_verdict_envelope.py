@@ -230,3 +230,51 @@ def test_the_first_limit_in_order_is_reported():
         assert reason(s) == r
         s = replace(s, **fixes[r])
     assert check(s) is None
+
+
+# ------------------------------------------------------------------ exactly at the computed limits
+def test_tilt_and_yaw_rate_exactly_at_their_limit_are_inside():
+    # the limit set to the very value the state gives (its degrees, computed as the envelope does)
+    s = ok_state(roll_rad=0.3, pitch_rad=-0.2, yaw_rate_rad_s=-1.1)
+    tilt = math.degrees(math.acos(math.cos(0.3) * math.cos(-0.2)))
+    yr = math.degrees(1.1)
+    env = replace(ENV, max_tilt_deg=tilt, max_yaw_rate_deg_s=yr)
+    assert check_envelope(s, env, True, True) is None
+    b = check_envelope(s, replace(env, max_tilt_deg=math.nextafter(tilt, 0.0)), True, True)
+    assert b is not None and (b.reason, b.value) == ("tilt", tilt), b
+    b = check_envelope(s, replace(env, max_yaw_rate_deg_s=math.nextafter(yr, 0.0)), True, True)
+    assert b is not None and (b.reason, b.value) == ("yaw_rate", yr), b
+
+
+# ------------------------------------------------------------------ what each breach says (value, limit, text)
+def test_every_breach_reports_its_value_limit_and_text():
+    cases = [
+        (ok_state(t_armed_s=T - 100.25), {}, ("time_limit", 100.25, 100.0,
+                                               "plan time limit: 100.2 s since arming > 100 s")),
+        (ok_state(x_m=-0.75, y_m=0.5), {}, ("box", 0.75, 0.7, "left the box: x -0.75 m, y +0.50 m (half side 0.7 m)")),
+        (ok_state(x_m=0.25, y_m=-0.875), {}, ("box", 0.875, 0.7,
+                                              "left the box: x +0.25 m, y -0.88 m (half side 0.7 m)")),
+        (ok_state(height_m=1.375), {}, ("max_height", 1.375, 1.3, "height 1.38 m > 1.3 m")),
+        (ok_state(height_m=0.125), {}, ("min_height", 0.125, 0.25, "height 0.12 m < 0.25 m")),
+        (ok_state(roll_rad=0.0, pitch_rad=math.radians(30.0)), {}, ("tilt", pytest.approx(30.0, abs=1e-9), 28.0,
+                                                                       "tilt 30.0 deg > 28 deg")),
+        (ok_state(vn_m_s=0.75, ve_m_s=-1.0), {}, ("speed", 1.25, 1.1, "horizontal speed 1.25 m/s > 1.1 m/s")),
+        (ok_state(yaw_rate_rad_s=-math.radians(75.0)), {}, ("yaw_rate", pytest.approx(75.0, abs=1e-9),
+                                                              60.0, "yaw rate 75.0 deg/s > 60 deg/s")),
+        (ok_state(t_range_s=T - 0.5), {}, ("range_lost", 0.5, 0.375,
+                                           "range finder invalid or silent for 0.50 s (> 0.375 s)")),
+        (ok_state(t_range_s=None), {}, ("range_lost", math.inf, 0.375,
+                                        "range finder invalid or silent for inf s (> 0.375 s)")),
+        (ok_state(position_valid=False), {}, ("position_invalid", 0.0, 1.0,
+                                              "the estimator's local position is not valid")),
+        (ok_state(t_flow_s=T - 1.25), {}, ("flow_lost", 1.25, 0.375, "optical flow silent for 1.25 s (> 0.375 s)")),
+        (ok_state(flow_quality=12), {}, ("flow_quality", 12, 50, "optical-flow quality 12 < 50")),
+        (ok_state(t_position_s=T - 0.625), {}, ("position_invalid", 0.625, 0.375, "no local position for 0.62 s")),
+        (ok_state(battery_pct=21.5), {}, ("battery", 21.5, 22.0, "battery 22 % < 22 %")),
+        (ok_state(battery_pct=9.0), {}, ("battery", 9.0, 22.0, "battery 9 % < 22 %")),
+    ]
+    for s, kw, (reason_, value, limit, text) in cases:
+        b = check(s, **kw)
+        assert b is not None, (reason_, s)
+        assert (b.reason, b.limit, b.text) == (reason_, limit, text), b
+        assert b.value == value, b

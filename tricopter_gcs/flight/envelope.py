@@ -60,7 +60,9 @@ def check_envelope(s: VehicleState, env: Envelope, airborne: bool, flow_checked:
     if airborne and s.height_m < env.min_height_m:
         return Breach("min_height", s.height_m, env.min_height_m,
                       f"height {s.height_m:.2f} m < {env.min_height_m:g} m")
-    tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(s.roll_rad) * math.cos(s.pitch_rad)))))
+    # the angle between body z and vertical; a product of two cosines stays in [-1, 1] (each factor does, and
+    # rounding cannot carry a product of magnitude <= 1 past 1), so acos needs no clamp
+    tilt = math.degrees(math.acos(math.cos(s.roll_rad) * math.cos(s.pitch_rad)))
     if tilt > env.max_tilt_deg:
         return Breach("tilt", tilt, env.max_tilt_deg, f"tilt {tilt:.1f} deg > {env.max_tilt_deg:g} deg")
     v = math.hypot(s.vn_m_s, s.ve_m_s)

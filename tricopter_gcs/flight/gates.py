@@ -173,7 +173,7 @@ def output_channels(values: Mapping[str, float]) -> tuple[list[int], list[int]] 
     """(motor channels in motor order 1, 2, 3; tilt-servo channels) from the PWM_MAIN_FUNCn values (101-103:
     motors 1-3, 201: servo 1), or None unless there are exactly three motors and a servo."""
     prefix = "PWM_MAIN_FUNC"
-    motors = sorted((int(v) - 101, n) for n, v in values.items() if n.startswith(prefix) and 101 <= int(v) <= 103)
+    motors = sorted((int(v), n) for n, v in values.items() if n.startswith(prefix) and 101 <= int(v) <= 103)
     servo = [n for n, v in values.items() if n.startswith(prefix) and int(v) == 201]
     if len(motors) != 3 or not servo:
         return None
@@ -230,9 +230,10 @@ def failsafe_breach(s: VehicleState, now_s: float, env: Envelope, mode: tuple[in
     envelope's timeout ran out). Names a silent range finder or optical flow (the flow only at or above
     ``flow_min_height_m``) as the cause, else the failsafe itself."""
     took = f"the vehicle left offboard mode by itself (mode {mode[0]}/{mode[1]}): its own failsafe took over"
-    for key, t_last, what in (("range_lost", s.t_range_s, "range finder"), ("flow_lost", s.t_flow_s, "optical flow")):
-        if key == "flow_lost" and s.height_m < env.flow_min_height_m:
-            continue
+    sensors = [("range_lost", s.t_range_s, "range finder")]
+    if s.height_m >= env.flow_min_height_m:
+        sensors.append(("flow_lost", s.t_flow_s, "optical flow"))
+    for key, t_last, what in sensors:
         age = math.inf if t_last is None else now_s - t_last
         if age > FAILSAFE_CAUSE_AGE_S:
             return Breach(key, age, FAILSAFE_CAUSE_AGE_S, f"{what} silent for {age:.2f} s; {took}")
