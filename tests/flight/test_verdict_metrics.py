@@ -316,3 +316,157 @@ def test_an_aborted_run_keeps_its_verdict_and_incomplete_segments_are_not_judged
     assert (r.status, r.exit_code) == ("aborted", 4)
     r2 = _run_with_hold(motor_max=0.85, completed=False)   # the hold not completed: no hold criteria
     assert r2.criteria == [] and (r2.status, r2.exit_code) == ("passed", EXIT_PASS)
+
+
+# ------------------------------------------------------------------ what the results say: every field
+def test_hold_criteria_as_written_to_the_results():
+    t = _t(81, t0=10.0)
+    h = np.full(81, 0.5)
+    h[40] = 0.53
+    rec = _hold_record(Criteria(settle_s=3.0, hold_rms_m=0.011, hold_max_m=0.012, height_rms_m=0.013,
+                                height_max_m=0.014, yaw_drift_rad_s=0.015, servo_trim_max=0.5, servo_spread_max=0.25,
+                                motor_headroom_min=0.2))
+    crit, figs = evaluate_segment(rec, _series(t, x=np.full(81, 0.2), y=np.full(81, -0.1), h=h,
+                                               servo=np.full(81, -0.25), motor=np.full(81, 0.75)))
+    assert figs == {"duration_s": 10.0}
+    n = int(np.sum(t >= 13.0))
+    got = [c.to_dict() for c in crit]
+    want = [("horizontal_rms_m", 0.0, 0.011, "<=", "m"), ("horizontal_max_m", 0.0, 0.012, "<=", "m"),
+            ("height_rms_m", pytest.approx(0.03 / math.sqrt(n), abs=1e-12), 0.013, "<=", "m"),
+            ("height_max_m", pytest.approx(0.03, abs=1e-12), 0.014, "<=", "m"),
+            ("yaw_drift_rad_s", 0.0, 0.015, "<=", "rad/s"), ("servo_trim", 0.25, 0.5, "<=", "1"),
+            ("servo_spread", 0.0, 0.25, "<=", "1"), ("motor_headroom", 0.25, 0.2, ">=", "1")]
+    assert got == [{"segment": "2:hold", "name": nm, "value": v, "threshold": th, "op": op, "unit": u,
+                    "verdict": "fail" if nm in ("height_max_m",) else "pass"} for nm, v, th, op, u in want]
+
+
+def test_step_criteria_as_written_to_the_results_for_every_axis_that_moves():
+    # a goto moving x (+0.5), y (-0.5) and yaw (+0.5 rad) at once, the height held
+    t = _t(81, t0=10.0)
+    yv = np.full(81, -0.5)
+    yv[:4] = 0.0
+    x = np.full(81, 0.5)
+    x[:4] = 0.0
+    yaw = np.full(81, 0.5)
+    yaw[:4] = 0.0
+    seg = Segment(index=3, type="goto", duration_s=10.0, criteria=Criteria(rise_s=1.0, overshoot_pct=5.0,
+                                                                           settling_s=0.25))
+    rec = SegmentRecord(segment=seg, t_start_s=10.0, t_end_s=20.0, sp_start=(0.0, 0.0, 0.5, 0.0),
+                        sp_end=(0.5, -0.5, 0.5, 0.5), completed=True)
+    crit, figs = evaluate_segment(rec, _series(t, x=x, y=yv, h=np.full(81, 0.5), yaw=yaw))
+    step = {"rise_s": 0.0, "overshoot_pct": 0.0, "settling_s": 0.5}
+    assert figs == {"duration_s": 10.0, "x_step": {"from": 0.0, "to": 0.5, **step},
+                    "y_step": {"from": 0.0, "to": -0.5, **step}, "yaw_step": {"from": 0.0, "to": 0.5, **step}}
+    want = []
+    for ax in ("x", "y", "yaw"):
+        want += [{"segment": "4:goto", "name": f"{ax}_rise_s", "value": 0.0, "threshold": 1.0, "op": "<=", "unit": "s",
+                  "verdict": "pass"},
+                 {"segment": "4:goto", "name": f"{ax}_overshoot_pct", "value": 0.0, "threshold": 5.0, "op": "<=",
+                  "unit": "%", "verdict": "pass"},
+                 {"segment": "4:goto", "name": f"{ax}_settling_s", "value": 0.5, "threshold": 0.25, "op": "<=",
+                  "unit": "s", "verdict": "fail"}]
+    assert [c.to_dict() for c in crit] == want
+
+
+def test_segment_record_as_written_to_the_results():
+    seg = Segment(index=1, type="hold", duration_s=4.0)
+    rec = SegmentRecord(segment=seg, t_start_s=12.5, t_end_s=16.75, sp_start=(0.1, -0.2, 0.5, 0.25),
+                        sp_end=(0.3, 0.4, 0.6, -0.5), completed=True)
+    assert rec.to_dict() == {"segment": "2:hold", "type": "hold", "t_start_s": 12.5, "t_end_s": 16.75,
+                             "setpoint_start": [0.1, -0.2, 0.5, 0.25], "setpoint_end": [0.3, 0.4, 0.6, -0.5],
+                             "completed": True}
+    assert SegmentRecord(segment=seg, t_start_s=1.0).to_dict()["completed"] is False
+
+
+def test_a_segment_without_an_end_time_lasts_zero_and_other_types_have_no_criteria():
+    t = _t(81, t0=10.0)
+    s = _series(t, x=np.full(81, 0.2), y=np.full(81, -0.1), h=np.full(81, 0.5))
+    rec = SegmentRecord(segment=Segment(index=1, type="hold", duration_s=10.0), t_start_s=15.0, t_end_s=None,
+                        sp_start=(0.2, -0.1, 0.5, 0.0), sp_end=(0.2, -0.1, 0.5, 0.0))
+    crit, figs = evaluate_segment(rec, s)
+    assert figs == {"duration_s": 0.0}
+    assert [c.value for c in crit[:5]] == [None] * 5          # no window: nothing to judge
+    for typ in ("takeoff", "land"):
+        rec = SegmentRecord(segment=Segment(index=0, type=typ, height_m=0.5), t_start_s=10.0, t_end_s=12.0,
+                            sp_start=(0.0, 0.0, 0.0, 0.0), sp_end=(0.0, 0.0, 0.5, 0.0), completed=True)
+        assert evaluate_segment(rec, s) == ([], {"duration_s": 2.0})
+
+
+# ------------------------------------------------------------------ edges of step_response and the hold window
+def test_three_samples_are_enough_for_a_step_two_are_not():
+    t = np.array([0.0, 0.5, 1.0])
+    r = step_response(t, np.array([0.0, 1.0, 1.0]), 0.0, 1.0, band=0.1)
+    assert r == {"rise_s": 0.0, "overshoot_pct": 0.0, "settling_s": 0.5}
+    assert step_response(t[:2], np.array([0.0, 1.0]), 0.0, 1.0, band=0.1)["settling_s"] is None
+
+
+def test_the_smallest_step_is_1e_9():
+    t = _t(10)
+    y = np.full(10, 1e-9)
+    y[:2] = 0.0
+    assert step_response(t, y, 0.0, 1e-9, band=1e-10)["settling_s"] == 0.25
+    assert step_response(t, y * 0.999, 0.0, 1e-9 * 0.999, band=1e-10)["settling_s"] is None
+
+
+def test_settled_on_the_last_sample():
+    t = _t(10)
+    y = np.ones(10)
+    y[8] = 0.5                                  # the second-to-last sample outside
+    assert step_response(t, y, 0.0, 1.0, band=0.1)["settling_s"] == 1.125
+    y[9] = 0.5                                  # the last one outside too: never settled
+    assert step_response(t, y, 0.0, 1.0, band=0.1)["settling_s"] is None
+
+
+def test_an_axis_moving_by_1e_6_is_a_step_less_is_not():
+    t = _t(81, t0=10.0)
+    seg = Segment(index=2, type="step", duration_s=10.0)
+    for d, judged in ((1e-6, True), (0.999e-6, False)):
+        rec = SegmentRecord(segment=seg, t_start_s=10.0, t_end_s=20.0, sp_start=(0.0, 0.0, 0.5, 0.0),
+                            sp_end=(d, 0.0, 0.5, 0.0), completed=True)
+        crit, figs = evaluate_segment(rec, _series(t, x=np.full(81, d), h=np.full(81, 0.5)))
+        assert ("x_step" in figs) is judged and len(crit) == (3 if judged else 0)
+
+
+def test_a_hold_of_two_samples_is_judged_and_of_equal_times_has_no_drift():
+    t = np.array([13.0, 14.0])
+    rec = _hold_record(Criteria(settle_s=3.0), t0=10.0, t1=14.0)
+    base = dict(x=[0.2, 0.2], y=[-0.1, -0.1], h=[0.5, 0.54])
+    c = {k.name: k for k in evaluate_segment(rec, _series(t, yaw=[0.0, 0.01], **base))[0]}
+    assert c["height_max_m"].value == pytest.approx(0.04, abs=1e-12)
+    assert c["yaw_drift_rad_s"].value == pytest.approx(0.01, abs=1e-12)
+    # two samples at the same time: the statistics exist, a drift does not
+    c = {k.name: k for k in evaluate_segment(rec, _series(np.array([13.5, 13.5]), yaw=[0.0, 0.01], **base))[0]}
+    assert c["height_max_m"].value == pytest.approx(0.04, abs=1e-12)
+    assert c["yaw_drift_rad_s"].value is None and not c["yaw_drift_rad_s"].passed
+
+
+@pytest.mark.parametrize("times, slope", [([13.0, 13.0, 13.5], 0.02), ([13.0, 13.5, 13.5], 0.02),
+                                          ([13.0, 13.125, 13.25], 0.02), ([13.0, 13.0, 13.0], None)])
+def test_yaw_drift_with_repeated_times(times, slope):
+    t = np.array(times)
+    rec = _hold_record(Criteria(settle_s=3.0), t0=10.0, t1=14.0)
+    yaw = -0.02 * (t - 13.0) + 0.3
+    c = {k.name: k for k in evaluate_segment(rec, _series(t, x=[0.2] * 3, y=[-0.1] * 3, h=[0.5] * 3, yaw=yaw))[0]}
+    if slope is None:
+        assert c["yaw_drift_rad_s"].value is None
+    else:
+        assert c["yaw_drift_rad_s"].value == pytest.approx(slope, abs=1e-12)
+
+
+@pytest.mark.filterwarnings("error")
+def test_no_servo_or_motor_samples_give_no_value_and_no_numpy_warning():
+    t = _t(81, t0=10.0)
+    rec = _hold_record(Criteria())
+    base = dict(x=np.full(81, 0.2), y=np.full(81, -0.1), h=np.full(81, 0.5))
+    c = {k.name: k for k in evaluate_segment(rec, _series(t, **base))[0]}
+    assert (c["servo_trim"].value, c["servo_spread"].value, c["motor_headroom"].value) == (None, None, None)
+
+
+def test_a_figure_that_overflows_is_no_value():
+    t = _t(81, t0=10.0)
+    servo = np.where(np.arange(81) % 2 == 0, 1e308, -1e308)
+    rec = _hold_record(Criteria())
+    with np.errstate(over="ignore", invalid="ignore"):
+        c = {k.name: k for k in evaluate_segment(rec, _series(t, x=np.full(81, 0.2), y=np.full(81, -0.1),
+                                                              h=np.full(81, 0.5), servo=servo))[0]}
+    assert c["servo_spread"].value is None and not c["servo_spread"].passed

@@ -101,22 +101,26 @@ def step_response(t: np.ndarray, y: np.ndarray, y0: float, y1: float, band: floa
 
 
 def _hold_criteria(label: str, w: Series, sp: Sequence[float], c: Criteria) -> list[Criterion]:
-    out: list[Criterion] = []
     n = len(w.t_s)
     if n >= 2:
         eh = np.hypot(w.x_m - sp[0], w.y_m - sp[1])
         ez = w.height_m - sp[2]
         rms_h, max_h = float(np.sqrt(np.mean(eh ** 2))), float(np.max(eh))
         rms_z, max_z = float(np.sqrt(np.mean(ez ** 2))), float(np.max(np.abs(ez)))
-        slope = float(np.polyfit(w.t_s - w.t_s[0], w.yaw_rad, 1)[0]) if w.t_s[-1] > w.t_s[0] else None
+        # the least-squares slope of yaw over time (a degree-1 polyfit), None when every sample has the same
+        # time; sum(tc) = 0, so the yaw needs no centring
+        slope = None
+        if np.ptp(w.t_s) > 0.0:
+            tc = w.t_s - np.mean(w.t_s)
+            slope = float(np.sum(tc * w.yaw_rad) / np.sum(tc ** 2))
     else:
         rms_h = max_h = rms_z = max_z = slope = None
-    out += [Criterion(label, "horizontal_rms_m", rms_h, c.hold_rms_m, "<=", "m"),
-            Criterion(label, "horizontal_max_m", max_h, c.hold_max_m, "<=", "m"),
-            Criterion(label, "height_rms_m", rms_z, c.height_rms_m, "<=", "m"),
-            Criterion(label, "height_max_m", max_z, c.height_max_m, "<=", "m"),
-            Criterion(label, "yaw_drift_rad_s", None if slope is None else abs(slope), c.yaw_drift_rad_s, "<=",
-                      "rad/s")]
+    out = [Criterion(label, "horizontal_rms_m", rms_h, c.hold_rms_m, "<=", "m"),
+           Criterion(label, "horizontal_max_m", max_h, c.hold_max_m, "<=", "m"),
+           Criterion(label, "height_rms_m", rms_z, c.height_rms_m, "<=", "m"),
+           Criterion(label, "height_max_m", max_z, c.height_max_m, "<=", "m"),
+           Criterion(label, "yaw_drift_rad_s", None if slope is None else abs(slope), c.yaw_drift_rad_s, "<=",
+                     "rad/s")]
     sv = w.servo[np.isfinite(w.servo)]
     mm = w.motor_max[np.isfinite(w.motor_max)]
     out += [Criterion(label, "servo_trim", _f(abs(np.mean(sv))) if len(sv) else None, c.servo_trim_max, "<=", "1"),
@@ -140,12 +144,12 @@ def evaluate_segment(rec: SegmentRecord, s: Series) -> tuple[list[Criterion], di
         a, b = np.array(rec.sp_start), np.array(rec.sp_end)
         d = b - a
         w = s.window(t0, t1)
-        cols = {0: ("x", w.x_m, "m"), 1: ("y", w.y_m, "m"), 2: ("height", w.height_m, "m"), 3: ("yaw", w.yaw_rad, "rad")}
+        cols = {0: ("x", w.x_m), 1: ("y", w.y_m), 2: ("height", w.height_m), 3: ("yaw", w.yaw_rad)}
         crit: list[Criterion] = []
         for k in range(4):
             if abs(d[k]) < 1e-6:
                 continue
-            name, y, unit = cols[k]
+            name, y = cols[k]
             band = max(c.settling_band * abs(d[k]), 0.02)
             r = step_response(w.t_s, y, float(a[k]), float(b[k]), band)
             figures[f"{name}_step"] = {"from": float(a[k]), "to": float(b[k]), **r}
