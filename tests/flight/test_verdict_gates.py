@@ -501,3 +501,61 @@ def test_runner_gates_ask_the_operator_only_off_loopback_and_only_when_the_rest_
     assert by_name(gates)["operator"].detail == "simulation (loopback links)"
     _, gates = _runner_gates(mavsdk="udpin://192.168.1.20:14540")                 # nobody to ask
     assert failed(gates) == ["operator"]
+
+
+# ------------------------------------------------------------------ the runner's in-flight check (HoverTest._check)
+def _checker(**state):
+    from tricopter_gcs.flight.runner import HoverTest, RunOptions
+
+    plan = parse_plan(PLAN.replace("[gates]", "[envelope]\nflow_min_height_m = 0.3\nsensor_timeout_s = 0.5\n[gates]"),
+                      "check.toml")
+    ht = HoverTest(plan, RunOptions(mavsdk_url="udpin://127.0.0.1:1", link_url=None))
+    ht._clock_ms = int(NOW * 1000)
+    ht.s = VehicleState(t_s=NOW, t_armed_s=NOW - 5.0, height_m=0.6, t_position_s=NOW, t_flow_s=NOW, flow_quality=200,
+                        t_range_s=NOW, battery_pct=90.0)
+    ht.s = replace(ht.s, **state)
+    ht._armed = True
+    ht.r.t_armed_s = NOW - 5.0
+    return ht
+
+
+def _stop_reason(ht, phase):
+    from tricopter_gcs.flight.runner import _Stop
+
+    try:
+        ht._check(phase)
+    except _Stop as stop:
+        return stop.args[0].reason
+    return None
+
+
+def test_runner_check_applies_the_flow_check_from_flow_min_height_up_in_holds_only():
+    assert _stop_reason(_checker(), "hold") is None
+    assert _stop_reason(_checker(t_flow_s=NOW - 1.0, height_m=0.3), "hold") == "flow_lost"
+    assert _stop_reason(_checker(t_flow_s=NOW - 1.0, height_m=0.3 - EPS), "hold") is None
+    assert _stop_reason(_checker(flow_quality=3, height_m=0.3 - EPS), "hold") is None
+    assert _stop_reason(_checker(flow_quality=3, height_m=0.3), "step") == "flow_quality"
+    # the take-off and the landing are not airborne phases: no flow, range or minimum-height check
+    assert _stop_reason(_checker(t_flow_s=None, t_range_s=None, height_m=0.05), "takeoff") is None
+    assert _stop_reason(_checker(t_range_s=None, height_m=0.05), "hold") == "min_height"
+    assert _stop_reason(_checker(t_range_s=None), "goto") == "range_lost"
+
+
+def test_runner_check_names_the_cause_when_the_vehicle_leaves_offboard():
+    ht = _checker(t_range_s=NOW - 0.3)
+    ht._offboard_started, ht._mode = True, (4, 3)
+    assert _stop_reason(ht, "hold") == "range_lost"          # 0.3 s > 0.25 s: named, inside the envelope's 0.5 s
+    ht = _checker()
+    ht._offboard_started, ht._mode = True, (4, 3)
+    assert _stop_reason(ht, "hold") == "vehicle_failsafe"
+    ht._mode = (G.MAIN_OFFBOARD, 0)
+    assert _stop_reason(ht, "hold") is None
+    ht = _checker()
+    ht._offboard_started, ht._mode = True, (4, 3)             # PX4's Hold flying a hold of a "hold" plan
+    ht.plan = replace(ht.plan, setpoints="hold")
+    assert _stop_reason(ht, "hold") is None and _stop_reason(ht, "step") == "vehicle_failsafe"
+    ht = _checker()
+    ht._armed = False
+    assert _stop_reason(ht, "hold") == "disarmed_in_flight"
+    ht.request_stop("SIGINT")
+    assert _stop_reason(ht, "hold") == "operator"
