@@ -324,3 +324,125 @@ def test_defaults_of_the_plan_format():
     assert (g.min_battery_pct, g.sensor_window_s, g.allow_param_diff) == (50.0, 1.0, False)
     assert (c.settle_s, c.settling_band, c.motor_headroom_min) == (3.0, 0.1, 0.1)
     assert math.isclose(Envelope().max_height_m * 0.9, 1.35)
+
+
+# ------------------------------------------------------------------ the set-point track and the nominal duration
+TRACK = '''[plan]
+name = "track"
+description = "every segment type"
+[envelope]
+box_half_m = 2.0
+max_height_m = 2.0
+[[segment]]
+type = "takeoff"
+height_m = 0.5
+climb_m_s = 0.25
+duration_s = 1.5
+[[segment]]
+type = "step"
+dx_m = 0.25
+dy_m = -0.5
+dz_m = 0.125
+dyaw_deg = 90
+duration_s = 3
+[[segment]]
+type = "goto"
+y_m = 0.75
+duration_s = 2
+[[segment]]
+type = "goto"
+x_m = -0.5
+height_m = 1.0
+yaw_deg = -45
+climb_m_s = 0.5
+duration_s = 4
+[[segment]]
+type = "hold"
+duration_s = 5
+[[segment]]
+type = "step"
+dz_m = -0.5
+duration_s = 2.5
+[[segment]]
+type = "land"
+duration_s = 0.5
+'''
+
+
+def test_set_point_track_of_every_segment_type(tmp_path):
+    p = load(tmp_path, TRACK)
+    q = math.pi / 2
+    assert p.setpoint_track() == [(0.0, 0.0, 0.5, 0.0), (0.25, -0.5, 0.625, q), (0.25, 0.75, 0.625, q),
+                                  (-0.5, 0.75, 1.0, math.radians(-45)), (-0.5, 0.75, 1.0, math.radians(-45)),
+                                  (-0.5, 0.75, 0.5, math.radians(-45)), (-0.5, 0.75, 0.0, math.radians(-45))]
+    # the take-off climbs 0.5 m at 0.25 m/s (2 s) and waits 1.5 s; every other segment counts its duration
+    assert p.nominal_duration_s() == 2.0 + 1.5 + 3 + 2 + 4 + 5 + 2.5 + 0.5
+    assert [s.label for s in p.segments] == ["1:takeoff", "2:step", "3:goto", "4:goto", "5:hold", "6:step", "7:land"]
+    s = p.segments
+    assert (s[0].height_m, s[0].climb_m_s, s[0].method) == (0.5, 0.25, "offboard")
+    assert (s[1].dx_m, s[1].dy_m, s[1].dz_m, s[1].dyaw_deg) == (0.25, -0.5, 0.125, 90.0)
+    assert (s[2].x_m, s[2].y_m, s[2].height_m, s[2].yaw_deg) == (None, 0.75, None, None)
+    assert (s[3].x_m, s[3].height_m, s[3].yaw_deg, s[3].climb_m_s) == (-0.5, 1.0, -45.0, 0.5)
+    assert (p.name, p.description, p.source, p.text) == ("track", "every segment type", str(tmp_path / "plan.toml"),
+                                                         TRACK)
+    assert (p.setpoints, p.setpoint_rate_hz, p.params_file) == ("offboard", 10.0, None)
+
+
+def test_nominal_duration_counts_the_climb_from_the_height_before():
+    from tricopter_gcs.flight.plan import parse_plan
+
+    text = TRACK.replace("height_m = 0.5\nclimb_m_s = 0.25", "height_m = 0.75\nclimb_m_s = 0.25")
+    p = parse_plan(text, "t.toml")
+    assert p.nominal_duration_s() == 3.0 + 1.5 + 3 + 2 + 4 + 5 + 2.5 + 0.5
+    assert p.source == "t.toml" and p.params_file is None
+
+
+# ------------------------------------------------------------------ messages: unit hints, tables, finite numbers
+def test_unknown_key_hints(tmp_path):
+    msg = refused(tmp_path, toml(criteria="motor_pct = 5"), "criteria.motor_pct", "5",
+                  "unknown key (wrong unit? this key is motor_headroom_min)")
+    msg = refused(tmp_path, toml(takeoff="height_cm = 50\nclimb_m_s = 0.5"), "segment[1].height_cm", "50",
+                  "unknown key (wrong unit? this key is height_m)")
+    msg = refused(tmp_path, toml(envelope="colour = 'red'"), "envelope.colour", "'red'", "unknown key (known: ")
+    assert "wrong unit" not in msg
+    assert msg.endswith("(known: abort_action, abort_hold_s, box_half_m, confirm_timeout_s, disarm_below_m, "
+                        "flow_min_height_m, max_height_m, max_speed_m_s, max_tilt_deg, max_time_s, "
+                        "max_yaw_rate_deg_s, min_battery_pct, min_flow_quality, min_height_m, sensor_timeout_s, "
+                        "telemetry_timeout_s)"), msg
+
+
+def test_segment_tables_and_finite_numbers(tmp_path):
+    refused(tmp_path, 'segment = [1]\n' + toml(segments=""), "segment[1]", "1", "expected a table")
+    refused(tmp_path, 'segment = "x"\n' + toml(segments=""), "segment", "'x'", "expected at least one [[segment]]")
+    refused(tmp_path, toml(hold="duration_s = 2\ncriteria = 3"), "segment[2].criteria", "3", "expected a table")
+    refused(tmp_path, toml(envelope="max_tilt_deg = nan"), "envelope.max_tilt_deg", "nan", "expected a finite number")
+    refused(tmp_path, toml(hold="duration_s = inf"), "segment[2].duration_s", "inf", "expected a finite number")
+    refused(tmp_path, toml(envelope="min_flow_quality = 50.5"), "envelope.min_flow_quality", "50.5",
+            "expected an integer")
+    refused(tmp_path, toml(takeoff='height_m = "0.5"'), "segment[1].height_m", "'0.5'", "expected a number")
+
+
+def test_params_file_absolute_or_without_a_base_dir_is_kept(tmp_path):
+    from tricopter_gcs.flight.plan import parse_plan
+
+    (tmp_path / "cfg.params").write_text("# nothing\n")
+    absolute = str(tmp_path / "cfg.params")
+    assert load(tmp_path, toml(plan=f'params_file = "{absolute}"')).params_file == absolute
+    assert parse_plan(toml(plan='params_file = "cfg.params"'), "p.toml").params_file == "cfg.params"
+    assert parse_plan(toml(plan='params_file = "cfg.params"'), "p.toml", base_dir=tmp_path).params_file == absolute
+
+
+def test_builtin_plans_and_criteria_fields(tmp_path, monkeypatch):
+    from tricopter_gcs.flight.plan import BUILTIN_PLANS, builtin_plan, criteria_fields
+
+    assert BUILTIN_PLANS == ("paper", "acceptance")
+    for name in BUILTIN_PLANS:
+        path = builtin_plan(name)
+        assert path.name == f"{name}.toml" and path.parent.name == "plans" and path.is_file()
+        p = load_plan(name)
+        assert p.source == str(path) and [s.type for s in p.segments][0] == "takeoff"
+    # a file of that name in the working folder is read instead of the built-in plan
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper").write_text(toml())
+    assert load_plan("paper").name == "v" and load_plan("paper").source == "paper"
+    assert criteria_fields() == list(plan_mod._LIMITS_CRITERIA)
