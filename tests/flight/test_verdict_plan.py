@@ -446,3 +446,75 @@ def test_builtin_plans_and_criteria_fields(tmp_path, monkeypatch):
     (tmp_path / "paper").write_text(toml())
     assert load_plan("paper").name == "v" and load_plan("paper").source == "paper"
     assert criteria_fields() == list(plan_mod._LIMITS_CRITERIA)
+
+
+# ------------------------------------------------------------------ every refusal, its whole line
+STEP = 'duration_s = 2\n\n[[segment]]\ntype = "step"\n{}\nduration_s = 2'
+_T = '[[segment]]\ntype = "takeoff"\nheight_m = 0.5\n'
+_H = '[[segment]]\ntype = "hold"\nduration_s = 1\n'
+_L = '[[segment]]\ntype = "land"\n'
+MESSAGES = [
+    (toml(envelope="box_half_m = true"), "envelope.box_half_m = True: expected a number"),
+    (toml(envelope="min_flow_quality = 50.5"), "envelope.min_flow_quality = 50.5: expected an integer"),
+    (toml(envelope="max_tilt_deg = nan"), "envelope.max_tilt_deg = nan: expected a finite number"),
+    (toml(envelope="box_half_m = 0.04"), "envelope.box_half_m = 0.04: expected >= 0.05"),
+    (toml(envelope="box_half_m = 50.5"), "envelope.box_half_m = 50.5: expected <= 50"),
+    (toml(takeoff="height_m = 0"), "segment[1].height_m = 0: expected > 0"),
+    ("plan = 3\n" + toml().replace('[plan]\nname = "v"\n', ""), "plan = 3: expected a table"),
+    (toml(criteria="motor_pct = 5"), "criteria.motor_pct = 5: unknown key (wrong unit? this key is "
+                                     "motor_headroom_min) (known: height_max_m, height_rms_m, hold_max_m, hold_rms_m, "
+                                     "motor_headroom_min, overshoot_pct, rise_s, servo_spread_max, servo_trim_max, "
+                                     "settle_s, settling_band, settling_s, yaw_drift_rad_s)"),
+    (toml(criteria="height_rms_cm = 5"), "criteria.height_rms_cm = 5: unknown key (wrong unit? this key is "
+                                         "height_rms_m) (known: height_max_m, height_rms_m, hold_max_m, hold_rms_m, "
+                                         "motor_headroom_min, overshoot_pct, rise_s, servo_spread_max, servo_trim_max, "
+                                         "settle_s, settling_band, settling_s, yaw_drift_rad_s)"),
+    (toml(criteria="hold_cm = 5"), "criteria.hold_cm = 5: unknown key (wrong unit? this key is hold_max_m) (known: "
+                                   "height_max_m, height_rms_m, hold_max_m, hold_rms_m, motor_headroom_min, "
+                                   "overshoot_pct, rise_s, servo_spread_max, servo_trim_max, settle_s, settling_band, "
+                                   "settling_s, yaw_drift_rad_s)"),
+    (toml(takeoff='height_m = 0.5\nmethod_x = 1'), "segment[1].method_x = 1: unknown key (wrong unit? this key is "
+                                                   "method) (known: climb_m_s, duration_s, height_m, method)"),
+    (toml(plan="author = 'x'"), "plan.author = 'x': unknown key (known: description, name, params_file, "
+                                "setpoint_rate_hz, setpoints)"),
+    (toml() + "\n[plan_b]\n", "plan_b = {}: unknown key (wrong unit? this key is plan) (known: criteria, envelope, "
+                              "gates, plan, segment)"),
+    (toml().replace('name = "v"', 'name = ""'), "plan.name = '': expected a non-empty string"),
+    (toml(plan="description = 5"), "plan.description = 5: expected a string"),
+    (toml(plan='setpoints = "manual"'), "plan.setpoints = 'manual': expected one of offboard, hold"),
+    (toml(plan='params_file = ""'), "plan.params_file = '': expected a file name"),
+    (toml(gates='allow_param_diff = 1'), "gates.allow_param_diff = 1: expected true or false"),
+    (toml(envelope='abort_action = "flip"'), "envelope.abort_action = 'flip': expected one of land, hold_then_land, "
+                                             "disarm"),
+    (toml(envelope="min_height_m = 1.5"), "envelope.min_height_m = 1.5: must be below envelope.max_height_m (1.5)"),
+    (toml(segments=""), "segment = None: expected at least one [[segment]]"),
+    ('segment = [1]\n' + toml(segments=""), "segment[1] = 1: expected a table"),
+    (toml(hold='duration_s = 2\ncriteria = 3'), "segment[2].criteria = 3: expected a table"),
+    (toml(segments=_T + '[[segment]]\ntype = "loiter"\n' + _L),
+     "segment[2].type = 'loiter': expected one of takeoff, hold, step, goto, land"),
+    (toml(takeoff='height_m = 0.5\nmethod = "manual"'), "segment[1].method = 'manual': expected one of px4, offboard"),
+    (toml(takeoff="climb_m_s = 0.5"), "segment[1].height_m = None: a takeoff needs height_m"),
+    (toml(hold="duration_s = 0"), "segment[2].duration_s = 0.0: a hold needs a duration_s > 0"),
+    (toml(segments=_H + _L), "segment[1].type = 'hold': the first segment must be a takeoff"),
+    (toml(segments=_T + _H), "segment[2].type = 'hold': the last segment must be a land"),
+    (toml(segments=_T + _L + _H + _L), "segment[2].type = 'land': takeoff only first, land only last"),
+    (toml(hold=STEP.format("dy_m = -0.85")), "segment[3] set-point x_m, y_m = (0.0, -0.85): outside 80 % of the "
+                                             "envelope box (envelope.box_half_m = 1)"),
+    (toml(envelope="max_height_m = 1.0", takeoff="height_m = 0.90001\nclimb_m_s = 0.5"),
+     "segment[1] set-point height_m = 0.9: above 90 % of envelope.max_height_m (1)"),
+    (toml(envelope="min_height_m = 0.2", takeoff="height_m = 0.24999\nclimb_m_s = 0.5"),
+     "segment[1] set-point height_m = 0.25: below envelope.min_height_m + 0.05 m (0.25)"),
+    (toml(envelope="max_time_s = 2.5"), "envelope.max_time_s = 2.5: shorter than the plan's nominal duration (3.0 s)"),
+]
+
+
+@pytest.mark.parametrize("text, line", MESSAGES, ids=[m[1].split(":")[0] for m in MESSAGES])
+def test_every_refusal_is_its_whole_line(tmp_path, text, line):
+    with pytest.raises(InputError) as ei:
+        load(tmp_path, text)
+    assert str(ei.value) == f"{tmp_path / 'plan.toml'}: {line}"
+
+
+def test_a_plan_without_a_plan_table_is_named_after_its_file(tmp_path):
+    p = load(tmp_path, toml().replace('[plan]\nname = "v"\n', ""))
+    assert (p.name, p.description, p.setpoints, p.setpoint_rate_hz) == ("plan", "", "offboard", 10.0)

@@ -189,10 +189,11 @@ class _V:
 
 
 def _unit_hint(key: str, allowed: set[str]) -> str:
-    """'height_cm' -> ' (units: did you mean height_m?)'."""
+    """'height_cm' -> ' (wrong unit? this key is height_m)': a known key that is the unknown one without its
+    last part, or starts with it. The first in sorted order when several do (the same hint on every run)."""
     stem = key.rsplit("_", 1)[0]
-    for a in allowed:
-        if a.rsplit("_", 1)[0] == stem or a.startswith(stem + "_"):
+    for a in sorted(allowed):
+        if a == stem or a.startswith(stem + "_"):
             return f" (wrong unit? this key is {a})"
     return ""
 
