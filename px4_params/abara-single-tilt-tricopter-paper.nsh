@@ -37,6 +37,10 @@ param set CA_SV_TL0_MAXA 90.0
 param set CA_SV_TL0_TD 270
 # THR_MDL_FAC: 1: w = m omega_max, F = CT m^2
 param set THR_MDL_FAC 1.0
+param set PWM_MAIN_FUNC4 0
+param set PWM_MAIN_FUNC6 0
+param set PWM_MAIN_FUNC7 0
+param set PWM_MAIN_FUNC8 0
 param set PWM_MAIN_FUNC1 101
 param set PWM_MAIN_MIN1 1000
 param set PWM_MAIN_MAX1 2000

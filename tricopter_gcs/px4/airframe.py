@@ -167,9 +167,21 @@ def geometry_as_written(v: TricopterParams) -> CAGeometry:
     return geometry_from_params(ca_params(v))
 
 
+#: PX4 v1.16's MAIN outputs (PWM_MAIN_FUNC1..8 in its parameter metadata, src/drivers/pwm_out/module.yaml)
+MAIN_OUTPUTS = 8
+#: output function "Disabled" (src/lib/mixer_module/output_functions.yaml)
+FUNCTION_DISABLED = 0
+
+
 def output_params(opts: OutputOptions) -> dict[str, int | float]:
-    """PWM_MAIN_FUNC/MIN/MAX/DIS for Motor1..3 and Servo1, and the servo's timer group rate."""
+    """PWM_MAIN_FUNC/MIN/MAX/DIS for Motor1..3 and Servo1, the servo's timer group rate, and every other MAIN
+    output disabled (FUNC 0), so that a function the vehicle had before (the stock tricopter's servo on MAIN4,
+    say) is not left driving a second output after the push."""
     out: dict[str, int | float] = {}
+    used = set(opts.motor_outputs) | {opts.servo_output}
+    for ch in range(1, MAIN_OUTPUTS + 1):
+        if ch not in used:
+            out[f"PWM_MAIN_FUNC{ch}"] = FUNCTION_DISABLED
     for k, ch in enumerate(opts.motor_outputs):
         out[f"PWM_MAIN_FUNC{ch}"] = 101 + k
         out[f"PWM_MAIN_MIN{ch}"] = opts.motor_pwm_min_us
