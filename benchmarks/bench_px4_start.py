@@ -121,6 +121,7 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             for k in range(a.starts):
                 r = one_start(build, k, Path(tmp))
+                r["load_average_1min"] = round(os.getloadavg()[0], 2)
                 rows.append(r)
                 print(json.dumps({key: r.get(key) for key in ("start", "ready", "ready_wall_s", "boots",
                                                                  "verify_push", "verify_sets", "log_differences",
@@ -134,6 +135,7 @@ def main() -> int:
                "extra_boots": sum(max(0, (r.get("boots") or 2) - 2) for r in rows), "hogs": a.hogs,
                "ready_wall_s_min": walls[0] if walls else None, "ready_wall_s_max": walls[-1] if walls else None,
                "ready_wall_s_median": walls[len(walls) // 2] if walls else None,
+               "load_average_1min_max": max((r["load_average_1min"] for r in rows), default=None),
                "machine": f"{platform.machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d")}
     print(f"bench_px4_start: {ok} of {len(rows)} starts ready and configured (verify push nothing to do, the log's "
           f"initial parameters the generated ones); {summary['extra_boots']} extra boot(s); ready in "
