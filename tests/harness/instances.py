@@ -21,9 +21,9 @@ from typing import Iterator
 __all__ = ["instance_ports", "take_instance", "release_instance", "instance", "LOCK_DIR"]
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "tricopter-gcs-test-ports"
-#: instances handed out: 20-199 (0-19 are left to a user's own `sitl up` on the same machine; PX4's system
-#: id is N+1, at most 255)
-FIRST, LAST = 20, 199
+#: instances handed out: 20-100 (0-19 are left to a user's own `sitl up` on the same machine; 100 is the
+#: highest instance `sitl up --autopilot px4` accepts)
+FIRST, LAST = 20, 100
 
 _held: dict[int, list[int]] = {}  # instance -> open lock file descriptors
 #: how many instances this process has taken (conftest checks that a test which takes one is marked ``loop``)
