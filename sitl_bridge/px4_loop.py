@@ -72,6 +72,7 @@ class Px4Loop:
         self.px4: Px4Process | None = None
         self.bridge: subprocess.Popen | None = None
         self.config_file: Path | None = None
+        self._heard_px4 = False
         self.report: dict[str, Any] = {"instance": cfg.instance, "autopilot": "px4", "px4_dir": cfg.build.label,
                                        "rootfs": str(self.rootfs), "boots": 0}
         self.ground_truth: Path | None = None
@@ -106,8 +107,11 @@ class Px4Loop:
         b, self.bridge = self.bridge, None
         if b is None:
             return {}
-        try:  # PX4 gone: the bridge's one session ends and it exits by itself
-            out, _ = b.communicate(timeout=10)
+        # PX4 gone: the bridge's one session ends and it exits by itself; a bridge that never had a session
+        # (PX4 stopped before it connected) waits for one, so it is stopped at once
+        had_session = self._heard_px4
+        try:
+            out, _ = b.communicate(timeout=10 if had_session else 0.5)
         except subprocess.TimeoutExpired:
             b.send_signal(signal.SIGINT)
             try:
@@ -124,6 +128,7 @@ class Px4Loop:
         from tricopter_gcs.link.connection import open_link
 
         self._start_bridge(log)
+        self._heard_px4 = False  # PX4's heartbeat comes only after it has connected to the bridge
         self.px4 = Px4Process(self.cfg.build, self.rootfs, self.cfg.instance, speed_factor=self._speed_factor())
         self.px4.start()
         self.report["boots"] += 1
@@ -139,6 +144,7 @@ class Px4Loop:
             raise LinkError((f"{why} while PX4 booted" if why else
                              f"PX4 (instance {self.cfg.instance}) sent no heartbeat within {HEARTBEAT_TIMEOUT_S:g} s")
                             + (f"; its console ends with:\n{tail}" if tail else "")) from exc
+        self._heard_px4 = True
         try:
             claim_api_link(self.cfg.instance)
         except LinkError:

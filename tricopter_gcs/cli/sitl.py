@@ -290,7 +290,8 @@ def run_bridge(args: argparse.Namespace) -> int:
         )
         for f in stats.log_files:
             sys.stdout.write(f"ground truth: {f}\n")
-    if stats.sessions == 0 and config.accept_timeout_s is not None:
+    if stats.sessions == 0 and config.accept_timeout_s is not None and stats.last_warning:
+        # the accept time-out ran out (its warning says so); stopped by a signal before a session is no error
         sys.stderr.write(f"tricopter-gcs: error: {stats.last_warning}\n")
         return LinkError.exit_code
     return 0
