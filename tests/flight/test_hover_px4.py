@@ -43,7 +43,7 @@ def test_acceptance_plan_on_real_px4(tmp_path, loop_instance):
         gt = lp.ground_truth()
     d = json.loads(out_s)
     assert rc == 0, (d["status"], d["message"], d["abort"])
-    assert d["n_passed"] == d["n_criteria"] >= 40
+    assert d["n_passed"] == d["n_criteria"] >= 40, ([(c["segment"], c["name"], c["verdict"]) for c in d["criteria"] if c["verdict"] != "pass"], d["n_passed"], d["n_criteria"])
     assert landed_and_disarmed_in_truth(gt)
     check_acceptance_truth(d, *truth_frame(gt, d))
 
