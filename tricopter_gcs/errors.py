@@ -1,7 +1,25 @@
 """Exceptions that the CLI turns into a one-line message and an exit code."""
 from __future__ import annotations
 
-__all__ = ["InputError", "LinkError", "VerificationError"]
+__all__ = ["InputError", "LinkError", "VerificationError", "cut", "MESSAGE_MAX"]
+
+#: the longest value a message quotes, and the longest one-line message the CLI prints
+VALUE_MAX = 80
+MESSAGE_MAX = 600
+
+
+def cut(value: object, limit: int = VALUE_MAX) -> str:
+    """``repr(value)`` for a message, one line and at most ``limit`` characters (then ``...``), so that a
+    20 MB value does not become a 20 MB error line. Strings are cut before ``repr`` to keep it cheap."""
+    if isinstance(value, (str, bytes)) and len(value) > limit:
+        text = repr(value[:limit])
+    else:
+        try:
+            text = repr(value)
+        except (ValueError, RecursionError):  # e.g. an int over Python's digit limit, a deeply nested list
+            text = f"<{type(value).__name__}>"
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 class InputError(ValueError):

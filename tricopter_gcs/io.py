@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -50,12 +49,10 @@ def read_text(path: str | os.PathLike[str]) -> str:
 
 
 def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    from tricopter_gcs.model.schema import parse_toml
+
     p = Path(path)
-    text = read_text(p)
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: invalid TOML: {exc}") from None
+    return parse_toml(read_text(p), str(p))
 
 
 def _resolve(kind: str, spec: str | os.PathLike[str] | None, default: str) -> Path:

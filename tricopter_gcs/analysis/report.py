@@ -22,7 +22,7 @@ import numpy as np
 
 from tricopter_gcs.analysis import flight, model_check
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
 
 __all__ = ["ReportOptions", "build_report", "analyse", "report_one", "run_batch", "map_logs", "compare",
            "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult"]
@@ -43,25 +43,32 @@ class ReportOptions:
 
 
 def load_thresholds(path: str | None = None) -> dict[str, dict[str, float]]:
-    import tomllib
+    """The check limits: the built-in file, with a user's file laid over it. A user's file may set any of the
+    built-in keys and nothing else (a misspelt key would otherwise be silently ignored); every value is a
+    positive finite number."""
+    import math
 
+    from tricopter_gcs.model.schema import parse_toml
+
+    text = resources.files("tricopter_gcs.analysis").joinpath("thresholds.toml").read_text("utf-8")
+    doc = parse_toml(text, "built-in thresholds")
     if path is None:
-        text = resources.files("tricopter_gcs.analysis").joinpath("thresholds.toml").read_text("utf-8")
-        src = "built-in thresholds"
-    else:
-        from tricopter_gcs.io import read_text
+        return doc
+    from tricopter_gcs.io import read_text
 
-        text, src = read_text(path), path
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{src}: invalid TOML: {exc}") from None
-    for sec, vals in doc.items():
+    user = parse_toml(read_text(path), path)
+    for sec, vals in user.items():
+        if sec not in doc:
+            raise InputError(f"{path}: unknown section [{cut(sec)[1:-1]}] (known: {', '.join(doc)})")
         if not isinstance(vals, dict):
-            raise InputError(f"{src}: [{sec}] must be a table of numbers")
+            raise InputError(f"{path}: [{sec}] must be a table of numbers, got {cut(vals)}")
         for k, v in vals.items():
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
-                raise InputError(f"{src}: {sec}.{k} = {v!r}: a positive number is needed")
+            if k not in doc[sec]:
+                raise InputError(f"{path}: unknown key {cut(sec + '.' + k)} (known in [{sec}]: "
+                                 f"{', '.join(doc[sec])})")
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0 or not math.isfinite(v):
+                raise InputError(f"{path}: {sec}.{k} = {cut(v)}: a positive number is needed")
+            doc[sec][k] = float(v)
     return doc
 
 

@@ -19,12 +19,12 @@ time (the timestamps of its messages). Every error names the file, the key and t
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
+from tricopter_gcs.model.schema import parse_toml
 
 __all__ = ["Plan", "Segment", "Envelope", "Gates", "Criteria", "parse_plan", "load_plan", "builtin_plan",
            "BUILTIN_PLANS", "SEGMENT_TYPES", "ABORT_ACTIONS", "SETPOINT_MODES"]
@@ -158,7 +158,7 @@ class _V:
         self.source = source
 
     def err(self, key: str, value: Any, why: str) -> InputError:
-        return InputError(f"{self.source}: {key} = {value!r}: {why}")
+        return InputError(f"{self.source}: {key if len(key) <= 80 else cut(key)} = {cut(value)}: {why}")
 
     def number(self, key: str, v: Any, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
                integer: bool = False) -> float:
@@ -166,7 +166,10 @@ class _V:
             raise self.err(key, v, "expected a number")
         if integer and not isinstance(v, int):
             raise self.err(key, v, "expected an integer")
-        f = float(v)
+        try:
+            f = float(v)
+        except OverflowError:  # an integer beyond any float
+            raise self.err(key, v, "expected a finite number") from None
         if not math.isfinite(f):
             raise self.err(key, v, "expected a finite number")
         if lo is not None and (f < lo or (lo_open and f == lo)):
@@ -247,10 +250,7 @@ def _fill(v: _V, where: str, t: Mapping[str, Any], cls: type, limits: Mapping[st
 def parse_plan(text: str, source: str = "<plan>", base_dir: str | Path | None = None) -> Plan:
     """Validate a plan's TOML text; InputError naming ``source``, the key and the value on the first problem."""
     v = _V(source)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: invalid TOML: {exc}") from None
+    doc = parse_toml(text, source)
     v.known("", doc, {"plan", "envelope", "gates", "criteria", "segment"})
     head = v.table("plan", doc.get("plan", {}))
     v.known("plan", head, {"name", "description", "params_file", "setpoints", "setpoint_rate_hz"})

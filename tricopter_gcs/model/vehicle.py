@@ -356,6 +356,6 @@ class TricopterParams:
 
 
 def raise_key(source: str, key: str, value: object, why: str) -> None:
-    from tricopter_gcs.errors import InputError
+    from tricopter_gcs.errors import InputError, cut
 
-    raise InputError(f"{source}: key '{key}' = {value!r} {why}")
+    raise InputError(f"{source}: key '{key}' = {cut(value)} {why}")

@@ -28,7 +28,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
 from tricopter_gcs.model.allocation import hover_trim
 from tricopter_gcs.model.dynamics import wrench
 from tricopter_gcs.model.vehicle import TricopterParams
@@ -87,37 +87,48 @@ class OutputOptions:
     #: add the indoor optical-flow estimator, arming and logging settings (tricopter_gcs.px4.indoor)
     indoor_flow: bool = True
     extra: dict[str, float] = field(default_factory=dict)
+    #: the options file, for messages
+    source: str = field(default="<options>", compare=False)
 
     def check(self, source: str = "<options>") -> None:
         outs = list(self.motor_outputs) + [self.servo_output]
         if len(set(outs)) != len(outs) or any(not 1 <= o <= 8 for o in outs):
-            raise InputError(f"{source}: outputs {outs} must be distinct MAIN channels 1..8")
+            raise InputError(f"{source}: outputs {cut(outs)} must be distinct MAIN channels 1..8")
         if self.servo_timer_group is not None and not 0 <= self.servo_timer_group <= 3:
-            raise InputError(f"{source}: servo_timer_group = {self.servo_timer_group} must be 0..3")
+            raise InputError(f"{source}: servo_timer_group = {cut(self.servo_timer_group)} must be 0..3")
         if not self.trim_margin >= 1.0:
-            raise InputError(f"{source}: trim_margin = {self.trim_margin} must be >= 1")
+            raise InputError(f"{source}: trim_margin = {cut(self.trim_margin)} must be >= 1")
 
 
 def options_from_mapping(data: Mapping[str, Any], source: str = "<options>") -> OutputOptions:
-    """Options from a parsed TOML document with one ``[px4_output]`` table; unknown keys are errors."""
-    known = {f.name for f in fields(OutputOptions)}
-    extra_keys = set(data) - {"px4_output"}
-    if extra_keys:
-        raise InputError(f"{source}: unknown section(s) {sorted(extra_keys)} (only [px4_output])")
-    sec = dict(data.get("px4_output", {}))
-    bad = set(sec) - known
-    if bad:
-        raise InputError(f"{source}: unknown key 'px4_output.{sorted(bad)[0]}'")
-    if "motor_outputs" in sec:
-        sec["motor_outputs"] = tuple(int(x) for x in sec["motor_outputs"])
-        if len(sec["motor_outputs"]) != 3:
-            raise InputError(f"{source}: key 'px4_output.motor_outputs' needs 3 channels")
-    if sec.get("servo_timer_group", 0) in (-1, "none"):
-        sec["servo_timer_group"] = None
-    try:
-        opts = OutputOptions(**sec)
-    except TypeError as exc:
-        raise InputError(f"{source}: {exc}") from None
+    """Options from a parsed TOML document with one ``[px4_output]`` table. Every key is typed: a string where
+    a number or true/false is wanted, a float where a whole number is wanted, an unknown key: InputError."""
+    from tricopter_gcs.model.schema import Section
+
+    root = Section(data, source)
+    sec = root.section("px4_output", optional=True)
+    root.done()
+    if sec is None:
+        return OutputOptions(source=source)
+    d = OutputOptions()
+    kw: dict[str, Any] = {"source": source}
+    for name in ("airframe_id", "servo_output", "motor_pwm_min_us", "motor_pwm_max_us", "motor_pwm_disarmed_us",
+                 "servo_pwm_min_us", "servo_pwm_max_us", "servo_pwm_disarmed_us", "servo_rate_hz"):
+        kw[name] = sec.integer(name, default=getattr(d, name))
+    kw["motor_outputs"] = sec.integers("motor_outputs", count=3, default=d.motor_outputs)
+    if sec.has("servo_timer_group") and sec.raw("servo_timer_group") in ("none", -1):
+        kw["servo_timer_group"] = None  # "none" or -1: leave the timers at PX4's default
+    else:
+        kw["servo_timer_group"] = sec.integer("servo_timer_group", default=d.servo_timer_group)
+    kw["trim_margin"] = sec.number("trim_margin", default=d.trim_margin)
+    kw["indoor_flow"] = sec.boolean("indoor_flow", default=d.indoor_flow)
+    extra = sec.section("extra", optional=True)
+    if extra is not None:
+        # whole numbers stay whole (INT32 parameters); anything else must be a finite number
+        kw["extra"] = {k: extra.integer(k) if type(extra.raw(k)) is int else extra.number(k) for k in extra.keys()}
+        extra.done()
+    sec.done()
+    opts = OutputOptions(**kw)
     opts.check(source)
     return opts
 

@@ -165,6 +165,10 @@ def generate(
     frame["MC_AIRMODE"] = 0
     for k, val in opts.extra.items():
         frame[k] = val
+    try:  # the values that come from the options file: the message names it
+        check_params({**outputs, **opts.extra}, ver)
+    except InputError as exc:
+        raise InputError(f"{opts.source}: [px4_output]: {exc}") from None
     check_params(frame, ver)
 
     # --- gains

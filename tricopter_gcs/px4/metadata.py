@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from importlib import resources
 from typing import Iterable, Literal, Mapping
 
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
 
 __all__ = [
     "SUPPORTED_PX4_VERSIONS",
@@ -68,29 +68,31 @@ class ParamMeta:
         if isinstance(value, bool):
             value = int(value)
         if not isinstance(value, (int, float)):
-            raise InputError(f"parameter {self.name} = {value!r}: not a number")
+            raise InputError(f"parameter {self.name} = {cut(value)}: not a number")
+        if isinstance(value, int) and not -(2**63) <= value < 2**63:  # beyond any PX4 type (and float())
+            raise InputError(f"parameter {self.name} = {cut(value)}: out of range")
         if self.type == "INT32":
             if isinstance(value, float) and (not math.isfinite(value) or value != int(value)):
-                raise InputError(f"parameter {self.name} = {value!r}: INT32 parameter needs an integer value")
+                raise InputError(f"parameter {self.name} = {cut(value)}: INT32 parameter needs an integer value")
             value = int(value)
             if not -(2**31) <= value < 2**31:
-                raise InputError(f"parameter {self.name} = {value!r}: outside the INT32 range")
+                raise InputError(f"parameter {self.name} = {cut(value)}: outside the INT32 range")
         elif not math.isfinite(float(value)):
-            raise InputError(f"parameter {self.name} = {value!r}: not a finite number")
+            raise InputError(f"parameter {self.name} = {cut(value)}: not a finite number")
         # PX4 stores floats in 32 bits: compare with a relative slack of float32 precision
         lo, hi = self.min, self.max
         tol = 0.0 if self.type == "INT32" else 1e-6 * max(1.0, abs(float(value)))
         if lo is not None and value < lo - tol:
             raise InputError(
-                f"parameter {self.name} = {value!r}: below PX4's minimum {lo}{_u(self.unit)}"
+                f"parameter {self.name} = {cut(value)}: below PX4's minimum {lo}{_u(self.unit)}"
             )
         if hi is not None and value > hi + tol:
             raise InputError(
-                f"parameter {self.name} = {value!r}: above PX4's maximum {hi}{_u(self.unit)}"
+                f"parameter {self.name} = {cut(value)}: above PX4's maximum {hi}{_u(self.unit)}"
             )
         if self.values is not None and lo is None and hi is None and int(value) not in self.values:
             raise InputError(
-                f"parameter {self.name} = {value!r}: not one of PX4's values {list(self.values)}"
+                f"parameter {self.name} = {cut(value)}: not one of PX4's values {list(self.values)}"
             )
 
 
@@ -147,7 +149,7 @@ def check_param(name: str, value: float | int, version: str) -> ParamMeta:
     table = _load_table(normalise_version(version))[0]
     meta = table.get(name)
     if meta is None:
-        raise InputError(f"parameter {name} = {value!r}: unknown in PX4 v{normalise_version(version)}")
+        raise InputError(f"parameter {cut(name, 40)[1:-1]} = {cut(value)}: unknown in PX4 v{normalise_version(version)}")
     meta.check(value)
     return meta
 
@@ -176,6 +178,6 @@ def check_params(
             want = {"INT32": ("INT32",), "FLOAT": ("FLOAT", "REAL32")}[meta.type]
             if tname not in want:
                 raise InputError(
-                    f"parameter {name} = {value!r}: type {tname} but PX4 v{normalise_version(version)} "
+                    f"parameter {name} = {cut(value)}: type {tname} but PX4 v{normalise_version(version)} "
                     f"has {meta.type}"
                 )

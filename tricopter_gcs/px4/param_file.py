@@ -22,7 +22,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType, float32, is_valid_param_name
 
 __all__ = [
@@ -86,22 +86,23 @@ def _strip_text(text: str) -> str:
 def _parse_value(tok: str, t: ParamType, where: str, name: str) -> int | float:
     if t is ParamType.INT32:
         if not _INT_RE.match(tok):
-            raise InputError(f"{where}: {name}: INT32 value {tok!r} is not an integer")
-        v = int(tok)
+            raise InputError(f"{where}: {name}: INT32 value {cut(tok)} is not an integer")
+        # more than 12 digits is out of range anyway (and int() refuses over 4300 digits)
+        v = int(tok) if len(tok) <= 12 else 2**63
         if not -(2**31) <= v <= 2**31 - 1:
-            raise InputError(f"{where}: {name}: INT32 value {v} outside [-2147483648, 2147483647]")
+            raise InputError(f"{where}: {name}: INT32 value {cut(tok)} outside [-2147483648, 2147483647]")
         return v
     if not _FLOAT_RE.match(tok):
         if tok.lower().lstrip("+-") in ("nan", "inf", "infinity"):
-            raise InputError(f"{where}: {name}: value {tok!r} is not a finite number")
-        raise InputError(f"{where}: {name}: REAL32 value {tok!r} is not a number")
+            raise InputError(f"{where}: {name}: value {cut(tok)} is not a finite number")
+        raise InputError(f"{where}: {name}: REAL32 value {cut(tok)} is not a number")
     v = float(tok)
     try:
         f = float32(v)
     except OverflowError:
         f = math.inf
     if not math.isfinite(f):
-        raise InputError(f"{where}: {name}: REAL32 value {tok!r} outside the float32 range")
+        raise InputError(f"{where}: {name}: REAL32 value {cut(tok)} outside the float32 range")
     return f
 
 
@@ -125,7 +126,7 @@ def parse_qgc_params(text: str, source: str = "<text>") -> tuple[ParamSet, QgcHe
             m = re.match(r"^\s*#\s*(Stack|Vehicle|Version|Git Revision)\s*:\s*(.*?)\s*$", line)
             if m:
                 header[m.group(1)] = m.group(2)
-            m = re.match(r"^\s*#\s*Onboard parameters for [Vv]ehicle\s+(\d+)", line)
+            m = re.match(r"^\s*#\s*Onboard parameters for [Vv]ehicle\s+(\d{1,3})\b", line)
             if m:
                 header["vehicle_id"] = m.group(1)
             continue
@@ -136,18 +137,20 @@ def parse_qgc_params(text: str, source: str = "<text>") -> tuple[ParamSet, QgcHe
             )
         sys_s, comp_s, name, val_s, type_s = (c.strip() for c in cols)
         try:
+            if len(sys_s) > 6 or len(comp_s) > 6:
+                raise ValueError
             sysid, compid = int(sys_s), int(comp_s)
         except ValueError:
-            raise InputError(f"{where}: vehicle id {sys_s!r} and component id {comp_s!r} must be integers") from None
+            raise InputError(f"{where}: vehicle id {cut(sys_s)} and component id {cut(comp_s)} must be integers 0..255") from None
         if not (0 <= sysid <= 255 and 0 <= compid <= 255):
             raise InputError(f"{where}: vehicle id {sysid} / component id {compid} outside 0..255")
         if not is_valid_param_name(name):
-            raise InputError(f"{where}: invalid parameter name {name!r} (1-16 characters A-Z a-z 0-9 _)")
+            raise InputError(f"{where}: invalid parameter name {cut(name)} (1-16 characters A-Z a-z 0-9 _)")
         try:
-            t = ParamType.from_code(int(type_s))
+            t = ParamType.from_code(int(type_s) if len(type_s) <= 6 else -1)
         except ValueError:
             raise InputError(
-                f"{where}: {name}: unknown type code {type_s!r} (PX4 uses 6 = INT32 or 9 = REAL32)"
+                f"{where}: {name}: unknown type code {cut(type_s)} (PX4 uses 6 = INT32 or 9 = REAL32)"
             ) from None
         value = _parse_value(val_s, t, where, name)
         vehicle_ids.setdefault(sysid, lineno)
@@ -247,7 +250,7 @@ def parse_nsh(text: str, source: str = "<text>") -> NshScript:
         m = _NSH_RE.match(line)
         if not m:
             if re.match(r"^param(\s|$)", line):
-                raise InputError(f"{where}: unsupported param command {line!r} (use 'param set NAME VALUE')")
+                raise InputError(f"{where}: unsupported param command {cut(line)} (use 'param set NAME VALUE')")
             ignored.append(lineno)
             continue
         cmd, rest = m.group(1), m.group(2).split()
@@ -256,10 +259,10 @@ def parse_nsh(text: str, source: str = "<text>") -> NshScript:
         if cmd == "set" and len(rest) == 3 and rest[2] == "fail":
             rest = rest[:2]
         if len(rest) != 2:
-            raise InputError(f"{where}: expected 'param {cmd} NAME VALUE', got {line!r}")
+            raise InputError(f"{where}: expected 'param {cmd} NAME VALUE', got {cut(line)}")
         name, tok = rest
         if not is_valid_param_name(name):
-            raise InputError(f"{where}: invalid parameter name {name!r} (1-16 characters A-Z a-z 0-9 _)")
+            raise InputError(f"{where}: invalid parameter name {cut(name)} (1-16 characters A-Z a-z 0-9 _)")
         t = ParamType.INT32 if _INT_RE.match(tok) else ParamType.REAL32
         value = _parse_value(tok, t, where, name)
         if name in found:
