@@ -5,6 +5,7 @@ Pure modules take and return text or mappings; this module does the reading and 
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from importlib import resources
 from pathlib import Path
@@ -18,6 +19,8 @@ __all__ = [
     "write_text_atomic",
     "write_bytes_atomic",
     "builtin_path",
+    "check_output_dir",
+    "check_output_file",
     "load_vehicle",
     "load_gains",
     "PAPER_VEHICLE",
@@ -55,6 +58,39 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     return parse_toml(read_text(p), str(p))
 
 
+def check_output_dir(path: str | os.PathLike[str], option: str = "--out") -> Path:
+    """Before any work: ``path`` is, or can be created as, a folder this process may write into. The nearest
+    existing ancestor must be a folder (a file in its place is refused) and writable; InputError otherwise."""
+    out = Path(path)
+    for parent in [out, *out.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"{option} {out}: {parent} exists and is not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise InputError(f"{option} {out}: {parent} is not writable")
+            return out
+    return out
+
+
+def check_output_file(path: str | os.PathLike[str], option: str = "-o") -> Path:
+    """Before any work: ``path`` can be written as a file (its folder as in :func:`check_output_dir`; an
+    existing folder of that name, or an existing file that may not be replaced, is refused)."""
+    out = Path(path)
+    if out.is_dir():
+        raise InputError(f"{option} {out}: is a folder, not a file")
+    if out.exists() and not os.access(out, os.W_OK):
+        raise InputError(f"{option} {out}: is not writable")
+    parent = out.parent
+    for anc in [parent, *parent.parents]:
+        if anc.exists():
+            if not anc.is_dir():
+                raise InputError(f"{option} {out}: {anc} exists and is not a folder")
+            if not os.access(anc, os.W_OK | os.X_OK):
+                raise InputError(f"{option} {out}: {anc} is not writable")
+            break
+    return out
+
+
 def _resolve(kind: str, spec: str | os.PathLike[str] | None, default: str) -> Path:
     if spec is None:
         spec = default
@@ -80,10 +116,36 @@ def load_gains(spec: str | os.PathLike[str] | None = None):
     return CascadeGains.from_mapping(read_toml(path), source=str(path))
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it where Linux shows it (/proc/self/status, Linux >= 4.7);
+    elsewhere set and restored at once."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _new_file_mode(path: Path) -> int:
+    """The mode the written file gets: an existing file keeps its mode; a new one gets what open() would give
+    (0666 less the umask). mkstemp alone would make every file 0600."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~_umask()
+
+
 def _atomic(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = _new_file_mode(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

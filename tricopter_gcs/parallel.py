@@ -35,7 +35,7 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.errors import InputError, LinkError, cut
 
 __all__ = ["MapResult", "Executor", "map_chunks", "parse_scheduler", "describe", "lean_environment", "LEAN_CONFIG",
            "SCHEDULER_HELP"]
@@ -56,7 +56,8 @@ LEAN_CONFIG = {
     "distributed.admin.tick.interval": "1s",
     "distributed.scheduler.work-stealing-interval": "1s",
 }
-_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ucx|ws|wss)://)?[^\s/:]+(?::\d{1,5})?$")
+#: a Dask scheduler address; the port is required (Dask has no default for tcp:// and raises ValueError)
+_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ucx|ws|wss)://)?[^\s/:]+:(\d{1,5})$")
 
 
 @dataclass(frozen=True)
@@ -72,13 +73,14 @@ def parse_scheduler(value: str | None) -> tuple[str, Any]:
         return "here", None
     v = value.strip()
     if v.startswith("local"):
-        m = re.fullmatch(r"local:(\d+)", v)
+        m = re.fullmatch(r"local:(\d{1,4})", v)
         if not m or int(m.group(1)) < 1:
-            raise InputError(f"--scheduler {value!r}: expected local:N with N >= 1 worker processes")
+            raise InputError(f"--scheduler {cut(value)}: expected local:N with N >= 1 worker processes")
         return "local", int(m.group(1))
-    if not _ADDRESS.match(v):
-        raise InputError(f"--scheduler {value!r}: expected local:N or a Dask scheduler address like "
-                         "tcp://HOST:PORT")
+    m = _ADDRESS.match(v)
+    if not m or not 0 < int(m.group(2)) <= 65535:
+        raise InputError(f"--scheduler {cut(value)}: expected local:N or a Dask scheduler address like "
+                         "tcp://HOST:PORT (port 1..65535)")
     return "address", v
 
 

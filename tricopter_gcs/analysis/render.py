@@ -6,9 +6,20 @@ import base64
 import html as _h
 import json
 import math
+import re
 from typing import Any
 
 __all__ = ["to_json", "markdown", "html", "index_html", "index_markdown", "compare_markdown"]
+
+#: control characters other than TAB and newline (C0, DEL, C1): a corrupt log's strings may hold any byte
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def _printable(text: str) -> str:
+    """The page with every control character shown as ``\\xNN`` (a NUL in a log message must not reach
+    the HTML or Markdown file raw: browsers and Markdown tools stop or misrender there)."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
 
 ORDER = ("facts", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
 
@@ -89,6 +100,10 @@ def _headline(rep: dict) -> list[str]:
 
 
 def markdown(rep: dict) -> str:
+    return _printable(_markdown(rep))
+
+
+def _markdown(rep: dict) -> str:
     out = [f"# Flight report: {rep['name']}", ""] + _headline(rep) + [""]
     for s in _sections(rep):
         out.append(f"## {s['title']}")
@@ -137,6 +152,10 @@ def _html_table(t: dict, max_rows: int = 80) -> str:
 
 
 def html(rep: dict) -> str:
+    return _printable(_html(rep))
+
+
+def _html(rep: dict) -> str:
     from tricopter_gcs.analysis.svg import figure_svg
 
     e = _h.escape
@@ -202,7 +221,7 @@ def _index_rows(results: list) -> list[list[Any]]:
 
 
 def index_markdown(results: list) -> str:
-    return "# Flight reports\n\n" + _md_table({"title": f"{len(results)} logs", "columns": _COLS, "rows": _index_rows(results)}, 10000)
+    return _printable("# Flight reports\n\n" + _md_table({"title": f"{len(results)} logs", "columns": _COLS, "rows": _index_rows(results)}, 10000))
 
 
 def index_html(results: list) -> str:
@@ -214,5 +233,6 @@ def index_html(results: list) -> str:
         link = f"<a href='{e(r.files['html'].rsplit('/', 1)[-1])}'>{name}</a>" if r.files.get("html") else name
         body.append(f"<tr><td>{link}</td>{cells}</tr>")
     head = "".join(f"<th>{e(c)}</th>" for c in _COLS)
-    return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight reports</title><style>{CSS}</style>"
-            f"</head><body><h1>Flight reports ({len(results)} logs)</h1><table><tr>{head}</tr>{''.join(body)}</table></body></html>\n")
+    return _printable(f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight reports</title>"
+                      f"<style>{CSS}</style></head><body><h1>Flight reports ({len(results)} logs)</h1><table><tr>{head}"
+                      f"</tr>{''.join(body)}</table></body></html>\n")

@@ -174,10 +174,20 @@ def _checks(secs: dict, thr: dict, v, fitted: dict) -> list[dict]:
     return out
 
 
+def _with_data(d: ULogData) -> ULogData:
+    """A log without one logged topic (cut to its header, or inside its definitions) has nothing to report:
+    InputError (exit 2, nothing written) rather than a report that calls it complete."""
+    if not d.topics:
+        why = f" ({cut(d.parser_notes[0], 160)[1:-1]})" if d.parser_notes else ""
+        raise InputError(f"{d.path}: empty log: {d.path.stat().st_size if d.path.exists() else 0} bytes and no "
+                         f"logged data{why}")
+    return d
+
+
 def build_report(path: str | os.PathLike[str], options: ReportOptions = ReportOptions()) -> dict:
     """Load and analyse one log (InputError when the file cannot be read at all)."""
     t0 = time.perf_counter()
-    d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
+    d = _with_data(load_ulog(path, time_limit_s=options.parse_time_limit_s))
     t_load = time.perf_counter() - t0
     rep = analyse(d, options)
     rep["load_s"] = t_load
@@ -281,7 +291,7 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
     from tricopter_gcs.io import write_text_atomic
 
     try:
-        d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
+        d = _with_data(load_ulog(path, time_limit_s=options.parse_time_limit_s))
         rep = analyse(d, options)
         files: dict[str, str] = {}
         if options.out:

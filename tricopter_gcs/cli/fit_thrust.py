@@ -22,6 +22,10 @@ def run(args: argparse.Namespace) -> int:
     from tricopter_gcs.io import read_text
     from tricopter_gcs.model.thrust_fit import fit_thrust, parse_thrust_csv
 
+    if args.plot:
+        from tricopter_gcs.io import check_output_file
+
+        check_output_file(args.plot, "--plot")
     path = Path(args.csv)
     fit = fit_thrust(parse_thrust_csv(read_text(path), str(path)))
     d = fit.to_dict()

@@ -55,12 +55,13 @@ def _resolve_path(kind: str, spec: str) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     from tricopter_gcs import __version__
-    from tricopter_gcs.io import load_gains, load_vehicle, read_toml, write_text_atomic
+    from tricopter_gcs.io import check_output_dir, load_gains, load_vehicle, read_toml, write_text_atomic
     from tricopter_gcs.px4.airframe import OutputOptions, options_from_mapping
     from tricopter_gcs.px4.generate import Provenance, generate
     from tricopter_gcs.px4.metadata import normalise_version
 
     version = normalise_version(args.px4)  # fail early on an unknown version
+    check_output_dir(args.out)  # before the simulations
     vehicle = load_vehicle(args.vehicle)
     gains = load_gains(args.gains)
     opts = OutputOptions()
@@ -86,16 +87,9 @@ def run(args: argparse.Namespace) -> int:
     result = generate(vehicle, gains, version, opts, prov, simulate=not args.no_sim)
 
     out = Path(args.out)
-    # the output folders must be usable before the first file is written
-    for rel in {str(Path(r).parent) for r in result.files}:
-        d = out / rel
-        for parent in [d, *d.parents]:
-            if parent.exists():
-                if not parent.is_dir():
-                    raise InputError(f"--out {out}: {parent} exists and is not a folder")
-                if not os.access(parent, os.W_OK | os.X_OK):
-                    raise InputError(f"--out {out}: {parent} is not writable")
-                break
+    # the output subfolders (a file named mixer/ in --out) are refused before the first file is written
+    for rel in sorted({str(Path(r).parent) for r in result.files}):
+        check_output_dir(out / rel)
     written = []
     for rel, text in result.files.items():
         try:

@@ -64,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
     if link_url == "none":
         link_url = None
     out = Path(args.out) if args.out else Path("hover-results") / f"{plan.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
+    from tricopter_gcs.io import check_output_dir
+
+    check_output_dir(out)  # before the flight, not after it
     live = sys.stderr.isatty() and not args.json
 
     def progress(d: dict) -> None:

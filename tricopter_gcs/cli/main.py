@@ -11,10 +11,11 @@ import importlib
 import importlib.util
 import json
 import logging
+import math
 import sys
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
-from tricopter_gcs.errors import InputError, LinkError, VerificationError
+from tricopter_gcs.errors import MESSAGE_MAX, InputError, LinkError, VerificationError
 
 __all__ = ["build_parser", "main", "entrypoint", "add_vehicle_option", "add_json_option", "emit_json"]
 
@@ -47,7 +48,25 @@ def add_json_option(p: argparse.ArgumentParser) -> None:
 
 
 def emit_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    """One JSON object on stdout. Always valid JSON: a NaN or infinity (no value, e.g. R^2 of a constant)
+    becomes null, and ``allow_nan=False`` guarantees that no bare ``NaN``/``Infinity`` is ever printed."""
+    sys.stdout.write(json.dumps(_finite(obj), indent=2, sort_keys=False, default=_json_default,
+                                allow_nan=False) + "\n")
+
+
+def _finite(o: Any) -> Any:
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if o is None or isinstance(o, (str, int)):
+        return o
+    try:
+        return _finite(_json_default(o))
+    except TypeError:
+        return o  # json.dumps reports it (its default= raises the same TypeError)
 
 
 def _json_default(o: Any) -> Any:
@@ -63,7 +82,7 @@ def _json_default(o: Any) -> Any:
 def build_parser() -> argparse.ArgumentParser:
     from tricopter_gcs import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="tricopter-gcs",
         description="Single-tilt tricopter toolkit for PX4: model, simulation, PX4 configuration, "
         "MAVLink parameters, SITL/HITL bridge.",
@@ -78,11 +97,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class _ArgumentParserExit(Exception):
-    pass
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (``tricopter-gcs: error: ...``, exit 2) and, with
+    ``--json`` on the command line, also as a JSON object on stdout."""
+
+    def error(self, message: str) -> NoReturn:
+        where = self.prog.removeprefix("tricopter-gcs").strip()
+        _error_out(f"{where + ': ' if where else ''}{message} (see --help)", 2, "--json" in _ARGV)
+        sys.exit(2)
+
+
+#: the argv of the running main() (argparse errors need to know whether --json was given)
+_ARGV: list[str] = []
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    _ARGV[:] = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
@@ -90,27 +120,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
+    as_json = bool(getattr(args, "json", False))
     try:
         return int(args.func(args) or 0)
-    except InputError as exc:
-        _one_line_error(exc)
-        return InputError.exit_code
-    except VerificationError as exc:
-        _one_line_error(exc)
-        return VerificationError.exit_code
-    except LinkError as exc:
-        _one_line_error(exc)
-        return LinkError.exit_code
+    except (InputError, VerificationError, LinkError) as exc:
+        return _error_out(str(exc), exc.exit_code, as_json)
     except KeyboardInterrupt:
-        sys.stderr.write("interrupted\n")
-        return 130
+        return _error_out("interrupted", 130, as_json, prefix="")
     except BrokenPipeError:  # output piped into `head` and closed early
         return 0
 
 
-def _one_line_error(exc: BaseException) -> None:
-    msg = " ".join(str(exc).split())
-    sys.stderr.write(f"tricopter-gcs: error: {msg}\n")
+def _error_out(message: str, code: int, as_json: bool, prefix: str = "tricopter-gcs: error: ") -> int:
+    """The one error line on stderr (whitespace folded, cut to MESSAGE_MAX characters) and, with --json, the
+    same as ``{"error": ..., "exit_code": ...}`` on stdout, so that a JSON reader always gets an object."""
+    msg = " ".join(message.split())
+    if len(msg) > MESSAGE_MAX:
+        msg = msg[:MESSAGE_MAX] + "..."
+    sys.stderr.write(f"{prefix}{msg}\n")
+    if as_json:
+        try:
+            sys.stdout.write(json.dumps({"error": msg, "exit_code": code}) + "\n")
+            sys.stdout.flush()
+        except (BrokenPipeError, ValueError):  # stdout closed
+            pass
+    return code
 
 
 def entrypoint() -> None:

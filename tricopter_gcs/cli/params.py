@@ -190,6 +190,10 @@ def _pull(args: argparse.Namespace) -> int:
     from tricopter_gcs.io import write_text_atomic
     from tricopter_gcs.px4.param_file import format_qgc_params
 
+    if args.output:
+        from tricopter_gcs.io import check_output_file
+
+        check_output_file(args.output, "-o")  # before the download
     info, rep, _ = _pull_vehicle(args)
     text = format_qgc_params(rep.params, _header_for(info))
     if args.output:

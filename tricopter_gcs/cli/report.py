@@ -53,6 +53,15 @@ def run(args: argparse.Namespace) -> int:
 
     load_thresholds(args.thresholds)
     load_vehicle(args.vehicle)
+    if args.scheduler is not None:
+        from tricopter_gcs.parallel import parse_scheduler
+
+        parse_scheduler(args.scheduler)
+    from tricopter_gcs.io import check_output_dir, check_output_file
+
+    check_output_dir(args.out)
+    if args.fit_vehicle:
+        check_output_file(args.fit_vehicle, "--fit-vehicle")
     if len(args.logs) == 1:
         if args.against:
             rep = build_report(args.logs[0], opts)

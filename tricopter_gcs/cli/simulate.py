@@ -60,10 +60,11 @@ def _scenario(args):
 
 def run(args: argparse.Namespace) -> int:
     from tricopter_gcs.errors import InputError
-    from tricopter_gcs.io import load_gains, load_vehicle
+    from tricopter_gcs.io import check_output_dir, load_gains, load_vehicle
     from tricopter_gcs.parallel import parse_scheduler
 
     parse_scheduler(args.scheduler)
+    check_output_dir(args.out)
     vehicle = load_vehicle(args.vehicle)
     gains = load_gains(args.gains)
     scenario = _scenario(args)

@@ -36,11 +36,13 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from tricopter_gcs.errors import InputError
-    from tricopter_gcs.io import load_gains, load_vehicle, write_text_atomic
+    from tricopter_gcs.io import check_output_file, load_gains, load_vehicle, write_text_atomic
     from tricopter_gcs.parallel import Executor, describe, parse_scheduler
     from tricopter_gcs.sim.tune import GRID_SIZE, tune
 
     parse_scheduler(args.scheduler)
+    if args.output:
+        check_output_file(args.output, "-o")  # before the search, not after it
     vehicle = load_vehicle(args.vehicle)
     base = load_gains(args.base)
     with Executor(args.scheduler) as ex:

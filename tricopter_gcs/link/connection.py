@@ -28,6 +28,7 @@ import collections
 import functools
 import logging
 import os
+import re
 import select
 import socket
 import time
@@ -35,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.errors import InputError, LinkError, cut
 from tricopter_gcs.link import serial_port
 from tricopter_gcs.link.codec import message_id
 from tricopter_gcs.link.param_wire import ParamCodec
@@ -64,17 +65,29 @@ class Endpoint:
     local_port: int = 0  # udpout only: the local port to send from (0 = ephemeral)
 
 
+def _device_and_baud(spec: str, url: str) -> tuple[str, str]:
+    """``DEVICE[:BAUD]``: the text after the last colon is the baud when it is a number. Device paths may hold
+    colons (/dev/serial/by-path/...-usb-0:1:1.0-port0): a path that exists is taken whole; otherwise a
+    non-numeric tail is a bad baud rate (InputError), not a device to try to open."""
+    dev, sep, baud = spec.rpartition(":")
+    if not sep:
+        return spec, ""
+    if baud.isdigit() and len(baud) <= 8:
+        return dev, baud
+    if os.path.exists(spec) or "/" in baud:
+        return spec, ""
+    raise InputError(f"--url {cut(url)}: baud rate {cut(baud)} is not a number (serial:DEVICE[:BAUD])")
+
+
 def parse_url(url: str) -> Endpoint:
     """Parse a connection string (see module doc). Raises InputError naming the URL."""
     u = url.strip()
     if u.startswith("/dev/"):
-        dev, sep, baud = u.rpartition(":")
-        if not sep or not baud.isdigit():
-            dev, baud = u, ""
+        dev, baud = _device_and_baud(u, url)
         return Endpoint("serial", device=dev, baud=_baud(baud, url))
     kind, sep, rest = u.partition(":")
     if not sep:
-        raise InputError(f"--url {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+        raise InputError(f"--url {cut(url)}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
                          "serial:DEVICE[:BAUD] or /dev/DEVICE")
     kind = kind.lower()
     if kind in ("udpin", "udpout", "tcp", "udp"):
@@ -84,29 +97,30 @@ def parse_url(url: str) -> Endpoint:
         rest, qsep, query = rest.partition("?")
         if qsep:
             key, _, val = query.partition("=")
-            if kind != "udpout" or key != "local_port" or not val.isdigit() or not 0 < int(val) <= 65535:
-                raise InputError(f"--url {url!r}: the only option is udpout:HOST:PORT?local_port=1..65535")
+            if kind != "udpout" or key != "local_port" or not val.isdigit() or len(val) > 5 or not 0 < int(val) <= 65535:
+                raise InputError(f"--url {cut(url)}: the only option is udpout:HOST:PORT?local_port=1..65535")
             local_port = int(val)
         host, sep, port_s = rest.rpartition(":")
         if not sep:
-            raise InputError(f"--url {url!r}: missing :PORT")
+            raise InputError(f"--url {cut(url)}: missing :PORT")
         try:
-            port = int(port_s)
+            port = int(port_s) if len(port_s) <= 6 else -1
         except ValueError:
-            raise InputError(f"--url {url!r}: port {port_s!r} is not a number") from None
+            raise InputError(f"--url {cut(url)}: port {cut(port_s)} is not a number") from None
         if not 0 <= port <= 65535:
-            raise InputError(f"--url {url!r}: port {port} outside 0..65535")
+            raise InputError(f"--url {cut(url)}: port {cut(port_s)} outside 0..65535")
+        if host and (len(host) > 253 or not re.fullmatch(r"[A-Za-z0-9_.:\[\]-]+", host)
+                     or any(len(label) > 63 for label in host.split("."))):
+            raise InputError(f"--url {cut(url)}: host {cut(host)} is not a host name or address")
         return Endpoint("udpin" if kind == "udp" else kind, host=host or "0.0.0.0", port=port, local_port=local_port)
     if kind == "serial":
         if rest.startswith("//"):
             rest = rest[2:]
-        dev, sep, baud = rest.rpartition(":")
-        if not sep or not baud.isdigit():
-            dev, baud = rest, ""
+        dev, baud = _device_and_baud(rest, url)
         if not dev:
-            raise InputError(f"--url {url!r}: missing serial device")
+            raise InputError(f"--url {cut(url)}: missing serial device")
         return Endpoint("serial", device=dev, baud=_baud(baud, url))
-    raise InputError(f"--url {url!r}: unknown connection type {kind!r} (udpin, udpout, tcp, serial)")
+    raise InputError(f"--url {cut(url)}: unknown connection type {cut(kind)} (udpin, udpout, tcp, serial)")
 
 
 def _baud(s: str, url: str) -> int:
@@ -115,7 +129,7 @@ def _baud(s: str, url: str) -> int:
     try:
         return int(s)
     except ValueError:
-        raise InputError(f"--url {url!r}: baud rate {s!r} is not a number") from None
+        raise InputError(f"--url {cut(url)}: baud rate {cut(s)} is not a number") from None
 
 
 def load_signing_key(path: str | os.PathLike[str]) -> bytes:

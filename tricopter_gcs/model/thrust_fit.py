@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tricopter_gcs.constants import RPM_PER_RAD_S
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
 
 __all__ = ["ThrustStandData", "ThrustFit", "parse_thrust_csv", "fit_thrust"]
 
@@ -53,6 +53,9 @@ class ThrustFit:
             "torque_residuals_nm": self.torque_residuals_nm.tolist(),
         }
 
+#: the largest magnitude accepted per column: 10^5 rad/s is about 955,000 rpm, 10^6 N a hundred tonnes of thrust
+LIMITS = {"speed_rad_s": 1e5, "speed_rpm": 1e5 * RPM_PER_RAD_S, "thrust_n": 1e6, "torque_nm": 1e6}
+
 
 def parse_thrust_csv(text: str, source: str = "<csv>") -> ThrustStandData:
     """Columns ``speed_rad_s`` or ``speed_rpm``, ``thrust_n``, ``torque_nm`` (header row required)."""
@@ -67,10 +70,10 @@ def parse_thrust_csv(text: str, source: str = "<csv>") -> ThrustStandData:
     elif "speed_rpm" in names:
         speed_col, scale = "speed_rpm", 1.0 / RPM_PER_RAD_S
     else:
-        raise InputError(f"{source}: line 1: missing column 'speed_rad_s' or 'speed_rpm' (found {', '.join(names)})")
+        raise InputError(f"{source}: line 1: missing column 'speed_rad_s' or 'speed_rpm' (found {cut(', '.join(names))[1:-1]})")
     for col in ("thrust_n", "torque_nm"):
         if col not in names:
-            raise InputError(f"{source}: line 1: missing column '{col}' (found {', '.join(names)})")
+            raise InputError(f"{source}: line 1: missing column '{col}' (found {cut(', '.join(names))[1:-1]})")
     idx = {n: names.index(n) for n in (speed_col, "thrust_n", "torque_nm")}
     w, t, q = [], [], []
     for line, r in rows[1:]:
@@ -82,12 +85,17 @@ def parse_thrust_csv(text: str, source: str = "<csv>") -> ThrustStandData:
             try:
                 x = float(cell)
             except ValueError:
-                raise InputError(f"{source}: line {line}: column '{n}': not a number: {cell!r}") from None
+                raise InputError(f"{source}: line {line}: column '{n}': not a number: {cut(cell)}") from None
             if not math.isfinite(x):
-                raise InputError(f"{source}: line {line}: column '{n}': not finite: {cell!r}")
+                raise InputError(f"{source}: line {line}: column '{n}': not finite: {cut(cell)}")
             vals[n] = x
         if vals[speed_col] < 0:
             raise InputError(f"{source}: line {line}: column '{speed_col}': negative speed {vals[speed_col]!r}")
+        for n, x in vals.items():  # far beyond any rotor or stand; beyond these the squares and sums overflow
+            lim = LIMITS[n]
+            if abs(x) > lim:
+                raise InputError(f"{source}: line {line}: column '{n}': {x!r} is beyond {lim:g} (not a "
+                                 "thrust-stand value)")
         w.append(vals[speed_col] * scale)
         t.append(vals["thrust_n"])
         q.append(vals["torque_nm"])
@@ -110,4 +118,6 @@ def fit_thrust(d: ThrustStandData) -> ThrustFit:
         raise InputError(f"{d.source}: every speed is zero: nothing to fit")
     kt, r2t, rt = _slope_through_origin(w2, d.thrust_n)
     kd, r2q, rq = _slope_through_origin(w2, d.torque_nm)
+    if not (math.isfinite(kt) and math.isfinite(kd)):  # only reachable by calling with unchecked data
+        raise InputError(f"{d.source}: the fit is not finite (kt = {kt!r}, kd = {kd!r})")
     return ThrustFit(kt, kd, r2t, r2q, rt, rq, d)
