@@ -60,7 +60,10 @@ LIMITS = {"speed_rad_s": 1e5, "speed_rpm": 1e5 * RPM_PER_RAD_S, "thrust_n": 1e6,
 def parse_thrust_csv(text: str, source: str = "<csv>") -> ThrustStandData:
     """Columns ``speed_rad_s`` or ``speed_rpm``, ``thrust_n``, ``torque_nm`` (header row required)."""
     reader = csv.reader(io.StringIO(text))
-    rows = [(i + 1, r) for i, r in enumerate(reader) if r and any(c.strip() for c in r)]
+    try:
+        rows = [(i + 1, r) for i, r in enumerate(reader) if r and any(c.strip() for c in r)]
+    except csv.Error as exc:  # a field over the csv module's 128 kB limit, a NUL byte, a stray quote
+        raise InputError(f"{source}: line {reader.line_num}: not CSV: {cut(str(exc), 120)[1:-1]}") from None
     if not rows:
         raise InputError(f"{source}: empty file (expected a header with speed_rad_s or speed_rpm, thrust_n, torque_nm)")
     _, header = rows[0]
