@@ -75,7 +75,8 @@ def _snapshot(d: Path) -> dict[str, tuple[int, int, int]]:
     return out
 
 
-def run_case(case: Case, as_json: bool = False, timeout_s: float = 300.0) -> Outcome:
+def run_case(case: Case, as_json: bool = False, timeout_s: float = 300.0, repo: Path | None = None) -> Outcome:
+    """Run one case (``repo``: run the command line of that tree instead of this one)."""
     variant = "json" if as_json else "plain"
     if case.readonly and is_root():
         return Outcome(case.name, variant, None, 0.0, [], skipped="root ignores folder permissions")
@@ -100,7 +101,10 @@ def run_case(case: Case, as_json: bool = False, timeout_s: float = 300.0) -> Out
         argv = [a.format(d=d, ulog=ULOG_FILE, data=DATA) for a in case.argv] + (["--json"] if as_json else [])
         t0 = time.perf_counter()
         try:
-            r = subprocess.run(CLI + argv, cwd=d, env=env(), capture_output=True, text=True, timeout=timeout_s,
+            e = env()
+            if repo is not None:
+                e["PYTHONPATH"] = str(repo)
+            r = subprocess.run(CLI + argv, cwd=d, env=e, capture_output=True, text=True, timeout=timeout_s,
                                stdin=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
             return Outcome(case.name, variant, None, time.perf_counter() - t0, [f"no exit within {timeout_s:.0f} s"])
