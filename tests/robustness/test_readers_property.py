@@ -39,9 +39,8 @@ def _refused(read, text: str, source: str, names: tuple[str, ...] = ()) -> str:
 # ------------------------------------------------------------------------------------------- TOML readers
 def _options(text: str, source: str):
     from tricopter_gcs.model.schema import parse_toml
-    from tricopter_gcs.px4.airframe import options_from_mapping
+    from tricopter_gcs.px4.airframe import options_from_mapping, output_params
     from tricopter_gcs.px4.metadata import check_params
-    from tricopter_gcs.px4.airframe import output_params
 
     opts = options_from_mapping(parse_toml(text, source), source)
     check_params(output_params(opts), "1.16")  # what generate checks next (PWM ranges)
@@ -110,7 +109,7 @@ def _plan(text: str, source: str):
     return parse_plan(text, source)
 
 
-PLAN = {k: v for k, v in _builtin("plans", "acceptance").items()}
+PLAN = _builtin("plans", "acceptance")
 PLAN["plan"] = {k: v for k, v in PLAN["plan"].items() if k != "params_file"}  # no file to find
 
 
@@ -124,7 +123,7 @@ def test_plan_reader_refuses_malformed(m):
     _refused(_plan, to_toml(m.doc), "plans/p.toml", m.names)
 
 
-def _thresholds(text: str, source: str, tmp=None):
+def _thresholds(text: str, source: str):
     import os
     import tempfile
 
