@@ -22,7 +22,7 @@ import numpy as np
 
 from tricopter_gcs.analysis import flight, model_check
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
 
 __all__ = ["ReportOptions", "build_report", "analyse", "report_one", "run_batch", "map_logs", "compare",
            "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult"]
@@ -43,25 +43,32 @@ class ReportOptions:
 
 
 def load_thresholds(path: str | None = None) -> dict[str, dict[str, float]]:
-    import tomllib
+    """The check limits: the built-in file, with a user's file laid over it. A user's file may set any of the
+    built-in keys and nothing else (a misspelt key would otherwise be silently ignored); every value is a
+    positive finite number."""
+    import math
 
+    from tricopter_gcs.model.schema import parse_toml
+
+    text = resources.files("tricopter_gcs.analysis").joinpath("thresholds.toml").read_text("utf-8")
+    doc = parse_toml(text, "built-in thresholds")
     if path is None:
-        text = resources.files("tricopter_gcs.analysis").joinpath("thresholds.toml").read_text("utf-8")
-        src = "built-in thresholds"
-    else:
-        from tricopter_gcs.io import read_text
+        return doc
+    from tricopter_gcs.io import read_text
 
-        text, src = read_text(path), path
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{src}: invalid TOML: {exc}") from None
-    for sec, vals in doc.items():
+    user = parse_toml(read_text(path), path)
+    for sec, vals in user.items():
+        if sec not in doc:
+            raise InputError(f"{path}: unknown section [{cut(sec)[1:-1]}] (known: {', '.join(doc)})")
         if not isinstance(vals, dict):
-            raise InputError(f"{src}: [{sec}] must be a table of numbers")
+            raise InputError(f"{path}: [{sec}] must be a table of numbers, got {cut(vals)}")
         for k, v in vals.items():
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
-                raise InputError(f"{src}: {sec}.{k} = {v!r}: a positive number is needed")
+            if k not in doc[sec]:
+                raise InputError(f"{path}: unknown key {cut(sec + '.' + k)} (known in [{sec}]: "
+                                 f"{', '.join(doc[sec])})")
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0 or not math.isfinite(v):
+                raise InputError(f"{path}: {sec}.{k} = {cut(v)}: a positive number is needed")
+            doc[sec][k] = float(v)
     return doc
 
 
@@ -167,10 +174,20 @@ def _checks(secs: dict, thr: dict, v, fitted: dict) -> list[dict]:
     return out
 
 
+def _with_data(d: ULogData) -> ULogData:
+    """A log without one logged topic (cut to its header, or inside its definitions) has nothing to report:
+    InputError (exit 2, nothing written) rather than a report that calls it complete."""
+    if not d.topics:
+        why = f" ({cut(d.parser_notes[0], 160)[1:-1]})" if d.parser_notes else ""
+        raise InputError(f"{d.path}: empty log: {d.path.stat().st_size if d.path.exists() else 0} bytes and no "
+                         f"logged data{why}")
+    return d
+
+
 def build_report(path: str | os.PathLike[str], options: ReportOptions = ReportOptions()) -> dict:
     """Load and analyse one log (InputError when the file cannot be read at all)."""
     t0 = time.perf_counter()
-    d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
+    d = _with_data(load_ulog(path, time_limit_s=options.parse_time_limit_s))
     t_load = time.perf_counter() - t0
     rep = analyse(d, options)
     rep["load_s"] = t_load
@@ -274,7 +291,7 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
     from tricopter_gcs.io import write_text_atomic
 
     try:
-        d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
+        d = _with_data(load_ulog(path, time_limit_s=options.parse_time_limit_s))
         rep = analyse(d, options)
         files: dict[str, str] = {}
         if options.out:
