@@ -14,7 +14,7 @@ from tricopter_gcs.model.frames import quat_to_euler
 
 __all__ = [
     "section", "figure", "series", "table", "missing", "field", "has", "resample", "euler_from_q",
-    "NAV_STATES", "mode_name", "mode_at", "rms", "finite",
+    "NAV_STATES", "mode_name", "mode_at", "rms", "finite", "param_at", "param_changes",
 ]
 
 #: vehicle_status.nav_state (PX4 v1.10+)
@@ -201,3 +201,20 @@ def per_mode_stats(err: pd.DataFrame, modes: np.ndarray) -> list[list[Any]]:
 
 def wrap_pi(x: np.ndarray) -> np.ndarray:
     return (np.asarray(x) + np.pi) % (2 * np.pi) - np.pi
+
+
+def param_changes(d: ULogData, name: str) -> list[tuple[float, float]]:
+    """[(t_s, value)] of the log's changes of parameter ``name`` (ULog 'P' messages in the data section, in
+    log order; pyulog stamps each with the last timestamp it had read)."""
+    return [(float(t), float(v)) for t, k, v in d.changed_parameters if k == name]
+
+
+def param_at(d: ULogData, name: str, t: np.ndarray | float, default: float | None = None) -> np.ndarray:
+    """The value of parameter ``name`` in effect at each time ``t`` (zero-order hold of the initial value and
+    the log's changes); ``default`` where the log never has it (NaN when that is None)."""
+    ta = np.atleast_1d(np.asarray(t, dtype=float))
+    init = d.initial_parameters.get(name, default)
+    out = np.full(len(ta), np.nan if init is None else float(init))
+    for tc, v in param_changes(d, name):
+        out[ta >= tc] = v
+    return out

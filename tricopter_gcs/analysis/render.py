@@ -10,7 +10,7 @@ from typing import Any
 
 __all__ = ["to_json", "markdown", "html", "index_html", "index_markdown", "compare_markdown"]
 
-ORDER = ("facts", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
+ORDER = ("facts", "incidents", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
 
 
 def _default(o: Any) -> Any:
@@ -88,8 +88,13 @@ def _headline(rep: dict) -> list[str]:
     return lines
 
 
+def title(rep: dict) -> str:
+    """The report's first line: the log's name and the verdict (crash, failsafe and their times first)."""
+    return f"Flight report: {rep['name']}: {rep.get('verdict') or 'no verdict'}"
+
+
 def markdown(rep: dict) -> str:
-    out = [f"# Flight report: {rep['name']}", ""] + _headline(rep) + [""]
+    out = [f"# {title(rep)}", ""] + _headline(rep) + [""]
     for s in _sections(rep):
         out.append(f"## {s['title']}")
         out.append("")
@@ -113,11 +118,19 @@ def markdown(rep: dict) -> str:
     if rep["checks"]:
         out.append("## Checks")
         out.append("")
-        out.append(_md_table({"title": "Checks against the thresholds", "columns": ["check", "value", "limit", "passed"],
-                              "rows": [[c["name"], c["value"], c["limit"], c["passed"]] for c in rep["checks"]]}))
+        out.append(_md_table({"title": "Checks against the thresholds", "columns": CHECK_COLUMNS,
+                              "rows": _check_rows(rep)}))
     if rep.get("comparison"):
         out.append(compare_markdown(rep["comparison"]))
     return "\n".join(out) + "\n"
+
+
+CHECK_COLUMNS = ["check", "value", "limit", "unit", "passed", "t [s]", "detail"]
+
+
+def _check_rows(rep: dict) -> list[list[Any]]:
+    return [[c["name"], c["value"], c["limit"], c.get("what", ""), c["passed"], c.get("t_s"), c.get("detail", "")]
+            for c in rep["checks"]]
 
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}
@@ -140,8 +153,9 @@ def html(rep: dict) -> str:
     from tricopter_gcs.analysis.svg import figure_svg
 
     e = _h.escape
-    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight report {e(rep['name'])}</title>"
-             f"<style>{CSS}</style></head><body><h1>Flight report: {e(rep['name'])}</h1><ul>"]
+    ok = not rep.get("failed")
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{e(title(rep))}</title>"
+             f"<style>{CSS}</style></head><body><h1 class='{'ok' if ok else 'fail'}'>{e(title(rep))}</h1><ul>"]
     parts += [f"<li>{e(x[2:])}</li>" for x in _headline(rep)]
     parts.append("</ul>")
     for s in _sections(rep):
@@ -162,9 +176,12 @@ def html(rep: dict) -> str:
         parts.append("</section>")
     if rep["checks"]:
         rows = "".join(f"<tr><td>{e(c['name'])}</td><td>{e(_fmt(c['value']))}</td><td>{e(_fmt(c['limit']))}</td>"
-                       f"<td class='{'ok' if c['passed'] else 'fail'}'>{'pass' if c['passed'] else 'FAIL'}</td></tr>"
+                       f"<td>{e(c.get('what', ''))}</td>"
+                       f"<td class='{'ok' if c['passed'] else 'fail'}'>{'pass' if c['passed'] else 'FAIL'}</td>"
+                       f"<td>{e(_fmt(c.get('t_s')))}</td><td>{e(c.get('detail', ''))}</td></tr>"
                        for c in rep["checks"])
-        parts.append(f"<section id='checks'><h2>Checks</h2><table><tr><th>check</th><th>value</th><th>limit</th><th>result</th></tr>{rows}</table></section>")
+        parts.append("<section id='checks'><h2>Checks</h2><table><tr><th>check</th><th>value</th><th>limit</th>"
+                     f"<th>unit</th><th>result</th><th>t [s]</th><th>detail</th></tr>{rows}</table></section>")
     if rep.get("comparison"):
         c = rep["comparison"]
         parts.append(f"<section id='comparison'><h2>Against {e(c['b'])}</h2>")
@@ -196,7 +213,7 @@ def _index_rows(results: list) -> list[list[Any]]:
         if not r.ok:
             rows.append([r.path.rsplit("/", 1)[-1], f"unreadable: {r.error}"] + [None] * (len(_COLS) - 2))
             continue
-        rows.append([s["name"], "check failed" if r.exit_code == 1 else "ok", s["px4_version"], s["airframe"], s["vehicle"],
+        rows.append([s["name"], s.get("verdict") or ("check failed" if r.exit_code == 1 else "ok"), s["px4_version"], s["airframe"], s["vehicle"],
                      s["duration_s"], s["complete"], s["tricopter"], s["sf_z_rms"], s["kt_over_m"], ", ".join(s["failed"]) or "-"])
     return rows
 

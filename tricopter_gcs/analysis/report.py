@@ -20,11 +20,11 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from tricopter_gcs.analysis import flight, model_check
+from tricopter_gcs.analysis import flight, incidents, model_check
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
 from tricopter_gcs.errors import InputError
 
-__all__ = ["ReportOptions", "build_report", "analyse", "report_one", "run_batch", "map_logs", "compare",
+__all__ = ["ReportOptions", "build_report", "analyse", "verdict", "report_one", "run_batch", "map_logs", "compare",
            "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult"]
 
 
@@ -83,6 +83,12 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     meant = _meant_params(options.params) if options.params else None
     secs: dict[str, dict] = {}
     secs["facts"] = _guard("facts", flight.facts, d)
+    try:
+        secs["incidents"], incident_checks = incidents.incidents(d, thr.get("crash"))
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - damaged data: say so, go on
+        secs["incidents"], incident_checks = _failed("incidents", "Crash and failsafe", exc), []
     secs["params"] = _guard("params", flight.parameters, d, meant, options.params or "")
     for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", flight.indoor),
                      ("vibration", flight.vibration)):
@@ -116,12 +122,28 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
             secs[sid] = {"id": sid, "title": title, "available": False, "reason": why, "numbers": {}, "tables": [],
                          "figures": [], "notes": []}
         secs["steps"] = _guard("steps", model_check.steps_section, d, v)
-    checks = _checks(secs, thr, v, fitted)
+    checks = incident_checks + _checks(secs, thr, v, fitted)
     return {
         "log": str(d.path), "name": d.path.name, "model": model, "sections": secs, "checks": checks,
         "failed": [c["name"] for c in checks if not c["passed"]], "fitted": {k: list(x) for k, x in fitted.items()},
-        "analysis_s": time.perf_counter() - t0,
+        "verdict": verdict(checks), "analysis_s": time.perf_counter() - t0,
     }
+
+
+def verdict(checks: list[dict]) -> str:
+    """One line: the incidents first (crash, attitude failure, failsafe, each with its time), then the other
+    failed checks, or that every check passed."""
+    failed = [c for c in checks if not c["passed"]]
+    if not checks:
+        return "no checks applied"
+    if not failed:
+        return f"ok: all {len(checks)} checks passed"
+    inc = sorted((c for c in failed if c.get("incident")), key=lambda c: (c.get("t_s") is None, c.get("t_s") or 0.0))
+    parts = [c["incident"] + (f" at {c['t_s']:.2f} s" if c.get("t_s") is not None else "") for c in inc]
+    rest = [c["name"] for c in failed if not c.get("incident")]
+    if rest:
+        parts.append(f"{len(rest)} model check{'s' if len(rest) > 1 else ''} failed ({', '.join(rest)})")
+    return ("INCIDENT: " if inc else "FAILED: ") + "; ".join(parts)
 
 
 def _failed(sid: str, title: str, exc: BaseException) -> dict:
@@ -261,7 +283,7 @@ def _summary(rep: dict) -> dict:
     return {
         "name": rep["name"], "px4_version": f.get("px4_version"), "airframe": f.get("airframe"),
         "vehicle": f.get("mav_type_name"), "duration_s": f.get("duration_s"), "complete": f.get("complete"),
-        "tricopter": rep["model"]["applies"], "failed": rep["failed"],
+        "tricopter": rep["model"]["applies"], "failed": rep["failed"], "verdict": rep.get("verdict", ""),
         "sf_z_rms": r.get("sf_z_rms"), "kt_over_m": (rep["fitted"].get("kt_over_m_scale") or [None])[0],
         "not_applicable": [s["id"] for s in rep["sections"].values() if not s.get("available")],
     }

@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_one(path: str, code: int, files: dict, rep: dict | None, summary: dict | None = None) -> None:
     w = sys.stdout.write
-    failed = (rep or {}).get("failed") if rep else (summary or {}).get("failed", [])
-    w(f"{path}: {'check failed: ' + ', '.join(failed) if code == 1 else 'report written'}\n")
+    verdict = (rep or summary or {}).get("verdict") or ""
+    w(f"{path}: {verdict}\n")
     for k, v in files.items():
         w(f"  {k}: {v}\n")
