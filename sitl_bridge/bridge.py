@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from sitl_bridge import hil_codec
-from sitl_bridge.plant import Plant, PlantConfig, PlantState
+from sitl_bridge.plant import Plant, PlantConfig, PlantState, flight_state, tilt_deg
 from sitl_bridge.sensors import SensorConfig, SensorSuite
 from tricopter_gcs.link import serial_port
 from tricopter_gcs.link.codec import MavCodec
@@ -544,6 +544,7 @@ class Bridge:
         t = self.truth()
         return {"ok": True, "faults": asdict(self._faults), "sessions": st.sessions, "connected": st.connected,
                 "steps": st.steps, "sim_time_s": round(st.sim_time_s, 6), "armed": st.armed, "landed": t.landed,
+                "state": flight_state(t), "tilt_deg": round(tilt_deg(t.q_frd_to_ned), 2),
                 "pos_ned_m": [round(float(v), 4) for v in t.pos_ned_m]}
 
     def _control_loop(self, stop: threading.Event) -> None:

@@ -89,6 +89,29 @@ _C_IN, _C_SLIP, _C_AN, _C_AE = range(4)
 #: a sliding foot sticks again below this speed (m/s)
 STICK_SPEED_M_S = 0.005
 #: "landed" (ground truth): all feet in contact, speed and body rates below these
+#: tilt from upright (deg) beyond which the vehicle is upset: on its side or back, or tumbling (PX4's attitude
+#: failure default, FD_FAIL_R / FD_FAIL_P 60 deg)
+UPSET_TILT_DEG = 60.0
+
+
+def tilt_deg(q_frd_to_ned) -> float:
+    """Angle between the body z axis and the vertical (deg) of a scalar-first quaternion."""
+    w, x, y, z = (float(v) for v in q_frd_to_ned)
+    n2 = w * w + x * x + y * y + z * z
+    c33 = 1.0 - 2.0 * (x * x + y * y) / n2 if n2 > 0 else 1.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c33))))
+
+
+def flight_state(state: "PlantState") -> str:
+    """``upset`` (tilted beyond UPSET_TILT_DEG, in the air or on the floor), ``landed`` (all feet on the floor,
+    at rest), ``on the ground`` (a foot touches, not at rest), or ``flying`` (no foot touches)."""
+    if tilt_deg(state.q_frd_to_ned) > UPSET_TILT_DEG:
+        return "upset"
+    if state.landed:
+        return "landed"
+    return "on the ground" if state.feet_in_contact > 0 else "flying"
+
+
 LANDED_SPEED_M_S = 0.01
 LANDED_RATE_RAD_S = 0.02
 

@@ -101,9 +101,17 @@ CMD_REQUEST_PROTOCOL_VERSION = 519
 
 # PX4 vehicle_status.nav_state values
 _NAV_STATE = {
-    (MainMode.POSCTL, SubMode.NONE): 2, (MainMode.AUTO, SubMode.LOITER): 4, (MainMode.AUTO, SubMode.RTL): 5,
-    (MainMode.OFFBOARD, SubMode.NONE): 14, (MainMode.AUTO, SubMode.TAKEOFF): 17, (MainMode.AUTO, SubMode.LAND): 18,
+    (MainMode.MANUAL, SubMode.NONE): 0, (MainMode.ALTCTL, SubMode.NONE): 1, (MainMode.POSCTL, SubMode.NONE): 2,
+    (MainMode.AUTO, SubMode.MISSION): 3, (MainMode.AUTO, SubMode.LOITER): 4, (MainMode.AUTO, SubMode.RTL): 5,
+    (MainMode.ACRO, SubMode.NONE): 10, (MainMode.OFFBOARD, SubMode.NONE): 14, (MainMode.STABILIZED, SubMode.NONE): 15,
+    (MainMode.AUTO, SubMode.TAKEOFF): 17, (MainMode.AUTO, SubMode.LAND): 18,
+    # PX4 shows AUTO_READY as Hold (commander's main state AUTO_LOITER)
+    (MainMode.AUTO, SubMode.READY): 4,
 }
+# PX4 v1.16 vehicle_status.msg: VEHICLE_TYPE_ROTARY_WING = 1 (FIXED_WING = 2), ARMING_STATE_DISARMED = 1,
+# ARMING_STATE_ARMED = 2 (the real v1.16 logs in ../shared/data/ulog read the same)
+VEHICLE_TYPE_ROTARY_WING = 1
+ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
 
 # extra parameters this vehicle uses that the PX4 table may lack: (type, default)
 _EXTRA: dict[str, tuple[ParamType, int | float]] = {
@@ -188,6 +196,8 @@ class _FlightLog:
         self.fh = open(self.tmp, "wb", buffering=1 << 16)
         self.enc = enc
         self.n = 0
+        #: the (armed, nav_state, failsafe, land state) last written to vehicle_status
+        self.status_key: tuple | None = None
 
     def write(self, b: bytes) -> None:
         self.fh.write(b)
@@ -823,6 +833,7 @@ class ReferenceVehicle:
         if self._flight is None:
             return
         fl = self._flight
+        self._log_status()  # the state the log ends in (disarmed after a landing), as PX4's last sample
         self._flight = None
         path = fl.close()
         self.completed_logs.append(path)
@@ -862,15 +873,34 @@ class ReferenceVehicle:
                        0.1, 0.05, not e.flow_healthy, 0.15 if e.flow_healthy else float("nan"), 1.0, 0.08, 5.0))
             w(enc.data("vehicle_local_position_setpoint", t, sp.pos_ned_m[0], sp.pos_ned_m[1], sp.pos_ned_m[2],
                        raw[15], raw[16], float("nan"), (float("nan"),) * 3, out.thrust_norm_frd, sp.yaw_rad, 0.0))
-        if k % 25 == 0:  # 10 Hz
-            c = self.commander
-            ls = c.landed_state
-            w(enc.data("vehicle_status", t, int(c._t_armed * 1e6), 0, 2 if c.armed else 1, 0, 0,
-                       _NAV_STATE.get((c.main_mode, c.sub_mode if c.main_mode == MainMode.AUTO else SubMode.NONE), 0),
-                       0, 2, bool(c.failsafe_reason), MAV_TYPE_TRICOPTER, self.cfg.system_id, self.cfg.component_id,
-                       False, True, not c.preflight_failures()))
-            w(enc.data("vehicle_land_detected", t, False, ls == LandedState.ON_GROUND, ls == LandedState.ON_GROUND,
-                       ls == LandedState.ON_GROUND, False, ls == LandedState.LANDING))
+        # 10 Hz, and at once when arming, mode, failsafe or land state change (PX4 publishes vehicle_status on
+        # every change, so a log never misses a disarm or a mode switch between two periodic samples)
+        if k % 25 == 0 or self._status_key() != fl.status_key:
+            self._log_status()
+
+    def _status_key(self) -> tuple:
+        c = self.commander
+        return (c.armed, self._nav_state(), bool(c.failsafe_reason), c.landed_state)
+
+    def _nav_state(self) -> int:
+        c = self.commander
+        return _NAV_STATE.get((c.main_mode, c.sub_mode if c.main_mode == MainMode.AUTO else SubMode.NONE), 0)
+
+    def _log_status(self) -> None:
+        """vehicle_status and vehicle_land_detected now, with PX4 v1.16's enum values."""
+        fl = self._flight
+        enc = fl.enc
+        t = self.t_us
+        c = self.commander
+        ls = c.landed_state
+        nav = self._nav_state()
+        fl.write(enc.data("vehicle_status", t, int(c._t_armed * 1e6) if c.armed else 0, 0,
+                          ARMING_STATE_ARMED if c.armed else ARMING_STATE_DISARMED, 0, 0, nav, nav,
+                          VEHICLE_TYPE_ROTARY_WING, bool(c.failsafe_reason), MAV_TYPE_TRICOPTER, self.cfg.system_id,
+                          self.cfg.component_id, False, True, not c.preflight_failures()))
+        fl.write(enc.data("vehicle_land_detected", t, False, ls == LandedState.ON_GROUND, ls == LandedState.ON_GROUND,
+                          ls == LandedState.ON_GROUND, False, ls == LandedState.LANDING))
+        fl.status_key = self._status_key()
 
     def _log_flow(self, m: Any) -> None:
         fl = self._flight

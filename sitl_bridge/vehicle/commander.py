@@ -277,6 +277,7 @@ class Commander:
             return MAV_RESULT_DENIED
         self.armed = False
         self.landed_state = LandedState.ON_GROUND
+        self.failsafe_reason = ""  # PX4 clears vehicle_status.failsafe with the flight (and on reboot)
         self._say(SEV_INFO, f"Disarmed by {reason}")
         if self.main_mode == MainMode.AUTO and self.sub_mode in (SubMode.LAND, SubMode.TAKEOFF):
             self.main_mode, self.sub_mode = MainMode.AUTO, SubMode.LOITER
@@ -446,6 +447,7 @@ class Commander:
 
     def _offboard_lost(self) -> None:
         act = int(self.param("COM_OBL_RC_ACT"))
+        self.failsafe_reason = "offboard connection lost"
         self._say(SEV_CRITICAL, "Failsafe activated: offboard connection lost")
         # 0 Position, 1 Altitude, 2 Manual, 3 RTL, 4 Land, 5 Hold, 6 Terminate, 7 Disarm
         if act in (0, 1, 2):

@@ -135,7 +135,9 @@ def run_fault(args: argparse.Namespace) -> int:
         active = {k: v for k, v in reply["faults"].items() if v not in (False, None) and not (k == "noise_scale" and v == 1.0)}
         txt = ", ".join(f"{k}={v}" if v is not True else k for k, v in active.items()) or "none"
         sys.stdout.write(f"faults: {txt}; session {reply['sessions']} {'connected' if reply['connected'] else 'idle'}, "
-                         f"{reply['sim_time_s']:.2f} s simulated, {'landed' if reply['landed'] else 'flying'}\n")
+                         f"{reply['sim_time_s']:.2f} s simulated, "
+                         f"{reply.get('state') or ('landed' if reply['landed'] else 'flying')}"
+                         + (f" (tilt {reply['tilt_deg']:.0f} deg)" if reply.get("state") == "upset" else "") + "\n")
     return 0
 
 
