@@ -90,7 +90,7 @@ def _headline(rep: dict) -> list[str]:
 
 def title(rep: dict) -> str:
     """The report's first line: the log's name and the verdict (crash, failsafe and their times first)."""
-    return f"Flight report: {rep['name']}: {rep.get('verdict') or 'no verdict'}"
+    return f"Flight report: {rep.get('label') or rep['name']}: {rep.get('verdict') or 'no verdict'}"
 
 
 def markdown(rep: dict) -> str:
@@ -210,10 +210,11 @@ def _index_rows(results: list) -> list[list[Any]]:
     rows = []
     for r in results:
         s = r.summary
+        label = s.get("label") or r.path.rsplit("/", 1)[-1]
         if not r.ok:
-            rows.append([r.path.rsplit("/", 1)[-1], f"unreadable: {r.error}"] + [None] * (len(_COLS) - 2))
+            rows.append([label, f"unreadable: {r.error}"] + [None] * (len(_COLS) - 2))
             continue
-        rows.append([s["name"], s.get("verdict") or ("check failed" if r.exit_code == 1 else "ok"), s["px4_version"], s["airframe"], s["vehicle"],
+        rows.append([label, s.get("verdict") or ("check failed" if r.exit_code == 1 else "ok"), s["px4_version"], s["airframe"], s["vehicle"],
                      s["duration_s"], s["complete"], s["tricopter"], s["sf_z_rms"], s["kt_over_m"], ", ".join(s["failed"]) or "-"])
     return rows
 

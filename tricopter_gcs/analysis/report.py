@@ -25,7 +25,7 @@ from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
 from tricopter_gcs.errors import InputError
 
 __all__ = ["ReportOptions", "build_report", "analyse", "verdict", "report_one", "run_batch", "map_logs", "compare",
-           "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult"]
+           "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult", "output_names"]
 
 
 @dataclass(frozen=True)
@@ -289,19 +289,56 @@ def _summary(rep: dict) -> dict:
     }
 
 
-def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report: bool = False) -> ReportResult:
-    """Load, analyse and (with ``options.out``) write one log's report. Top-level and picklable: the unit
-    of work of :func:`run_batch` and of any other scheduler."""
+def output_names(paths: list[str]) -> list[tuple[str, str]]:
+    """(file stem, label) per path, unique over ``paths``: the log's stem when that is unique, else prefixed by
+    as many parent folders as tell the paths apart (``A/flight.ulg``, ``B/flight.ulg`` -> ``A-flight``,
+    ``B-flight``; labels ``A/flight.ulg``, ``B/flight.ulg``), and a ``-2``, ``-3`` suffix for a path given twice."""
+    parts = [tuple(x for x in Path(os.path.normpath(os.path.abspath(p))).parts if x != os.sep) for p in paths]
+    depth = [1] * len(paths)
+
+    def key(i: int) -> tuple[str, ...]:
+        return parts[i][-depth[i]:]
+
+    while True:
+        groups: dict[tuple[str, ...], list[int]] = {}
+        for i in range(len(paths)):
+            groups.setdefault(key(i), []).append(i)
+        grow = [i for g in groups.values() if len(g) > 1 for i in g if depth[i] < len(parts[i])]
+        if not grow:
+            break
+        for i in grow:
+            depth[i] += 1
+    out: list[tuple[str, str]] = []
+    seen: dict[str, int] = {}
+    for i in range(len(paths)):
+        k = key(i)
+        stem = "-".join([*k[:-1], Path(k[-1]).stem]).lstrip(os.sep) or "log"
+        stem = re.sub(r"[^A-Za-z0-9._+-]+", "_", stem)
+        label = "/".join(k).lstrip("/")
+        seen[stem] = seen.get(stem, 0) + 1
+        if seen[stem] > 1:
+            stem, label = f"{stem}-{seen[stem]}", f"{label} ({seen[stem]})"
+        out.append((stem, label))
+    return out
+
+
+def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report: bool = False,
+               stem: str | None = None, label: str | None = None) -> ReportResult:
+    """Load, analyse and (with ``options.out``) write one log's report as ``stem`` (default the log's file stem;
+    :func:`output_names` makes them unique in a batch). Top-level and picklable: the unit of work of
+    :func:`run_batch` and of any other scheduler."""
     from tricopter_gcs.analysis import render
     from tricopter_gcs.io import write_text_atomic
 
     try:
         d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
         rep = analyse(d, options)
+        if label:
+            rep["label"] = label
         files: dict[str, str] = {}
         if options.out:
             out = Path(options.out)
-            stem = Path(path).stem
+            stem = stem or Path(path).stem
             if "json" in options.formats:
                 files["json"] = str(write_text_atomic(out / f"{stem}.report.json", render.to_json(rep)))
             if "md" in options.formats:
@@ -314,9 +351,11 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
                 files["vehicle"] = str(write_text_atomic(options.fit_vehicle, fit_vehicle_toml(
                     options.vehicle, {k: tuple(v) for k, v in rep["fitted"].items()}, options.mass_kg, Path(path).name)))
         code = 1 if rep["failed"] else 0
-        return ReportResult(str(path), True, code, "", files, _summary(rep), rep if keep_report else None)
+        summ = _summary(rep)
+        summ["label"] = label or Path(path).name
+        return ReportResult(str(path), True, code, "", files, summ, rep if keep_report else None)
     except InputError as exc:
-        return ReportResult(str(path), False, 2, " ".join(str(exc).split()))
+        return ReportResult(str(path), False, 2, " ".join(str(exc).split()), summary={"label": label or Path(path).name})
 
 
 def map_logs(fn: Callable, items: list, workers: int | None = None) -> list:
@@ -329,8 +368,9 @@ def map_logs(fn: Callable, items: list, workers: int | None = None) -> list:
         return list(ex.map(fn, items))
 
 
-def _one(args: tuple[str, ReportOptions]) -> ReportResult:
-    return report_one(args[0], args[1])
+def _one(args: tuple) -> ReportResult:
+    path, options, *names = args
+    return report_one(path, options, False, *names)
 
 
 def run_batch(paths: list[str], options: ReportOptions, workers: int | None = None,
@@ -340,7 +380,8 @@ def run_batch(paths: list[str], options: ReportOptions, workers: int | None = No
     from tricopter_gcs.analysis import render
     from tricopter_gcs.io import write_text_atomic
 
-    items = [(str(p), options) for p in paths]
+    names = output_names([str(p) for p in paths])
+    items = [(str(p), options, stem, label) for p, (stem, label) in zip(paths, names)]
     results = (mapper or (lambda f, xs: map_logs(f, xs, workers)))(_one, items)
     if options.out:
         write_text_atomic(Path(options.out) / "index.html", render.index_html(results))
@@ -349,8 +390,9 @@ def run_batch(paths: list[str], options: ReportOptions, workers: int | None = No
 
 
 # ------------------------------------------------------------------------------ two logs
-def compare(a: dict, b: dict, rel_tol: float = 0.1) -> dict:
-    """Numbers of two reports side by side; differences beyond ``rel_tol`` listed."""
+def compare(a: dict, b: dict, rel_tol: float = 0.1, labels: tuple[str, str] | None = None) -> dict:
+    """Numbers of two reports side by side; differences beyond ``rel_tol`` listed. The columns are named by
+    ``labels`` (default the logs' file names, told apart by their folders when they are the same)."""
     rows = []
     for sid, sa in a["sections"].items():
         sb = b["sections"].get(sid, {})
@@ -370,4 +412,7 @@ def compare(a: dict, b: dict, rel_tol: float = 0.1) -> dict:
     pa = {r[0]: r[1] for t in a["sections"]["params"]["tables"][:1] for r in t["rows"]}
     pb = {r[0]: r[1] for t in b["sections"]["params"]["tables"][:1] for r in t["rows"]}
     prm = [[k, pa.get(k), pb.get(k)] for k in sorted(set(pa) | set(pb)) if pa.get(k) != pb.get(k)]
-    return {"a": a["name"], "b": b["name"], "rel_tol": rel_tol, "differences": rows, "parameter_differences": prm}
+    if labels is None:
+        (_, la), (_, lb) = output_names([a["log"], b["log"]])
+        labels = (la, lb)
+    return {"a": labels[0], "b": labels[1], "rel_tol": rel_tol, "differences": rows, "parameter_differences": prm}

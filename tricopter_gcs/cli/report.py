@@ -57,9 +57,12 @@ def run(args: argparse.Namespace) -> int:
         if args.against:
             rep = build_report(args.logs[0], opts)
             other = build_report(args.against, opts)
-            rep["comparison"] = compare(rep, other)
+            from tricopter_gcs.analysis.report import output_names
+
+            (stem, la), (_, lb) = output_names([args.logs[0], args.against])
+            rep["comparison"] = compare(rep, other, labels=(la, lb))
+            rep["label"] = la
             out = Path(args.out)
-            stem = Path(args.logs[0]).stem
             files = {"json": str(write_text_atomic(out / f"{stem}.report.json", render.to_json(rep))),
                      "md": str(write_text_atomic(out / f"{stem}.md", render.markdown(rep))),
                      "html": str(write_text_atomic(out / f"{stem}.html", render.html(rep)))}
