@@ -103,8 +103,11 @@ def test_vibration_peak_is_the_psd_maximum(reports):
 def test_cli_one_log_json_and_files(tmp_path):
     log = ULOG / "roboto_test_v1.12.3_fmuv5.ulg"
     r = _cli(str(log), "--out", str(tmp_path), "--json", "--csv", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    # armed with 4 % battery: PX4 v1.12's battery warning EMERGENCY ("Dangerous battery level!, please land!")
+    # from 0.14 s, a PX4 failsafe: the report is written and exits 1
+    assert r.returncode == 1, r.stderr
     rep = json.loads(r.stdout)
+    assert rep["verdict"] == "INCIDENT: PX4 failsafe at 0.14 s"
     assert rep["name"] == log.name
     stem = log.stem
     for ext in (".html", ".md", ".report.json", ".csv"):
@@ -162,7 +165,7 @@ def test_batch_index_and_parallel_results_equal_serial(tmp_path):
     opts = ReportOptions(out=str(tmp_path), formats=("json", "md"))
     par = run_batch(few, opts, workers=2)
     ser = [report_one(p, ReportOptions(formats=("json",))) for p in few]
-    assert [r.exit_code for r in par] == [0, 0, 0]
+    assert [r.exit_code for r in par] == [1, 0, 0]  # roboto: battery EMERGENCY while armed (test above)
     assert [r.summary for r in par] == [r.summary for r in ser]
     idx = (tmp_path / "index.md").read_text()
     assert all(Path(p).name in idx for p in few)
