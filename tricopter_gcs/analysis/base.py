@@ -15,6 +15,7 @@ from tricopter_gcs.model.frames import quat_to_euler
 __all__ = [
     "section", "figure", "series", "table", "missing", "field", "has", "resample", "euler_from_q",
     "NAV_STATES", "mode_name", "mode_at", "rms", "finite", "param_at", "param_changes",
+    "flight_start_s", "airborne_at", "parameter_changes", "as_flown",
 ]
 
 #: vehicle_status.nav_state (PX4 v1.10+)
@@ -213,8 +214,69 @@ def param_at(d: ULogData, name: str, t: np.ndarray | float, default: float | Non
     """The value of parameter ``name`` in effect at each time ``t`` (zero-order hold of the initial value and
     the log's changes); ``default`` where the log never has it (NaN when that is None)."""
     ta = np.atleast_1d(np.asarray(t, dtype=float))
-    init = d.initial_parameters.get(name, default)
+    init = (d.boot_parameters or d.initial_parameters).get(name, default)
     out = np.full(len(ta), np.nan if init is None else float(init))
     for tc, v in param_changes(d, name):
         out[ta >= tc] = v
     return out
+
+
+def airborne_at(d: ULogData, t: np.ndarray) -> np.ndarray:
+    """Armed and not landed at each time (vehicle_land_detected.landed; armed alone without a land detector)."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    air = armed_at(d, t)
+    if has(d, "vehicle_land_detected", "landed"):
+        ld = d.topics["vehicle_land_detected"]
+        idx = np.searchsorted(ld["t_s"], t, side="right") - 1
+        landed = np.asarray(ld["landed"]).astype(bool)
+        air &= np.where(idx >= 0, ~landed[np.clip(idx, 0, None)], False)
+    return air
+
+
+def flight_start_s(d: ULogData) -> float | None:
+    """The first time the vehicle is airborne (armed and not landed), else the first armed time, else None."""
+    for topic, key in (("vehicle_land_detected", "landed"), ("vehicle_status", "arming_state")):
+        if has(d, topic, key):
+            t = np.asarray(d.topics[topic]["t_s"], dtype=float)
+            a = airborne_at(d, t) if topic == "vehicle_land_detected" else armed_at(d, t)
+            if a.any():
+                return float(t[np.argmax(a)])
+    return None
+
+
+def parameter_changes(d: ULogData) -> list[dict]:
+    """The log's parameter changes that change a value, in order: t_s (absolute), name, old, new, and when
+    ("before take-off", "in flight", "after landing": airborne_at, with the first flight's start)."""
+    vals = dict(d.boot_parameters or d.initial_parameters)
+    ch = d.changed_parameters
+    if not ch:
+        return []
+    t = np.array([c[0] for c in ch], dtype=float)
+    air = airborne_at(d, t) if has(d, "vehicle_status", "arming_state") else np.zeros(len(t), dtype=bool)
+    t_fly = flight_start_s(d)
+    out = []
+    for (tc, k, v), a in zip(ch, air):
+        old = vals.get(k)
+        vals[k] = v
+        if old is not None and float(old) == float(v):
+            continue
+        when = "in flight" if a else ("before take-off" if t_fly is None or tc <= t_fly else "after landing")
+        out.append({"t_s": float(tc), "name": k, "old": old, "new": v, "when": when})
+    return out
+
+
+def as_flown(d: ULogData) -> ULogData:
+    """``d`` with ``initial_parameters`` replaced by the values in effect when the first flight started (the
+    boot values plus every change logged before it; all changes when the log never flies), the boot values
+    kept in ``boot_parameters``. PX4 can boot on its defaults and receive its configuration as parameter
+    changes a moment later: the model sections must read what the vehicle flew with."""
+    import dataclasses
+
+    if not d.changed_parameters or d.boot_parameters:
+        return d
+    t_fly = flight_start_s(d)
+    vals = dict(d.initial_parameters)
+    for tc, k, v in d.changed_parameters:
+        if t_fly is None or tc <= t_fly:
+            vals[k] = v
+    return dataclasses.replace(d, initial_parameters=vals, boot_parameters=dict(d.initial_parameters))

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from tricopter_gcs.analysis.base import (
-    armed_at, euler_from_q, field, figure, finite, has, missing, mode_at, mode_name, per_mode_stats,
+    armed_at, euler_from_q, flight_start_s, parameter_changes, field, figure, finite, has, missing, mode_at, mode_name, per_mode_stats,
     quat_array, resample, rms, section, series, table, wrap_pi,
 )
 from tricopter_gcs.analysis.ulog_loader import ULogData
@@ -165,11 +165,22 @@ def parameters(d: ULogData, meant: Mapping[str, float] | None = None, meant_sour
     rows = [r for r in _param_rows(p, defaults) if r[2] is not None]
     unknown = [k for k in p if k not in defaults]
     s["numbers"].update({"parameters": len(p), "non_default": len(rows), "not_in_defaults": len(unknown),
-                         "changed_in_flight": len(d.changed_parameters), "defaults_from": src})
+                         "defaults_from": src})
     s["tables"].append(table(f"Non-default parameters (against {src})", ["name", "value", "default"], rows))
-    if d.changed_parameters:
-        s["tables"].append(table("Parameters changed during the log", ["t [s]", "name", "value"],
-                                 [[t - d.start_s, k, v] for t, k, v in d.changed_parameters[:300]]))
+    changes = parameter_changes(d)
+    flown_from = flight_start_s(d)
+    if d.boot_parameters:
+        s["notes"].append("values as flown: the boot values plus the changes logged before the flight started"
+                          + (f" ({flown_from - d.start_s:.2f} s)" if flown_from is not None else " (all: the log never flies)"))
+    s["numbers"]["changed_during_log"] = len(changes)
+    s["numbers"]["changed_in_flight"] = sum(1 for c in changes if c["when"] == "in flight")
+    if changes:
+        s["tables"].append(table("Parameters changed during the log", ["t [s]", "name", "from", "to", "when"],
+                                 [[c["t_s"] - d.start_s, c["name"], c["old"], c["new"], c["when"]] for c in changes[:300]]))
+    for c in changes:
+        if c["when"] == "in flight":
+            s["notes"].append(f"{c['name']} changed in flight at {c['t_s'] - d.start_s:.2f} s: {c['old']} -> {c['new']} "
+                              "(the model sections use the value at take-off)")
     if meant is not None:
         diff = []
         for k in sorted(meant):

@@ -82,6 +82,9 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     thr = load_thresholds(options.thresholds)
     meant = _meant_params(options.params) if options.params else None
     secs: dict[str, dict] = {}
+    from tricopter_gcs.analysis.base import as_flown, parameter_changes
+
+    d = as_flown(d)  # every section reads the parameters the vehicle flew with
     secs["facts"] = _guard("facts", flight.facts, d)
     try:
         secs["incidents"], incident_checks = incidents.incidents(d, thr.get("crash"))
@@ -95,6 +98,10 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
         secs[name] = _guard(name, fn, d)
     ok, why = model_check.tricopter_applies(d)
     model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
+    in_flight = [c for c in parameter_changes(d) if c["when"] == "in flight"]
+    if in_flight:
+        model["parameters_changed_in_flight"] = [f"{c['name']} {c['old']} -> {c['new']} at {c['t_s'] - d.start_s:.2f} s"
+                                                 for c in in_flight]
     fitted: dict = {}
     if ok:
         try:

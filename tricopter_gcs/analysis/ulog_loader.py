@@ -51,6 +51,9 @@ class ULogData:
     file_size: int = 0
     #: what pyulog said while parsing (skipped bytes, unknown messages), one line each
     parser_notes: list[str] = field(default_factory=list)
+    #: the parameters at boot when ``initial_parameters`` has been replaced by the values as flown
+    #: (``analysis.base.as_flown``); empty otherwise
+    boot_parameters: dict[str, float | int] = field(default_factory=dict)
 
     def topic(self, name: str) -> dict[str, np.ndarray]:
         try:
