@@ -135,18 +135,23 @@ def _fmt(x) -> str:
     return str(x)
 
 
+def _md_cell(x) -> str:
+    """A Markdown table cell: ``|`` escaped (a claim about ``|tau|`` would split the row), newlines as spaces."""
+    return _fmt(x).replace("|", "\\|").replace("\n", " ")
+
+
 def fidelity_markdown(summaries: Sequence[dict], loop_reports: dict[str, list]) -> str:
     """The fidelity table (every Section 5 claim beside each gain set's simulated value) and the eigenvalues."""
     names = [s["gain_set"] for s in summaries]
     lines = ["# Fidelity to the paper's Section 5", "",
-             "| claim | paper | " + " | ".join(f"{n}: simulated | {n}: verdict" for n in names) + " |",
+             "| claim | paper | " + " | ".join(f"{_md_cell(n)}: simulated | {_md_cell(n)}: verdict" for n in names) + " |",
              "|---|---|" + "---|---|" * len(names)]
     for i, c in enumerate(summaries[0]["claims"]):
         row = [c["claim"], c["paper"]]
         for s in summaries:
             ci = s["claims"][i]
             row += [ci["simulated"], ci["verdict"]]
-        lines.append("| " + " | ".join(row) + " |")
+        lines.append("| " + " | ".join(_md_cell(x) for x in row) + " |")
     lines += ["", "## Closed-loop eigenvalues of each linearised loop (eq. 12), loops closed from the inside out", ""]
     for name, reps in loop_reports.items():
         lines += [f"### gain set `{name}`", "", "| axis | loops closed | stable | max Re [1/s] | min damping |",

@@ -195,9 +195,11 @@ def parameters(d: ULogData, meant: Mapping[str, float] | None = None, meant_sour
     return s
 
 
+#: (kind, measured topic, set-point topic, display unit); attitude and rates are shown in degrees as Flight
+#: Review shows them, while the section's numbers stay in SI (rad, rad/s)
 _TRACK = [
-    ("attitude", "vehicle_attitude", "vehicle_attitude_setpoint", "rad"),
-    ("rates", "vehicle_angular_velocity", "vehicle_rates_setpoint", "rad/s"),
+    ("attitude", "vehicle_attitude", "vehicle_attitude_setpoint", "deg"),
+    ("rates", "vehicle_angular_velocity", "vehicle_rates_setpoint", "deg/s"),
     ("position", "vehicle_local_position", "vehicle_local_position_setpoint", "m"),
     ("velocity", "vehicle_local_position", "vehicle_local_position_setpoint", "m/s"),
 ]
@@ -265,18 +267,21 @@ def tracking(d: ULogData) -> dict:
             s["notes"].append(f"{kind}: no armed samples with a finite set-point")
             continue
         any_ok = True
-        df = pd.DataFrame(err, columns=axes)
+        for i, ax in enumerate(axes):
+            s["numbers"][f"{kind}_{ax}_rms"] = finite(rms(err[:, i]))
+        k = math.degrees(1.0) if unit.startswith("deg") else 1.0
+        df = pd.DataFrame(err * k, columns=axes)
         modes = mode_at(d, t)
         for r in per_mode_stats(df, modes):
             rows_all.append([kind, r[0], r[1], r[2], r[3], r[4], unit])
-        for i, ax in enumerate(axes):
-            s["numbers"][f"{kind}_{ax}_rms"] = finite(rms(err[:, i]))
         tt = t - d.start_s
         s["figures"].append(figure(f"track_{kind}", f"{kind.capitalize()} and set-point", "t [s]", [
-            {"ylabel": f"{ax} [{unit}]", "series": [series("measured", tt, meas[:, i]), series("set-point", tt, spv[:, i], style="--")]}
+            {"ylabel": f"{ax} [{unit}]", "series": [series("measured", tt, meas[:, i] * k),
+                                                    series("set-point", tt, spv[:, i] * k, style="--")]}
             for i, ax in enumerate(axes)
         ]))
-    s["tables"].append(table("Tracking error per flight mode (armed)", ["quantity", "mode", "axis", "samples", "RMS", "max |e|", "unit"], rows_all))
+    s["tables"].append(table("Tracking error per flight mode (armed; the numbers above in rad, rad/s, m, m/s)",
+                             ["quantity", "mode", "axis", "samples", "RMS", "max |e|", "unit"], rows_all))
     if not any_ok:
         s["available"] = False
         s["reason"] = "no measured/set-point pair in the log: " + "; ".join(s["notes"])

@@ -60,12 +60,18 @@ def _sections(rep: dict) -> list[dict]:
     return [s[k] for k in ORDER if k in s] + [v for k, v in s.items() if k not in ORDER]
 
 
+def md_cell(v: Any) -> str:
+    """A Markdown table cell: ``|`` escaped (``max |e|`` would split the column), newlines as spaces."""
+    return _fmt(v).replace("|", "\\|").replace("\n", " ")
+
+
 def _md_table(t: dict, max_rows: int = 60) -> str:
     if not t["rows"]:
         return f"*{t['title']}: none*\n"
-    out = [f"**{t['title']}**", "", "| " + " | ".join(t["columns"]) + " |", "|" + "---|" * len(t["columns"])]
+    out = [f"**{t['title']}**", "", "| " + " | ".join(md_cell(c) for c in t["columns"]) + " |",
+           "|" + "---|" * len(t["columns"])]
     for r in t["rows"][:max_rows]:
-        out.append("| " + " | ".join(_fmt(v).replace("|", "\\|").replace("\n", " ") for v in r) + " |")
+        out.append("| " + " | ".join(md_cell(v) for v in r) + " |")
     if len(t["rows"]) > max_rows:
         out.append(f"\n*... {len(t['rows']) - max_rows} more rows in report.json*")
     return "\n".join(out) + "\n"
@@ -104,7 +110,7 @@ def markdown(rep: dict) -> str:
             continue
         nums = {k: v for k, v in s.get("numbers", {}).items() if not isinstance(v, (list, dict))}
         if nums:
-            out.append(", ".join(f"`{k}` = {_fmt(v)}" for k, v in nums.items()))
+            out.append("| number | value |\n|---|---|\n" + "\n".join(f"| `{k}` | {md_cell(v)} |" for k, v in nums.items()))
             out.append("")
         for n in s.get("notes", []):
             out.append(f"- {n}")
@@ -165,7 +171,9 @@ def html(rep: dict) -> str:
             continue
         nums = {k: v for k, v in s.get("numbers", {}).items() if not isinstance(v, (list, dict))}
         if nums:
-            parts.append("<p>" + ", ".join(f"<code>{e(k)}</code> = {e(_fmt(v))}" for k, v in nums.items()) + "</p>")
+            parts.append("<table class='numbers'><tr><th>number</th><th>value</th></tr>"
+                         + "".join(f"<tr><td><code>{e(k)}</code></td><td>{e(_fmt(v))}</td></tr>" for k, v in nums.items())
+                         + "</table>")
         if s.get("notes"):
             parts.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in s["notes"]) + "</ul>")
         for t in s.get("tables", []):
