@@ -83,3 +83,19 @@ def test_attitude_and_rates_in_degrees_numbers_in_si():
             assert pooled == pytest.approx(tr["numbers"][f"{kind}_{ax}_rms"] * k, rel=1e-4), (kind, ax)
     fig = next(f for f in tr["figures"] if f["id"] == "track_attitude")
     assert fig["panels"][0]["ylabel"] == "roll [deg]"
+
+
+def test_mode_names_are_written_on_the_time_plots():
+    """The flight-mode spans carry PX4's mode names (on the top panel, where the name fits), not numbers."""
+    import xml.etree.ElementTree as ET
+
+    from tricopter_gcs.analysis.base import figure, series
+    from tricopter_gcs.analysis.svg import figure_svg
+
+    x = [0.0, 10.0, 20.0]
+    spec = figure("f", "t", "t [s]", [{"ylabel": "a", "series": [series("a", x, [0, 1, 0])]},
+                                      {"ylabel": "b", "series": [series("b", x, [0, 1, 0])]}],
+                  spans=[(0.0, 9.0, "AUTO_LOITER"), (9.0, 9.1, "OFFBOARD"), (9.1, 20.0, "AUTO_LAND")])
+    root = ET.fromstring(figure_svg(spec))
+    names = [t.text for t in root.iter("{http://www.w3.org/2000/svg}text") if t.get("class") == "span"]
+    assert names == ["AUTO_LOITER", "AUTO_LAND"]  # OFFBOARD's 0.1 s span is too narrow for its name

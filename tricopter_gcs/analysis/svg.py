@@ -116,10 +116,12 @@ def figure_svg(spec: dict) -> str:
         top = TOP + k * (PANEL_H + GAP)
         parts.append("<g class='panel'>")
         yr = _range([y for _, y in series_xy[k]])
-        for j, (a, b, _label_) in enumerate(spans):
+        for j, (a, b, label) in enumerate(spans):
             x0, x1 = float(sx(a)), float(sx(b))
             parts.append(f"<rect x='{x0:.1f}' y='{top}' width='{max(x1 - x0, 0.0):.1f}' height='{PANEL_H}' "
                          f"fill='{COLOURS[j % len(COLOURS)]}' fill-opacity='0.07'/>")
+            if k == 0 and label and x1 - x0 >= 6.5 * len(str(label)):  # the mode's name where it fits
+                parts.append(f"<text class='span' x='{x0 + 2:.1f}' y='{top + 10}' font-size='9' fill='#555'>{e(str(label))}</text>")
         for t in xticks:
             x = float(sx(t))
             parts.append(f"<line x1='{x:.1f}' y1='{top}' x2='{x:.1f}' y2='{top + PANEL_H}' stroke='#ddd'/>")
