@@ -202,6 +202,11 @@ def test_ekf_failure_log_is_an_attitude_failure_and_a_failsafe():
     assert c["ends upright"]["passed"] and c["touchdown speed"]["passed"]
     rep = build_report(p, ReportOptions())
     assert rep["verdict"] == "INCIDENT: PX4 failsafe at 68.14 s; attitude failure (roll) at 68.15 s"
+    from tricopter_gcs.analysis.render import markdown
+
+    # the one-line summary under the verdict: modes, max tilt, touchdown, failsafe evidence
+    assert markdown(rep).splitlines()[2] == ("- flight: modes MANUAL -> POSCTL; max tilt 112 deg; touchdown 0.96 m/s; "
+                                             "PX4 failsafe events 2")
 
 
 def test_battery_brownout_log_is_a_flight_without_a_measured_battery():

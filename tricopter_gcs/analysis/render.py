@@ -86,6 +86,20 @@ def _headline(rep: dict) -> list[str]:
         f"- model sections: " + ("apply (vehicle " + rep["model"]["vehicle"] + ")" if rep["model"]["applies"]
                                  else "do not apply: " + rep["model"]["reason"]),
     ]
+    inc = rep["sections"].get("incidents", {}).get("numbers", {})
+    modes_t = next((t for t in rep["sections"]["facts"].get("tables", []) if t["title"] == "Flight modes"), None)
+    summary = []
+    if modes_t and modes_t["rows"]:
+        names = [r[0] for r in modes_t["rows"]]
+        summary.append("modes " + " -> ".join(names[:8]) + (" ..." if len(names) > 8 else ""))
+    if inc.get("max_tilt_deg") is not None:
+        summary.append(f"max tilt {inc['max_tilt_deg']:.0f} deg")
+    if inc.get("touchdown_speed_m_s") is not None:
+        summary.append(f"touchdown {inc['touchdown_speed_m_s']:.2f} m/s")
+    if inc.get("px4_failsafes") is not None:
+        summary.append(f"PX4 failsafe events {inc['px4_failsafes']}")
+    if summary:
+        lines.insert(0, "- flight: " + "; ".join(summary))
     dmg = rep["sections"]["facts"].get("damage") or []
     lines.append("- log completeness: " + ("complete" if not dmg else "; ".join(dmg)))
     if rep["checks"]:
