@@ -4,11 +4,13 @@ it. Skipped with the reason where ../shared/px4-sitl is absent (or this tree's s
 from __future__ import annotations
 
 import json
+import subprocess
 
 import pytest
 
 from harness.hover_harness import (Px4Loop, check_acceptance_truth, down_and_disarmed_in_truth, hover_test,
                            landed_and_disarmed_in_truth, px4_skip_reason, truth_frame)
+from harness.paths import CLI, env
 from harness.px4_harness import PX4_TIMEOUT
 
 import mavsdk  # noqa: F401  a hard dependency: a broken wheel fails these tests, never skips them
@@ -76,6 +78,16 @@ def test_fault_on_real_px4(tmp_path, fault, loop_instance):
         print(f"after the motor failure: down and disarmed {down}, upright {upright}, true roll "
               f"{gt['roll_rad'][-1]:.2f} rad")
         assert down
+        # and the report on PX4's own log of it calls it an incident, with its time, and exits 1
+        ulg = proc.out_dir / "flight.ulg"
+        assert d["log"]["ok"], d["log"]
+        r = subprocess.run(CLI + ["report", str(ulg), "--out", str(tmp_path / "report"), "--json"],
+                           capture_output=True, text=True, env=env(), timeout=300)
+        rep = json.loads(r.stdout)
+        print("report:", rep["verdict"])
+        assert r.returncode == 1 and rep["verdict"].startswith("INCIDENT: "), (r.returncode, rep["verdict"])
+        assert any(c.get("incident", "").startswith(("attitude failure", "ends ", "hit the ground", "PX4 failsafe"))
+                   for c in rep["checks"]), rep["checks"]
 
 
 def test_telemetry_loss_on_real_px4(tmp_path, loop_instance):
