@@ -195,24 +195,19 @@ def _f(x: float) -> float | None:
 
 
 def _hysteresis(t: np.ndarray, over: np.ndarray, ttri: np.ndarray) -> tuple[float | None, float]:
-    """(time the condition had held for ``ttri`` (first such), longest run in s) of a sampled condition."""
-    trig = None
-    longest = 0.0
-    i, n = 0, len(over)
-    while i < n:
-        if not over[i]:
-            i += 1
-            continue
-        j = i
-        while j + 1 < n and over[j + 1]:
-            j += 1
-        t_end = t[j + 1] if j + 1 < n else t[j]
-        run = float(t_end - t[i])
-        longest = max(longest, run)
-        if trig is None and run >= ttri[i]:
-            trig = float(t[i] + ttri[i])
-        i = j + 1
-    return trig, longest
+    """(time the condition had held for ``ttri`` (first such), longest run in s) of a sampled condition. A run
+    lasts from its first sample to the first sample after it (or its last sample at the end of the log)."""
+    o = np.asarray(over, dtype=bool)
+    if not o.any():
+        return None, 0.0
+    edges = np.diff(np.concatenate([[0], o.astype(np.int8), [0]]))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)  # index of the first sample after the run (len(t) at the end)
+    t_end = np.where(ends < len(t), t[np.minimum(ends, len(t) - 1)], t[ends - 1])
+    runs = t_end - t[starts]
+    hit = np.flatnonzero(runs >= ttri[starts])
+    trig = float(t[starts[hit[0]]] + ttri[starts[hit[0]]]) if len(hit) else None
+    return trig, float(runs.max())
 
 
 def _touchdowns(d: ULogData) -> tuple[list[float], list[float]] | None:
