@@ -244,3 +244,11 @@ def test_batch_index_names_each_incident_and_exits_1(tmp_path):
     idx = (tmp_path / "index.md").read_text()
     assert "INCIDENT: PX4 failsafe at 68.14 s; attitude failure (roll) at 68.15 s" in idx
     assert "INCIDENT: battery not measured at 0.05 s" in idx
+
+
+def test_a_bench_log_that_never_armed_does_not_tip_over(tmp_path):
+    """Held on its side on the bench (a calibration), never armed: no crash."""
+    p = write_flight(tmp_path / "bench.ulg", 5.0, roll=deg(90.0), armed=False, landed=True)
+    s, c = _checks(p)
+    assert c["ends upright"]["passed"] and s["numbers"]["end_tilt_deg"] == pytest.approx(90.0, abs=0.01)
+    assert c["no PX4 failsafe"]["passed"]

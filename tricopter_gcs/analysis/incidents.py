@@ -95,7 +95,8 @@ def incidents(d: ULogData, limits: Mapping[str, float] | None = None) -> tuple[d
         end_tilt = float(np.nanmedian(tilt[end]))
         n["end_tilt_deg"] = _f(end_tilt)
         limit = float(lim["end_tilt_deg"])
-        upset = end_tilt > limit
+        # a log that never armed is a bench session: a vehicle held on its side there did not tip over
+        upset = end_tilt > limit and bool(armed.any())
         t_upset = None
         if upset:
             below = np.flatnonzero(~(tilt > limit))
