@@ -57,10 +57,10 @@ def run(args: argparse.Namespace) -> int:
     elif plan.params_file is not None and not Path(plan.params_file).exists():
         raise InputError(f"{plan.source}: plan.params_file = {plan.params_file!r}: file not found "
                          "(give --params FILE)")
+    from tricopter_gcs.cli.urls import api_url, gcs_url
+
     n = args.instance
-    if not 0 <= n <= 1000:
-        raise InputError(f"--instance {n}: expected 0..1000")
-    link_url = args.link_url or f"udpin:127.0.0.1:{14550 + n}"
+    link_url = args.link_url or gcs_url(n)
     if link_url == "none":
         link_url = None
     out = Path(args.out) if args.out else Path("hover-results") / f"{plan.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.flush()
         return sys.stdin.readline()
 
-    opts = RunOptions(mavsdk_url=args.mavsdk_url or f"udpin://127.0.0.1:{14540 + n}", link_url=link_url,
+    opts = RunOptions(mavsdk_url=args.mavsdk_url or api_url(n), link_url=link_url,
                       out_dir=out, params_file=args.params, allow_diff=args.allow_diff, yes=args.yes,
                       confirm=confirm, progress=progress if live else None, download_log=not args.no_log,
                       connect_timeout_s=args.connect_timeout_s)

@@ -23,11 +23,10 @@ VEHICLE = "vehicle"
 
 
 def _add_link_options(p: argparse.ArgumentParser) -> None:
+    from tricopter_gcs.cli.urls import add_url_options
     from tricopter_gcs.link.connection import DEFAULT_URL
 
-    p.add_argument("--url", default=DEFAULT_URL,
-                   help=f"vehicle connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                        f"serial:DEVICE[:BAUD] or /dev/DEVICE (default {DEFAULT_URL})")
+    add_url_options(p, DEFAULT_URL)
     p.add_argument("--target-system", type=int, default=None, metavar="ID",
                    help="vehicle system id (default: the first autopilot heard)")
     p.add_argument("--target-component", type=int, default=None, metavar="ID",
@@ -56,6 +55,9 @@ def register(subparsers: Any) -> None:
     pd = sub.add_parser("diff", help="compare two parameter sets (files or the word 'vehicle')")
     pd.add_argument("a", metavar="A", help="a .params / NSH file, or 'vehicle'")
     pd.add_argument("b", metavar="B", help="a .params / NSH file, or 'vehicle'")
+    pd.add_argument("--changed-only", action="store_true",
+                    help="list only names in both sides whose values differ, plus names only in the file (with "
+                         "'vehicle' on one side; two files: names only in B), not the vehicle's other parameters")
     _add_link_options(pd)
     pd.set_defaults(func=run)
 
@@ -70,6 +72,10 @@ def register(subparsers: Any) -> None:
     _add_link_options(pu)
     pu.set_defaults(func=run)
 
+    from tricopter_gcs.cli import params_verbs  # show, set
+
+    params_verbs.register(sub, _add_link_options)
+
 
 # --------------------------------------------------------------------------------------------------------
 
@@ -82,9 +88,9 @@ def _read_param_file(path: str):
 
 
 def _open(args: argparse.Namespace):
-    from tricopter_gcs.link.connection import open_link
+    from tricopter_gcs.cli.urls import open_vehicle, resolve_url
 
-    return open_link(args.url, signing_key_file=args.signing_key, target_system=args.target_system,
+    return open_vehicle(resolve_url(args), signing_key_file=args.signing_key, target_system=args.target_system,
                      target_component=args.target_component, heartbeat_timeout_s=args.heartbeat_timeout_s)
 
 
@@ -237,6 +243,8 @@ def _diff(args: argparse.Namespace) -> int:
     if d.converted:
         warnings.append(f"{len(d.converted)} parameter(s) have another type in one side and were compared after a "
                         f"lossless conversion, as a push converts them: {', '.join(d.converted[:8])}")
+    if getattr(args, "changed_only", False):
+        d = _changed_only(d, args)
     for w in warnings:
         sys.stderr.write(f"warning: {w}\n")
     if args.json:
@@ -257,6 +265,15 @@ def _diff(args: argparse.Namespace) -> int:
     return 0
 
 
+def _changed_only(d: Any, args: argparse.Namespace) -> Any:
+    """``d`` without the names only the vehicle has (or, for two files, only A has): what a push of the file
+    would change or add. The equal count stays."""
+    from dataclasses import replace
+
+    keep_a = args.b == VEHICLE  # A is the file when B is the vehicle
+    return replace(d, only_in_a=d.only_in_a if keep_a else (), only_in_b=() if keep_a else d.only_in_b)
+
+
 def _header_warnings(a: str, b: str, sides: dict, headers: dict) -> list[str]:
     out = []
     ha, hb = headers.get("a"), headers.get("b")
@@ -273,21 +290,29 @@ def _header_warnings(a: str, b: str, sides: dict, headers: dict) -> list[str]:
 
 # -- push ------------------------------------------------------------------------------------------------
 def _push(args: argparse.Namespace) -> int:
+    desired, file_hdr = _read_param_file(args.file)  # bad input: exit 2 before anything is sent
+    backup_dir = Path(args.backup_dir) if args.backup_dir else Path(args.file).resolve().parent
+    return push_transaction(args, lambda _link: desired, args.file, file_hdr, backup_dir)
+
+
+def push_transaction(args: argparse.Namespace, make_desired: Callable[[Any], Any], label: str, file_hdr: Any,
+                     backup_dir: Path) -> int:
+    """The verified push of ``make_desired(link)`` (a ParamSet, built on the open link): backup, apply, verify,
+    roll back on failure. ``params push FILE`` and ``params set NAME VALUE`` both go through here."""
     from tricopter_gcs.io import write_text_atomic
     from tricopter_gcs.link.param_protocol import push, vehicle_info
     from tricopter_gcs.px4.param_file import format_qgc_params
 
-    desired, file_hdr = _read_param_file(args.file)  # bad input: exit 2 before anything is sent
     warnings: list[str] = []
     if file_hdr is not None and file_hdr.other_components:
         comps = ", ".join(str(c) for c in file_hdr.other_components)
-        warnings.append(f"{args.file}: rows for component(s) {comps} are not pushed (autopilot component only)")
-    backup_dir = Path(args.backup_dir) if args.backup_dir else Path(args.file).resolve().parent
+        warnings.append(f"{label}: rows for component(s) {comps} are not pushed (autopilot component only)")
     bars = _Bars()
     with _open(args) as link:
         info = vehicle_info(link)
+        desired = make_desired(link)
         if file_hdr is not None and file_hdr.vehicle_id != info.system_id:
-            warnings.append(f"{args.file} was written for vehicle {file_hdr.vehicle_id}; connected to vehicle "
+            warnings.append(f"{label} was written for vehicle {file_hdr.vehicle_id}; connected to vehicle "
                             f"{info.system_id}")
         reboot_pred, note = _reboot_predicate(info.px4_version)
         if note:
@@ -317,7 +342,7 @@ def _push(args: argparse.Namespace) -> int:
     for w in warnings:
         sys.stderr.write(f"warning: {w}\n")
     if args.json:
-        emit_json({"command": "params push", "file": args.file, "vehicle": info.to_dict(), **rep.to_dict(),
+        emit_json({"command": getattr(args, "json_command", "params push"), "file": label, "vehicle": info.to_dict(), **rep.to_dict(),
                    "warnings": warnings})
     else:
         _print_push(rep, args)

@@ -4,7 +4,9 @@ LOG_DATA / LOG_REQUEST_END), as QGroundControl and MAVSDK do with PX4.
 - :func:`list_logs` asks for the whole list and returns :class:`LogEntry` records (id, size, UTC time);
 - :func:`download_log` requests the whole file, places every 90-byte LOG_DATA chunk at its offset, and
   re-requests each missing range (a gap, or silence for ``chunk_timeout_s``) until every byte is there; it
-  verifies the size against LOG_ENTRY and writes the file atomically (temp file + rename).
+  verifies the size against LOG_ENTRY and writes the file atomically (temp file + rename);
+- with ``partial_path``, a download that fails (link lost, stalled, interrupted) leaves the chunks it has in
+  that file and a later call for the same log (same id, size and time) asks only for the rest.
 
 Every wait has a deadline; a vehicle that stops answering raises :class:`~tricopter_gcs.errors.LinkError`. A
 download gives up when no new chunk has come for ``stall_timeout_s``, not after a fixed total time: a slow
@@ -13,11 +15,13 @@ an 18.9 MB PX4 SITL log came at 56 kB/s on a loaded machine, and a 120 s total l
 """
 from __future__ import annotations
 
+import json
 import logging
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from tricopter_gcs.errors import LinkError, VerificationError
 from tricopter_gcs.io import write_bytes_atomic
@@ -88,16 +92,77 @@ def erase_logs(link: Any) -> None:
     link.send("LOG_ERASE", **_targets(link))
 
 
+def _entry_key(entry: LogEntry) -> dict:
+    return {"id": int(entry.id), "size_bytes": int(entry.size_bytes), "time_utc_s": int(entry.time_utc_s),
+            "chunk": LOG_DATA_CHUNK}
+
+
+def load_partial(partial_path: str | Path, entry: LogEntry) -> tuple[bytearray, bytearray] | None:
+    """(bytes, have-flags per chunk) saved by a failed download of the same log, or None (no file, another
+    log, or a file that does not add up)."""
+    p = Path(partial_path)
+    meta_p = p.with_name(p.name + ".json")
+    try:
+        meta = json.loads(meta_p.read_text())
+        data = p.read_bytes()
+    except (OSError, ValueError):
+        return None
+    size = int(entry.size_bytes)
+    n_chunks = (size + LOG_DATA_CHUNK - 1) // LOG_DATA_CHUNK
+    have = bytes.fromhex(meta.get("have_hex", "")) if isinstance(meta, dict) else b""
+    if meta.get("entry") != _entry_key(entry) or len(data) != size or len(have) != n_chunks:
+        return None
+    return bytearray(data), bytearray(have)
+
+
+def save_partial(partial_path: str | Path, entry: LogEntry, buf: bytes, have: bytes) -> None:
+    p = Path(partial_path)
+    write_bytes_atomic(p, bytes(buf))
+    write_bytes_atomic(p.with_name(p.name + ".json"),
+                       json.dumps({"entry": _entry_key(entry), "have_hex": bytes(have).hex()}).encode())
+
+
+def remove_partial(partial_path: str | Path) -> None:
+    p = Path(partial_path)
+    for f in (p, p.with_name(p.name + ".json")):
+        try:
+            os.unlink(f)
+        except FileNotFoundError:
+            pass
+
+
 def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: float | None = None,
-                 stall_timeout_s: float = STALL_TIMEOUT_S, chunk_timeout_s: float = CHUNK_TIMEOUT_S) -> DownloadResult:
+                 stall_timeout_s: float = STALL_TIMEOUT_S, chunk_timeout_s: float = CHUNK_TIMEOUT_S,
+                 progress: Callable[[int, int], None] | None = None,
+                 partial_path: str | Path | None = None) -> DownloadResult:
     """Download log ``entry`` to ``path`` (atomic). Raises LinkError when no new chunk comes for
     ``stall_timeout_s`` or, if given, after ``timeout_s`` in all; VerificationError if the bytes do not add
-    up to the size the vehicle announced."""
+    up to the size the vehicle announced. ``progress(bytes_so_far, size)`` is called for every new chunk.
+    ``partial_path``: resume from the chunks a failed download of the same log saved there, and save them
+    there when this one fails (removed on success). ``chunks_received`` counts this call's chunks only."""
     size = int(entry.size_bytes)
     n_chunks = (size + LOG_DATA_CHUNK - 1) // LOG_DATA_CHUNK
     buf = bytearray(size)
     have = bytearray(n_chunks)
-    missing = n_chunks
+    resumed = load_partial(partial_path, entry) if partial_path is not None else None
+    if resumed is not None:
+        buf, have = resumed
+        log.info("log %d: resuming with %d of %d chunks from %s", entry.id, sum(have), n_chunks, partial_path)
+    missing = n_chunks - sum(have)
+    n_have_bytes = [sum(min(LOG_DATA_CHUNK, size - k * LOG_DATA_CHUNK) for k in range(n_chunks) if have[k])]
+    try:
+        return _download(link, entry, path, size, n_chunks, buf, have, missing, n_have_bytes, timeout_s,
+                         stall_timeout_s, chunk_timeout_s, progress, partial_path)
+    except BaseException:
+        if partial_path is not None and any(have):
+            save_partial(partial_path, entry, buf, have)
+        raise
+
+
+def _download(link: Any, entry: LogEntry, path: str | Path, size: int, n_chunks: int, buf: bytearray,
+              have: bytearray, missing: int, n_have_bytes: list, timeout_s: float | None, stall_timeout_s: float,
+              chunk_timeout_s: float, progress: Callable[[int, int], None] | None,
+              partial_path: str | Path | None) -> DownloadResult:
     requests = 0
     received = 0
     dups = 0
@@ -127,8 +192,12 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
             j -= 1
         return i * LOG_DATA_CHUNK, min(size, (j + 1) * LOG_DATA_CHUNK) - i * LOG_DATA_CHUNK
 
-    if size > 0:
+    if progress is not None:
+        progress(n_have_bytes[0], size)
+    if missing == n_chunks and size > 0:
         request(0, 0xFFFFFFFF)
+    elif missing > 0:  # resumed: everything from the first missing chunk on (chunks there come as duplicates)
+        request(have.index(0) * LOG_DATA_CHUNK, 0xFFFFFFFF)
     last_rx = time.monotonic()
     while missing > 0:
         now = time.monotonic()
@@ -160,6 +229,9 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
         have[k] = 1
         missing -= 1
         received += 1
+        if progress is not None:
+            n_have_bytes[0] += count
+            progress(n_have_bytes[0], size)
         last_new = last_rx
         # the end of the current request (or of the file) with holes left: ask for the first gap
         if ofs + count >= req_end[0] or count < LOG_DATA_CHUNK:
@@ -170,4 +242,6 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
     if len(buf) != size:
         raise VerificationError(f"log {entry.id}: got {len(buf)} bytes, the vehicle announced {size}")
     out = write_bytes_atomic(path, bytes(buf))
+    if partial_path is not None:
+        remove_partial(partial_path)
     return DownloadResult(Path(out), size, requests, received, dups, time.monotonic() - t0)
