@@ -71,7 +71,9 @@ def register(sitl_sub: Any) -> None:
                    help="PX4: configure and restart, but set no EKF origin and do not wait for the pre-arm checks "
                         "(the ready line comes at once; for testing arming refusals)")
     u.add_argument("--speed", default="1", metavar="FACTOR|max",
-                   help="times real time, or 'max' = lockstep as fast as possible (default 1)")
+                   help="times real time, or 'max' = lockstep as fast as possible (default 1: real time, "
+                        "because ground tools, MAVSDK and a person at the keyboard wait in wall-clock seconds; "
+                        "'sitl bridge' alone defaults to max, for scripts)")
     u.add_argument("--seed", type=int, default=0, help="sensor noise seed of the bridge (default 0)")
     u.add_argument("--faults", default="", metavar="SPEC", help="bridge faults at start (see sitl bridge --help)")
     u.add_argument("--cpu", default="auto", metavar="auto|none|N",

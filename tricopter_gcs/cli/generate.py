@@ -17,6 +17,13 @@ from tricopter_gcs.errors import InputError
 __all__ = ["register", "run"]
 
 
+#: the published gains' closed velocity loop has eigenvalues +2.17 +- 9.78j on the roll/y chain (SI units,
+#: linearised; the nonlinear model shows the same 1.6 Hz limit cycle): see docs/paper-fidelity.md
+PAPER_GAINS_WARNING = (
+    "WARNING: --gains paper: the paper's published gains (Tables 2-5) are UNSTABLE on the roll/y chain "
+    "(a 1.6 Hz growing oscillation in the model): do not fly them. The default, --gains tuned, flies.\n")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from tricopter_gcs.cli.main import add_json_option, add_vehicle_option
 
@@ -28,7 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "airframe file and the legacy mixer. Nothing is written unless everything validates.",
     )
     add_vehicle_option(p)
-    p.add_argument("--gains", default="paper", metavar="paper|tuned|FILE", help="gain set (default: paper)")
+    p.add_argument("--gains", default="tuned", metavar="tuned|paper|FILE",
+                   help="gain set (default: tuned, the set that flies; 'paper' is the published Tables 2-5, "
+                        "unstable on the roll/y chain: kept to reproduce the paper)")
     p.add_argument("--px4", default="1.16", metavar="VERSION", help="PX4 version: 1.14, 1.15 or 1.16 (default 1.16)")
     p.add_argument("--options", default=None, metavar="FILE",
                    help="TOML file with a [px4_output] table (outputs, PWM limits, servo timer; see docs)")
@@ -61,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     from tricopter_gcs.px4.metadata import normalise_version
 
     version = normalise_version(args.px4)  # fail early on an unknown version
+    if args.gains == "paper":
+        sys.stderr.write(PAPER_GAINS_WARNING)
     vehicle = load_vehicle(args.vehicle)
     gains = load_gains(args.gains)
     opts = OutputOptions()

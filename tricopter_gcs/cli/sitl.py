@@ -59,7 +59,9 @@ def _register_bridge(sitl_sub: Any) -> None:
     pace.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
     pace.add_argument("--speed", default="max", metavar="FACTOR|max",
                       help="times real time (match PX4_SIM_SPEED_FACTOR), or 'max' = lockstep as fast as "
-                           "possible (default)")
+                           "possible (default: max, for scripts and batch runs where nothing waits on the wall "
+                           "clock; 'sitl up' defaults to 1, real time, because the ground tools and MAVSDK "
+                           "it serves time out in wall-clock seconds)")
     b.add_argument("--serial", metavar="DEVICE", help="HITL: serial device of the Pixhawk (e.g. /dev/ttyACM0)")
     b.add_argument("--baud", type=int, default=921600, help="HITL serial baud rate (default 921600)")
     b.add_argument("--faults", default="", metavar="SPEC",
