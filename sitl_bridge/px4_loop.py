@@ -11,6 +11,7 @@ it is stored and PX4 restarted once more, up to :data:`MAX_FLIGHT_BOOTS`, and fa
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -94,8 +95,11 @@ class Px4Loop:
             cmd += ["--control-port", str(cfg.control_port)]
         cmd += ["--log", str(log)] if log is not None else ["--no-log"]
         cmd += cfg.bridge_extra
+        from tricopter_gcs.cli.kernels import QUIET_ENV
+
         self.bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=sys.stderr,
-                                       text=True, start_new_session=True)
+                                       text=True, start_new_session=True,
+                                       env=dict(os.environ, **{QUIET_ENV: "1"}))  # `sitl up` said it, if new
         # the bridge prints its banner once it listens; PX4 retries its connection until then anyway
         time.sleep(0.2)
         if self.bridge.poll() is not None:

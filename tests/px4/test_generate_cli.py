@@ -25,7 +25,7 @@ def _run(capsys, *argv):
 def test_generate_writes_checked_files(tmp_path, capsys):
     rc, out, err = _run(capsys, "--out", str(tmp_path), "--no-sim", "--px4", "1.15")
     assert rc == 0, err
-    assert err == ""  # the default gain set is the one that flies: no warning
+    assert "WARNING" not in err  # the default gain set is the one that flies: no warning
     assert "MPC_THR_HOVER 0.5695" in out and "with gains 'tuned'" in out
     assert sorted(p.name for p in (tmp_path / "px4_params").iterdir()) == [
         f"abara-single-tilt-tricopter-tuned.{ext}" for ext in ("nsh", "params", "summary.md")]

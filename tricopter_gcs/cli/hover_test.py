@@ -82,14 +82,25 @@ def run(args: argparse.Namespace) -> int:
                       out_dir=out, params_file=args.params, allow_diff=args.allow_diff, yes=args.yes,
                       confirm=confirm, progress=progress if live else None, download_log=not args.no_log,
                       connect_timeout_s=args.connect_timeout_s)
+    from tricopter_gcs.flight.mavsdk_log import capture
+
     test = HoverTest(plan, opts)
     old = {sig: signal.signal(sig, lambda s, _f: test.request_stop(signal.Signals(s).name))
            for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        r = test.run()
-    finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
+    sys.stderr.write(f"hover-test: connecting to the autopilot on {opts.mavsdk_url} (up to "
+                     f"{args.connect_timeout_s:g} s)...\n")
+    sys.stderr.flush()
+    # MAVSDK's own log lines go into the results folder (and to stderr only with -v), not raw onto stderr
+    with capture() as mavsdk_lines:
+        try:
+            r = test.run()
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+    if mavsdk_lines:
+        from tricopter_gcs.io import write_text_atomic
+
+        write_text_atomic(out / "mavsdk.log", "\n".join(mavsdk_lines) + "\n")
     if live:
         sys.stderr.write("\n")
     d = write_results(r, test.series(), out, plots=not args.no_plots)

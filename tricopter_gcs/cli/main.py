@@ -93,7 +93,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
-        return int(args.func(args) or 0)
+        from tricopter_gcs.cli import kernels
+
+        kernels.before(args)  # one line before a first, silent, compilation
+        rc = int(args.func(args) or 0)
+        kernels.after(args, rc)
+        return rc
     except InputError as exc:
         _one_line_error(exc)
         return InputError.exit_code
