@@ -3,8 +3,9 @@
 The model, the plant and the analysis are numba kernels cached on disk (``tricopter_gcs.kernel_cache_dir``).
 The first command that uses them after an install or an upgrade compiles them: tens of seconds without
 output. numba recompiles a kernel when its source file changes, so a command's kernels count as compiled
-when a marker file named after the command and a fingerprint of the kernel sources (path, size, mtime)
-exists in the cache folder; the marker is written after the command has run to the end.
+when a marker file named after the command and a fingerprint of the kernel sources (path, size, mtime of
+the files that define kernels) exists in the cache folder, as numba keys its cache on each kernel's source
+file; the marker is written after the command has run to the end.
 """
 from __future__ import annotations
 
@@ -40,6 +41,8 @@ def _fingerprint() -> str:
         for root in spec.submodule_search_locations:
             for p in sorted(Path(root).rglob("*.py")):
                 try:
+                    if "njit" not in p.read_text(encoding="utf-8", errors="replace"):
+                        continue  # no kernel here: numba's cache does not depend on it
                     st = p.stat()
                 except OSError:
                     continue
