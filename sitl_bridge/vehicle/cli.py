@@ -19,7 +19,10 @@ from tricopter_gcs.errors import InputError, LinkError
 __all__ = ["register", "run_vehicle", "run_up"]
 
 BRIDGE_EXIT_TIMEOUT_S = 10.0
-BRIDGE_START_TIMEOUT_S = 30.0
+#: how long the reference vehicle waits for its bridge to listen: the bridge compiles the plant's kernels before
+#: it listens, and with a cold kernel cache (the first run after an install) that took over 30 s on a loaded
+#: 2-core machine, where `sitl up` then failed with "no simulator accepted a connection"
+BRIDGE_START_TIMEOUT_S = 180.0
 
 
 def _common(p: argparse.ArgumentParser) -> None:

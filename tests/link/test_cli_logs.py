@@ -24,18 +24,27 @@ def root(tmp_path):
     return r
 
 
-def test_list_then_download_the_latest(root, loop_instance, tmp_path, capsys, monkeypatch):
+def test_list_then_download_the_latest(loop_instance, tmp_path, capsys, monkeypatch):
+    if not LOG.is_file():
+        pytest.skip(f"{LOG} absent")
+    root = tmp_path / "vehicle"
+    newest = put_log(root, "09_00_00.ulg", LOG.read_bytes())  # id 0, but the newest: PX4's ids are not in time order
+    older = put_log(root, "10_00_00.ulg", b"ULog\x01\x12\x35" + bytes(993))
+    os.utime(older, (1_800_000_000, 1_800_000_000))
+    os.utime(newest, (1_800_003_600, 1_800_003_600))
     monkeypatch.chdir(tmp_path)
     with log_vehicle(14550 + loop_instance, root):
         assert main(["logs", "list", "--instance", str(loop_instance), "--json"]) == 0
         doc = json.loads(capsys.readouterr().out)
-        assert [(e["id"], e["size_bytes"]) for e in doc["logs"]] == [(0, 1000), (1, LOG.stat().st_size)]
+        assert [(e["id"], e["size_bytes"], e["time_utc_s"]) for e in doc["logs"]] == [
+            (0, LOG.stat().st_size, 1_800_003_600), (1, 1000, 1_800_000_000)]
         assert main(["logs", "download", "--latest", "--instance", str(loop_instance)]) == 0
     cap = capsys.readouterr()
-    (out,) = tmp_path.glob("log-1-*.ulg")
+    (out,) = tmp_path.glob("log-*.ulg")
+    assert out.name == "log-0-20270115T090000Z.ulg"  # named after the log's own UTC time
     assert out.read_bytes() == LOG.read_bytes()
-    assert cap.out.startswith(f"log 1: {LOG.stat().st_size:,} bytes in ") and "size verified" in cap.out
-    assert cap.err.splitlines() == [f"downloading log 1 (0.6 MB) to {out.name}..."]  # not a terminal: one line
+    assert cap.out.startswith(f"log 0: {LOG.stat().st_size:,} bytes in ") and "size verified" in cap.out
+    assert cap.err.splitlines() == [f"downloading log 0 (0.6 MB) to {out.name}..."]  # not a terminal: one line
 
 
 def test_a_drop_half_way_resumes_where_it_stopped(root, loop_instance, tmp_path, capsys):

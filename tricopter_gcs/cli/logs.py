@@ -43,7 +43,8 @@ def register(subparsers: Any) -> None:
                         description="Download log ID (see 'logs list'), or the newest with --latest.")
     which = pd.add_mutually_exclusive_group(required=True)
     which.add_argument("id", metavar="ID", type=int, nargs="?", help="log id from 'logs list'")
-    which.add_argument("--latest", action="store_true", help="the newest log (highest id)")
+    which.add_argument("--latest", action="store_true",
+                       help="the newest log (latest time; PX4's ids are not in time order)")
     pd.add_argument("-o", "--output", default=None, metavar="FILE",
                     help="where the log goes (default ./log-<ID>-<UTC time of the log>.ulg)")
     pd.add_argument("--no-resume", action="store_true",
@@ -101,8 +102,8 @@ def _download(args: argparse.Namespace) -> int:
         entries = list_logs(link)
         if not entries:
             raise InputError(f"vehicle {link.target_system} has no logs")
-        if args.latest:
-            entry = max(entries, key=lambda e: e.id)
+        if args.latest:  # by time: PX4's ids follow its directory listing, not the order of the flights
+            entry = max(entries, key=lambda e: (e.time_utc_s, e.id))
         else:
             by_id = {e.id: e for e in entries}
             if args.id not in by_id:
