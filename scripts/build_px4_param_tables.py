@@ -67,7 +67,7 @@ VERSION_CHANGES: dict[str, dict[str, dict | None]] = {
         "SENS_FLOW_SCALE": None,
         # flow gyro source selection: first seen with v1.16 (UNCONFIRMED for v1.15).
         "EKF2_OF_GYR_SRC": None,
-        # px4-reference.md G/F: before v1.16 COM_ARM_WO_GPS is 0 = require GPS, 1 = allow.
+        # docs/px4-facts.md A: before v1.16 COM_ARM_WO_GPS is 0 = require GPS, 1 = allow.
         "COM_ARM_WO_GPS": _WO_GPS_OLD,
     },
     "1.14": {

@@ -3,7 +3,7 @@
 SITL: PX4's ``simulator_mavlink`` is a TCP *client* of port 4560 + instance; this bridge is the server.
 HITL: a Pixhawk with SYS_HITL=1 exchanges the same HIL messages over its USB serial port.
 
-Protocol, as PX4 does it (``SimulatorMavlink.cpp``; px4-reference.md D and H):
+Protocol, as PX4 does it (``SimulatorMavlink.cpp``; docs/px4-facts.md C):
 
 1. On connect PX4 sends one HEARTBEAT (type 0, autopilot 12) and a COMMAND_LONG SET_MESSAGE_INTERVAL for
    HIL_STATE_QUATERNION (5000 us). Nothing in PX4 advances without HIL_SENSOR: its clock *is* the

@@ -46,7 +46,7 @@ lateral tilt and are rejected. Check of the yaw sign: the rear rotor sits at x =
 ``ActuatorEffectivenessTilts::updateTorqueSign`` rotates the rotor position (-l, 0, 0) by -TD, giving
 y' = +l > 0, and sets the servo's yaw effectiveness to -1. The pseudo-inverse therefore commands
 ``s = -c_yaw``: a positive yaw demand gives s < 0, theta < 0, alpha > 0 and ``tau_z = l kt w3^2 sin(alpha)
-> 0``, the yaw PX4 asked for (px4-reference.md B.4 reaches the same ``s = -c_yaw``; PX4 v1.16 SITL was
+> 0``, the yaw PX4 asked for (docs/px4-facts.md B reaches the same ``s = -c_yaw``; PX4 v1.16 SITL was
 measured to move the servo to +0.10 for a +0.5 rad/s yaw-rate error, i.e. to demand negative yaw torque
 with a positive servo command).
 """

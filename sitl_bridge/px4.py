@@ -3,7 +3,7 @@
 ``tricopter-gcs sitl up --autopilot px4`` uses this module: the bridge (``sitl bridge``, a child process)
 plays the simulator on TCP 4560+N and PX4 itself (``bin/px4`` of a ``px4_sitl_default`` build, e.g.
 ``../shared/px4-sitl/v1.16.0``) is the autopilot. What PX4 does here was measured on v1.16.0
-(``../shared/docs/px4-reference.md`` H and I):
+(``docs/px4-facts.md`` C and D):
 
 - PX4 connects to the simulator as a TCP client and never reconnects: one bridge session per PX4 boot.
 - PX4 ignores SIGTERM once it runs; it is stopped with SIGKILL on its process id (PX4 is started directly,

@@ -1,7 +1,7 @@
 """PX4's parameter responder as pure logic: received MAVLink messages in, messages to send out.
 
 Behaviour follows PX4's ``mavlink_parameters.cpp`` as documented and as measured on PX4 v1.16.0 SITL
-(``../shared/docs/px4-reference.md`` A.3 and H):
+(``docs/px4-facts.md`` A):
 
 * PARAM_REQUEST_LIST: first the pseudo-parameter ``_HASH_CHECK`` (type UINT32 = 5, index 65535, value =
   CRC32 of the used parameters), then every *used* parameter in index order, ``param_count`` = number of used

@@ -179,7 +179,7 @@ def _yaw_torque_for_px4_yaw_demand(vehicle, ca: dict, amap_cfg: ActuatorMapConfi
 def test_servo_sign_matches_px4_allocation_14001(paper_vehicle):
     mix = build_mix(geometry_from_params(PX4_14001))
     # updateTorqueSign: rear rotor (-0.5, 0) rotated by -90 deg -> y' = +0.5 > 0 -> effectiveness -1,
-    # so PX4 commands s = -c_yaw (px4-reference.md B.4)
+    # so PX4 commands s = -c_yaw (docs/px4-facts.md B)
     assert mix.effectiveness[YAW, 3] == -1.0
     assert mix.mix[3, YAW] == pytest.approx(-1.0)
     for c in (0.05, 0.2):

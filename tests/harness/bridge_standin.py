@@ -1,6 +1,6 @@
 """A stand-in for PX4's simulator_mavlink on the simulator link (TCP client of the bridge), for tests.
 
-It behaves as PX4 v1.16 was measured to behave (px4-reference.md H): on connect one HEARTBEAT (type 0,
+It behaves as PX4 v1.16 was measured to behave (docs/px4-facts.md C): on connect one HEARTBEAT (type 0,
 autopilot 12) and one COMMAND_LONG SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us); no reply to the
 first ``boot_messages`` HIL_SENSOR; then exactly one HIL_ACTUATOR_CONTROLS per HIL_SENSOR, with the
 sensor's time_usec, flags = 1 (lockstep), mode 1 (129 when armed), controls all 0 when disarmed.

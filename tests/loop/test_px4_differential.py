@@ -230,7 +230,7 @@ def test_the_reference_vehicle_behaves_like_px4(observations):
 
 
 def test_px4_itself_behaves_as_the_toolkit_documents(observations):
-    """Facts about PX4 the toolkit relies on (README, px4-reference.md H/I), checked on PX4 itself."""
+    """Facts about PX4 the toolkit relies on (docs/px4-facts.md), checked on PX4 itself."""
     px4 = observations["px4"]
     assert px4["param_hash_check_present"] and px4["params_missing"] == []
     assert px4["mavsdk_url_hears_the_vehicle"]

@@ -29,7 +29,7 @@ AIRFRAME_14001 = {
 
 
 def test_worked_example_14001():
-    """px4-reference.md B.4: roll (-0.7071, 0.7071, 0), pitch (0.4054, 0.4082, -0.8136), yaw servo -1,
+    """docs/px4-facts.md B: roll (-0.7071, 0.7071, 0), pitch (0.4054, 0.4082, -0.8136), yaw servo -1,
     Tz (-0.997, -1.004, -1.0)."""
     m = build_mix(geometry_from_params(AIRFRAME_14001))
     np.testing.assert_allclose(m.mix[:, 0], [-0.7071, 0.7071, 0.0, 0.0], atol=1e-4)

@@ -1,7 +1,7 @@
 """Vehicle commands over a :class:`~tricopter_gcs.link.connection.Link`: COMMAND_LONG with its
 acknowledgement, PX4 modes, arming, the EKF origin, and the vehicle's own clock.
 
-PX4 facts used here (``../shared/docs/px4-reference.md`` H and I, PX4 ``src/modules/commander``):
+PX4 facts used here (``docs/px4-facts.md`` D and E, PX4 ``src/modules/commander``):
 - PX4's custom_mode packs main mode in byte 2 and sub mode in byte 3 (``px4_custom_mode.h``); MAVSDK and
   QGroundControl switch modes with MAV_CMD_DO_SET_MODE (176) param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
   param2 = main mode, param3 = sub mode.

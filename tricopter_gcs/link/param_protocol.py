@@ -1,6 +1,6 @@
 """MAVLink parameter protocol against PX4: pull every parameter, read some, and a verified, reversible push.
 
-PX4's behaviour this module is built for (``px4-reference.md`` A.3 and H):
+PX4's behaviour this module is built for (``docs/px4-facts.md`` A):
 
 * values are bytewise (the INT32's 4 bytes in the float field), sent and compared as raw bytes
   (:class:`~tricopter_gcs.link.param_wire.ParamCodec`), so even signalling-NaN bit patterns survive;

@@ -3,8 +3,8 @@
 
 Each value carries its reason; ``tricopter-gcs generate`` writes them into the ``.params`` and NSH files
 beside the allocation and the gains. What was measured on the real PX4 v1.16.0 SITL build
-(``../shared/docs/px4-reference.md`` section I, and this project's CI flight in
-``tests/test_px4_sitl_flight.py``) is marked as such; the v1.14 / v1.15 choices follow PX4's source history
+(``docs/px4-facts.md`` F, and this project's CI flight in
+``tests/loop/test_px4_sitl_flight.py``) is marked as such; the v1.14 / v1.15 choices follow PX4's source history
 and were not flown here (no such build on these machines).
 
 Height reference, the one choice that differs by version:
