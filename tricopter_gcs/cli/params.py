@@ -342,8 +342,8 @@ def push_transaction(args: argparse.Namespace, make_desired: Callable[[Any], Any
     for w in warnings:
         sys.stderr.write(f"warning: {w}\n")
     if args.json:
-        emit_json({"command": getattr(args, "json_command", "params push"), "file": label, "vehicle": info.to_dict(), **rep.to_dict(),
-                   "warnings": warnings})
+        emit_json({"command": getattr(args, "json_command", "params push"), "file": label, "vehicle": info.to_dict(),
+                   **rep.to_dict(), "warnings": warnings})
     else:
         _print_push(rep, args)
     if rep.status == "rolled_back":
