@@ -236,7 +236,7 @@ def _say_ready(instance: int, autopilot: str, extra: str = "") -> None:
     from sitl_bridge.px4 import api_url, gcs_url
 
     sys.stderr.write(f"sitl up: ready: {autopilot} autopilot, instance {instance}; ground tools --url "
-                     f"{gcs_url(instance)}; MAVSDK {api_url(instance)}{extra}\n")
+                     f"{gcs_url(instance)} (or --instance {instance}); MAVSDK {api_url(instance)}{extra}\n")
     sys.stderr.flush()
 
 
