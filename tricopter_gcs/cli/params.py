@@ -41,7 +41,7 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("params", help="pull, diff and push PX4 parameters over MAVLink",
+    p = subparsers.add_parser("params", help="pull, diff, push, show and set PX4 parameters over MAVLink",
                               description="PX4 parameters over MAVLink: pull to a QGC .params file, diff files "
                                           "or the vehicle, push a file as a verified, reversible transaction.")
     sub = p.add_subparsers(dest="params_command", metavar="ACTION", required=True)
