@@ -11,7 +11,6 @@ it is stored and PX4 restarted once more, up to :data:`MAX_FLIGHT_BOOTS`, and fa
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -73,6 +72,7 @@ class Px4Loop:
         self.px4: Px4Process | None = None
         self.bridge: subprocess.Popen | None = None
         self.config_file: Path | None = None
+        self._heard_px4 = False
         self.report: dict[str, Any] = {"instance": cfg.instance, "autopilot": "px4", "px4_dir": cfg.build.label,
                                        "rootfs": str(self.rootfs), "boots": 0}
         self.ground_truth: Path | None = None
@@ -95,11 +95,8 @@ class Px4Loop:
             cmd += ["--control-port", str(cfg.control_port)]
         cmd += ["--log", str(log)] if log is not None else ["--no-log"]
         cmd += cfg.bridge_extra
-        from tricopter_gcs.cli.kernels import QUIET_ENV
-
         self.bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=sys.stderr,
-                                       text=True, start_new_session=True,
-                                       env=dict(os.environ, **{QUIET_ENV: "1"}))  # `sitl up` said it, if new
+                                       text=True, start_new_session=True)
         # the bridge prints its banner once it listens; PX4 retries its connection until then anyway
         time.sleep(0.2)
         if self.bridge.poll() is not None:
@@ -110,8 +107,11 @@ class Px4Loop:
         b, self.bridge = self.bridge, None
         if b is None:
             return {}
-        try:  # PX4 gone: the bridge's one session ends and it exits by itself
-            out, _ = b.communicate(timeout=10)
+        # PX4 gone: the bridge's one session ends and it exits by itself; a bridge that never had a session
+        # (PX4 stopped before it connected) waits for one, so it is stopped at once
+        had_session = self._heard_px4
+        try:
+            out, _ = b.communicate(timeout=10 if had_session else 0.5)
         except subprocess.TimeoutExpired:
             b.send_signal(signal.SIGINT)
             try:
@@ -128,6 +128,7 @@ class Px4Loop:
         from tricopter_gcs.link.connection import open_link
 
         self._start_bridge(log)
+        self._heard_px4 = False  # PX4's heartbeat comes only after it has connected to the bridge
         self.px4 = Px4Process(self.cfg.build, self.rootfs, self.cfg.instance, speed_factor=self._speed_factor())
         self.px4.start()
         self.report["boots"] += 1
@@ -143,6 +144,7 @@ class Px4Loop:
             raise LinkError((f"{why} while PX4 booted" if why else
                              f"PX4 (instance {self.cfg.instance}) sent no heartbeat within {HEARTBEAT_TIMEOUT_S:g} s")
                             + (f"; its console ends with:\n{tail}" if tail else "")) from exc
+        self._heard_px4 = True
         try:
             claim_api_link(self.cfg.instance)
         except LinkError:

@@ -205,10 +205,7 @@ def run_up(args: argparse.Namespace) -> int:
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     cmd += ["--log", str(cfg.resolved_rootfs() / "groundtruth" / f"{stamp}.csv")]
     # the bridge reports on stderr: stdout carries only the vehicle's result (one JSON object with --json)
-    from tricopter_gcs.cli.kernels import QUIET_ENV
-
-    env = dict(os.environ, **{QUIET_ENV: "1"})  # this process has said it, if the kernels are new
-    bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=sys.stderr, start_new_session=True, env=env)
+    bridge = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=sys.stderr, start_new_session=True)
     cfg.connect_timeout_s = BRIDGE_START_TIMEOUT_S
     cfg.on_ready = lambda: _say_ready(args.instance, "reference")
     if args.no_wait:

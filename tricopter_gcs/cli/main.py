@@ -92,13 +92,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
-    try:
-        from tricopter_gcs.cli import kernels
+    from tricopter_gcs.cli import kernels
 
-        kernels.before(args)  # one line before a first, silent, compilation
-        rc = int(args.func(args) or 0)
-        kernels.after(args, rc)
-        return rc
+    try:
+        kernels.before(args)  # one line on stderr when numba starts compiling (a first run)
+        return int(args.func(args) or 0)
     except InputError as exc:
         _one_line_error(exc)
         return InputError.exit_code
@@ -113,6 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:  # output piped into `head` and closed early
         return 0
+    finally:
+        kernels.after(args)
 
 
 def _one_line_error(exc: BaseException) -> None:
