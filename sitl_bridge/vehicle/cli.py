@@ -19,7 +19,10 @@ from tricopter_gcs.errors import InputError, LinkError
 __all__ = ["register", "run_vehicle", "run_up"]
 
 BRIDGE_EXIT_TIMEOUT_S = 10.0
-BRIDGE_START_TIMEOUT_S = 30.0
+#: how long the reference vehicle waits for its bridge to listen: the bridge compiles the plant's kernels before
+#: it listens, and with a cold kernel cache (the first run after an install) that took over 30 s on a loaded
+#: 2-core machine, where `sitl up` then failed with "no simulator accepted a connection"
+BRIDGE_START_TIMEOUT_S = 180.0
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -71,7 +74,9 @@ def register(sitl_sub: Any) -> None:
                    help="PX4: configure and restart, but set no EKF origin and do not wait for the pre-arm checks "
                         "(the ready line comes at once; for testing arming refusals)")
     u.add_argument("--speed", default="1", metavar="FACTOR|max",
-                   help="times real time, or 'max' = lockstep as fast as possible (default 1)")
+                   help="times real time, or 'max' = lockstep as fast as possible (default 1: real time, "
+                        "because ground tools, MAVSDK and a person at the keyboard wait in wall-clock seconds; "
+                        "'sitl bridge' alone defaults to max, for scripts)")
     u.add_argument("--seed", type=int, default=0, help="sensor noise seed of the bridge (default 0)")
     u.add_argument("--faults", default="", metavar="SPEC", help="bridge faults at start (see sitl bridge --help)")
     u.add_argument("--cpu", default="auto", metavar="auto|none|N",
@@ -228,7 +233,7 @@ def _say_ready(instance: int, autopilot: str, extra: str = "") -> None:
     from sitl_bridge.px4 import api_url, gcs_url
 
     sys.stderr.write(f"sitl up: ready: {autopilot} autopilot, instance {instance}; ground tools --url "
-                     f"{gcs_url(instance)}; MAVSDK {api_url(instance)}{extra}\n")
+                     f"{gcs_url(instance)} (or --instance {instance}); MAVSDK {api_url(instance)}{extra}\n")
     sys.stderr.flush()
 
 

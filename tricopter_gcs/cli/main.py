@@ -25,8 +25,10 @@ COMMAND_MODULES = (
     "tune",
     "inertia",
     "fit_thrust",
+    "vehicle",
     "generate",
     "params",
+    "logs",
     "origin",
     "sitl",
     "hover_test",
@@ -121,7 +123,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     as_json = bool(getattr(args, "json", False))
+    from tricopter_gcs.cli import kernels
+
     try:
+        kernels.before(args)  # one line on stderr when numba starts compiling (a first run)
         return int(args.func(args) or 0)
     except (InputError, VerificationError, LinkError) as exc:
         return _error_out(str(exc), exc.exit_code, as_json)
@@ -129,6 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _error_out("interrupted", 130, as_json, prefix="")
     except BrokenPipeError:  # output piped into `head` and closed early
         return 0
+    finally:
+        kernels.after(args)
 
 
 def _error_out(message: str, code: int, as_json: bool, prefix: str = "tricopter-gcs: error: ") -> int:
