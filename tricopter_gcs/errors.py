@@ -18,7 +18,8 @@ def cut(value: object, limit: int = VALUE_MAX) -> str:
             text = repr(value)
         except (ValueError, RecursionError):  # e.g. an int over Python's digit limit, a deeply nested list
             text = f"<{type(value).__name__}>"
-    text = " ".join(text.split())
+    # a str's repr is one line already (its spaces are the value's: '  ' stays '  '); another object's may not be
+    text = text.replace("\r", " ").replace("\n", " ")
     return text if len(text) <= limit else text[:limit] + "..."
 
 

@@ -127,7 +127,11 @@ def test_fuzz_1000_seeded_mutations_no_traceback(tmp_path):
         r = report_one(str(p), opts)  # any exception other than InputError fails the test here
         _check(r, p)
         outcomes["report" if r.ok else "refused"] += 1
-    assert outcomes["report"] > 500  # most mutations leave a readable prefix: it is reported
+        if not r.ok:
+            assert r.error.startswith((f"{p}: empty log", f"{p}: damaged ULog", f"{p}: not a readable ULog")), r.error
+    # a damaged definitions section leaves no logged data: that log is refused as empty (exit 2), never reported
+    # "complete"; measured on these seeds: 285 of 1000 reported, the rest refused with one of the reasons above
+    assert outcomes["report"] > 200
     assert outcomes["refused"] > 0
 
 
