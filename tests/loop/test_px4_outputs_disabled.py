@@ -64,7 +64,8 @@ def test_px4_push_disables_the_outputs_the_stock_mapping_left(tmp_path, loop_ins
         url = loop.report["gcs_url"]
         had = _pull_funcs(url)
         assert had["PWM_MAIN_FUNC4"] == 201 and had["PWM_MAIN_FUNC5"] == 201 and had["PWM_MAIN_FUNC6"] == 104
-        p = subprocess.run([*CLI, "params", "push", str(GENERATED_PARAMS), "--url", url],
+        # the backup goes to tmp_path: beside the committed file it would land in the repository
+        p = subprocess.run([*CLI, "params", "push", str(GENERATED_PARAMS), "--url", url, "--backup-dir", str(tmp_path)],
                            capture_output=True, text=True, timeout=300, env=env(), cwd=tmp_path)
         assert p.returncode == 0, (p.stdout[-1500:], p.stderr[-1500:])
         now = _pull_funcs(url)
