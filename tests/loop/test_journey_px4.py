@@ -29,7 +29,13 @@ PARAMS = "px4_params/abara-single-tilt-tricopter-tuned.params"
 
 def _cli(tmp, *args, ok=(0,)):
     p = subprocess.run(CLI + list(args), cwd=tmp, env=env(), capture_output=True, text=True, timeout=600)
-    assert p.returncode in ok, f"{' '.join(args)}: exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
+    if p.returncode not in ok:
+        said = ""
+        if args[0] == "hover-test":  # what PX4 said, for a refusal or an abort
+            ev = tmp / args[args.index("--out") + 1] / "events.jsonl"
+            if ev.exists():
+                said = "\n".join(ln for ln in ev.read_text().splitlines() if '"statustext"' in ln)[-3000:]
+        raise AssertionError(f"{' '.join(args)}: exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}\n{said}")
     return p
 
 
