@@ -28,6 +28,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--instance", type=int, default=0,
                    help="SITL instance N: MAVSDK on udpin://127.0.0.1:14540+N, parameters and logs on "
                         "udpin:127.0.0.1:14550+N, as 'sitl up' says when ready (default 0)")
+    p.add_argument("--url", default=None, metavar="URL",
+                   help="the vehicle's one port for both links, e.g. serial:/dev/ttyACM0:921600 (USB) or "
+                        "serial:/dev/ttyUSB0:57600 (radio), or a UDP URL: opened once by the router in this "
+                        "process, which gives MAVSDK and the parameter/log link each a local endpoint")
+    p.add_argument("--forward", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="with --url: relay the vehicle's link to this UDP address too (QGroundControl on "
+                        "udp:127.0.0.1:14550, a logger); repeatable")
     p.add_argument("--mavsdk-url", default=None, help="MAVSDK connection (overrides --instance), e.g. "
                    "serial:///dev/ttyACM0:921600 or udpin://0.0.0.0:14540")
     p.add_argument("--link-url", default=None, help="parameter/log link (overrides --instance), e.g. "
@@ -43,6 +50,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--connect-timeout-s", type=float, default=30.0, help="wait this long for the vehicle")
     add_json_option(p)
     p.set_defaults(func=run)
+
+
+def _baud_of(mavsdk_url: str) -> int | None:
+    """The baud rate of a MAVSDK serial URL (serial:///dev/ttyACM0:57600), None for a network URL."""
+    if not mavsdk_url.startswith("serial:"):
+        return None
+    tail = mavsdk_url.rsplit(":", 1)[-1]
+    return int(tail) if tail.isdigit() else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,18 +93,43 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.flush()
         return sys.stdin.readline()
 
-    opts = RunOptions(mavsdk_url=args.mavsdk_url or f"udpin://127.0.0.1:{14540 + n}", link_url=link_url,
+    mavsdk_url = args.mavsdk_url or f"udpin://127.0.0.1:{14540 + n}"
+    router, sim = None, None
+    if args.url is not None:
+        if args.mavsdk_url or args.link_url not in (None, "none"):
+            raise InputError("--url gives both links: leave out --mavsdk-url and --link-url")
+        from tricopter_gcs.link.connection import parse_url
+        from tricopter_gcs.link.router import Router
+
+        kind = parse_url(args.url).kind
+        router = Router(args.url, forwards=args.forward)
+        mavsdk_url, link_url = router.mavsdk_url, (router.link_url if args.link_url != "none" else None)
+        # the local endpoints are loopback: whether this is a simulation depends on the vehicle's port
+        sim = kind != "serial" and ("127.0.0.1" in args.url or "localhost" in args.url)
+    elif args.forward:
+        raise InputError("--forward needs --url (the vehicle's port, opened through the router)")
+    opts = RunOptions(mavsdk_url=mavsdk_url, link_url=link_url,
                       out_dir=out, params_file=args.params, allow_diff=args.allow_diff, yes=args.yes,
                       confirm=confirm, progress=progress if live else None, download_log=not args.no_log,
-                      connect_timeout_s=args.connect_timeout_s)
+                      connect_timeout_s=args.connect_timeout_s, simulation=sim,
+                      link_baud=router.baud if router is not None else _baud_of(mavsdk_url),
+                      link_stats=router.stats if router is not None else None,
+                      say=lambda line: (sys.stderr.write(f"hover-test: {line}\n"), sys.stderr.flush()))
     test = HoverTest(plan, opts)
     old = {sig: signal.signal(sig, lambda s, _f: test.request_stop(signal.Signals(s).name))
            for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        if router is not None:
+            router.start()
         r = test.run()
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+        if router is not None:
+            router.stop()
+            r_stats = router.stats()
+    if router is not None:
+        r.figures["link"] = r_stats
     if live:
         sys.stderr.write("\n")
     d = write_results(r, test.series(), out, plots=not args.no_plots)
@@ -98,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         w = sys.stdout.write
         for g in d["gates"]:
-            w(f"gate {g['gate']:<15} {'pass' if g['passed'] else 'FAIL'}  {g['detail']}\n")
+            verdict = "skip" if g.get("skipped") else "pass" if g["passed"] else "FAIL"
+            w(f"gate {g['gate']:<15} {verdict}  {g['detail']}\n")
         for c in d["criteria"]:
             v = "-" if c["value"] is None else f"{c['value']:.4g}"
             w(f"{c['segment']:<10} {c['name']:<22} {v:>9} {c['unit']:<5} {c['op']} {c['threshold']:<7g} "

@@ -25,6 +25,8 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("origin", help="set the EKF origin of a vehicle without GPS (once per boot)",
                               description=__doc__.splitlines()[0])
     p.add_argument("--url", default="udpin:0.0.0.0:14550", help="vehicle link (default udpin:0.0.0.0:14550)")
+    p.add_argument("--forward", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="also relay the vehicle's link to this UDP address (repeatable)")
     p.add_argument("--lat-deg", type=float, default=DEFAULT_LAT, help=f"latitude (default {DEFAULT_LAT})")
     p.add_argument("--lon-deg", type=float, default=DEFAULT_LON, help=f"longitude (default {DEFAULT_LON})")
     p.add_argument("--alt-m", type=float, default=DEFAULT_ALT_M, help=f"altitude AMSL in m (default {DEFAULT_ALT_M})")
@@ -35,7 +37,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from tricopter_gcs.link.commands import set_global_origin
-    from tricopter_gcs.link.connection import open_link
+    from tricopter_gcs.link.router import open_routed_link
 
     if not (math.isfinite(args.lat_deg) and -90 <= args.lat_deg <= 90):
         raise InputError(f"--lat-deg {args.lat_deg}: expected -90..90")
@@ -43,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--lon-deg {args.lon_deg}: expected -180..180")
     if not math.isfinite(args.alt_m):
         raise InputError(f"--alt-m {args.alt_m}: expected a finite number")
-    with open_link(args.url) as link:
+    with open_routed_link(args.url, args.forward) as link:
         ok = set_global_origin(link, args.lat_deg, args.lon_deg, args.alt_m, timeout_s=args.timeout_s)
         sysid = link.target_system
     if not ok:

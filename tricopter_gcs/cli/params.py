@@ -28,6 +28,9 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--url", default=DEFAULT_URL,
                    help=f"vehicle connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
                         f"serial:DEVICE[:BAUD] or /dev/DEVICE (default {DEFAULT_URL})")
+    p.add_argument("--forward", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="also relay the vehicle's link to this UDP address (QGroundControl, a logger); "
+                        "repeatable. A serial port is always opened through the router (link/router.py)")
     p.add_argument("--target-system", type=int, default=None, metavar="ID",
                    help="vehicle system id (default: the first autopilot heard)")
     p.add_argument("--target-component", type=int, default=None, metavar="ID",
@@ -82,10 +85,11 @@ def _read_param_file(path: str):
 
 
 def _open(args: argparse.Namespace):
-    from tricopter_gcs.link.connection import open_link
+    from tricopter_gcs.link.router import open_routed_link
 
-    return open_link(args.url, signing_key_file=args.signing_key, target_system=args.target_system,
-                     target_component=args.target_component, heartbeat_timeout_s=args.heartbeat_timeout_s)
+    return open_routed_link(args.url, args.forward, signing_key_file=args.signing_key,
+                            target_system=args.target_system, target_component=args.target_component,
+                            heartbeat_timeout_s=args.heartbeat_timeout_s)
 
 
 class _Bars:

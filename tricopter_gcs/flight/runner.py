@@ -30,6 +30,7 @@ import numpy as np
 
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.flight.envelope import Breach, VehicleState, check_envelope
+from tricopter_gcs.flight.link_budget import Arrivals, stream_bytes_per_s, stream_rates
 from tricopter_gcs.flight.metrics import Criterion, SegmentRecord, Series, evaluate_segment
 from tricopter_gcs.flight.plan import Plan, Segment
 
@@ -83,6 +84,9 @@ class RunOptions:
     progress: Callable[[dict], None] | None = None
     download_log: bool = True
     connect_timeout_s: float = CONNECT_TIMEOUT_S
+    link_baud: int | None = None          # the vehicle's serial baud rate (None: a network link)
+    link_stats: Callable[[], dict] | None = None   # the router's figures (link/router.py), when there is one
+    say: Callable[[str], None] | None = None       # one line for the operator (what the test waits for)
 
 
 @dataclass
@@ -170,6 +174,7 @@ class HoverTest:
         self._logs_before: set[tuple[int, int]] = set()
         self._sysid: int | None = None
         self._takeoff_alt_before: float | None = None
+        self._arrivals = Arrivals()
 
     # ------------------------------------------------------------------ public
     def request_stop(self, reason: str = "operator") -> None:
@@ -244,6 +249,7 @@ class HoverTest:
         if self._clock_ms is None:
             return
         t = self._clock_ms * 1e-3
+        self._arrivals.add(name, t)
         s = self.s
         s.t_s = t
         row: dict[str, Any] | None = None
@@ -403,10 +409,14 @@ class HoverTest:
         a vehicle that already streams them just acknowledges."""
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        rates = {"OPTICAL_FLOW_RAD": (106, 20.0), "DISTANCE_SENSOR": (132, 20.0), "SERVO_OUTPUT_RAW": (36, 20.0),
-                 "ESTIMATOR_STATUS": (230, 2.0), "BATTERY_STATUS": (147, 1.0), "EXTENDED_SYS_STATE": (245, 2.0),
-                 "LOCAL_POSITION_NED": (32, 50.0), "ATTITUDE": (30, 50.0)}
-        for _name, (mid, hz) in rates.items():
+        from tricopter_gcs.flight.link_budget import STREAMS
+
+        # rates the link can carry (flight/link_budget.py): full rates on a network link
+        hz_of = stream_rates(self.opt.link_baud)
+        self._event("stream_rates", baud=self.opt.link_baud, bytes_per_s=round(stream_bytes_per_s(hz_of)),
+                    rates_hz=hz_of)
+        for _name, hz in hz_of.items():
+            mid = STREAMS[_name][0]
             sysid = self._sysid or 1
             body = {"target_system": sysid, "target_component": 1, "command": 511, "confirmation": 0,
                     "param1": float(mid), "param2": float(int(1e6 / hz)), "param3": 0.0, "param4": 0.0,
@@ -437,8 +447,16 @@ class HoverTest:
         plan, r, s = self.plan, self.r, self.s
         gw = plan.gates.sensor_window_s
         t_start = self._now() or 0.0
-        # sensors need a window of autopilot time to be judged
-        self._wait(lambda: (self._now() or 0.0) - t_start >= gw + 0.2, GATE_WALL_TIMEOUT_S)
+        # sensors need a window of autopilot time to be judged, and each gate's messages at least twice (a
+        # period measured): on a slow link a message may come every second or two
+        waiting = self._arrivals.missing()
+        if waiting and self.opt.say is not None:
+            self.opt.say(f"gates: waiting up to {GATE_WALL_TIMEOUT_S:g} s for " + ", ".join(waiting))
+        self._event("gate_wait", waiting_for=waiting)
+        self._wait(lambda: (self._now() or 0.0) - t_start >= gw + 0.2 and not self._arrivals.missing(),
+                   GATE_WALL_TIMEOUT_S)
+        self._event("gate_periods", **{n: self._arrivals.period_s(n) for n in
+                                       ("OPTICAL_FLOW_RAD", "DISTANCE_SENSOR", "LOCAL_POSITION_NED", "SYS_STATUS")})
         hb = self._heartbeat or {}
         vt, ap = int(hb.get("type", -1)), int(hb.get("autopilot", -1))
         r.vehicle = {"system_id": self._sysid, "mav_type": vt, "autopilot": ap, "url": self.opt.mavsdk_url}
@@ -452,20 +470,21 @@ class HoverTest:
         present = int(ss.get("onboard_control_sensors_present", 0))
         health = int(ss.get("onboard_control_sensors_health", 0))
 
-        def fresh(t: float | None) -> bool:
-            return t is not None and now - t <= gw
+        def fresh(t: float | None, name: str) -> bool:
+            return t is not None and now - t <= self._arrivals.window_s(name, gw)
 
-        flow_ok = fresh(s.t_flow_s) and (not (present & SENSOR_OPTICAL_FLOW) or bool(health & SENSOR_OPTICAL_FLOW))
+        flow_ok = fresh(s.t_flow_s, "OPTICAL_FLOW_RAD") and (not (present & SENSOR_OPTICAL_FLOW) or bool(health & SENSOR_OPTICAL_FLOW))
         ok &= self._gate("optical_flow", flow_ok,
                          "optical flow arriving and healthy" if flow_ok else
-                         f"no healthy optical flow within {gw:g} s (last message "
+                         f"no healthy optical flow within {self._arrivals.window_s('OPTICAL_FLOW_RAD', gw):.2g} s "
+                         f"(last message "
                          f"{'never' if s.t_flow_s is None else f'{now - s.t_flow_s:.2f} s ago'}, SYS_STATUS health "
                          f"{'ok' if health & SENSOR_OPTICAL_FLOW else 'bad'})", quality=s.flow_quality)
-        range_ok = fresh(s.t_range_s) and (not (present & SENSOR_LASER) or bool(health & SENSOR_LASER))
+        range_ok = fresh(s.t_range_s, "DISTANCE_SENSOR") and (not (present & SENSOR_LASER) or bool(health & SENSOR_LASER))
         ok &= self._gate("range_finder", range_ok,
                          "range finder valid and within its limits" if range_ok else
-                         f"no valid range reading within {gw:g} s")
-        pos_ok = fresh(s.t_position_s) and (self._est_flags is None or bool(self._est_flags & EST_POS_HORIZ_REL))
+                         f"no valid range reading within {self._arrivals.window_s('DISTANCE_SENSOR', gw):.2g} s")
+        pos_ok = fresh(s.t_position_s, "LOCAL_POSITION_NED") and (self._est_flags is None or bool(self._est_flags & EST_POS_HORIZ_REL))
         ok &= self._gate("local_position", pos_ok,
                          ("local position valid" + (" (ESTIMATOR_STATUS: relative horizontal position)"
                                                     if self._est_flags is not None else "")) if pos_ok else
@@ -500,9 +519,10 @@ class HoverTest:
         from tricopter_gcs.px4.params import diff
 
         path = self.opt.params_file or self.plan.params_file
-        if self.opt.link_url is None:
-            return self._gate("parameters", path is None, "no parameter link given" +
-                              ("" if path is None else f": cannot compare with {path}"))
+        if self.opt.link_url is None:  # --link-url none: the operator chose to fly without the comparison
+            return self._gate("parameters", True, "skipped: no parameter link (--link-url none)" +
+                              ("" if path is None else f"; the vehicle's parameters are not compared with {path}"),
+                              skipped=True)
         from tricopter_gcs.link.connection import open_link
         from tricopter_gcs.link.log_download import list_logs
         from tricopter_gcs.link.param_protocol import pull, vehicle_info

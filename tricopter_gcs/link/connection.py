@@ -328,6 +328,7 @@ class Link:
         self._closed = False
         self.frames_sent = 0
         self.rtt_s: float | None = None  # smoothed request/answer round trip (set by the parameter protocol)
+        self.on_close: list[Callable[[], None]] = []  # run after the transport closes (e.g. stop a router)
 
     # -- sending -------------------------------------------------------------------------------------
     def send(self, name: str, **fields: Any) -> None:
@@ -433,6 +434,8 @@ class Link:
         if not self._closed:
             self._closed = True
             self._t.close()
+            for fn in self.on_close:
+                fn()
 
     def __enter__(self) -> "Link":
         return self

@@ -455,3 +455,30 @@ def needs_router(url: str | None, forwards: Iterable[str] = ()) -> bool:
     if url is None or url == "none":
         return False
     return parse_url(url).kind == "serial" or bool(list(forwards))
+
+
+def open_routed_link(url: str, forwards: Sequence[str] = (), **kw: Any) -> Any:
+    """:func:`~tricopter_gcs.link.connection.open_link` on ``url``, through a :class:`Router` when
+    :func:`needs_router` says so (a serial port, or ``forwards`` given): the router is the port's owner, the
+    link talks to its link endpoint, and closing the link stops the router. Same errors as ``open_link``."""
+    from tricopter_gcs.link.connection import open_link
+
+    if not needs_router(url, forwards):
+        return open_link(url, **kw)
+    r = Router(url, forwards=forwards, mavsdk=False, link=True).start()
+    give_up = kw.pop("give_up", None)
+
+    def why() -> str | None:
+        return (f"the router on {url} stopped: {r.error}" if r.error else None) or (give_up() if give_up else None)
+
+    try:
+        link = open_link(r.link_url, give_up=why, **kw)
+    except BaseException as exc:
+        r.stop()
+        if isinstance(exc, LinkError):
+            raise LinkError(str(exc).replace(str(r.link_url), url)) from None
+        raise
+    link.url = url
+    link.router = r
+    link.on_close.append(r.stop)
+    return link

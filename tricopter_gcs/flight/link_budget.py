@@ -1,0 +1,92 @@
+"""What the hover test asks of a slow link, and how long it waits on one (pure: no I/O).
+
+A telemetry radio at 57600 baud carries 5760 bytes/s (8N1: ten bits a byte), and PX4 gives its MAVLink
+instance half of a serial port's bytes by default (v1.16.0: "data rate: 2880 B/s ... @ 57600B"). The hover
+test's own streams at their full rates take about 7.3 kB/s: over a radio PX4 would thin every stream at
+random. :func:`stream_rates` asks for the messages the test needs at rates that fit a budget of the link's
+bytes, keeping each above the rate at which it is still useful, and :class:`Arrivals` measures the period at
+which each message really arrives, so that the gates wait for a few of them instead of a fixed second.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["STREAMS", "TELEMETRY_SHARE", "stream_rates", "stream_bytes_per_s", "Arrivals", "GATE_MESSAGES"]
+
+#: name -> (message id, full rate Hz, lowest useful rate Hz, bytes on the wire: MAVLink 2 header + CRC 12
+#: + the payload with its extensions, the most a frame of it takes)
+STREAMS: dict[str, tuple[int, float, float, int]] = {
+    "LOCAL_POSITION_NED": (32, 50.0, 10.0, 12 + 28),
+    "ATTITUDE": (30, 50.0, 10.0, 12 + 28),
+    "OPTICAL_FLOW_RAD": (106, 20.0, 5.0, 12 + 44),
+    "DISTANCE_SENSOR": (132, 20.0, 5.0, 12 + 39),
+    "SERVO_OUTPUT_RAW": (36, 20.0, 2.0, 12 + 37),
+    "ESTIMATOR_STATUS": (230, 2.0, 1.0, 12 + 42),
+    "BATTERY_STATUS": (147, 1.0, 0.5, 12 + 54),
+    "EXTENDED_SYS_STATE": (245, 2.0, 1.0, 12 + 2),
+}
+#: the share of the link's bytes the requested streams may take: PX4 keeps half of a serial port for itself
+#: (its other streams, parameters, commands) and the set-points and heartbeats go the other way
+TELEMETRY_SHARE = 0.4
+
+#: the messages the gates judge, each needed at least twice (a period measured) before they are judged
+GATE_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "OPTICAL_FLOW_RAD", "DISTANCE_SENSOR", "LOCAL_POSITION_NED")
+
+
+def stream_bytes_per_s(rates: dict[str, float]) -> float:
+    return sum(hz * STREAMS[n][3] for n, hz in rates.items())
+
+
+def stream_rates(baud: int | None) -> dict[str, float]:
+    """Rate in Hz to ask for each of :data:`STREAMS` on a link of ``baud`` (None: a network link, full rates).
+
+    All streams are scaled by one factor so their bytes fit ``TELEMETRY_SHARE`` of ``baud / 10`` bytes/s,
+    but none below its lowest useful rate, the rest taking up what the floors cost; on a link too slow even
+    for the floors every stream runs at its floor scaled down alike."""
+    full = {n: s[1] for n, s in STREAMS.items()}
+    if baud is None:
+        return full
+    budget = TELEMETRY_SHARE * baud / 10.0
+    if stream_bytes_per_s(full) <= budget:
+        return full
+    floors = {n: s[2] for n, s in STREAMS.items()}
+    floor_cost = stream_bytes_per_s(floors)
+    if floor_cost >= budget:
+        k = budget / floor_cost
+        return {n: round(hz * k, 3) for n, hz in floors.items()}
+    # one factor k on the part above the floors: sum(floor + k (full - floor)) * size = budget
+    extra = stream_bytes_per_s(full) - floor_cost
+    k = (budget - floor_cost) / extra
+    return {n: round(floors[n] + k * (full[n] - floors[n]), 3) for n in STREAMS}
+
+
+@dataclass
+class Arrivals:
+    """Autopilot times at which each message arrived (the last few), to measure its period."""
+
+    keep: int = 8
+    times: dict[str, list[float]] = field(default_factory=dict)
+
+    def add(self, name: str, t_s: float) -> None:
+        ts = self.times.setdefault(name, [])
+        if not ts or t_s > ts[-1]:
+            ts.append(t_s)
+            del ts[:-self.keep]
+
+    def count(self, name: str) -> int:
+        return len(self.times.get(name, ()))
+
+    def period_s(self, name: str) -> float | None:
+        """Mean interval of the kept arrivals, None with fewer than two."""
+        ts = self.times.get(name, ())
+        return (ts[-1] - ts[0]) / (len(ts) - 1) if len(ts) >= 2 else None
+
+    def window_s(self, name: str, minimum_s: float, periods: float = 3.0) -> float:
+        """How old the newest ``name`` may be and still count as arriving: ``periods`` of its measured period,
+        at least ``minimum_s`` (the plan's window)."""
+        p = self.period_s(name)
+        return minimum_s if p is None else max(minimum_s, periods * p)
+
+    def missing(self, names: tuple[str, ...] = GATE_MESSAGES, n: int = 2) -> list[str]:
+        """The names of ``names`` heard fewer than ``n`` times."""
+        return [x for x in names if self.count(x) < n]
