@@ -1,0 +1,208 @@
+"""One serial port to real PX4 v1.16.0 SITL, as a Pixhawk's telemetry radio (57600 baud) or USB port
+(921600): an extra PX4 MAVLink instance on a pseudo-terminal (``px4-mavlink start -d /dev/pts/X -b BAUD -m
+config``, as issue 25 describes), the bytes across it limited to the baud rate (harness.serial_link), and every
+ground tool on the far end through the router: parameters pulled and pushed (verified), the paper plan
+through its gates and its flight, the log, with a --forward listener that must see the vehicle's heartbeats.
+
+The figures (pull, push, gate and log times and rates) are printed as ``FIGURE`` lines (pytest -s) for
+docs/serial-link.md. Skipped with the reason where ../shared/px4-sitl is absent."""
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import threading
+import time
+
+import pytest
+
+from harness.hover_harness import PARAMS, Px4Loop, px4_skip_reason
+from harness.instances import release_instance, take_instance
+from harness.paths import CLI, env
+from harness.px4_harness import PX4_TIMEOUT
+from harness.serial_link import ThrottledLine, start_px4_serial
+from tricopter_gcs.link.codec import MavCodec
+
+_reason = px4_skip_reason()
+pytestmark = [PX4_TIMEOUT, pytest.mark.px4, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
+
+BAUDS = (57600, 921600)
+
+
+def figure(**kw) -> None:
+    print("FIGURE " + json.dumps(kw), flush=True)
+
+
+class HeartbeatListener:
+    """A UDP listener (a stand-in for QGroundControl) counting the vehicle's HEARTBEATs it is sent."""
+
+    def __init__(self, sysid: int) -> None:
+        self.sysid = sysid
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.url = f"udp:127.0.0.1:{self.sock.getsockname()[1]}"
+        self.heartbeats = 0
+        self._codec = MavCodec(254, 1)
+        self._stop = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _run(self) -> None:
+        while not self._stop:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except socket.timeout:
+                continue
+            for m in self._codec.parse(data):
+                if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.sysid:
+                    self.heartbeats += 1
+
+    def close(self) -> None:
+        self._stop = True
+        self.t.join(2)
+        self.sock.close()
+
+
+@pytest.fixture(scope="module")
+def px4_serial(tmp_path_factory):
+    """Real PX4 (`sitl up --autopilot px4`, real time) with one serial MAVLink instance per baud rate, each on
+    its own throttled line."""
+    held = []
+    n = take_instance()
+    while n > 100:   # `sitl up --autopilot px4` takes instances 0..100
+        held.append(n)
+        n = take_instance()
+    for k in held:
+        release_instance(k)
+    tmp = tmp_path_factory.mktemp("px4serial")
+    lines = {}
+    try:
+        with Px4Loop(tmp, n) as lp:
+            for baud in BAUDS:
+                line = ThrottledLine(baud)
+                start_px4_serial(lp.rootfs, n, line.px4_dev, baud)
+                lines[baud] = line
+            yield lp, n, lines, tmp
+            lp.stop()
+    finally:
+        for line in lines.values():
+            line.close()
+        release_instance(n)
+
+
+def _cli(*args: str, timeout_s: float = 300.0) -> tuple[int, str, str, float]:
+    t0 = time.monotonic()
+    p = subprocess.run(CLI + list(args), capture_output=True, text=True, env=env(), timeout=timeout_s)
+    return p.returncode, p.stdout, p.stderr, time.monotonic() - t0
+
+
+@pytest.mark.parametrize("baud", BAUDS)
+def test_params_pull_and_push_over_one_serial_port(px4_serial, baud):
+    lp, n, lines, tmp = px4_serial
+    line = lines[baud]
+    url = f"serial:{line.gcs_dev}:{baud}"
+    qgc = HeartbeatListener(n + 1)
+    try:
+        b0, t0 = line.bytes["px4_to_gcs"], time.monotonic()
+        rc, out, err, pull_s = _cli("params", "pull", "--url", url, "--forward", qgc.url, "--json",
+                                    "-o", str(tmp / f"pulled-{baud}.params"))
+        assert rc == 0, err[-2000:]
+        rate = (line.bytes["px4_to_gcs"] - b0) / (time.monotonic() - t0)
+        d = json.loads(out)
+        n_params = d["n_params"]
+        assert n_params >= 800, d.keys()
+        assert qgc.heartbeats >= 2, "the --forward listener saw no heartbeats of the vehicle"
+        assert rate <= line.rate_B_s * 1.02, f"the line passed {rate:.0f} B/s, more than {line.rate_B_s:.0f}"
+        # a verified push of a file that changes one value, then read back
+        text = PARAMS.read_text().splitlines()
+        new_val = "0.1234" if baud == 57600 else "0.1111"
+        changed = [("\t".join(r.split("\t")[:3] + [new_val] + r.split("\t")[4:]) if r.split("\t")[2:3] == ["MPC_XY_VEL_MAX"] else r)
+                   for r in text]
+        assert changed != text, "MPC_XY_VEL_MAX is not in the generated file"
+        f = tmp / f"push-{baud}.params"
+        f.write_text("\n".join(changed) + "\n")
+        rc, out, err, push_s = _cli("params", "push", str(f), "--url", url, "--backup-dir", str(tmp), "--json")
+        assert rc == 0, err[-2000:]
+        p = json.loads(out)
+        assert p["status"] == "done" and "MPC_XY_VEL_MAX" in p["verified"], p
+        rc, out, err, diff_s = _cli("params", "diff", str(f), "vehicle", "--url", url, "--json")
+        assert rc in (0, 1), err[-2000:]
+        assert not [c for c in json.loads(out)["changed"] if c["name"] == "MPC_XY_VEL_MAX"]   # read back equal
+        # and the generated file back, as the flights expect it
+        rc, out, err, restore_s = _cli("params", "push", str(PARAMS), "--url", url, "--backup-dir", str(tmp), "--json")
+        assert rc == 0 and json.loads(out)["status"] == "done", err[-2000:]
+        figure(test="params", baud=baud, pull_s=round(pull_s, 2), push_s=round(push_s, 2), n_params=n_params,
+               pull_line_B_s=round(rate), limit_B_s=line.rate_B_s, forward_heartbeats=qgc.heartbeats,
+               load=open("/proc/loadavg").read().split()[:3])
+    finally:
+        qgc.close()
+
+
+def _log_rate(url: str, seconds: float) -> tuple[int, float, int]:
+    """(bytes of LOG_DATA received, seconds, log size) asking for the newest log for ``seconds``: the log
+    download's rate without waiting for a whole log over a radio."""
+    from tricopter_gcs.link.log_download import list_logs
+    from tricopter_gcs.link.router import open_routed_link
+
+    with open_routed_link(url, heartbeat_timeout_s=10.0) as link:
+        entry = max(list_logs(link), key=lambda e: (e.time_utc_s, e.id))
+        tg = dict(target_system=link.target_system, target_component=link.target_component)
+        link.send("LOG_REQUEST_DATA", id=entry.id, ofs=0, count=0xFFFFFFFF, **tg)
+        got, t0 = 0, time.monotonic()
+        seen = set()
+        while time.monotonic() - t0 < seconds:
+            m = link.recv(types={"LOG_DATA"}, timeout_s=0.5)
+            if m is not None and m.id == entry.id and m.ofs not in seen:
+                seen.add(m.ofs)
+                got += int(m.count)
+        dt = time.monotonic() - t0
+        link.send("LOG_REQUEST_END", **tg)
+    return got, dt, entry.size_bytes
+
+
+@pytest.mark.parametrize("baud", (921600, 57600))
+def test_paper_plan_over_one_serial_port(px4_serial, baud):
+    """hover-test with --url serial:DEV:BAUD (both links through the router) and a --forward listener: every
+    gate passes, the parameter gate by a real comparison over the same port, the flight passes, the log comes
+    (at 921600 whole and verified; at 57600 its rate is measured for 60 s: a whole log would take an hour)."""
+    lp, n, lines, tmp = px4_serial
+    line = lines[baud]
+    url = f"serial:{line.gcs_dev}:{baud}"
+    out = tmp / f"hover-{baud}"
+    qgc = HeartbeatListener(n + 1)
+    try:
+        extra = [] if baud == 921600 else ["--no-log"]
+        rc, out_s, err, wall = _cli("hover-test", "paper", "--url", url, "--forward", qgc.url, "--params", str(PARAMS),
+                                    "--yes", "--out", str(out), "--json", "--no-plots", *extra, timeout_s=800)
+        d = json.loads(out_s) if out_s.strip() else {}
+        assert rc == 0, (rc, d.get("status"), d.get("message"), err[-3000:])
+        gates = {g["gate"]: g for g in d["gates"]}
+        assert all(g["passed"] and not g.get("skipped") for g in gates.values()), gates
+        assert "vehicle parameters equal" in gates["parameters"]["detail"]
+        assert gates["operator"]["detail"] == "--yes given"   # a serial port is not taken for a simulation
+        assert qgc.heartbeats >= 5
+        link = d["figures"]["link"]
+        assert link["error"] is None and link["frames_dropped"] == 0
+        ev = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+        rates = [e for e in ev if e["kind"] == "stream_rates"][0]
+        periods = [e for e in ev if e["kind"] == "gate_periods"][0]
+        fig = dict(test="hover", baud=baud, gates_wall_s=round(d["wall_s"]["gates"], 2),
+                   connect_wall_s=round(d["wall_s"]["connect"], 2), flight_wall_s=round(d["wall_s"]["flight"], 2),
+                   stream_B_s=rates["bytes_per_s"], rates_hz=rates["rates_hz"],
+                   periods_s={k: (round(v, 3) if v else v) for k, v in periods.items() if k not in ("t_s", "kind")},
+                   link_rx_B_s=link["rx_B_s"], bytes_from_vehicle=link["bytes_from_vehicle"],
+                   forward_heartbeats=qgc.heartbeats, n_criteria=d["n_criteria"],
+                   load=open("/proc/loadavg").read().split()[:3])
+        if baud == 921600:
+            assert d["log"]["ok"] and d["log"]["size_verified"], d["log"]
+            fig.update(log_bytes=d["log"]["size_bytes"], log_s=round(d["log"]["duration_s"], 1),
+                       log_B_s=round(d["log"]["size_bytes"] / d["log"]["duration_s"]))
+        else:
+            got, dt, size = _log_rate(url, 60.0)
+            assert got > 0
+            fig.update(log_bytes_in_60s=got, log_B_s=round(got / dt), log_size=size,
+                       log_eta_s=round(size / (got / dt)))
+        figure(**fig, limit_B_s=line.rate_B_s)
+    finally:
+        qgc.close()
