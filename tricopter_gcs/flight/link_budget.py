@@ -53,11 +53,11 @@ def stream_rates(baud: int | None) -> dict[str, float]:
     floor_cost = stream_bytes_per_s(floors)
     if floor_cost >= budget:
         k = budget / floor_cost
-        return {n: round(hz * k, 3) for n, hz in floors.items()}
+        return {n: hz * k for n, hz in floors.items()}
     # one factor k on the part above the floors: sum(floor + k (full - floor)) * size = budget
     extra = stream_bytes_per_s(full) - floor_cost
     k = (budget - floor_cost) / extra
-    return {n: round(floors[n] + k * (full[n] - floors[n]), 3) for n in STREAMS}
+    return {n: floors[n] + k * (full[n] - floors[n]) for n in STREAMS}
 
 
 @dataclass

@@ -414,7 +414,7 @@ class HoverTest:
         # rates the link can carry (flight/link_budget.py): full rates on a network link
         hz_of = stream_rates(self.opt.link_baud)
         self._event("stream_rates", baud=self.opt.link_baud, bytes_per_s=round(stream_bytes_per_s(hz_of)),
-                    rates_hz=hz_of)
+                    rates_hz={k: round(v, 2) for k, v in hz_of.items()})
         for _name, hz in hz_of.items():
             mid = STREAMS[_name][0]
             sysid = self._sysid or 1
