@@ -3,11 +3,12 @@
 A pty passes bytes as fast as they come; a radio at 57600 baud passes 5760 bytes/s. :class:`ThrottledLine`
 makes two pty pairs: PX4 opens :attr:`px4_dev`, the ground side opens :attr:`gcs_dev`, and a forwarder thread
 copies the masters' bytes across at no more than ``baud / 10`` bytes/s each way (8N1), with a burst of 16
-bytes (a UART's FIFO). Bytes that do not fit wait in the kernel's pty buffers, as they wait in a radio's.
+bytes (a UART's FIFO), through a transmit buffer of a flight controller's size (:data:`TX_BUFFER_BYTES`).
 Not a test module.
 """
 from __future__ import annotations
 
+import collections
 import os
 import select
 import threading
@@ -18,12 +19,18 @@ from typing import Any
 __all__ = ["ThrottledLine", "start_px4_serial"]
 
 BURST_BYTES = 16
+#: a Pixhawk UART's transmit buffer (NuttX TELEM ports: a few kB). PX4 checks its free space before each
+#: message and skips a message that would not fit; a pty would instead queue 60 kB and more (10 s at 57600)
+#: behind a slow reader, which no flight controller does. So the forwarder takes each side's bytes at once,
+#: keeps whole frames up to this many bytes and drops the frames beyond, as PX4 does
+TX_BUFFER_BYTES = 3000
 
 
 class ThrottledLine:
-    def __init__(self, baud: int) -> None:
+    def __init__(self, baud: int, tx_buffer_bytes: int = TX_BUFFER_BYTES) -> None:
         self.baud = baud
         self.rate_B_s = baud / 10.0
+        self.tx_buffer_bytes = tx_buffer_bytes
         self._fds: list[int] = []
         ends = []
         for _ in range(2):
@@ -34,41 +41,54 @@ class ThrottledLine:
             ends.append((m, os.ttyname(s)))
         (self._m_px4, self.px4_dev), (self._m_gcs, self.gcs_dev) = ends
         self.bytes = {"px4_to_gcs": 0, "gcs_to_px4": 0}
+        self.frames_dropped = {"px4_to_gcs": 0, "gcs_to_px4": 0}
         self._stop = threading.Event()
         self.t = threading.Thread(target=self._run, daemon=True)
         self.t.start()
 
     def _run(self) -> None:
-        dirs = [[self._m_px4, self._m_gcs, "px4_to_gcs", 0.0, b""], [self._m_gcs, self._m_px4, "gcs_to_px4", 0.0, b""]]
+        from tricopter_gcs.link.router import FrameSplitter
+
+        # per direction: source fd, destination fd, name, allowance (bytes), queue of frames, bytes queued,
+        # the frame on the wire (what is left of it), its splitter
+        dirs = [dict(src=self._m_px4, dst=self._m_gcs, name="px4_to_gcs"),
+                dict(src=self._m_gcs, dst=self._m_px4, name="gcs_to_px4")]
+        for d in dirs:
+            d.update(allow=0.0, q=collections.deque(), queued=0, cur=b"", split=FrameSplitter())
         last = time.monotonic()
         while not self._stop.is_set():
+            r, _, _ = select.select([d["src"] for d in dirs], [], [], max(0.0005, min(0.005, 1.0 / self.rate_B_s)))
             now = time.monotonic()
             dt, last = now - last, now
-            rlist = []
             for d in dirs:
-                d[3] = min(BURST_BYTES, d[3] + dt * self.rate_B_s)
-                if not d[4] and d[3] >= 1.0:
-                    rlist.append(d[0])
-            wlist = [d[1] for d in dirs if d[4]]
-            # wake for the next byte's allowance at the latest
-            r, w, _ = select.select(rlist, wlist, [], max(0.0005, min(0.01, 1.0 / self.rate_B_s)))
-            for d in dirs:
-                if d[0] in r:
+                if d["src"] in r:   # the sender's UART takes what fits its transmit buffer, whole frames
                     try:
-                        data = os.read(d[0], int(d[3]))
+                        data = os.read(d["src"], 65536)
                     except OSError:
                         data = b""
-                    d[3] -= len(data)
-                    self.bytes[d[2]] += len(data)
-                    d[4] = data
-                if d[4] and (d[1] in w or d[0] in r):
+                    for f in d["split"].feed(data):
+                        if d["queued"] + len(f) > self.tx_buffer_bytes:
+                            self.frames_dropped[d["name"]] += 1
+                            continue
+                        d["q"].append(f)
+                        d["queued"] += len(f)
+                d["allow"] = min(BURST_BYTES, d["allow"] + dt * self.rate_B_s)
+                while d["allow"] >= 1.0 and (d["cur"] or d["q"]):
+                    if not d["cur"]:
+                        d["cur"] = d["q"].popleft()
+                        d["queued"] -= len(d["cur"])
+                    chunk = d["cur"][:int(d["allow"])]
                     try:
-                        n = os.write(d[1], d[4])
+                        n = os.write(d["dst"], chunk)
                     except BlockingIOError:
                         n = 0
                     except OSError:
-                        n = len(d[4])   # nobody on that side: the bytes are lost, as on a radio
-                    d[4] = d[4][n:]
+                        n = len(chunk)   # nobody on that side: the bytes are lost, as on a radio
+                    if n == 0:
+                        break
+                    d["allow"] -= n
+                    self.bytes[d["name"]] += n
+                    d["cur"] = d["cur"][n:]
 
     def close(self) -> None:
         self._stop.set()
