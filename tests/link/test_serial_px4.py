@@ -27,6 +27,16 @@ _reason = px4_skip_reason()
 pytestmark = [PX4_TIMEOUT, pytest.mark.px4, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
 
 BAUDS = (57600, 921600)
+#: topic, interval in ms: what a hover test's review needs, at rates a radio can download afterwards
+LOGGER_TOPICS = """vehicle_status 500
+vehicle_land_detected 500
+vehicle_local_position 100
+vehicle_attitude 100
+vehicle_local_position_setpoint 100
+actuator_motors 100
+actuator_servos 100
+battery_status 1000
+"""
 
 
 def figure(**kw) -> None:
@@ -76,6 +86,11 @@ def px4_serial(tmp_path_factory):
     for k in held:
         release_instance(k)
     tmp = tmp_path_factory.mktemp("px4serial")
+    # a small flight log: PX4's logger takes its topics from this file instead of SDLOG_PROFILE (SITL's default
+    # profile wrote 13.6 MB for the paper flight: 40 minutes at 57600 baud)
+    topics = tmp / f"px4root{n}" / "etc" / "logging" / "logger_topics.txt"
+    topics.parent.mkdir(parents=True)
+    topics.write_text(LOGGER_TOPICS)
     lines = {}
     try:
         with Px4Loop(tmp, n) as lp:
@@ -139,40 +154,18 @@ def test_params_pull_and_push_over_one_serial_port(px4_serial, baud):
         qgc.close()
 
 
-def _log_rate(url: str, seconds: float) -> tuple[int, float, int]:
-    """(bytes of LOG_DATA received, seconds, log size) asking for the newest log for ``seconds``: the log
-    download's rate without waiting for a whole log over a radio."""
-    from tricopter_gcs.link.log_download import list_logs
-    from tricopter_gcs.link.router import open_routed_link
-
-    with open_routed_link(url, heartbeat_timeout_s=10.0) as link:
-        entry = max(list_logs(link), key=lambda e: (e.time_utc_s, e.id))
-        tg = dict(target_system=link.target_system, target_component=link.target_component)
-        link.send("LOG_REQUEST_DATA", id=entry.id, ofs=0, count=0xFFFFFFFF, **tg)
-        got, t0 = 0, time.monotonic()
-        seen = set()
-        while time.monotonic() - t0 < seconds:
-            m = link.recv(types={"LOG_DATA"}, timeout_s=0.5)
-            if m is not None and m.id == entry.id and m.ofs not in seen:
-                seen.add(m.ofs)
-                got += int(m.count)
-        dt = time.monotonic() - t0
-        link.send("LOG_REQUEST_END", **tg)
-    return got, dt, entry.size_bytes
-
-
 @pytest.mark.parametrize("baud", (921600, 57600))
 def test_paper_plan_over_one_serial_port(px4_serial, baud):
     """hover-test with --url serial:DEV:BAUD (both links through the router) and a --forward listener: every
     gate passes, the parameter gate by a real comparison over the same port, the flight passes, the log comes
-    (at 921600 whole and verified; at 57600 its rate is measured for 60 s: a whole log would take an hour)."""
+    (whole and verified; the flight's log is kept small by a logger topics file)."""
     lp, n, lines, tmp = px4_serial
     line = lines[baud]
     url = f"serial:{line.gcs_dev}:{baud}"
     out = tmp / f"hover-{baud}"
     qgc = HeartbeatListener(n + 1)
     try:
-        extra = [] if baud == 921600 else ["--no-log"]
+        extra: list[str] = []
         rc, out_s, err, wall = _cli("hover-test", "paper", "--url", url, "--forward", qgc.url, "--params", str(PARAMS),
                                     "--allow-diff", "--yes", "--out", str(out), "--json", "--no-plots", *extra, timeout_s=800)
         d = json.loads(out_s) if out_s.strip() else {}
@@ -199,15 +192,9 @@ def test_paper_plan_over_one_serial_port(px4_serial, baud):
                    link_rx_B_s=link["rx_B_s"], bytes_from_vehicle=link["bytes_from_vehicle"],
                    forward_heartbeats=qgc.heartbeats, n_criteria=d["n_criteria"],
                    load=open("/proc/loadavg").read().split()[:3])
-        if baud == 921600:
-            assert d["log"]["ok"] and d["log"]["size_verified"], d["log"]
-            fig.update(log_bytes=d["log"]["size_bytes"], log_s=round(d["log"]["duration_s"], 1),
-                       log_B_s=round(d["log"]["size_bytes"] / d["log"]["duration_s"]))
-        else:
-            got, dt, size = _log_rate(url, 60.0)
-            assert got > 0
-            fig.update(log_bytes_in_60s=got, log_B_s=round(got / dt), log_size=size,
-                       log_eta_s=round(size / (got / dt)))
+        assert d["log"]["ok"] and d["log"]["size_verified"], d["log"]
+        fig.update(log_bytes=d["log"]["size_bytes"], log_s=round(d["log"]["duration_s"], 1),
+                   log_B_s=round(d["log"]["size_bytes"] / d["log"]["duration_s"]))
         figure(**fig, limit_B_s=line.rate_B_s)
     finally:
         qgc.close()
