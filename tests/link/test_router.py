@@ -288,3 +288,18 @@ def test_an_unplugged_port_stops_the_router_with_the_reason():
         time.sleep(0.05)
     assert not r.alive and r.error is not None and "unplugged" in r.error
     r.stop()
+
+
+def test_a_udpout_vehicle_is_greeted_and_then_served_like_a_serial_one():
+    """``--url udpout:HOST:PORT``: the vehicle sends only to a ground station it has heard, so the router
+    greets it with a heartbeat until it answers; then the parameter link works through the router."""
+    from harness.param_vehicle import vehicle
+
+    with vehicle() as v:   # a PX4-semantics parameter server that answers whoever sent last
+        r = Router(v.url, mavsdk=False).start()   # udpout:127.0.0.1:PORT
+        try:
+            with open_link(r.link_url, heartbeat_timeout_s=5.0) as link:
+                rep = pull(link)
+            assert len(rep.params) == rep.param_count > 1000
+        finally:
+            r.stop()

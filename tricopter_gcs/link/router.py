@@ -51,6 +51,14 @@ RATE_WINDOW_S = 5.0
 _MAX_FRAME = 280  # MAVLink 2: 10 header + 255 payload + 2 CRC + 13 signature
 
 
+def _greeting() -> bytes:
+    """A GCS HEARTBEAT of the router's own (component 191, beside the tools' 190) for a udpout vehicle."""
+    from tricopter_gcs.link.codec import MavCodec
+
+    return MavCodec(255, 191).encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0,
+                                     system_status=4, mavlink_version=3)
+
+
 def link_byte_rate(baud: int) -> float:
     """Bytes per second a serial line at ``baud`` carries: 8N1 framing is 10 bits a byte."""
     return baud / 10.0
@@ -223,6 +231,8 @@ class _UdpPort:
         self.t = _UdpIn(ep.host, ep.port) if ep.kind == "udpin" else _UdpOut(ep.host, ep.port, ep.local_port)
         self.where = url
         self.stream = False
+        #: a udpout vehicle (PX4's 18570+N, a Wi-Fi bridge) sends only to a ground station it has heard
+        self.greet = ep.kind == "udpout"
 
     def fileno(self) -> int:
         return self.t.sock.fileno()
@@ -346,8 +356,13 @@ class Router:
         by_fd = {e.sock.fileno(): e for e in self.endpoints}
         rlist = [port.fileno(), self._wake_r, *by_fd]
         drain_until: float | None = None
+        greet = getattr(port, "greet", False)
+        t_greet = 0.0
         try:
             while True:
+                if greet and not self.bytes_from_vehicle and time.monotonic() - t_greet >= 1.0:
+                    t_greet = time.monotonic()
+                    port.write(_greeting())
                 if self._stop.is_set():
                     if drain_until is None:
                         drain_until = time.monotonic() + 1.0
