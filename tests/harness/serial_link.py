@@ -27,10 +27,11 @@ TX_BUFFER_BYTES = 3000
 
 
 class ThrottledLine:
-    def __init__(self, baud: int, tx_buffer_bytes: int = TX_BUFFER_BYTES) -> None:
+    def __init__(self, baud: int, tx_buffer_bytes: int | None = None) -> None:
         self.baud = baud
         self.rate_B_s = baud / 10.0
-        self.tx_buffer_bytes = tx_buffer_bytes
+        # at least a tenth of a second of the line: a USB port's buffers hold more than a TELEM UART's
+        self.tx_buffer_bytes = tx_buffer_bytes or max(TX_BUFFER_BYTES, int(self.rate_B_s * 0.1))
         self._fds: list[int] = []
         ends = []
         for _ in range(2):

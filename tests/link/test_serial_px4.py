@@ -210,6 +210,9 @@ def test_paper_plan_over_one_serial_port(px4_serial, baud):
         failed = [(g["gate"], g["detail"]) for g in d.get("gates", []) if not g["passed"]]
         print(f"hover-test at {baud}: rc {rc}, {d.get('status')}: failed gates {failed}; abort {d.get('abort')}",
               flush=True)
+        print("FIGURE " + json.dumps({"test": "hover-run", "baud": baud, "rc": rc, "wall_s": d.get("wall_s"),
+                                      "line_frames_dropped": line.frames_dropped,
+                                      "link": (d.get("figures") or {}).get("link")}), flush=True)
         assert rc == 0, (rc, d.get("status"), failed, d.get("abort"), d.get("message"), err[-1500:])
         gates = {g["gate"]: g for g in d["gates"]}
         assert all(g["passed"] and not g.get("skipped") for g in gates.values()), gates
@@ -234,6 +237,7 @@ def test_paper_plan_over_one_serial_port(px4_serial, baud):
         assert got > 0
         assert got / dt <= line.rate_B_s * 1.02
         fig.update(log_size=size, log_bytes=got, log_s=round(dt, 1), log_B_s=round(got / dt), log_whole=done)
-        figure(**fig, limit_B_s=line.rate_B_s)
+        figure(**fig, limit_B_s=line.rate_B_s, line_frames_dropped=line.frames_dropped,
+               abort=d.get("abort"))
     finally:
         qgc.close()
