@@ -15,7 +15,7 @@ def test_fast_links_get_the_full_rates(baud):
     assert stream_rates(baud) == FULL
 
 
-@pytest.mark.parametrize("baud", [57600, 115200, 38400])
+@pytest.mark.parametrize("baud", [57600, 76800, 115200])
 def test_a_radio_gets_rates_that_fit_its_share_and_stay_useful(baud):
     r = stream_rates(baud)
     assert stream_bytes_per_s(r) == pytest.approx(TELEMETRY_SHARE * baud / 10, rel=1e-9)
@@ -28,8 +28,8 @@ def test_a_radio_gets_rates_that_fit_its_share_and_stay_useful(baud):
 
 def test_57600_figures():
     r = stream_rates(57600)
-    assert stream_bytes_per_s(FULL) > 7000   # the full rates take more than the whole radio
-    assert 15.0 < r["LOCAL_POSITION_NED"] < 16.0 and 6.5 < r["OPTICAL_FLOW_RAD"] < 7.5
+    assert stream_bytes_per_s(FULL) > 7400   # the full rates take more than the whole radio
+    assert 14.5 < r["LOCAL_POSITION_NED"] < 15.5 and 6.5 < r["OPTICAL_FLOW_RAD"] < 7.0
 
 
 def test_a_link_slower_than_the_floors_scales_the_floors():

@@ -24,6 +24,9 @@ STREAMS: dict[str, tuple[int, float, float, int]] = {
     "ESTIMATOR_STATUS": (230, 2.0, 1.0, 12 + 42),
     "BATTERY_STATUS": (147, 1.0, 0.5, 12 + 54),
     "EXTENDED_SYS_STATE": (245, 2.0, 1.0, 12 + 2),
+    # battery and sensor health for the gates: PX4's Config mode on a serial port sent it less often than
+    # twice in 20 s (measured, 921600 baud)
+    "SYS_STATUS": (1, 2.0, 1.0, 12 + 43),
 }
 #: the share of the link's bytes the requested streams may take: PX4 keeps half of a serial port for itself
 #: (its other streams, parameters, commands) and the set-points and heartbeats go the other way
