@@ -2,8 +2,8 @@
 
 A pty passes bytes as fast as they come; a radio at 57600 baud passes 5760 bytes/s. :class:`ThrottledLine`
 makes two pty pairs: PX4 opens :attr:`px4_dev`, the ground side opens :attr:`gcs_dev`, and a forwarder thread
-copies the masters' bytes across at no more than ``baud / 10`` bytes/s each way (8N1), with a burst of 16
-bytes (a UART's FIFO), through a transmit buffer of a flight controller's size (:data:`TX_BUFFER_BYTES`).
+copies the masters' bytes across at no more than ``baud / 10`` bytes/s each way (8N1), in bursts of at most
+10 ms of the line, through a transmit buffer of a flight controller's size (:data:`TX_BUFFER_BYTES`).
 Not a test module.
 """
 from __future__ import annotations
@@ -18,7 +18,11 @@ from typing import Any
 
 __all__ = ["ThrottledLine", "start_px4_serial"]
 
+#: the most a side may send at once: 16 bytes (a UART's FIFO), or 10 ms of the line where that is more, since
+#: the forwarder, a Python thread on a loaded machine, wakes about every millisecond at best (a cap of 16 bytes
+#: a wake held a 921600-baud line to 8 kB/s and dropped 20,714 of PX4's frames in a minute, measured)
 BURST_BYTES = 16
+BURST_S = 0.01
 #: a Pixhawk UART's transmit buffer (NuttX TELEM ports: a few kB). PX4 checks its free space before each
 #: message and skips a message that would not fit; a pty would instead queue 60 kB and more (10 s at 57600)
 #: behind a slow reader, which no flight controller does. So the forwarder takes each side's bytes at once,
@@ -32,6 +36,7 @@ class ThrottledLine:
         self.rate_B_s = baud / 10.0
         # at least a tenth of a second of the line: a USB port's buffers hold more than a TELEM UART's
         self.tx_buffer_bytes = tx_buffer_bytes or max(TX_BUFFER_BYTES, int(self.rate_B_s * 0.1))
+        self.burst_bytes = max(BURST_BYTES, self.rate_B_s * BURST_S)
         self._fds: list[int] = []
         ends = []
         for _ in range(2):
@@ -73,7 +78,7 @@ class ThrottledLine:
                             continue
                         d["q"].append(f)
                         d["queued"] += len(f)
-                d["allow"] = min(BURST_BYTES, d["allow"] + dt * self.rate_B_s)
+                d["allow"] = min(self.burst_bytes, d["allow"] + dt * self.rate_B_s)
                 while d["allow"] >= 1.0 and (d["cur"] or d["q"]):
                     if not d["cur"]:
                         d["cur"] = d["q"].popleft()

@@ -154,6 +154,7 @@ def test_params_pull_and_push_over_one_serial_port(px4_serial, baud):
         assert rc == 0 and json.loads(out)["status"] == "done", err[-2000:]
         figure(test="params", baud=baud, pull_s=round(pull_s, 2), push_s=round(push_s, 2), n_params=n_params,
                pull_line_B_s=round(rate), limit_B_s=line.rate_B_s, forward_heartbeats=qgc.heartbeats,
+               line_frames_dropped=dict(line.frames_dropped),
                load=open("/proc/loadavg").read().split()[:3])
     finally:
         qgc.close()
