@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tricopter_gcs.flight.link_budget import (STREAMS, TELEMETRY_SHARE, Arrivals, stream_bytes_per_s,
+from tricopter_gcs.flight.link_budget import (QUIET_ON_SLOW_LINKS, STREAMS, TELEMETRY_SHARE, Arrivals, stream_bytes_per_s,
                                               stream_rates)
 
 FULL = {n: s[1] for n, s in STREAMS.items()}
@@ -52,3 +52,9 @@ def test_arrivals_measure_periods_and_windows():
         a.add("DISTANCE_SENSOR", t)
     assert a.window_s("DISTANCE_SENSOR", 1.0) == 1.0                  # never below the plan's window
     assert a.missing(("OPTICAL_FLOW_RAD", "DISTANCE_SENSOR", "SYS_STATUS")) == ["SYS_STATUS"]
+
+
+def test_the_streams_turned_off_on_a_slow_link_are_none_the_test_or_mavsdk_reads():
+    read = {s[0] for s in STREAMS.values()} | {0, 4, 111, 242, 253}   # + HEARTBEAT, PING, TIMESYNC, HOME, STATUSTEXT
+    assert not read & set(QUIET_ON_SLOW_LINKS)
+    assert len(set(QUIET_ON_SLOW_LINKS)) == len(QUIET_ON_SLOW_LINKS)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["STREAMS", "TELEMETRY_SHARE", "stream_rates", "stream_bytes_per_s", "Arrivals", "GATE_MESSAGES"]
+__all__ = ["QUIET_ON_SLOW_LINKS", "STREAMS", "TELEMETRY_SHARE", "stream_rates", "stream_bytes_per_s", "Arrivals", "GATE_MESSAGES"]
 
 #: name -> (message id, full rate Hz, lowest useful rate Hz, bytes on the wire: MAVLink 2 header + CRC 12
 #: + the payload with its extensions, the most a frame of it takes)
@@ -28,6 +28,15 @@ STREAMS: dict[str, tuple[int, float, float, int]] = {
     # twice in 20 s (measured, 921600 baud)
     "SYS_STATUS": (1, 2.0, 1.0, 12 + 43),
 }
+#: message ids PX4 streams on its own on a serial instance (Config mode, v1.16) that the hover test does not
+#: read: on a link too slow for the full rates they are turned off (interval -1). Measured at 57600 with them
+#: on: PX4 thinned every stream alike to fit its 2880 B/s, range and flow came at 0.75 Hz instead of the 6.8 Hz
+#: asked for, and the envelope's 0.5 s sensor timeout aborted the hold. HOME_POSITION, TIMESYNC, PING,
+#: HEARTBEAT stay (MAVSDK uses them).
+QUIET_ON_SLOW_LINKS = (
+    24, 26, 29, 31, 33, 62, 65, 69, 74, 83, 85, 87, 105, 116, 124, 129, 137, 141, 143, 225, 231, 241, 246, 250,
+    251, 254, 285, 290, 291, 331, 340)
+
 #: the share of the link's bytes the requested streams may take: PX4 keeps half of a serial port for itself
 #: (its other streams, parameters, commands) and the set-points and heartbeats go the other way
 TELEMETRY_SHARE = 0.4

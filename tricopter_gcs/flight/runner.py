@@ -409,17 +409,19 @@ class HoverTest:
         a vehicle that already streams them just acknowledges."""
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        from tricopter_gcs.flight.link_budget import STREAMS
+        from tricopter_gcs.flight.link_budget import QUIET_ON_SLOW_LINKS, STREAMS
 
         # rates the link can carry (flight/link_budget.py): full rates on a network link
         hz_of = stream_rates(self.opt.link_baud)
         self._event("stream_rates", baud=self.opt.link_baud, bytes_per_s=round(stream_bytes_per_s(hz_of)),
                     rates_hz={k: round(v, 2) for k, v in hz_of.items()})
-        for _name, hz in hz_of.items():
-            mid = STREAMS[_name][0]
+        asks = [(STREAMS[n][0], int(1e6 / hz)) for n, hz in hz_of.items()]
+        if hz_of != stream_rates(None):   # a slow link: PX4's other streams off, so the ones asked for fit
+            asks += [(mid, -1) for mid in QUIET_ON_SLOW_LINKS]
+        for mid, interval_us in asks:
             sysid = self._sysid or 1
             body = {"target_system": sysid, "target_component": 1, "command": 511, "confirmation": 0,
-                    "param1": float(mid), "param2": float(int(1e6 / hz)), "param3": 0.0, "param4": 0.0,
+                    "param1": float(mid), "param2": float(interval_us), "param3": 0.0, "param4": 0.0,
                     "param5": 0.0, "param6": 0.0, "param7": 0.0}
             try:
                 self._direct.send_message(MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0,
