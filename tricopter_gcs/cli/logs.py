@@ -26,7 +26,7 @@ def _link_options(p: argparse.ArgumentParser) -> None:
     from tricopter_gcs.cli.urls import add_url_options
     from tricopter_gcs.link.connection import DEFAULT_URL
 
-    add_url_options(p, DEFAULT_URL)
+    add_url_options(p, DEFAULT_URL, forward=True)
     p.add_argument("--heartbeat-timeout-s", type=float, default=5.0, metavar="S",
                    help="how long to wait for the vehicle's heartbeat (default 5)")
     add_json_option(p)
@@ -66,7 +66,7 @@ def _open(args: argparse.Namespace):
 
     if args.heartbeat_timeout_s <= 0:
         raise InputError(f"--heartbeat-timeout-s {args.heartbeat_timeout_s}: must be positive")
-    return open_vehicle(resolve_url(args), heartbeat_timeout_s=args.heartbeat_timeout_s)
+    return open_vehicle(resolve_url(args), forwards=args.forward, heartbeat_timeout_s=args.heartbeat_timeout_s)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -27,7 +27,7 @@ def register(subparsers: Any) -> None:
     from tricopter_gcs.cli.urls import add_url_options
     from tricopter_gcs.link.connection import DEFAULT_URL
 
-    add_url_options(p, DEFAULT_URL)
+    add_url_options(p, DEFAULT_URL, forward=True)
     p.add_argument("--lat-deg", type=float, default=DEFAULT_LAT, help=f"latitude (default {DEFAULT_LAT})")
     p.add_argument("--lon-deg", type=float, default=DEFAULT_LON, help=f"longitude (default {DEFAULT_LON})")
     p.add_argument("--alt-m", type=float, default=DEFAULT_ALT_M, help=f"altitude AMSL in m (default {DEFAULT_ALT_M})")
@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--lon-deg {args.lon_deg}: expected -180..180")
     if not math.isfinite(args.alt_m):
         raise InputError(f"--alt-m {args.alt_m}: expected a finite number")
-    with open_vehicle(resolve_url(args)) as link:
+    with open_vehicle(resolve_url(args), forwards=args.forward) as link:
         ok = set_global_origin(link, args.lat_deg, args.lon_deg, args.alt_m, timeout_s=args.timeout_s)
         sysid = link.target_system
     if not ok:

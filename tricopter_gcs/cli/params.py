@@ -26,7 +26,7 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     from tricopter_gcs.cli.urls import add_url_options
     from tricopter_gcs.link.connection import DEFAULT_URL
 
-    add_url_options(p, DEFAULT_URL)
+    add_url_options(p, DEFAULT_URL, forward=True)
     p.add_argument("--target-system", type=int, default=None, metavar="ID",
                    help="vehicle system id (default: the first autopilot heard)")
     p.add_argument("--target-component", type=int, default=None, metavar="ID",
@@ -90,8 +90,9 @@ def _read_param_file(path: str):
 def _open(args: argparse.Namespace):
     from tricopter_gcs.cli.urls import open_vehicle, resolve_url
 
-    return open_vehicle(resolve_url(args), signing_key_file=args.signing_key, target_system=args.target_system,
-                     target_component=args.target_component, heartbeat_timeout_s=args.heartbeat_timeout_s)
+    return open_vehicle(resolve_url(args), forwards=args.forward, signing_key_file=args.signing_key,
+                        target_system=args.target_system, target_component=args.target_component,
+                        heartbeat_timeout_s=args.heartbeat_timeout_s)
 
 
 class _Bars:

@@ -37,8 +37,9 @@ def api_url(instance: int) -> str:
     return f"udpin://127.0.0.1:{API_PORT_BASE + check_instance(instance)}"
 
 
-def add_url_options(p: argparse.ArgumentParser, default_url: str) -> None:
-    """``--url URL`` or ``--instance N`` (one of them; neither: ``default_url``)."""
+def add_url_options(p: argparse.ArgumentParser, default_url: str, forward: bool = False) -> None:
+    """``--url URL`` or ``--instance N`` (one of them; neither: ``default_url``); with ``forward``, also the
+    repeatable ``--forward udp:HOST:PORT`` of the router (link/router.py)."""
     g = p.add_mutually_exclusive_group()
     g.add_argument("--url", default=None,
                    help=f"vehicle connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
@@ -46,6 +47,10 @@ def add_url_options(p: argparse.ArgumentParser, default_url: str) -> None:
     g.add_argument("--instance", type=int, default=None, metavar="N",
                    help=f"the SITL loop 'sitl up --instance N' started: --url udpin:127.0.0.1:{GCS_PORT_BASE}+N")
     p.set_defaults(_default_url=default_url)
+    if forward:
+        p.add_argument("--forward", action="append", default=[], metavar="udp:HOST:PORT",
+                       help="also relay the vehicle's link to this UDP address (QGroundControl, a logger); "
+                            "repeatable. A serial port is always opened through the router (link/router.py)")
 
 
 def resolve_url(args: Any) -> str:
@@ -84,9 +89,10 @@ def heartbeat_notice(url: str, timeout_s: float, stream: Any = None, after_s: fl
     return check
 
 
-def open_vehicle(url: str, heartbeat_timeout_s: float = 5.0, **kw: Any):
-    """:func:`open_link` with the waiting notice on stderr."""
-    from tricopter_gcs.link.connection import open_link
+def open_vehicle(url: str, heartbeat_timeout_s: float = 5.0, forwards: Any = (), **kw: Any):
+    """:func:`open_link` with the waiting notice on stderr, through the router when the port is serial or
+    ``forwards`` are given (:func:`tricopter_gcs.link.router.open_routed_link`)."""
+    from tricopter_gcs.link.router import open_routed_link
 
-    return open_link(url, heartbeat_timeout_s=heartbeat_timeout_s,
-                     give_up=heartbeat_notice(url, heartbeat_timeout_s), **kw)
+    return open_routed_link(url, forwards, heartbeat_timeout_s=heartbeat_timeout_s,
+                            give_up=heartbeat_notice(url, heartbeat_timeout_s), **kw)

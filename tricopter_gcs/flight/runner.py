@@ -33,6 +33,7 @@ from tricopter_gcs.flight import gates as G
 from tricopter_gcs.flight.envelope import Breach, VehicleState, check_envelope
 from tricopter_gcs.flight.gates import (EST_POS_HORIZ_REL, EXIT_ABORTED, EXIT_FAIL, EXIT_INPUT, EXIT_NO_VEHICLE,
                                         EXIT_PASS, EXIT_UNCONFIRMED, MAIN_OFFBOARD, Gate)
+from tricopter_gcs.flight.link_budget import Arrivals, stream_bytes_per_s, stream_rates
 from tricopter_gcs.flight.metrics import Criterion, SegmentRecord, Series, evaluate_segment
 from tricopter_gcs.flight.plan import Plan, Segment
 
@@ -77,6 +78,9 @@ class RunOptions:
     progress: Callable[[dict], None] | None = None
     download_log: bool = True
     connect_timeout_s: float = CONNECT_TIMEOUT_S
+    link_baud: int | None = None          # the vehicle's serial baud rate (None: a network link)
+    link_stats: Callable[[], dict] | None = None   # the router's figures (link/router.py), when there is one
+    say: Callable[[str], None] | None = None       # one line for the operator (what the test waits for)
 
 
 @dataclass
@@ -160,6 +164,7 @@ class HoverTest:
         self._logs_before: set[tuple[int, int]] = set()
         self._sysid: int | None = None
         self._takeoff_alt_before: float | None = None
+        self._arrivals = Arrivals()
 
     # ------------------------------------------------------------------ public
     def request_stop(self, reason: str = "operator") -> None:
@@ -235,6 +240,7 @@ class HoverTest:
         if self._clock_ms is None:
             return
         t = self._clock_ms * 1e-3
+        self._arrivals.add(name, t)
         s = self.s
         s.t_s = t
         row: dict[str, Any] | None = None
@@ -394,13 +400,19 @@ class HoverTest:
         a vehicle that already streams them just acknowledges."""
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        rates = {"OPTICAL_FLOW_RAD": (106, 20.0), "DISTANCE_SENSOR": (132, 20.0), "SERVO_OUTPUT_RAW": (36, 20.0),
-                 "ESTIMATOR_STATUS": (230, 2.0), "BATTERY_STATUS": (147, 1.0), "EXTENDED_SYS_STATE": (245, 2.0),
-                 "LOCAL_POSITION_NED": (32, 50.0), "ATTITUDE": (30, 50.0)}
-        for _name, (mid, hz) in rates.items():
+        from tricopter_gcs.flight.link_budget import QUIET_ON_SLOW_LINKS, STREAMS
+
+        # rates the link can carry (flight/link_budget.py): full rates on a network link
+        hz_of = stream_rates(self.opt.link_baud)
+        self._event("stream_rates", baud=self.opt.link_baud, bytes_per_s=round(stream_bytes_per_s(hz_of)),
+                    rates_hz={k: round(v, 2) for k, v in hz_of.items()})
+        asks = [(STREAMS[n][0], int(1e6 / hz)) for n, hz in hz_of.items()]
+        if hz_of != stream_rates(None):   # a slow link: PX4's other streams off, so the ones asked for fit
+            asks += [(mid, -1) for mid in QUIET_ON_SLOW_LINKS]
+        for mid, interval_us in asks:
             sysid = self._sysid or 1
             body = {"target_system": sysid, "target_component": 1, "command": 511, "confirmation": 0,
-                    "param1": float(mid), "param2": float(int(1e6 / hz)), "param3": 0.0, "param4": 0.0,
+                    "param1": float(mid), "param2": float(interval_us), "param3": 0.0, "param4": 0.0,
                     "param5": 0.0, "param6": 0.0, "param7": 0.0}
             try:
                 self._direct.send_message(MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0,
@@ -430,8 +442,16 @@ class HoverTest:
         plan, s = self.plan, self.s
         gw = plan.gates.sensor_window_s
         t_start = self._now() or 0.0
-        # sensors need a window of autopilot time to be judged
-        self._wait(lambda: (self._now() or 0.0) - t_start >= gw + 0.2, GATE_WALL_TIMEOUT_S)
+        # sensors need a window of autopilot time to be judged, and each gate's messages at least twice (a
+        # period measured): on a slow link a message may come every second or two
+        waiting = self._arrivals.missing()
+        if waiting and self.opt.say is not None:
+            self.opt.say(f"gates: waiting up to {GATE_WALL_TIMEOUT_S:g} s for " + ", ".join(waiting))
+        self._event("gate_wait", waiting_for=waiting)
+        self._wait(lambda: (self._now() or 0.0) - t_start >= gw + 0.2 and not self._arrivals.missing(),
+                   GATE_WALL_TIMEOUT_S)
+        self._event("gate_periods", **{n: self._arrivals.period_s(n) for n in
+                                       ("OPTICAL_FLOW_RAD", "DISTANCE_SENSOR", "LOCAL_POSITION_NED", "SYS_STATUS")})
         hb = self._heartbeat or {}
         vt, ap = int(hb.get("type", -1)), int(hb.get("autopilot", -1))
         self.r.vehicle = {"system_id": self._sysid, "mav_type": vt, "autopilot": ap, "url": self.opt.mavsdk_url}
@@ -444,7 +464,10 @@ class HoverTest:
             sensors_present=int(ss.get("onboard_control_sensors_present", 0)),
             sensors_health=int(ss.get("onboard_control_sensors_health", 0)), estimator_flags=self._est_flags,
             arming_failures=G.arming_failures(e["text"] for e in self.r.events if e["kind"] == "statustext"),
-            battery_pct=s.battery_pct, min_battery_pct=plan.gates.min_battery_pct)
+            battery_pct=s.battery_pct, min_battery_pct=plan.gates.min_battery_pct,
+            window_flow_s=self._arrivals.window_s("OPTICAL_FLOW_RAD", gw),
+            window_range_s=self._arrivals.window_s("DISTANCE_SENSOR", gw),
+            window_position_s=self._arrivals.window_s("LOCAL_POSITION_NED", gw))
         out += [self._gate(g) for g in G.readiness_gates(inputs)]
         sim = G.is_simulation(self.opt.mavsdk_url, self.opt.link_url, self.opt.simulation)
         if sim or self.opt.yes:
@@ -461,7 +484,7 @@ class HoverTest:
         from tricopter_gcs.px4.params import diff
 
         path = self.opt.params_file or self.plan.params_file
-        if self.opt.link_url is None:
+        if self.opt.link_url is None:  # --link-url none: the operator chose to fly without the comparison
             return G.parameters_gate_without_link(path)
         from tricopter_gcs.link.connection import open_link
         from tricopter_gcs.link.log_download import list_logs
