@@ -243,10 +243,15 @@ def test_parameters_gate_lists_at_most_eight():
 
 
 def test_parameters_gate_without_a_link():
+    """--link-url none: the operator chose to fly without the comparison; the gate is skipped (passes), is
+    marked skipped in the results, and says which file was not compared."""
     g = G.parameters_gate_without_link(None)
-    assert (g.name, g.passed, g.detail) == ("parameters", True, "no parameter link given")
+    assert (g.name, g.passed, g.detail) == ("parameters", True, "skipped: no parameter link (--link-url none)")
+    assert g.to_dict()["skipped"] is True
     g = G.parameters_gate_without_link("x.params")
-    assert (g.passed, g.detail) == (False, "no parameter link given: cannot compare with x.params")
+    assert (g.passed, g.detail) == (True, "skipped: no parameter link (--link-url none); the vehicle's "
+                                          "parameters are not compared with x.params")
+    assert g.to_dict()["skipped"] is True
 
 
 def test_output_channels_from_the_output_functions():

@@ -52,8 +52,15 @@ def add_json_option(p: argparse.ArgumentParser) -> None:
 def emit_json(obj: Any) -> None:
     """One JSON object on stdout. Always valid JSON: a NaN or infinity (no value, e.g. R^2 of a constant)
     becomes null, and ``allow_nan=False`` guarantees that no bare ``NaN``/``Infinity`` is ever printed."""
+    global _json_written
     sys.stdout.write(json.dumps(_finite(obj), indent=2, sort_keys=False, default=_json_default,
                                 allow_nan=False) + "\n")
+    _json_written = True
+
+
+#: a command has printed its JSON object (a failed push prints its report, then exits 1 through an error):
+#: the error is then not printed as a second object, so stdout stays one JSON document
+_json_written = False
 
 
 def _finite(o: Any) -> Any:
@@ -114,6 +121,8 @@ _ARGV: list[str] = []
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    global _json_written
+    _json_written = False  # main runs more than once in one process (tests, scripts)
     _ARGV[:] = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -145,7 +154,7 @@ def _error_out(message: str, code: int, as_json: bool, prefix: str = "tricopter-
     if len(msg) > MESSAGE_MAX:
         msg = msg[:MESSAGE_MAX] + "..."
     sys.stderr.write(f"{prefix}{msg}\n")
-    if as_json:
+    if as_json and not _json_written:
         try:
             sys.stdout.write(json.dumps({"error": msg, "exit_code": code}) + "\n")
             sys.stdout.flush()
