@@ -518,3 +518,12 @@ def test_every_refusal_is_its_whole_line(tmp_path, text, line):
 def test_a_plan_without_a_plan_table_is_named_after_its_file(tmp_path):
     p = load(tmp_path, toml().replace('[plan]\nname = "v"\n', ""))
     assert (p.name, p.description, p.setpoints, p.setpoint_rate_hz) == ("plan", "", "offboard", 10.0)
+
+
+def test_a_plan_text_without_a_source_is_named_plan_in_brackets():
+    from tricopter_gcs.flight.plan import parse_plan
+
+    with pytest.raises(InputError) as ei:
+        parse_plan(toml(envelope="box_half_m = 0.04"))
+    assert str(ei.value) == "<plan>: envelope.box_half_m = 0.04: expected >= 0.05"
+    assert parse_plan(toml()).source == "<plan>"
