@@ -461,6 +461,9 @@ MESSAGES = [
     (toml(envelope="box_half_m = 50.5"), "envelope.box_half_m = 50.5: expected <= 50"),
     (toml(takeoff="height_m = 0"), "segment[1].height_m = 0: expected > 0"),
     ("plan = 3\n" + toml().replace('[plan]\nname = "v"\n', ""), "plan = 3: expected a table"),
+    ("envelope = 3\n" + toml().replace("[envelope]\n", "", 1), "envelope = 3: expected a table"),
+    ("gates = 3\n" + toml().replace("[gates]\n", "", 1), "gates = 3: expected a table"),
+    ("criteria = 3\n" + toml().replace("[criteria]\n", "", 1), "criteria = 3: expected a table"),
     (toml(criteria="motor_pct = 5"), "criteria.motor_pct = 5: unknown key (wrong unit? this key is "
                                      "motor_headroom_min) (known: height_max_m, height_rms_m, hold_max_m, hold_rms_m, "
                                      "motor_headroom_min, overshoot_pct, rise_s, servo_spread_max, servo_trim_max, "
