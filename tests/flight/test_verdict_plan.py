@@ -503,6 +503,8 @@ MESSAGES = [
     (toml(segments=_T + _L + _H + _L), "segment[2].type = 'land': takeoff only first, land only last"),
     (toml(hold=STEP.format("dy_m = -0.85")), "segment[3] set-point x_m, y_m = (0.0, -0.85): outside 80 % of the "
                                              "envelope box (envelope.box_half_m = 1)"),
+    (toml(hold=STEP.format("dx_m = 0.85001\ndy_m = 0.10001")), "segment[3] set-point x_m, y_m = (0.85, 0.1): "
+                                                                "outside 80 % of the envelope box (envelope.box_half_m = 1)"),
     (toml(envelope="max_height_m = 1.0", takeoff="height_m = 0.90001\nclimb_m_s = 0.5"),
      "segment[1] set-point height_m = 0.9: above 90 % of envelope.max_height_m (1)"),
     (toml(envelope="min_height_m = 0.2", takeoff="height_m = 0.24999\nclimb_m_s = 0.5"),

@@ -333,7 +333,7 @@ def parse_plan(text: str, source: str = "<plan>", base_dir: str | Path | None = 
         if max(abs(x), abs(y)) > env.box_half_m * 0.8:
             raise v.err(f"{where} set-point x_m, y_m", (round(x, 4), round(y, 4)),
                         f"outside 80 % of the envelope box (envelope.box_half_m = {env.box_half_m:g})")
-        if s.type != "land" and h > env.max_height_m * 0.9:
+        if h > env.max_height_m * 0.9:  # (a land's set-point is 0 m: never above it)
             raise v.err(f"{where} set-point height_m", round(h, 4),
                         f"above 90 % of envelope.max_height_m ({env.max_height_m:g})")
         if s.type not in ("land",) and h < env.min_height_m + 0.05:
