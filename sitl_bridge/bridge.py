@@ -3,7 +3,7 @@
 SITL: PX4's ``simulator_mavlink`` is a TCP *client* of port 4560 + instance; this bridge is the server.
 HITL: a Pixhawk with SYS_HITL=1 exchanges the same HIL messages over its USB serial port.
 
-Protocol, as PX4 does it (``SimulatorMavlink.cpp``; px4-reference.md D and H):
+Protocol, as PX4 does it (``SimulatorMavlink.cpp``; docs/px4-facts.md C):
 
 1. On connect PX4 sends one HEARTBEAT (type 0, autopilot 12) and a COMMAND_LONG SET_MESSAGE_INTERVAL for
    HIL_STATE_QUATERNION (5000 us). Nothing in PX4 advances without HIL_SENSOR: its clock *is* the
@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from sitl_bridge import hil_codec
-from sitl_bridge.plant import Plant, PlantConfig, PlantState
+from sitl_bridge.plant import Plant, PlantConfig, PlantState, flight_state, tilt_deg
 from sitl_bridge.sensors import SensorConfig, SensorSuite
 from tricopter_gcs.link import serial_port
 from tricopter_gcs.link.codec import MavCodec
@@ -544,6 +544,7 @@ class Bridge:
         t = self.truth()
         return {"ok": True, "faults": asdict(self._faults), "sessions": st.sessions, "connected": st.connected,
                 "steps": st.steps, "sim_time_s": round(st.sim_time_s, 6), "armed": st.armed, "landed": t.landed,
+                "state": flight_state(t), "tilt_deg": round(tilt_deg(t.q_frd_to_ned), 2),
                 "pos_ned_m": [round(float(v), 4) for v in t.pos_ned_m]}
 
     def _control_loop(self, stop: threading.Event) -> None:

@@ -6,11 +6,22 @@ import base64
 import html as _h
 import json
 import math
+import re
 from typing import Any
 
 __all__ = ["to_json", "markdown", "html", "index_html", "index_markdown", "compare_markdown"]
 
-ORDER = ("facts", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
+#: control characters other than TAB and newline (C0, DEL, C1): a corrupt log's strings may hold any byte
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def _printable(text: str) -> str:
+    """The page with every control character shown as ``\\xNN`` (a NUL in a log message must not reach
+    the HTML or Markdown file raw: browsers and Markdown tools stop or misrender there)."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
+ORDER = ("facts", "incidents", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
 
 
 def _default(o: Any) -> Any:
@@ -60,12 +71,18 @@ def _sections(rep: dict) -> list[dict]:
     return [s[k] for k in ORDER if k in s] + [v for k, v in s.items() if k not in ORDER]
 
 
+def md_cell(v: Any) -> str:
+    """A Markdown table cell: ``|`` escaped (``max |e|`` would split the column), newlines as spaces."""
+    return _fmt(v).replace("|", "\\|").replace("\n", " ")
+
+
 def _md_table(t: dict, max_rows: int = 60) -> str:
     if not t["rows"]:
         return f"*{t['title']}: none*\n"
-    out = [f"**{t['title']}**", "", "| " + " | ".join(t["columns"]) + " |", "|" + "---|" * len(t["columns"])]
+    out = [f"**{t['title']}**", "", "| " + " | ".join(md_cell(c) for c in t["columns"]) + " |",
+           "|" + "---|" * len(t["columns"])]
     for r in t["rows"][:max_rows]:
-        out.append("| " + " | ".join(_fmt(v).replace("|", "\\|").replace("\n", " ") for v in r) + " |")
+        out.append("| " + " | ".join(md_cell(v) for v in r) + " |")
     if len(t["rows"]) > max_rows:
         out.append(f"\n*... {len(t['rows']) - max_rows} more rows in report.json*")
     return "\n".join(out) + "\n"
@@ -80,6 +97,20 @@ def _headline(rep: dict) -> list[str]:
         f"- model sections: " + ("apply (vehicle " + rep["model"]["vehicle"] + ")" if rep["model"]["applies"]
                                  else "do not apply: " + rep["model"]["reason"]),
     ]
+    inc = rep["sections"].get("incidents", {}).get("numbers", {})
+    modes_t = next((t for t in rep["sections"]["facts"].get("tables", []) if t["title"] == "Flight modes"), None)
+    summary = []
+    if modes_t and modes_t["rows"]:
+        names = [r[0] for r in modes_t["rows"]]
+        summary.append("modes " + " -> ".join(names[:8]) + (" ..." if len(names) > 8 else ""))
+    if inc.get("max_tilt_deg") is not None:
+        summary.append(f"max tilt {inc['max_tilt_deg']:.0f} deg")
+    if inc.get("touchdown_speed_m_s") is not None:
+        summary.append(f"touchdown {inc['touchdown_speed_m_s']:.2f} m/s")
+    if inc.get("px4_failsafes") is not None:
+        summary.append(f"PX4 failsafe events {inc['px4_failsafes']}")
+    if summary:
+        lines.insert(0, "- flight: " + "; ".join(summary))
     dmg = rep["sections"]["facts"].get("damage") or []
     lines.append("- log completeness: " + ("complete" if not dmg else "; ".join(dmg)))
     if rep["checks"]:
@@ -88,8 +119,17 @@ def _headline(rep: dict) -> list[str]:
     return lines
 
 
+def title(rep: dict) -> str:
+    """The report's first line: the log's name and the verdict (crash, failsafe and their times first)."""
+    return f"Flight report: {rep.get('label') or rep['name']}: {rep.get('verdict') or 'no verdict'}"
+
+
 def markdown(rep: dict) -> str:
-    out = [f"# Flight report: {rep['name']}", ""] + _headline(rep) + [""]
+    return _printable(_markdown(rep))
+
+
+def _markdown(rep: dict) -> str:
+    out = [f"# {title(rep)}", ""] + _headline(rep) + [""]
     for s in _sections(rep):
         out.append(f"## {s['title']}")
         out.append("")
@@ -99,7 +139,7 @@ def markdown(rep: dict) -> str:
             continue
         nums = {k: v for k, v in s.get("numbers", {}).items() if not isinstance(v, (list, dict))}
         if nums:
-            out.append(", ".join(f"`{k}` = {_fmt(v)}" for k, v in nums.items()))
+            out.append("| number | value |\n|---|---|\n" + "\n".join(f"| `{k}` | {md_cell(v)} |" for k, v in nums.items()))
             out.append("")
         for n in s.get("notes", []):
             out.append(f"- {n}")
@@ -113,11 +153,19 @@ def markdown(rep: dict) -> str:
     if rep["checks"]:
         out.append("## Checks")
         out.append("")
-        out.append(_md_table({"title": "Checks against the thresholds", "columns": ["check", "value", "limit", "passed"],
-                              "rows": [[c["name"], c["value"], c["limit"], c["passed"]] for c in rep["checks"]]}))
+        out.append(_md_table({"title": "Checks against the thresholds", "columns": CHECK_COLUMNS,
+                              "rows": _check_rows(rep)}))
     if rep.get("comparison"):
         out.append(compare_markdown(rep["comparison"]))
     return "\n".join(out) + "\n"
+
+
+CHECK_COLUMNS = ["check", "value", "limit", "unit", "passed", "t [s]", "detail"]
+
+
+def _check_rows(rep: dict) -> list[list[Any]]:
+    return [[c["name"], c["value"], c["limit"], c.get("what", ""), c["passed"], c.get("t_s"), c.get("detail", "")]
+            for c in rep["checks"]]
 
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}
@@ -137,11 +185,16 @@ def _html_table(t: dict, max_rows: int = 80) -> str:
 
 
 def html(rep: dict) -> str:
+    return _printable(_html(rep))
+
+
+def _html(rep: dict) -> str:
     from tricopter_gcs.analysis.svg import figure_svg
 
     e = _h.escape
-    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight report {e(rep['name'])}</title>"
-             f"<style>{CSS}</style></head><body><h1>Flight report: {e(rep['name'])}</h1><ul>"]
+    ok = not rep.get("failed")
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{e(title(rep))}</title>"
+             f"<style>{CSS}</style></head><body><h1 class='{'ok' if ok else 'fail'}'>{e(title(rep))}</h1><ul>"]
     parts += [f"<li>{e(x[2:])}</li>" for x in _headline(rep)]
     parts.append("</ul>")
     for s in _sections(rep):
@@ -151,7 +204,9 @@ def html(rep: dict) -> str:
             continue
         nums = {k: v for k, v in s.get("numbers", {}).items() if not isinstance(v, (list, dict))}
         if nums:
-            parts.append("<p>" + ", ".join(f"<code>{e(k)}</code> = {e(_fmt(v))}" for k, v in nums.items()) + "</p>")
+            parts.append("<table class='numbers'><tr><th>number</th><th>value</th></tr>"
+                         + "".join(f"<tr><td><code>{e(k)}</code></td><td>{e(_fmt(v))}</td></tr>" for k, v in nums.items())
+                         + "</table>")
         if s.get("notes"):
             parts.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in s["notes"]) + "</ul>")
         for t in s.get("tables", []):
@@ -162,9 +217,12 @@ def html(rep: dict) -> str:
         parts.append("</section>")
     if rep["checks"]:
         rows = "".join(f"<tr><td>{e(c['name'])}</td><td>{e(_fmt(c['value']))}</td><td>{e(_fmt(c['limit']))}</td>"
-                       f"<td class='{'ok' if c['passed'] else 'fail'}'>{'pass' if c['passed'] else 'FAIL'}</td></tr>"
+                       f"<td>{e(c.get('what', ''))}</td>"
+                       f"<td class='{'ok' if c['passed'] else 'fail'}'>{'pass' if c['passed'] else 'FAIL'}</td>"
+                       f"<td>{e(_fmt(c.get('t_s')))}</td><td>{e(c.get('detail', ''))}</td></tr>"
                        for c in rep["checks"])
-        parts.append(f"<section id='checks'><h2>Checks</h2><table><tr><th>check</th><th>value</th><th>limit</th><th>result</th></tr>{rows}</table></section>")
+        parts.append("<section id='checks'><h2>Checks</h2><table><tr><th>check</th><th>value</th><th>limit</th>"
+                     f"<th>unit</th><th>result</th><th>t [s]</th><th>detail</th></tr>{rows}</table></section>")
     if rep.get("comparison"):
         c = rep["comparison"]
         parts.append(f"<section id='comparison'><h2>Against {e(c['b'])}</h2>")
@@ -193,16 +251,17 @@ def _index_rows(results: list) -> list[list[Any]]:
     rows = []
     for r in results:
         s = r.summary
+        label = s.get("label") or r.path.rsplit("/", 1)[-1]
         if not r.ok:
-            rows.append([r.path.rsplit("/", 1)[-1], f"unreadable: {r.error}"] + [None] * (len(_COLS) - 2))
+            rows.append([label, f"unreadable: {r.error}"] + [None] * (len(_COLS) - 2))
             continue
-        rows.append([s["name"], "check failed" if r.exit_code == 1 else "ok", s["px4_version"], s["airframe"], s["vehicle"],
+        rows.append([label, s.get("verdict") or ("check failed" if r.exit_code == 1 else "ok"), s["px4_version"], s["airframe"], s["vehicle"],
                      s["duration_s"], s["complete"], s["tricopter"], s["sf_z_rms"], s["kt_over_m"], ", ".join(s["failed"]) or "-"])
     return rows
 
 
 def index_markdown(results: list) -> str:
-    return "# Flight reports\n\n" + _md_table({"title": f"{len(results)} logs", "columns": _COLS, "rows": _index_rows(results)}, 10000)
+    return _printable("# Flight reports\n\n" + _md_table({"title": f"{len(results)} logs", "columns": _COLS, "rows": _index_rows(results)}, 10000))
 
 
 def index_html(results: list) -> str:
@@ -214,5 +273,6 @@ def index_html(results: list) -> str:
         link = f"<a href='{e(r.files['html'].rsplit('/', 1)[-1])}'>{name}</a>" if r.files.get("html") else name
         body.append(f"<tr><td>{link}</td>{cells}</tr>")
     head = "".join(f"<th>{e(c)}</th>" for c in _COLS)
-    return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight reports</title><style>{CSS}</style>"
-            f"</head><body><h1>Flight reports ({len(results)} logs)</h1><table><tr>{head}</tr>{''.join(body)}</table></body></html>\n")
+    return _printable(f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Flight reports</title>"
+                      f"<style>{CSS}</style></head><body><h1>Flight reports ({len(results)} logs)</h1><table><tr>{head}"
+                      f"</tr>{''.join(body)}</table></body></html>\n")

@@ -20,12 +20,12 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from tricopter_gcs.analysis import flight, model_check
+from tricopter_gcs.analysis import flight, incidents, model_check
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
-from tricopter_gcs.errors import InputError
+from tricopter_gcs.errors import InputError, cut
 
-__all__ = ["ReportOptions", "build_report", "analyse", "report_one", "run_batch", "map_logs", "compare",
-           "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult"]
+__all__ = ["ReportOptions", "build_report", "analyse", "verdict", "report_one", "run_batch", "map_logs", "compare",
+           "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult", "output_names"]
 
 
 @dataclass(frozen=True)
@@ -43,25 +43,32 @@ class ReportOptions:
 
 
 def load_thresholds(path: str | None = None) -> dict[str, dict[str, float]]:
-    import tomllib
+    """The check limits: the built-in file, with a user's file laid over it. A user's file may set any of the
+    built-in keys and nothing else (a misspelt key would otherwise be silently ignored); every value is a
+    positive finite number."""
+    import math
 
+    from tricopter_gcs.model.schema import parse_toml
+
+    text = resources.files("tricopter_gcs.analysis").joinpath("thresholds.toml").read_text("utf-8")
+    doc = parse_toml(text, "built-in thresholds")
     if path is None:
-        text = resources.files("tricopter_gcs.analysis").joinpath("thresholds.toml").read_text("utf-8")
-        src = "built-in thresholds"
-    else:
-        from tricopter_gcs.io import read_text
+        return doc
+    from tricopter_gcs.io import read_text
 
-        text, src = read_text(path), path
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{src}: invalid TOML: {exc}") from None
-    for sec, vals in doc.items():
+    user = parse_toml(read_text(path), path)
+    for sec, vals in user.items():
+        if sec not in doc:
+            raise InputError(f"{path}: unknown section [{cut(sec)[1:-1]}] (known: {', '.join(doc)})")
         if not isinstance(vals, dict):
-            raise InputError(f"{src}: [{sec}] must be a table of numbers")
+            raise InputError(f"{path}: [{sec}] must be a table of numbers, got {cut(vals)}")
         for k, v in vals.items():
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
-                raise InputError(f"{src}: {sec}.{k} = {v!r}: a positive number is needed")
+            if k not in doc[sec]:
+                raise InputError(f"{path}: unknown key {cut(sec + '.' + k)} (known in [{sec}]: "
+                                 f"{', '.join(doc[sec])})")
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0 or not math.isfinite(v):
+                raise InputError(f"{path}: {sec}.{k} = {cut(v)}: a positive number is needed")
+            doc[sec][k] = float(v)
     return doc
 
 
@@ -82,13 +89,26 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     thr = load_thresholds(options.thresholds)
     meant = _meant_params(options.params) if options.params else None
     secs: dict[str, dict] = {}
+    from tricopter_gcs.analysis.base import as_flown, parameter_changes
+
+    d = as_flown(d)  # every section reads the parameters the vehicle flew with
     secs["facts"] = _guard("facts", flight.facts, d)
+    try:
+        secs["incidents"], incident_checks = incidents.incidents(d, thr.get("crash"))
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - damaged data: say so, go on
+        secs["incidents"], incident_checks = _failed("incidents", "Crash and failsafe", exc), []
     secs["params"] = _guard("params", flight.parameters, d, meant, options.params or "")
     for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", flight.indoor),
                      ("vibration", flight.vibration)):
         secs[name] = _guard(name, fn, d)
     ok, why = model_check.tricopter_applies(d)
     model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
+    in_flight = [c for c in parameter_changes(d) if c["when"] == "in flight"]
+    if in_flight:
+        model["parameters_changed_in_flight"] = [f"{c['name']} {c['old']} -> {c['new']} at {c['t_s'] - d.start_s:.2f} s"
+                                                 for c in in_flight]
     fitted: dict = {}
     if ok:
         try:
@@ -116,12 +136,28 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
             secs[sid] = {"id": sid, "title": title, "available": False, "reason": why, "numbers": {}, "tables": [],
                          "figures": [], "notes": []}
         secs["steps"] = _guard("steps", model_check.steps_section, d, v)
-    checks = _checks(secs, thr, v, fitted)
+    checks = incident_checks + _checks(secs, thr, v, fitted)
     return {
         "log": str(d.path), "name": d.path.name, "model": model, "sections": secs, "checks": checks,
         "failed": [c["name"] for c in checks if not c["passed"]], "fitted": {k: list(x) for k, x in fitted.items()},
-        "analysis_s": time.perf_counter() - t0,
+        "verdict": verdict(checks), "analysis_s": time.perf_counter() - t0,
     }
+
+
+def verdict(checks: list[dict]) -> str:
+    """One line: the incidents first (crash, attitude failure, failsafe, each with its time), then the other
+    failed checks, or that every check passed."""
+    failed = [c for c in checks if not c["passed"]]
+    if not checks:
+        return "no checks applied"
+    if not failed:
+        return f"ok: all {len(checks)} checks passed"
+    inc = sorted((c for c in failed if c.get("incident")), key=lambda c: (c.get("t_s") is None, c.get("t_s") or 0.0))
+    parts = [c["incident"] + (f" at {c['t_s']:.2f} s" if c.get("t_s") is not None else "") for c in inc]
+    rest = [c["name"] for c in failed if not c.get("incident")]
+    if rest:
+        parts.append(f"{len(rest)} model check{'s' if len(rest) > 1 else ''} failed ({', '.join(rest)})")
+    return ("INCIDENT: " if inc else "FAILED: ") + "; ".join(parts)
 
 
 def _failed(sid: str, title: str, exc: BaseException) -> dict:
@@ -167,10 +203,20 @@ def _checks(secs: dict, thr: dict, v, fitted: dict) -> list[dict]:
     return out
 
 
+def _with_data(d: ULogData) -> ULogData:
+    """A log without one logged topic (cut to its header, or inside its definitions) has nothing to report:
+    InputError (exit 2, nothing written) rather than a report that calls it complete."""
+    if not d.topics:
+        why = f" ({cut(d.parser_notes[0], 160)[1:-1]})" if d.parser_notes else ""
+        raise InputError(f"{d.path}: empty log: {d.path.stat().st_size if d.path.exists() else 0} bytes and no "
+                         f"logged data{why}")
+    return d
+
+
 def build_report(path: str | os.PathLike[str], options: ReportOptions = ReportOptions()) -> dict:
     """Load and analyse one log (InputError when the file cannot be read at all)."""
     t0 = time.perf_counter()
-    d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
+    d = _with_data(load_ulog(path, time_limit_s=options.parse_time_limit_s))
     t_load = time.perf_counter() - t0
     rep = analyse(d, options)
     rep["load_s"] = t_load
@@ -261,25 +307,62 @@ def _summary(rep: dict) -> dict:
     return {
         "name": rep["name"], "px4_version": f.get("px4_version"), "airframe": f.get("airframe"),
         "vehicle": f.get("mav_type_name"), "duration_s": f.get("duration_s"), "complete": f.get("complete"),
-        "tricopter": rep["model"]["applies"], "failed": rep["failed"],
+        "tricopter": rep["model"]["applies"], "failed": rep["failed"], "verdict": rep.get("verdict", ""),
         "sf_z_rms": r.get("sf_z_rms"), "kt_over_m": (rep["fitted"].get("kt_over_m_scale") or [None])[0],
         "not_applicable": [s["id"] for s in rep["sections"].values() if not s.get("available")],
     }
 
 
-def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report: bool = False) -> ReportResult:
-    """Load, analyse and (with ``options.out``) write one log's report. Top-level and picklable: the unit
-    of work of :func:`run_batch` and of any other scheduler."""
+def output_names(paths: list[str]) -> list[tuple[str, str]]:
+    """(file stem, label) per path, unique over ``paths``: the log's stem when that is unique, else prefixed by
+    as many parent folders as tell the paths apart (``A/flight.ulg``, ``B/flight.ulg`` -> ``A-flight``,
+    ``B-flight``; labels ``A/flight.ulg``, ``B/flight.ulg``), and a ``-2``, ``-3`` suffix for a path given twice."""
+    parts = [tuple(x for x in Path(os.path.normpath(os.path.abspath(p))).parts if x != os.sep) for p in paths]
+    depth = [1] * len(paths)
+
+    def key(i: int) -> tuple[str, ...]:
+        return parts[i][-depth[i]:]
+
+    while True:
+        groups: dict[tuple[str, ...], list[int]] = {}
+        for i in range(len(paths)):
+            groups.setdefault(key(i), []).append(i)
+        grow = [i for g in groups.values() if len(g) > 1 for i in g if depth[i] < len(parts[i])]
+        if not grow:
+            break
+        for i in grow:
+            depth[i] += 1
+    out: list[tuple[str, str]] = []
+    seen: dict[str, int] = {}
+    for i in range(len(paths)):
+        k = key(i)
+        stem = "-".join([*k[:-1], Path(k[-1]).stem]).lstrip(os.sep) or "log"
+        stem = re.sub(r"[^A-Za-z0-9._+-]+", "_", stem)
+        label = "/".join(k).lstrip("/")
+        seen[stem] = seen.get(stem, 0) + 1
+        if seen[stem] > 1:
+            stem, label = f"{stem}-{seen[stem]}", f"{label} ({seen[stem]})"
+        out.append((stem, label))
+    return out
+
+
+def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report: bool = False,
+               stem: str | None = None, label: str | None = None) -> ReportResult:
+    """Load, analyse and (with ``options.out``) write one log's report as ``stem`` (default the log's file stem;
+    :func:`output_names` makes them unique in a batch). Top-level and picklable: the unit of work of
+    :func:`run_batch` and of any other scheduler."""
     from tricopter_gcs.analysis import render
     from tricopter_gcs.io import write_text_atomic
 
     try:
-        d = load_ulog(path, time_limit_s=options.parse_time_limit_s)
+        d = _with_data(load_ulog(path, time_limit_s=options.parse_time_limit_s))
         rep = analyse(d, options)
+        if label:
+            rep["label"] = label
         files: dict[str, str] = {}
         if options.out:
             out = Path(options.out)
-            stem = Path(path).stem
+            stem = stem or Path(path).stem
             if "json" in options.formats:
                 files["json"] = str(write_text_atomic(out / f"{stem}.report.json", render.to_json(rep)))
             if "md" in options.formats:
@@ -292,9 +375,11 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
                 files["vehicle"] = str(write_text_atomic(options.fit_vehicle, fit_vehicle_toml(
                     options.vehicle, {k: tuple(v) for k, v in rep["fitted"].items()}, options.mass_kg, Path(path).name)))
         code = 1 if rep["failed"] else 0
-        return ReportResult(str(path), True, code, "", files, _summary(rep), rep if keep_report else None)
+        summ = _summary(rep)
+        summ["label"] = label or Path(path).name
+        return ReportResult(str(path), True, code, "", files, summ, rep if keep_report else None)
     except InputError as exc:
-        return ReportResult(str(path), False, 2, " ".join(str(exc).split()))
+        return ReportResult(str(path), False, 2, " ".join(str(exc).split()), summary={"label": label or Path(path).name})
 
 
 def map_logs(fn: Callable, items: list, workers: int | None = None) -> list:
@@ -307,8 +392,9 @@ def map_logs(fn: Callable, items: list, workers: int | None = None) -> list:
         return list(ex.map(fn, items))
 
 
-def _one(args: tuple[str, ReportOptions]) -> ReportResult:
-    return report_one(args[0], args[1])
+def _one(args: tuple) -> ReportResult:
+    path, options, *names = args
+    return report_one(path, options, False, *names)
 
 
 def run_batch(paths: list[str], options: ReportOptions, workers: int | None = None,
@@ -318,7 +404,8 @@ def run_batch(paths: list[str], options: ReportOptions, workers: int | None = No
     from tricopter_gcs.analysis import render
     from tricopter_gcs.io import write_text_atomic
 
-    items = [(str(p), options) for p in paths]
+    names = output_names([str(p) for p in paths])
+    items = [(str(p), options, stem, label) for p, (stem, label) in zip(paths, names)]
     results = (mapper or (lambda f, xs: map_logs(f, xs, workers)))(_one, items)
     if options.out:
         write_text_atomic(Path(options.out) / "index.html", render.index_html(results))
@@ -327,8 +414,9 @@ def run_batch(paths: list[str], options: ReportOptions, workers: int | None = No
 
 
 # ------------------------------------------------------------------------------ two logs
-def compare(a: dict, b: dict, rel_tol: float = 0.1) -> dict:
-    """Numbers of two reports side by side; differences beyond ``rel_tol`` listed."""
+def compare(a: dict, b: dict, rel_tol: float = 0.1, labels: tuple[str, str] | None = None) -> dict:
+    """Numbers of two reports side by side; differences beyond ``rel_tol`` listed. The columns are named by
+    ``labels`` (default the logs' file names, told apart by their folders when they are the same)."""
     rows = []
     for sid, sa in a["sections"].items():
         sb = b["sections"].get(sid, {})
@@ -348,4 +436,7 @@ def compare(a: dict, b: dict, rel_tol: float = 0.1) -> dict:
     pa = {r[0]: r[1] for t in a["sections"]["params"]["tables"][:1] for r in t["rows"]}
     pb = {r[0]: r[1] for t in b["sections"]["params"]["tables"][:1] for r in t["rows"]}
     prm = [[k, pa.get(k), pb.get(k)] for k in sorted(set(pa) | set(pb)) if pa.get(k) != pb.get(k)]
-    return {"a": a["name"], "b": b["name"], "rel_tol": rel_tol, "differences": rows, "parameter_differences": prm}
+    if labels is None:
+        (_, la), (_, lb) = output_names([a["log"], b["log"]])
+        labels = (la, lb)
+    return {"a": labels[0], "b": labels[1], "rel_tol": rel_tol, "differences": rows, "parameter_differences": prm}
