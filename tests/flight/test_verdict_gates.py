@@ -242,11 +242,14 @@ def test_parameters_gate_lists_at_most_eight():
     assert G.parameters_gate(rows, "f", 0, allow=False).extra == {"differences": 9}
 
 
-def test_parameters_gate_without_a_link():
+def test_parameters_gate_without_a_link_is_skipped_and_says_what_was_not_compared():
+    # --link-url none: the operator chose to fly without the comparison (main's serial branch)
     g = G.parameters_gate_without_link(None)
-    assert (g.name, g.passed, g.detail) == ("parameters", True, "no parameter link given")
+    assert (g.name, g.passed, g.detail, g.extra) == ("parameters", True, "skipped: no parameter link (--link-url none)",
+                                                     {"skipped": True})
     g = G.parameters_gate_without_link("x.params")
-    assert (g.passed, g.detail) == (False, "no parameter link given: cannot compare with x.params")
+    assert (g.passed, g.detail, g.extra) == (True, "skipped: no parameter link (--link-url none); the vehicle's "
+                                                   "parameters are not compared with x.params", {"skipped": True})
 
 
 def test_output_channels_from_the_output_functions():
