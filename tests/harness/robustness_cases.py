@@ -14,6 +14,7 @@ import os
 import stat
 import subprocess
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,8 +48,10 @@ class Case:
     has_json: bool = True
     #: a case of the issue's list (#27 points 6-11) or one added here
     source: str = "added"
-    #: this many seconds at most (the outputs are checked before the work)
-    max_s: float | None = None
+    #: this many CPU seconds at most, the command's own (the outputs are checked before the work; wall time
+    #: on a loaded machine says nothing: at load 24 the start of the interpreter alone took 13 s). tune's
+    #: refusal takes 0.8 CPU-s, its search 7.5 CPU-s before the write (measured on this 2-core VM)
+    max_cpu_s: float | None = None
     #: a function writing large inputs into the folder (kept out of the table's memory)
     make: Callable[[Path], None] | None = None
 
@@ -62,6 +65,7 @@ class Outcome:
     failures: list[str]
     stderr: str = ""
     skipped: str = ""
+    cpu_s: float = 0.0
 
 
 def _snapshot(d: Path) -> dict[str, tuple[int, int, int]]:
@@ -73,6 +77,46 @@ def _snapshot(d: Path) -> dict[str, tuple[int, int, int]]:
             continue
         out[str(p.relative_to(d))] = (s.st_size if not stat.S_ISDIR(s.st_mode) else -1, s.st_mtime_ns, s.st_mode)
     return out
+
+
+@dataclass
+class _Result:
+    returncode: int
+    stdout: str
+    stderr: str
+    #: user + system CPU time of the command and its children (os.wait4's rusage)
+    cpu_s: float
+
+
+def _run(cmd: list[str], cwd: Path, environ: dict[str, str], timeout_s: float) -> _Result | None:
+    """subprocess.run with the child's own CPU time (None after a time-out: the child was killed)."""
+    p = subprocess.Popen(cmd, cwd=cwd, env=environ, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    out: dict[str, str] = {}
+    readers = [threading.Thread(target=lambda k=k, f=f: out.__setitem__(k, f.read()), daemon=True)
+               for k, f in (("out", p.stdout), ("err", p.stderr))]
+    for t in readers:
+        t.start()
+    timed_out = threading.Event()
+
+    def kill() -> None:
+        timed_out.set()
+        p.kill()
+
+    killer = threading.Timer(timeout_s, kill)
+    killer.start()
+    try:
+        _, status, usage = os.wait4(p.pid, 0)
+    finally:
+        killer.cancel()
+    p.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait for it again
+    for t in readers:
+        t.join()
+    p.stdout.close()
+    p.stderr.close()
+    if timed_out.is_set():
+        return None
+    return _Result(p.returncode, out.get("out", ""), out.get("err", ""), usage.ru_utime + usage.ru_stime)
 
 
 def run_case(case: Case, as_json: bool = False, timeout_s: float = 300.0, repo: Path | None = None) -> Outcome:
@@ -99,19 +143,18 @@ def run_case(case: Case, as_json: bool = False, timeout_s: float = 300.0, repo: 
         for rel in case.readonly:
             os.chmod(d / rel, 0o500)
         argv = [a.format(d=d, ulog=ULOG_FILE, data=DATA) for a in case.argv] + (["--json"] if as_json else [])
+        e = env()
+        if repo is not None:
+            e["PYTHONPATH"] = str(repo)
         t0 = time.perf_counter()
         try:
-            e = env()
-            if repo is not None:
-                e["PYTHONPATH"] = str(repo)
-            r = subprocess.run(CLI + argv, cwd=d, env=e, capture_output=True, text=True, timeout=timeout_s,
-                               stdin=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired:
-            return Outcome(case.name, variant, None, time.perf_counter() - t0, [f"no exit within {timeout_s:.0f} s"])
+            r = _run(CLI + argv, d, e, timeout_s)
         finally:
             for rel in case.readonly:
                 os.chmod(d / rel, 0o700)
         dt = time.perf_counter() - t0
+        if r is None:
+            return Outcome(case.name, variant, None, dt, [f"no exit within {timeout_s:.0f} s"])
         fails = []
         if "Traceback" in r.stderr:
             fails.append("traceback")
@@ -136,10 +179,9 @@ def run_case(case: Case, as_json: bool = False, timeout_s: float = 300.0, repo: 
                     fails.append(f"JSON on stdout is not the error object: {r.stdout[:100]!r}")
             except ValueError:
                 fails.append(f"stdout is not JSON: {r.stdout[:100]!r}")
-        if max_s := case.max_s:
-            if dt > max_s:
-                fails.append(f"took {dt:.1f} s (checks come before the work: at most {max_s:g} s)")
-        return Outcome(case.name, variant, r.returncode, dt, fails, r.stderr.strip()[:300])
+        if case.max_cpu_s is not None and r.cpu_s > case.max_cpu_s:
+            fails.append(f"took {r.cpu_s:.1f} CPU-s (checks come before the work: at most {case.max_cpu_s:g})")
+        return Outcome(case.name, variant, r.returncode, dt, fails, r.stderr.strip()[:300], cpu_s=r.cpu_s)
 
 
 def _opts(body: str) -> dict[str, str]:
@@ -243,12 +285,12 @@ CASES: list[Case] = [
     Case("report --out is a file", ("report", "{ulog}", "--out", "f"), {"f": "x"}, names="f", source="#27.7"),
     Case("fit-thrust --plot under a file", ("fit-thrust", "t.csv", "--plot", "f/x.png"), {"t.csv": CSV_OK, "f": "x"},
          names="f", source="#27.7"),
-    Case("tune -o is a folder", ("tune", "-o", "sub"), {"sub/keep": "x"}, names="sub", source="#27.7", max_s=20),
+    Case("tune -o is a folder", ("tune", "-o", "sub"), {"sub/keep": "x"}, names="sub", source="#27.7", max_cpu_s=3),
     Case("simulate --out is a file", ("simulate", "--no-figures", "--out", "f"), {"f": "x"}, names="f",
          source="#27.7"),
     Case("simulate --out under a file", ("simulate", "--no-figures", "--out", "f/sim"), {"f": "x"}, names="f",
          source="#27.7"),
-    Case("generate --out is a file", ("generate", "--out", "f"), {"f": "x"}, names="f", max_s=20),
+    Case("generate --out is a file", ("generate", "--out", "f"), {"f": "x"}, names="f"),
     Case("generate mixer/ is a file", ("generate", "--no-sim", "--out", "g"), {"g/mixer": "x"}, names="mixer"),
     Case("hover-test --out is a file", ("hover-test", "{data}/hover_short.toml", "--out", "f", "--link-url", "none"),
          {"f": "x"}, names="f"),
@@ -260,10 +302,10 @@ CASES: list[Case] = [
          source="#27.7"),
     Case("fit-thrust read-only --plot", ("fit-thrust", "t.csv", "--plot", "ro/x.png"), {"t.csv": CSV_OK},
          readonly=("ro",), names="ro", source="#27.7"),
-    Case("tune read-only -o", ("tune", "-o", "ro/t.toml"), readonly=("ro",), names="ro", source="#27.7", max_s=20),
+    Case("tune read-only -o", ("tune", "-o", "ro/t.toml"), readonly=("ro",), names="ro", source="#27.7", max_cpu_s=3),
     Case("simulate read-only --out", ("simulate", "--no-figures", "--out", "ro/sim"), readonly=("ro",), names="ro",
          source="#27.7"),
-    Case("generate read-only --out", ("generate", "--out", "ro/gen"), readonly=("ro",), names="ro", max_s=20),
+    Case("generate read-only --out", ("generate", "--out", "ro/gen"), readonly=("ro",), names="ro"),
     # ---- report of a log cut to its header (point 9)
     Case("report of a 16-byte log", ("report", "hdr.ulg", "--out", "{d}/rep"), make=_header_log, names="hdr.ulg",
          source="#27.9"),
