@@ -1,7 +1,7 @@
 """Benchmark of `tricopter-gcs hover-test paper` against `sitl up --speed max` (the reference vehicle with
 the generated configuration), as a user runs it.
 
-    python benchmarks/bench_hover.py [--instance 60] [--runs 3]
+    python benchmarks/bench_hover.py [--instance N] [--runs 3]
 
 Prints, per run: the flight's simulated duration (arming to disarm, autopilot time), the wall time the
 hover test spent flying it, the loop's own hovering speed measured beforehand without the hover test
@@ -25,6 +25,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
+sys.path.insert(0, str(REPO / "tests"))  # harness.instances: free loop instances
+from harness.instances import take_instance  # noqa: E402
 PARAMS = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
 ENV = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
@@ -90,10 +92,13 @@ def hover_run(instance: int) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--instance", type=int, default=60)
+    ap.add_argument("--instance", type=int, default=None,
+                    help="loop instance N (default: a free one, its ports locked and checked as the tests take them)")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--hover-s", type=float, default=20.0, help="simulated seconds of the loop-speed measurement")
     args = ap.parse_args()
+    if args.instance is None:
+        args.instance = take_instance()
     speed = loop_speed(args.instance, args.hover_s)
     print(f"loop alone (sitl up --speed max, hovering, minimal client): {speed:.1f}x real time on {os.cpu_count()} cores")
     for k in range(args.runs):

@@ -1,7 +1,7 @@
 """Benchmark of the whole hardware-free loop: bridge + reference vehicle (``tricopter-gcs sitl up --speed
 max``, two processes, lockstep at 250 Hz sensor rate), driven by a MAVLink client over UDP.
 
-    /tmp/venv0/bin/python benchmarks/bench_loop.py [--instance 88] [--hover-s 30]
+    /tmp/venv0/bin/python benchmarks/bench_loop.py [--instance N] [--hover-s 30]
 
 Prints the speed (simulated seconds per wall second) on the ground (disarmed: estimator, commander,
 telemetry) and in flight (armed: plus the cascade, allocation and the ULog file), measured from the
@@ -21,6 +21,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))  # harness.instances: free loop instances
+from harness.instances import take_instance  # noqa: E402
 
 from tricopter_gcs.link.commands import command_long  # noqa: E402
 from tricopter_gcs.link.connection import open_link  # noqa: E402
@@ -50,11 +52,14 @@ def command(link, cmd: int, *p: float) -> int:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--instance", type=int, default=88)
+    ap.add_argument("--instance", type=int, default=None,
+                    help="loop instance N (default: a free one, its ports locked and checked as the tests take them)")
     ap.add_argument("--ground-s", type=float, default=10.0)
     ap.add_argument("--hover-s", type=float, default=30.0)
     ap.add_argument("--cpu", default="auto", help="passed to sitl up --cpu (auto: bridge and vehicle on one CPU)")
     args = ap.parse_args()
+    if args.instance is None:
+        args.instance = take_instance()
     tmp = tempfile.mkdtemp(prefix="bench_loop_")
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen([sys.executable, "-m", "tricopter_gcs.cli", "sitl", "up", "--speed", "max",

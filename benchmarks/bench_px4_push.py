@@ -1,7 +1,7 @@
 """Parameter push against the real PX4 v1.16.0 SITL (issue 9 targets: the generated file onto a freshly
 booted PX4 in under 1.5 s; a push with nothing to change in under 1 s).
 
-    python benchmarks/bench_px4_push.py [--px4-dir DIR] [--boots 3] [--instance 45]
+    python benchmarks/bench_px4_push.py [--px4-dir DIR] [--boots 3] [--instance N]
 
 Each boot: a fresh working folder, the bridge (lockstep, as fast as possible) and PX4 airframe 10016; then
 ``params push`` of the generated tuned configuration (the library call the CLI makes), then the same push
@@ -20,6 +20,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))  # harness.instances: free loop instances
+from harness.instances import take_instance  # noqa: E402
 
 from sitl_bridge.px4 import Px4Process, find_px4_build, gcs_claim_url  # noqa: E402
 from tricopter_gcs.link.connection import open_link  # noqa: E402
@@ -32,8 +34,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--px4-dir", default=None)
     ap.add_argument("--boots", type=int, default=3)
-    ap.add_argument("--instance", type=int, default=45)
+    ap.add_argument("--instance", type=int, default=None,
+                    help="loop instance N (default: a free one, its ports locked and checked as the tests take them)")
     a = ap.parse_args()
+    if a.instance is None:
+        a.instance = take_instance()
     build = find_px4_build(a.px4_dir)
     cfg = REPO / "px4_params" / "abara-single-tilt-tricopter-tuned.params"
     desired, _ = parse_param_text(cfg.read_text(), str(cfg))

@@ -1,13 +1,16 @@
-"""The whole test suite, run several times with CPU-bound jobs beside it (issues 9 and 15: "run the whole
-suite five times under load"), as the loaded runs in the README were made by hand until now.
+"""The whole test suite with CPU-bound jobs beside it (issue 23: one run beside two jobs passes; issues 9 and
+15: five runs), as the loaded runs in the README were made by hand until now.
 
 Each run clones this repository at one commit into a fresh folder (``--work``/suite-runK, by default beside this
 checkout so that the clone's ``../shared`` holds real PX4 and the shared logs, as here), makes its own virtual environment
 (``pip install -e '.[dev]'``, as the README's second command) and runs ``python -m pytest -q`` there, one run
-after another, with ``--hogs`` processes of ``while True: pass`` running all the time. With ``--ci`` the last
-run is ``.ci/run`` instead (both README commands in one fresh environment). ``/proc/loadavg`` is sampled
-every 30 s. Prints one line per run and a summary table; exit code 0 when every run passed.
+after another, with ``--hogs`` processes of ``while True: pass`` running all the time; the suite runs on the
+pytest-xdist workers of pyproject's addopts (``-n``, ``--dist loadgroup``), as the README's command does.
+With ``--ci`` the last run is ``.ci/run`` instead (both README commands in one fresh environment).
+``/proc/loadavg`` is sampled every 30 s. Prints one line per run (workers, pytest's result and time, the
+wall time with the install, the highest load) and a summary table; exit code 0 when every run passed.
 
+    python benchmarks/bench_suite_under_load.py                 # one run beside two CPU-bound jobs
     python benchmarks/bench_suite_under_load.py --runs 5 --hogs 2 --ci
     python benchmarks/bench_suite_under_load.py --runs 5 --hogs 4 --ci --record benchmarks/records/suite-under-load.jsonl
 
@@ -38,7 +41,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SUMMARY = re.compile(r"^=*\s*(\d+ (passed|failed|error).*?) in [0-9.]+s", re.M)
+SUMMARY = re.compile(r"^=*\s*(\d+ (passed|failed|error).*?) in ([0-9.]+)s", re.M)
 
 
 class LoadSampler(threading.Thread):
@@ -68,6 +71,22 @@ def summary_line(output: str) -> str:
         return found[-1][0]
     lines = [l for l in output.strip().splitlines() if l.strip()]
     return lines[-1][:200] if lines else "(no output)"
+
+
+def pytest_seconds(output: str) -> float | None:
+    """The time pytest itself reports in its last summary line (the install not included)."""
+    found = SUMMARY.findall(output)
+    return float(found[-1][2]) if found else None
+
+
+def workers(clone: Path) -> str:
+    """The ``-n`` / ``--dist`` of the clone's pyproject addopts (what the README's command runs with)."""
+    import tomllib
+
+    opts = shlex.split(tomllib.loads((clone / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+                       .get("addopts", ""))
+    picked = [f"{o} {opts[i + 1]}" for i, o in enumerate(opts[:-1]) if o in ("-n", "--numprocesses", "--dist")]
+    return ", ".join(picked) or "no -n (one process)"
 
 
 def isolated(cmd: str, tmp: Path) -> list[str]:
@@ -107,15 +126,17 @@ def one_run(k: int, commit: str, work: Path, ci: bool, python: str | None, pytes
             rc = subprocess.run(argv, cwd=d, stdout=f, stderr=subprocess.STDOUT).returncode
     wall = time.monotonic() - t0
     max_load = sampler.stop()
+    out = log.read_text(errors="replace")
     return {"run": k, "commit": commit, "kind": ".ci/run" if ci else "pytest", "rc": rc,
-            "result": summary_line(log.read_text(errors="replace")), "wall_s": round(wall, 1),
+            "result": summary_line(out), "pytest_s": pytest_seconds(out), "workers": workers(d),
+            "wall_s": round(wall, 1),
             "max_load_1min": max_load, "log": str(log), "isolated": isolate,
             "end_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=1, help="runs one after another (default 1)")
     ap.add_argument("--hogs", type=int, default=2, help="CPU-bound jobs beside the suite (default 2)")
     ap.add_argument("--commit", default="HEAD", help="commit to test (default HEAD of this checkout)")
     ap.add_argument("--ci", action="store_true", help="make the last run .ci/run")
@@ -148,8 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         r = one_run(k, commit, a.work, ci, a.python, shlex.split(a.pytest_args), log_dir, isolate)
         with lock:
             results.append(r)
-            print(f"run {k} ({r['kind']}{', own namespaces' if isolate else ''}): rc {r['rc']}, {r['result']}, "
-                  f"{r['wall_s']:.0f} s, max load {r['max_load_1min']:.2f}", flush=True)
+            print(f"run {k} ({r['kind']}{', own namespaces' if isolate else ''}, {r['workers']}): rc {r['rc']}, "
+                  f"{r['result']}, pytest {r['pytest_s'] or float('nan'):.0f} s, {r['wall_s']:.0f} s in all, "
+                  f"max load {r['max_load_1min']:.2f}", flush=True)
             if a.record:
                 with open(a.record, "a") as f:
                     f.write(json.dumps({**r, "hogs": a.hogs, "lanes": a.lanes}) + "\n")
@@ -172,10 +194,11 @@ def main(argv: list[str] | None = None) -> int:
         for h in hogs:
             h.kill()
             h.wait()
-    print("\n| run | commit | kind | result | wall | max load (1 min) |\n|---|---|---|---|---|---|")
+    print("\n| run | commit | kind | workers | result | pytest | wall (install included) | max load (1 min) |\n"
+          "|---|---|---|---|---|---|---|---|")
     for r in sorted(results, key=lambda r: r["run"]):
-        print(f"| {r['run']} | {r['commit']} | {r['kind']} | {r['result']} | {r['wall_s']:.0f} s | "
-              f"{r['max_load_1min']:.2f} |")
+        print(f"| {r['run']} | {r['commit']} | {r['kind']} | {r['workers']} | {r['result']} | "
+              f"{r['pytest_s'] or float('nan'):.0f} s | {r['wall_s']:.0f} s | {r['max_load_1min']:.2f} |")
     ok = all(r["rc"] == 0 for r in results)
     print(f"\n{sum(r['rc'] == 0 for r in results)} of {len(results)} runs passed")
     return 0 if ok else 1

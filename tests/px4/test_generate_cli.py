@@ -11,7 +11,7 @@ from tricopter_gcs.cli.main import main
 from tricopter_gcs.px4.metadata import param_table
 from tricopter_gcs.px4.param_file import parse_nsh, parse_qgc_params
 from tricopter_gcs.px4.params import ParamType
-from harness.paths import DATA, GENERATED_PARAMS, REPO
+from harness.paths import DATA, REPO
 
 LARGE = DATA / "vehicle_large_tricopter.toml"
 
@@ -120,13 +120,13 @@ def test_out_that_is_a_file_fails_before_writing(tmp_path, capsys):
     assert blocker.read_text() == "not a folder"
 
 
-def test_committed_rotor_geometry_matches_the_paper_geometry_independently():
+def test_committed_rotor_geometry_matches_the_paper_geometry_independently(generated_params):
     """The committed file's CA_ROTORn_{PX,PY,PZ,CT,KM} against formulas written here from the paper's
     geometry (not from the generator): front rotors at (l2, +-l1, 0), the tail rotor at (-l, 0, 0) in FRD;
     CT = kt omega_max^2; KM = -kd / kt (every rotor turns the same way)."""
     from tricopter_gcs.io import load_vehicle
 
-    path = GENERATED_PARAMS
+    path = generated_params
     ps, _ = parse_qgc_params(path.read_text("utf-8"), str(path))
     v = load_vehicle()
     pos = [(v.l2_m, v.l1_m, 0.0), (v.l2_m, -v.l1_m, 0.0), (-v.arm_length_m, 0.0, 0.0)]

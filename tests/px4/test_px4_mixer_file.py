@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from harness.paths import REPO
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.model.allocation import hover_trim, mixer_inverse
 from tricopter_gcs.model.dynamics import wrench
@@ -76,12 +75,12 @@ DEMANDS = [
 
 
 @pytest.mark.parametrize("vehicle_file", [None, "tests/data/vehicle_large_tricopter.toml"])
-def test_generated_mixer_matches_model_allocation(vehicle_file):
+def test_generated_mixer_matches_model_allocation(vehicle_file, repo):
     """Evaluated by the parser, the generated mixer's motor outputs equal the model's allocation
     (M^-1 of eq. 13) for roll/pitch/yaw/thrust demands, and the servo holds the model's hover tilt."""
     from tricopter_gcs.io import load_vehicle
 
-    v = load_vehicle(vehicle_file and REPO / vehicle_file)  # the repository's tests/data, from any folder
+    v = load_vehicle(vehicle_file and repo / vehicle_file)  # the repository's tests/data, from any folder
     text = legacy_main_mix(v, "# test", servo_output=4)
     mf = parse_mixer(text, "gen.main.mix")
     assert mf.n_outputs == 4

@@ -10,7 +10,6 @@ import struct
 import numpy as np
 import pytest
 
-from harness.paths import GENERATED_PARAMS
 from harness.vehicle_loop import (
     MAIN_AUTO, MAIN_OFFBOARD, MAIN_POSCTL, MAV_RESULT_ACCEPTED, SUB_LAND, SUB_LOITER, Loop,
 )
@@ -165,7 +164,7 @@ def test_parameter_push_changes_how_it_flies(tmp_path, loop_instance):
         _land_and_disarm(lp)
 
 
-def test_generated_px4_parameter_file_matches_the_vehicle_table():
+def test_generated_px4_parameter_file_matches_the_vehicle_table(generated_params):
     """Every parameter `tricopter-gcs generate` writes for PX4 v1.16 exists on the vehicle with PX4's type."""
     from pathlib import Path
 
@@ -173,7 +172,7 @@ def test_generated_px4_parameter_file_matches_the_vehicle_table():
     from tricopter_gcs.io import load_gains, load_vehicle
     from tricopter_gcs.px4.param_file import parse_qgc_params
 
-    path = GENERATED_PARAMS
+    path = generated_params
     if not path.exists():
         pytest.skip(f"{path} not generated in this tree")
     ps, _ = parse_qgc_params(path.read_text("utf-8"), str(path))
