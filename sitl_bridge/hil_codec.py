@@ -23,6 +23,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from sitl_bridge.sensors import FlowSample, GpsSample, RangeSample, SensorFrame, ned_to_geodetic
+from tricopter_gcs.constants import G0_M_S2
+from tricopter_gcs.px4.modes import MAV_MODE_FLAG_HIL_ENABLED as MODE_FLAG_HIL_ENABLED
+from tricopter_gcs.px4.modes import MAV_MODE_FLAG_SAFETY_ARMED as MODE_FLAG_ARMED
 
 __all__ = [
     "ACCEL_BITS",
@@ -48,12 +51,10 @@ ACCEL_BITS = 0x7
 GYRO_BITS = 0x38
 MAG_BITS = 0x1C0
 BARO_BITS = 0x1A00  # ABS_PRESSURE 0x200 | PRESSURE_ALT 0x800 | TEMPERATURE 0x1000
-MODE_FLAG_ARMED = 128
-MODE_FLAG_HIL_ENABLED = 32
 FLAG_LOCKSTEP = 1
 MAV_SENSOR_ROTATION_PITCH_270 = 25  # downward facing
 MAV_DISTANCE_SENSOR_LASER = 0
-G0_MG = 1000.0 / 9.80665  # mG per m/s^2
+G0_MG = 1000.0 / G0_M_S2  # mG per m/s^2
 
 _I16 = 32767
 

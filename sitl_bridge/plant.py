@@ -63,6 +63,10 @@ from tricopter_gcs.model.dynamics import rk4_step_quat, wrench
 from tricopter_gcs.model.frames import euler_to_quat, quat_to_euler, quat_to_rot_frd_to_ned
 from tricopter_gcs.model.state import N_STATE_QUAT, Q
 from tricopter_gcs.model.vehicle import P, TricopterParams
+from tricopter_gcs.px4.airframe import AIRFRAME_14001
+from tricopter_gcs.px4.output_map import (
+    MOTOR_FUNCTIONS, SERVO_FUNCTION, output_functions, output_map_from_params, tilt_sign,
+)
 
 __all__ = [
     "replace_actuators",
@@ -92,21 +96,24 @@ STICK_SPEED_M_S = 0.005
 LANDED_SPEED_M_S = 0.01
 LANDED_RATE_RAD_S = 0.02
 
+#: PX4's stock tricopter outputs (airframe 14001; THR_MDL_FAC at PX4's default, 0): the default actuator map
+_STOCK = output_map_from_params(AIRFRAME_14001)
+
 
 @dataclass(frozen=True)
 class ActuatorMapConfig:
     """How HIL_ACTUATOR_CONTROLS channels drive the rotors and the tilt servo.
 
-    Defaults match PX4's tricopter with PWM_MAIN_FUNC1..4 = 101, 102, 103, 201 (Motor1-3, Servo1) and
-    airframe 14001's tilt (CA_SV_TL0_MINA -45, MAXA 45, TD 90)."""
+    Defaults: PX4's stock tricopter, airframe 14001 (``tricopter_gcs.px4.airframe.AIRFRAME_14001``:
+    PWM_MAIN_FUNC1..4 = Motor1-3, Servo1; CA_SV_TL0_MINA -45, MAXA 45, TD 90)."""
 
-    motor_channels: tuple[int, int, int] = (0, 1, 2)
-    servo_channel: int = 3
+    motor_channels: tuple[int, int, int] = _STOCK.motor_channels  # type: ignore[assignment]
+    servo_channel: int = _STOCK.servo_channel  # type: ignore[assignment]
     motor_curve: str = "thrust"
-    thr_mdl_fac: float = 0.0
-    tilt_min_deg: float = -45.0  # CA_SV_TL0_MINA
-    tilt_max_deg: float = 45.0  # CA_SV_TL0_MAXA
-    tilt_direction_deg: float = 90.0  # CA_SV_TL0_TD
+    thr_mdl_fac: float = _STOCK.thr_mdl_fac
+    tilt_min_deg: float = _STOCK.tilt_min_deg  # CA_SV_TL0_MINA
+    tilt_max_deg: float = _STOCK.tilt_max_deg  # CA_SV_TL0_MAXA
+    tilt_direction_deg: float = _STOCK.tilt_direction_deg  # CA_SV_TL0_TD
 
     @classmethod
     def from_px4_params(cls, params: Mapping[str, float], base: "ActuatorMapConfig | None" = None,
@@ -119,14 +126,11 @@ class ActuatorMapConfig:
         b = base or cls()
         chans: dict[int, int] = {}
         for pre in ((prefix,) if isinstance(prefix, str) else prefix):
-            for n in range(1, 17):
-                v = params.get(f"{pre}_FUNC{n}")
-                if v is not None and int(v) in (101, 102, 103, 201):
-                    chans[int(v)] = n - 1
+            chans = output_functions(params, pre)
             if chans:
                 break
-        motors = tuple(chans.get(101 + i, b.motor_channels[i]) for i in range(3))
-        servo = chans.get(201, b.servo_channel)
+        motors = tuple(chans.get(f, b.motor_channels[i]) for i, f in enumerate(MOTOR_FUNCTIONS))
+        servo = chans.get(SERVO_FUNCTION, b.servo_channel)
         fac = params.get("THR_MDL_FAC")
         return replace(
             b,
@@ -187,8 +191,8 @@ class ActuatorMap:
         self._f = c.thr_mdl_fac
         self._lo = math.radians(c.tilt_min_deg)
         self._hi = math.radians(c.tilt_max_deg)
-        # alpha = sign * theta_px4 (see module docstring)
-        self._sign = -1.0 if abs((c.tilt_direction_deg % 360.0) - 90.0) < 1e-9 else 1.0
+        # alpha = sign * theta_px4 (see module docstring); validate() admits TD = 90 or 270 only
+        self._sign = tilt_sign(c.tilt_direction_deg)
         self._mch = tuple(c.motor_channels)
         self._sch = c.servo_channel
 

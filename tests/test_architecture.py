@@ -96,3 +96,77 @@ def test_no_fixed_loop_instance_in_tests_or_benchmarks(repo):
     bad = [f"{p.relative_to(repo)}:{line}: {why}" for p in files if p.resolve() != this
            for line, why in _fixed_instances(p.read_text())]
     assert not bad, "take a free instance (harness.instances): " + "; ".join(bad)
+
+
+# ----------------------------------------------------------------------------- each PX4 fact once
+# Each fact has one owner module; a second definition anywhere else in the package (or the test harness,
+# which decodes modes too) fails here. The patterns match definitions (tables, literals, bit arithmetic),
+# not uses of the owner's names.
+_FACTS = [
+    ("g", ("tricopter_gcs/constants.py",), r"\b9\.8066|\b9\.81\b"),
+    ("custom-mode decoding", ("tricopter_gcs/px4/modes.py",), r"custom_mode\)?\s*>>|<<\s*16\)?\s*\|"),
+    ("custom-mode table", ("tricopter_gcs/px4/modes.py",),
+     r"[\"']AUTO_LOITER[\"']\s*:\s*\(|^[ \t]+LOITER\s*=\s*3\b|^[ \t]+OFFBOARD\s*=\s*6\b|^[ \t]+ON_GROUND\s*=\s*1\b"),
+    ("vehicle_status / MAV_TYPE names", ("tricopter_gcs/px4/modes.py",),
+     r"\b4\s*:\s*[\"']AUTO_LOITER[\"']|\b15\s*:\s*[\"']tricopter[\"']"),
+    ("MAV type / autopilot id", ("tricopter_gcs/px4/modes.py",),
+     r"^[ \t]*(MAV_TYPE_TRICOPTER|MAV_AUTOPILOT_PX4|(MAV_)?MODE_FLAG_\w+|ARMED_FLAG)\s*=\s*\d"),
+    ("output functions", ("tricopter_gcs/px4/output_map.py",), r"\(101,\s*102,\s*103|\b101\s*\+\s*i\b"),
+    ("CA_* values typed by hand", ("tricopter_gcs/px4/airframe.py", "tricopter_gcs/px4/output_map.py"),
+     r"[\"']CA_SV_TL0_(MINA|MAXA|TD)[\"']\s*:\s*-?\d"),
+    ("quaternion helper", ("tricopter_gcs/model/frames.py",),
+     r"^[ \t]*def\s+(_?q(mul|inv|norm|zaxis|_from\w*)|quat_(from|to|multiply|conjugate|normalize|z_axis)\w*|"
+     r"euler_from_quat|rot_from_quat)\s*\("),
+]
+#: known second definitions, each with the reason it stays for now
+_FACT_EXCEPTIONS = {
+    # the gates leave runner.py on another branch (issue 23); its mode decoding already uses px4.modes
+    ("MAV type / autopilot id", "tricopter_gcs/flight/runner.py"),
+}
+
+
+def _second_definitions(sources: dict[str, str]) -> list[str]:
+    """``path:line: fact`` of every definition of a fact outside its owner (``sources``: path -> text)."""
+    import re
+
+    out = set()
+    for fact, owners, pattern in _FACTS:
+        rx = re.compile(pattern, re.M)
+        for path, text in sources.items():
+            if path in owners or (fact, path) in _FACT_EXCEPTIONS:
+                continue
+            out |= {f"{path}:{text.count(chr(10), 0, m.start()) + 1}: {fact}" for m in rx.finditer(text)}
+    return sorted(out)
+
+
+def test_the_detector_finds_second_definitions():
+    # negative control: the definitions as they stood before tricopter_gcs/px4/modes.py
+    src = {
+        "sitl_bridge/vehicle/estimator.py": "G_M_S2 = 9.80665\n\ndef quat_from_euler(roll, pitch, yaw):\n    pass\n",
+        "tricopter_gcs/link/commands.py": 'PX4_MODES = {\n    "AUTO_LOITER": (4, 3),\n}\n'
+                                          "def decode_px4_mode(custom_mode):\n"
+                                          "    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF\n",
+        "sitl_bridge/vehicle/commander.py": "class SubMode(IntEnum):\n    NONE = 0\n    LOITER = 3\n"
+                                            "def custom_mode_of(main, sub=0):\n    return (int(main) << 16) | (int(sub) << 24)\n",
+        "sitl_bridge/vehicle/app.py": 'MAV_TYPE_TRICOPTER = 15\nairframe = {"CA_SV_TL0_MINA": -45.0}\n',
+        "sitl_bridge/plant.py": "        if v is not None and int(v) in (101, 102, 103, 201):\n",
+        "tricopter_gcs/analysis/base.py": 'NAV_STATES = {\n    0: "MANUAL", 4: "AUTO_LOITER",\n}\n',
+        "tricopter_gcs/px4/flight_sim.py": "@njit\ndef _qmul(a, b):\n    pass\n",
+        "tricopter_gcs/px4/modes.py": "def decode_custom_mode(custom_mode):\n    return (custom_mode >> 16) & 0xFF\n",
+    }
+    found = _second_definitions(src)
+    assert found == sorted([
+        "sitl_bridge/vehicle/estimator.py:1: g", "sitl_bridge/vehicle/estimator.py:3: quaternion helper",
+        "tricopter_gcs/link/commands.py:2: custom-mode table", "tricopter_gcs/link/commands.py:5: custom-mode decoding",
+        "sitl_bridge/vehicle/commander.py:3: custom-mode table",
+        "sitl_bridge/vehicle/commander.py:5: custom-mode decoding",
+        "sitl_bridge/vehicle/app.py:1: MAV type / autopilot id", "sitl_bridge/vehicle/app.py:2: CA_* values typed by hand",
+        "sitl_bridge/plant.py:1: output functions", "tricopter_gcs/analysis/base.py:2: vehicle_status / MAV_TYPE names",
+        "tricopter_gcs/px4/flight_sim.py:2: quaternion helper",
+    ]), found
+
+
+def test_each_px4_fact_is_defined_once(repo):
+    files = [p for d in ("tricopter_gcs", "sitl_bridge", "tests/harness") for p in sorted((repo / d).rglob("*.py"))]
+    found = _second_definitions({p.relative_to(repo).as_posix(): p.read_text() for p in files})
+    assert not found, "use the owner module (see _FACTS): " + "; ".join(found)

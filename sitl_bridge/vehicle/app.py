@@ -35,10 +35,10 @@ import numpy as np
 from sitl_bridge.plant import ActuatorMap, ActuatorMapConfig
 from sitl_bridge.vehicle.battery import BUILDERS as _EXTRA_BUILDERS, SimBattery
 from sitl_bridge.vehicle.commander import (
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, Commander, LandedState, MainMode, SubMode,
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, Commander, LandedState,
 )
 from sitl_bridge.vehicle.controller import IDLE_MOTOR_COMMAND, FlightController, gain_param_defaults
-from sitl_bridge.vehicle.estimator import Estimator, EstimatorConfig, quat_from_euler
+from sitl_bridge.vehicle.estimator import Estimator, EstimatorConfig
 from sitl_bridge.vehicle.gcs import (
     API_BIND_BASE, API_REMOTE_BASE, GCS_BIND_BASE, GCS_REMOTE_BASE, MSG_IDS, GcsLink,
 )
@@ -46,12 +46,22 @@ from sitl_bridge.vehicle.log_server import LogServer
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from sitl_bridge.vehicle.param_server import PX4ParamServer
 from sitl_bridge.vehicle.ulog_writer import ULogEncoder
+from tricopter_gcs.constants import G0_M_S2
 from tricopter_gcs.control.gains import CascadeGains
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.io import load_gains, load_vehicle, write_text_atomic
 from tricopter_gcs.link.codec import MavCodec
 from tricopter_gcs.link.param_wire import ParamCodec, param_value_raw
+from tricopter_gcs.model.frames import euler_to_quat
 from tricopter_gcs.model.vehicle import TricopterParams
+from tricopter_gcs.px4.airframe import airframe_14001_params
+from tricopter_gcs.px4.modes import (
+    ARMING_STATE_ARMED, ARMING_STATE_DISARMED, MAV_AUTOPILOT_PX4, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_TRICOPTER, SENSOR_ABS_PRESSURE,
+    SENSOR_ACCEL, SENSOR_AHRS, SENSOR_ANGULAR_RATE_CONTROL, SENSOR_ATTITUDE_STABILIZATION, SENSOR_GYRO, SENSOR_LASER,
+    SENSOR_MAG, SENSOR_MOTOR_OUTPUTS, SENSOR_OPTICAL_FLOW, SENSOR_PREARM, SENSOR_XY_POSITION_CONTROL,
+    SENSOR_YAW_POSITION, SENSOR_Z_ALTITUDE_CONTROL, decode_custom_mode, nav_state_of,
+)
 from tricopter_gcs.px4.param_file import QgcHeader, format_qgc_params, parse_qgc_params
 from tricopter_gcs.px4.params import PX4Param, ParamType
 
@@ -82,8 +92,6 @@ BOOT_SENSOR_COUNT = 14
 PX4_SW_VERSION = 0x011000FF  # 1.16.0 official
 # MAVLINK2 | PARAM_ENCODE_BYTEWISE | SET_POSITION_TARGET_LOCAL_NED | COMMAND_INT (no missions, no FTP)
 CAPABILITIES = 8192 | 16 | 128 | 8
-MAV_TYPE_TRICOPTER = 15
-MAV_AUTOPILOT_PX4 = 12
 MAV_SENSOR_ROTATION_PITCH_270 = 25
 CONNECT_RETRY_S = 0.05
 #: the ground links are read every this many lockstep steps (20 ms of vehicle time at 250 Hz)
@@ -98,12 +106,6 @@ CMD_SET_MESSAGE_INTERVAL = 511
 CMD_REQUEST_MESSAGE = 512
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 CMD_REQUEST_PROTOCOL_VERSION = 519
-
-# PX4 vehicle_status.nav_state values
-_NAV_STATE = {
-    (MainMode.POSCTL, SubMode.NONE): 2, (MainMode.AUTO, SubMode.LOITER): 4, (MainMode.AUTO, SubMode.RTL): 5,
-    (MainMode.OFFBOARD, SubMode.NONE): 14, (MainMode.AUTO, SubMode.TAKEOFF): 17, (MainMode.AUTO, SubMode.LAND): 18,
-}
 
 # extra parameters this vehicle uses that the PX4 table may lack: (type, default)
 _EXTRA: dict[str, tuple[ParamType, int | float]] = {
@@ -130,17 +132,12 @@ def vehicle_params(vehicle: TricopterParams, gains: CascadeGains) -> list[PX4Par
     base = {p.name: p for p in default_px4_params("1.16").values()}
     for name, (t, v) in _EXTRA.items():
         base.setdefault(name, PX4Param(name, v, t))
-    pos = vehicle.rotor_positions_frd_m()
+    # PX4's airframe 14001 with this vehicle's rotor positions, set up for indoor flight (flow and range, no GPS)
     airframe: dict[str, int | float] = {
-        "SYS_AUTOSTART": 14001, "MAV_TYPE": MAV_TYPE_TRICOPTER, "CA_AIRFRAME": 8, "CA_ROTOR_COUNT": 3,
-        "CA_ROTOR2_TILT": 1, "CA_SV_TL_COUNT": 1, "CA_SV_TL0_MINA": -45.0, "CA_SV_TL0_MAXA": 45.0,
-        "CA_SV_TL0_TD": 90.0, "CA_SV_TL0_CT": 1, "PWM_MAIN_FUNC1": 101, "PWM_MAIN_FUNC2": 102,
-        "PWM_MAIN_FUNC3": 103, "PWM_MAIN_FUNC4": 201, "EKF2_GPS_CTRL": 0, "EKF2_OF_CTRL": 1, "EKF2_HGT_REF": 2,
-        "EKF2_RNG_CTRL": 2, "EKF2_NOAID_TOUT": 1000000, "SYS_HAS_GPS": 0, "SYS_HAS_NUM_DIST": 1, "SYS_HAS_NUM_OF": 1, "COM_ARM_WO_GPS": 1,
+        **airframe_14001_params(vehicle), "EKF2_GPS_CTRL": 0, "EKF2_OF_CTRL": 1, "EKF2_HGT_REF": 2,
+        "EKF2_RNG_CTRL": 2, "EKF2_NOAID_TOUT": 1000000, "SYS_HAS_GPS": 0, "SYS_HAS_NUM_DIST": 1, "SYS_HAS_NUM_OF": 1,
+        "COM_ARM_WO_GPS": 1,
     }
-    for i in range(3):
-        airframe[f"CA_ROTOR{i}_PX"] = float(pos[i, 0])
-        airframe[f"CA_ROTOR{i}_PY"] = float(pos[i, 1])
     out = dict(base)
     for name, v in airframe.items():
         if name in out:
@@ -301,7 +298,7 @@ class ReferenceVehicle:
         the plant on stale commands in the middle of the climb."""
         est = Estimator(EstimatorConfig())
         for k in (1, 2):
-            est.imu(0.004 * k, np.array([0.0, 0.0, -9.81]), np.zeros(3))
+            est.imu(0.004 * k, np.array([0.0, 0.0, -G0_M_S2]), np.zeros(3))
         fc = FlightController(self.vehicle, self.gains)
         fc.reset()
         fc.update(est.est.meas12(), np.zeros(3), 0.0, 0.004, True)
@@ -569,7 +566,7 @@ class ReferenceVehicle:
         controls[amap.servo_channel] = servo_cmd
         self._controls = controls
         self._motor_cmd, self._servo_cmd = motor_cmd, servo_cmd
-        mode = 1 | (128 if self.commander.armed else 0)
+        mode = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if self.commander.armed else 0)
         self._sim_send("HIL_ACTUATOR_CONTROLS", time_usec=t_us, controls=controls, mode=mode, flags=1)
         self.actuator_replies += 1
         self.steps += 1
@@ -667,7 +664,7 @@ class ReferenceVehicle:
             return
         if t == "SET_MODE":
             if int(m.target_system) == self.cfg.system_id:
-                main, sub = (int(m.custom_mode) >> 16) & 0xFF, (int(m.custom_mode) >> 24) & 0xFF
+                main, sub = decode_custom_mode(m.custom_mode)
                 self.commander.set_mode(main, sub)
             return
         if t in ("LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END", "LOG_ERASE"):
@@ -728,16 +725,17 @@ class ReferenceVehicle:
             return dict(type=int(self.param("MAV_TYPE")), autopilot=MAV_AUTOPILOT_PX4, base_mode=c.base_mode,
                         custom_mode=c.custom_mode, system_status=4 if c.armed else 3, mavlink_version=3)
         if name == "SYS_STATUS":
-            # gyro, accel, mag, abs pressure, optical flow, laser (range), rate/attitude/yaw/z/xy control,
-            # motor outputs, AHRS, prearm check
-            present = 1 | 2 | 4 | 8 | 64 | 256 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152 | 268435456
+            present = (SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_ABS_PRESSURE | SENSOR_OPTICAL_FLOW | SENSOR_LASER
+                       | SENSOR_ANGULAR_RATE_CONTROL | SENSOR_ATTITUDE_STABILIZATION | SENSOR_YAW_POSITION
+                       | SENSOR_Z_ALTITUDE_CONTROL | SENSOR_XY_POSITION_CONTROL | SENSOR_MOTOR_OUTPUTS | SENSOR_AHRS
+                       | SENSOR_PREARM)
             health = present
             if not e.flow_healthy:
-                health &= ~64
+                health &= ~SENSOR_OPTICAL_FLOW
             if not e.range_healthy:
-                health &= ~256
+                health &= ~SENSOR_LASER
             if c.preflight_failures():
-                health &= ~268435456
+                health &= ~SENSOR_PREARM
             return dict(onboard_control_sensors_present=present, onboard_control_sensors_enabled=present,
                         onboard_control_sensors_health=health, load=100, voltage_battery=self.battery.millivolts or 65535,
                         current_battery=-1, battery_remaining=self.battery.pct, drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0,
@@ -854,7 +852,7 @@ class ReferenceVehicle:
                        raw[9], raw[10], raw[11], raw[12], raw[13], raw[14], raw[15], raw[16], self.fc.st[0],
                        bool(sp.freeze_integrators)))
             w(enc.data("vehicle_attitude", t, t, e.q, (0.0, 0.0, 0.0, 0.0), 0))
-            qd = quat_from_euler(raw[9], raw[10], raw[11])
+            qd = euler_to_quat(raw[9], raw[10], raw[11])
             w(enc.data("vehicle_attitude_setpoint", t, raw[9], raw[10], raw[11], 0.0, qd, out.thrust_norm_frd, False))
             p, v, a = e.pos_ned_m, e.vel_ned_m_s, e.acc_ned_m_s2
             w(enc.data("vehicle_local_position", t, t, e.xy_valid, e.z_valid, e.xy_valid, e.z_valid, p[0], p[1],
@@ -865,8 +863,8 @@ class ReferenceVehicle:
         if k % 25 == 0:  # 10 Hz
             c = self.commander
             ls = c.landed_state
-            w(enc.data("vehicle_status", t, int(c._t_armed * 1e6), 0, 2 if c.armed else 1, 0, 0,
-                       _NAV_STATE.get((c.main_mode, c.sub_mode if c.main_mode == MainMode.AUTO else SubMode.NONE), 0),
+            arming = ARMING_STATE_ARMED if c.armed else ARMING_STATE_DISARMED
+            w(enc.data("vehicle_status", t, int(c._t_armed * 1e6), 0, arming, 0, 0, nav_state_of(c.main_mode, c.sub_mode),
                        0, 2, bool(c.failsafe_reason), MAV_TYPE_TRICOPTER, self.cfg.system_id, self.cfg.component_id,
                        False, True, not c.preflight_failures()))
             w(enc.data("vehicle_land_detected", t, False, ls == LandedState.ON_GROUND, ls == LandedState.ON_GROUND,

@@ -1,7 +1,7 @@
 """Commander of the reference vehicle: arming, modes, take-off, landing, failsafes (pure: no I/O).
 
-PX4 conventions (v1.16): custom_mode = main_mode << 16 | sub_mode << 24; HEARTBEAT base_mode with
-CUSTOM_MODE_ENABLED and SAFETY_ARMED; COMMAND_ACK results; STATUSTEXT texts in PX4's style. Where this
+PX4 conventions (v1.16): custom modes, base_mode flags and landed states as :mod:`tricopter_gcs.px4.modes`
+defines them; COMMAND_ACK results; STATUSTEXT texts in PX4's style. Where this
 stand-in differs from PX4 it says so here:
 - without GPS PX4 refuses AUTO_LOITER (Hold needs a global position); this vehicle holds its local
   (optical-flow) position in AUTO_LOITER, so a take-off can end in Hold as on a GPS vehicle;
@@ -16,12 +16,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import IntEnum
 from typing import Callable
 
 import numpy as np
 
 from sitl_bridge.vehicle.estimator import Estimate
+from tricopter_gcs.px4.modes import (
+    MAV_MODE_FLAG_AUTO_ENABLED, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_MANUAL_INPUT_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, MAV_MODE_FLAG_STABILIZE_ENABLED, LandedState,
+    MainMode, SubMode, decode_custom_mode,
+)
+from tricopter_gcs.px4.modes import encode_custom_mode as custom_mode_of
 
 __all__ = [
     "MainMode", "SubMode", "Commander", "Setpoint", "custom_mode_of", "decode_custom_mode",
@@ -41,45 +46,9 @@ FORCE_MAGIC = 21196
 SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 0, 1, 2, 3, 4, 5, 6
 
 
-class MainMode(IntEnum):
-    MANUAL = 1
-    ALTCTL = 2
-    POSCTL = 3
-    AUTO = 4
-    ACRO = 5
-    OFFBOARD = 6
-    STABILIZED = 7
-
-
-class SubMode(IntEnum):
-    NONE = 0
-    READY = 1
-    TAKEOFF = 2
-    LOITER = 3
-    MISSION = 4
-    RTL = 5
-    LAND = 6
-
-
-class LandedState(IntEnum):
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
 def _i(v: float) -> int:
     """A command parameter as an integer (NaN, which MAVSDK sends for unused parameters, is 0)."""
     return int(round(v)) if math.isfinite(v) else 0
-
-
-def custom_mode_of(main: int, sub: int = 0) -> int:
-    return (int(main) << 16) | (int(sub) << 24)
-
-
-def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
 # commands (MAV_CMD)
@@ -160,16 +129,15 @@ class Commander:
 
     @property
     def base_mode(self) -> int:
-        # MAV_MODE_FLAG: 1 custom, 4 auto, 8 guided, 16 stabilize, 64 manual input, 128 armed
-        b = 1 | 16
+        b = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.main_mode in (MainMode.AUTO, MainMode.OFFBOARD):
-            b |= 4 | 8
+            b |= MAV_MODE_FLAG_AUTO_ENABLED | MAV_MODE_FLAG_GUIDED_ENABLED
         elif self.main_mode == MainMode.POSCTL:
-            b |= 8 | 64
+            b |= MAV_MODE_FLAG_GUIDED_ENABLED | MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         else:
-            b |= 64
+            b |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if self.armed:
-            b |= 128
+            b |= MAV_MODE_FLAG_SAFETY_ARMED
         return b
 
     @property

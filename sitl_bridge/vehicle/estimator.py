@@ -21,42 +21,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-__all__ = ["EstimatorConfig", "Estimate", "Estimator", "quat_from_euler", "euler_from_quat", "rot_from_quat"]
+# standard gravity for the specific-force integration (the plant's g may differ slightly; the vertical
+# filter's correction absorbs the difference)
+from tricopter_gcs.constants import G0_M_S2
+from tricopter_gcs.model.frames import euler_to_quat, quat_to_euler, quat_to_rot_frd_to_ned
 
-#: standard gravity used for the specific-force integration (the plant's g may differ slightly; the
-#: vertical filter's correction absorbs the difference)
-G_M_S2 = 9.80665
-
-
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
+__all__ = ["EstimatorConfig", "Estimate", "Estimator"]
 
 
-def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    s = 2 * (w * y - z * x)
-    pitch = math.asin(max(-1.0, min(1.0, s)))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def rot_from_quat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix FRD -> NED of a scalar-first unit quaternion."""
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+def _euler(q: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a scalar-first quaternion as plain floats (:attr:`Estimate.euler_rad`)."""
+    a = quat_to_euler(q)
+    return float(a[0]), float(a[1]), float(a[2])
 
 
 @dataclass
@@ -124,7 +100,7 @@ class Estimator:
         self.cfg = config or EstimatorConfig()
         self.est = Estimate()
         self._t_imu: float | None = None
-        self._acc_frd = np.array([0.0, 0.0, -G_M_S2])
+        self._acc_frd = np.array([0.0, 0.0, -G0_M_S2])
         self._mag_frd: np.ndarray | None = None
         self._mag_ok = False
         self._baro_alt_m: float | None = None
@@ -244,7 +220,7 @@ class Estimator:
         # the flow measures the body-frame velocity (x, y) over the distance along the sensor axis; with the
         # vertical velocity known from the height filter, solve R^T v = v_body for the horizontal NED
         # components (a tilted sensor sees part of the climb rate as lateral motion)
-        r = rot_from_quat(e.q)
+        r = quat_to_rot_frd_to_ned(e.q)
         vd = float(e.vel_ned_m_s[2]) if h >= self.cfg.flow_min_height_m else 0.0
         a00, a01, a10, a11 = r[0, 0], r[1, 0], r[0, 1], r[1, 1]
         b0 = vbx - r[2, 0] * vd
@@ -265,7 +241,7 @@ class Estimator:
         if not self.on_ground and h >= self.cfg.flow_min_height_m:
             # rotate the estimate so that its specific force explains the velocity error: a rotation
             # (dx, dy) about N, E changes the NED specific force by (-g dy, g dx)
-            kt = self.cfg.k_tilt_per_s / G_M_S2
+            kt = self.cfg.k_tilt_per_s / G0_M_S2
             self._tilt_corr_ned[0] = kt * innov_e
             self._tilt_corr_ned[1] = -kt * innov_n
         if not self.on_ground and h >= self.cfg.flow_min_height_m:
@@ -280,7 +256,7 @@ class Estimator:
         e = self.est
         e.t_s = t_s
         e.q = np.asarray(q, float) / np.linalg.norm(q)
-        e.euler_rad = euler_from_quat(e.q)
+        e.euler_rad = _euler(e.q)
         e.pos_ned_m = np.asarray(pos_ned_m, float).copy()
         e.vel_ned_m_s = np.asarray(vel_ned_m_s, float).copy()
         e.rates_frd_rad_s = np.asarray(rates_frd_rad_s, float).copy()
@@ -292,10 +268,10 @@ class Estimator:
         e = self.est
         roll = math.atan2(-acc[1], -acc[2])
         pitch = math.atan2(acc[0], math.hypot(acc[1], acc[2]))
-        e.q = quat_from_euler(roll, pitch, 0.0)
-        yaw = self._mag_yaw(rot_from_quat(e.q)) or 0.0
-        e.q = quat_from_euler(roll, pitch, yaw)
-        e.euler_rad = euler_from_quat(e.q)
+        e.q = euler_to_quat(roll, pitch, 0.0)
+        yaw = self._mag_yaw(quat_to_rot_frd_to_ned(e.q)) or 0.0
+        e.q = euler_to_quat(roll, pitch, yaw)
+        e.euler_rad = _euler(e.q)
         e.attitude_valid = True
 
     def _mag_yaw(self, rot: np.ndarray) -> float | None:
@@ -303,7 +279,7 @@ class Estimator:
         if m is None or not np.all(np.isfinite(m)) or np.linalg.norm(m) < 1e-6:
             return None
         # rotate the body field by roll and pitch only (heading frame)
-        roll, pitch, _ = euler_from_quat(self.est.q)
+        roll, pitch, _ = _euler(self.est.q)
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         mx = cp * m[0] + sp * sr * m[1] + sp * cr * m[2]
         my = cr * m[1] - sr * m[2]
@@ -358,7 +334,7 @@ def _imu_kernel(q, gyro, acc, mag, have_mag, k_acc, k_mag, decl, dt, acc_bias, v
     d1 = 2 * (qy * qz + qw * qx)
     d2 = 1 - 2 * (qx * qx + qy * qy)
     an = math.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
-    if 0.5 * G_M_S2 < an < 1.5 * G_M_S2:
+    if 0.5 * G0_M_S2 < an < 1.5 * G0_M_S2:
         a0, a1, a2 = -acc[0] / an, -acc[1] / an, -acc[2] / an
         e0 = a1 * d2 - a2 * d1
         e1 = a2 * d0 - a0 * d2
@@ -421,21 +397,10 @@ def _imu_kernel(q, gyro, acc, mag, have_mag, k_acc, k_mag, decl, dt, acc_bias, v
     r22 = 1 - 2 * (qx * qx + qy * qy)
     out[3] = r00 * acc[0] + r01 * acc[1] + r02 * acc[2] - acc_bias[0]
     out[4] = r10 * acc[0] + r11 * acc[1] + r12 * acc[2] - acc_bias[1]
-    out[5] = r20 * acc[0] + r21 * acc[1] + r22 * acc[2] + G_M_S2
+    out[5] = r20 * acc[0] + r21 * acc[1] + r22 * acc[2] + G0_M_S2
     for i in range(3):
         vel[i] += out[3 + i] * dt
         pos[i] += vel[i] * dt
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])
 
 
 def _wrap(a: float) -> float:

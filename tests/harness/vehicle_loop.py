@@ -28,6 +28,7 @@ from harness.paths import CLI
 from sitl_bridge.bridge import Bridge, BridgeConfig
 from tricopter_gcs.io import load_vehicle
 from tricopter_gcs.link.connection import open_link
+from tricopter_gcs.px4.modes import MAV_MODE_FLAG_SAFETY_ARMED, decode_custom_mode
 
 VEHICLE_START_TIMEOUT_S = 60.0
 COMMAND_TIMEOUT_S = 5.0
@@ -47,10 +48,6 @@ ACTUATOR_TIMEOUT_S = 30.0
 #: the client is inside one of the harness's loops
 CLIENT_LEAD_S = 0.1
 HOLD_MAX_WALL_S = 0.05
-
-
-def decode_mode(custom_mode: int) -> tuple[int, int]:
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
 class PacedBridge(Bridge):
@@ -233,10 +230,10 @@ class Loop:
         return self.last.get("HEARTBEAT") or self.link.last_heartbeat
 
     def mode(self) -> tuple[int, int]:
-        return decode_mode(self.heartbeat().custom_mode)
+        return decode_custom_mode(self.heartbeat().custom_mode)
 
     def armed(self) -> bool:
-        return bool(self.heartbeat().base_mode & 128)
+        return bool(self.heartbeat().base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
 
     def command(self, cmd: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S,
                 each: Callable[[], None] | None = None, every_sim_s: float = 0.05) -> int:

@@ -11,19 +11,13 @@ from numba import njit
 
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.model.frames import quat_to_euler
+from tricopter_gcs.px4.modes import NAV_STATES
 
 __all__ = [
     "section", "figure", "series", "table", "missing", "field", "has", "resample", "euler_from_q",
     "NAV_STATES", "mode_name", "mode_at", "rms", "finite",
 ]
 
-#: vehicle_status.nav_state (PX4 v1.10+)
-NAV_STATES = {
-    0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO_LOITER", 5: "AUTO_RTL", 6: "AUTO_RCRECOVER",
-    7: "AUTO_RTGS", 8: "AUTO_LANDENGFAIL", 9: "AUTO_LANDGPSFAIL", 10: "ACRO", 11: "UNUSED", 12: "DESCEND",
-    13: "TERMINATION", 14: "OFFBOARD", 15: "STAB", 16: "RATTITUDE", 17: "AUTO_TAKEOFF", 18: "AUTO_LAND",
-    19: "AUTO_FOLLOW_TARGET", 20: "AUTO_PRECLAND", 21: "ORBIT", 22: "AUTO_VTOL_TAKEOFF",
-}
 
 #: which logger setting provides a topic (PX4 SDLOG_PROFILE bits)
 LOGGING_HINT = {

@@ -13,12 +13,10 @@ from tricopter_gcs.analysis.base import (
     quat_array, resample, rms, section, series, table, wrap_pi,
 )
 from tricopter_gcs.analysis.ulog_loader import ULogData
+from tricopter_gcs.px4.modes import MAV_TYPE_NAMES as MAV_TYPES
 
 __all__ = ["facts", "parameters", "tracking", "actuators", "indoor", "vibration", "MAV_TYPES"]
 
-MAV_TYPES = {1: "fixed wing", 2: "quadrotor", 13: "hexarotor", 14: "octorotor", 15: "tricopter", 19: "VTOL tailsitter duo",
-             20: "VTOL tailsitter quad", 21: "VTOL tiltrotor", 22: "VTOL fixed rotor", 4: "helicopter", 10: "ground rover",
-             12: "submarine"}
 LEVELS = {0: "EMERGENCY", 1: "ALERT", 2: "CRITICAL", 3: "ERROR", 4: "WARNING", 5: "NOTICE", 6: "INFO", 7: "DEBUG"}
 
 

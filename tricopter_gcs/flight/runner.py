@@ -32,6 +32,7 @@ from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.flight.envelope import Breach, VehicleState, check_envelope
 from tricopter_gcs.flight.metrics import Criterion, SegmentRecord, Series, evaluate_segment
 from tricopter_gcs.flight.plan import Plan, Segment
+from tricopter_gcs.px4.modes import MainMode, SubMode, decode_custom_mode
 
 __all__ = ["RunOptions", "RunResult", "HoverTest", "EXIT_PASS", "EXIT_FAIL", "EXIT_INPUT", "EXIT_NO_VEHICLE",
            "EXIT_ABORTED", "EXIT_UNCONFIRMED", "TELEMETRY_MESSAGES"]
@@ -44,8 +45,8 @@ MAV_TYPE_TRICOPTER = 15
 MAV_AUTOPILOT_PX4 = 12
 ARMED_FLAG = 128
 # PX4 custom modes
-MAIN_AUTO, MAIN_OFFBOARD = 4, 6
-SUB_LOITER, SUB_LAND = 3, 6
+MAIN_AUTO, MAIN_OFFBOARD = MainMode.AUTO, MainMode.OFFBOARD
+SUB_LOITER, SUB_LAND = SubMode.LOITER, SubMode.LAND
 LANDED_ON_GROUND = 1
 # SYS_STATUS sensor bits
 SENSOR_OPTICAL_FLOW, SENSOR_LASER, SENSOR_PREARM = 64, 256, 268435456
@@ -115,10 +116,6 @@ class RunResult:
 
 class _Stop(Exception):
     pass
-
-
-def _mode(custom_mode: int) -> tuple[int, int]:
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
 def _wrap(a: float) -> float:
@@ -253,7 +250,7 @@ class HoverTest:
             first = self._heartbeat is None
             self._heartbeat = f
             armed = bool(int(f["base_mode"]) & ARMED_FLAG)
-            mode = _mode(int(f["custom_mode"]))
+            mode = decode_custom_mode(int(f["custom_mode"]))
             if first:  # the state found at connection, not a transition
                 self._event("vehicle_state", armed=armed, main_mode=mode[0], sub_mode=mode[1])
                 self._armed, self._mode = armed, mode

@@ -2,7 +2,7 @@
 acknowledgement, PX4 modes, arming, the EKF origin, and the vehicle's own clock.
 
 PX4 facts used here (``../shared/docs/px4-reference.md`` H and I, PX4 ``src/modules/commander``):
-- PX4's custom_mode packs main mode in byte 2 and sub mode in byte 3 (``px4_custom_mode.h``); MAVSDK and
+- PX4's custom modes (main and sub mode) are defined in :mod:`tricopter_gcs.px4.modes`; MAVSDK and
   QGroundControl switch modes with MAV_CMD_DO_SET_MODE (176) param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
   param2 = main mode, param3 = sub mode.
 - Without GPS, PX4 has no global position until it is given an origin: Hold (AUTO_LOITER, the mode it boots
@@ -19,6 +19,10 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from tricopter_gcs.px4.modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+from tricopter_gcs.px4.modes import MODES as PX4_MODES
+from tricopter_gcs.px4.modes import decode_custom_mode as decode_px4_mode
+from tricopter_gcs.px4.modes import mode_name as px4_mode_name
 
 __all__ = [
     "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
@@ -35,17 +39,8 @@ DEFAULT_ORIGIN = (53.4669, -2.2339, 50.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_PREFLIGHT_STORAGE = 245  # param1 1: write the parameters to persistent storage
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
-
-# (main, sub) of PX4's custom_mode (px4_custom_mode.h)
-PX4_MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "AUTO_READY": (4, 1), "AUTO_TAKEOFF": (4, 2),
-    "AUTO_LOITER": (4, 3), "AUTO_MISSION": (4, 4), "AUTO_RTL": (4, 5), "AUTO_LAND": (4, 6),
-    "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
-}
-_MODE_NAMES = {v: k for k, v in PX4_MODES.items()}
 
 
 @dataclass(frozen=True)
@@ -61,16 +56,6 @@ class CommandResult:
     @property
     def name(self) -> str:
         return "NO_ACK" if self.result is None else MAV_RESULT.get(self.result, str(self.result))
-
-
-def decode_px4_mode(custom_mode: int) -> tuple[int, int]:
-    """(main mode, sub mode) of a PX4 HEARTBEAT custom_mode."""
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    main, sub = decode_px4_mode(custom_mode)
-    return _MODE_NAMES.get((main, sub)) or _MODE_NAMES.get((main, 0)) or f"{main}.{sub}"
 
 
 def vehicle_time_s(m: Any) -> float | None:
@@ -129,7 +114,7 @@ def set_mode(link: Any, mode: str, **kw: Any) -> CommandResult:
         main, sub = PX4_MODES[mode.upper()]
     except KeyError:
         raise ValueError(f"unknown PX4 mode {mode!r}; expected one of {', '.join(PX4_MODES)}") from None
-    return command_long(link, MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, **kw)
+    return command_long(link, MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub), **kw)
 
 
 def arm(link: Any, force: bool = False, **kw: Any) -> CommandResult:

@@ -39,6 +39,7 @@ from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link import serial_port
 from tricopter_gcs.link.codec import message_id
 from tricopter_gcs.link.param_wire import ParamCodec
+from tricopter_gcs.px4.modes import MAV_MODE_FLAG_SAFETY_ARMED
 
 __all__ = ["Link", "open_link", "parse_url", "Endpoint", "load_signing_key", "DEFAULT_URL", "DEFAULT_BAUD",
            "HEARTBEAT_TIMEOUT_S"]
@@ -51,7 +52,6 @@ HEARTBEAT_TIMEOUT_S = 5.0
 GCS_HEARTBEAT_PERIOD_S = 1.0
 MAV_AUTOPILOT_INVALID = 8
 MAV_TYPE_GCS = 6
-MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 
 @dataclass(frozen=True)

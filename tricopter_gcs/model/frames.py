@@ -17,6 +17,11 @@ __all__ = [
     "quat_to_euler",
     "quat_to_rot_frd_to_ned",
     "quat_normalize",
+    "quat_multiply",
+    "quat_conjugate",
+    "quat_z_axis",
+    "quat_from_two_vectors",
+    "quat_from_dcm",
     "COS_THETA_MIN",
 ]
 
@@ -119,3 +124,97 @@ def quat_to_rot_frd_to_ned(q):
 def quat_normalize(q):
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return q / n
+
+
+@njit(cache=True)
+def quat_multiply(a, b):
+    """Hamilton product a * b of scalar-first quaternions."""
+    out = np.empty(4)
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    return out
+
+
+@njit(cache=True)
+def quat_conjugate(q):
+    """The conjugate (the inverse of a unit quaternion)."""
+    out = np.empty(4)
+    out[0] = q[0]
+    out[1] = -q[1]
+    out[2] = -q[2]
+    out[3] = -q[3]
+    return out
+
+
+@njit(cache=True)
+def quat_z_axis(q):
+    """The body z axis in the world frame: the third column of the rotation matrix of q."""
+    a, b, c, d = q[0], q[1], q[2], q[3]
+    out = np.empty(3)
+    out[0] = 2.0 * (a * c + b * d)
+    out[1] = 2.0 * (c * d - a * b)
+    out[2] = a * a - b * b - c * c + d * d
+    return out
+
+
+@njit(cache=True)
+def quat_from_two_vectors(src, dst):
+    """The shortest rotation turning direction ``src`` into ``dst`` (PX4's ``Quaternion(src, dst)``); for
+    opposite vectors, a half turn about an axis orthogonal to ``src``."""
+    cr = np.cross(src, dst)
+    dt = src[0] * dst[0] + src[1] * dst[1] + src[2] * dst[2]
+    q = np.empty(4)
+    if math.sqrt(cr[0] ** 2 + cr[1] ** 2 + cr[2] ** 2) < 1e-5 and dt < 0:
+        cr = np.array([abs(src[0]), abs(src[1]), abs(src[2])])
+        if cr[0] < cr[1]:
+            if cr[0] < cr[2]:
+                cr = np.array([1.0, 0.0, 0.0])
+            else:
+                cr = np.array([0.0, 0.0, 1.0])
+        else:
+            if cr[1] < cr[2]:
+                cr = np.array([0.0, 1.0, 0.0])
+            else:
+                cr = np.array([0.0, 0.0, 1.0])
+        q[0] = 0.0
+        c2 = np.cross(src, cr)
+        q[1], q[2], q[3] = c2[0], c2[1], c2[2]
+    else:
+        q[0] = dt
+        q[1], q[2], q[3] = cr[0], cr[1], cr[2]
+        q[0] += math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    return quat_normalize(q)
+
+
+@njit(cache=True)
+def quat_from_dcm(r):
+    """The unit quaternion of rotation matrix ``r`` (Shepperd's method: the largest diagonal term first)."""
+    q = np.empty(4)
+    t = r[0, 0] + r[1, 1] + r[2, 2]
+    if t > 0.0:
+        s = math.sqrt(t + 1.0) * 2.0
+        q[0] = 0.25 * s
+        q[1] = (r[2, 1] - r[1, 2]) / s
+        q[2] = (r[0, 2] - r[2, 0]) / s
+        q[3] = (r[1, 0] - r[0, 1]) / s
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2.0
+        q[0] = (r[2, 1] - r[1, 2]) / s
+        q[1] = 0.25 * s
+        q[2] = (r[0, 1] + r[1, 0]) / s
+        q[3] = (r[0, 2] + r[2, 0]) / s
+    elif r[1, 1] > r[2, 2]:
+        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2.0
+        q[0] = (r[0, 2] - r[2, 0]) / s
+        q[1] = (r[0, 1] + r[1, 0]) / s
+        q[2] = 0.25 * s
+        q[3] = (r[1, 2] + r[2, 1]) / s
+    else:
+        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2.0
+        q[0] = (r[1, 0] - r[0, 1]) / s
+        q[1] = (r[0, 2] + r[2, 0]) / s
+        q[2] = (r[1, 2] + r[2, 1]) / s
+        q[3] = 0.25 * s
+    return quat_normalize(q)

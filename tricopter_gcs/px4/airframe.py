@@ -43,6 +43,7 @@ from tricopter_gcs.px4.allocation import (
     tilt_angle_rad,
     tilt_command_for_angle,
 )
+from tricopter_gcs.px4.modes import MAV_TYPE_TRICOPTER
 
 __all__ = [
     "OutputOptions",
@@ -55,6 +56,8 @@ __all__ = [
     "px4_hover_trim",
     "THR_MDL_FAC",
     "TILT_DIRECTION_DEG",
+    "AIRFRAME_14001",
+    "airframe_14001_params",
 ]
 
 #: the thrust model stated above (w proportional to the motor command)
@@ -157,6 +160,27 @@ def ca_params(v: TricopterParams) -> dict[str, int | float]:
     out["CA_SV_TL0_MAXA"] = _r(t.max_deg, 3)
     out["CA_SV_TL0_TD"] = int(t.direction_deg)
     out["THR_MDL_FAC"] = THR_MDL_FAC
+    return out
+
+
+#: PX4's stock tricopter, airframe 14001_generic_mc_with_tilt (v1.14+): its ``param set-default`` values of
+#: the frame, the allocation and the outputs (Motor1..3 on MAIN1..3, Servo1 on MAIN4, tilt -45..45 deg
+#: towards 90 deg). What the reference vehicle boots with and the bridge's ``px4-14001`` actuator preset; the
+#: rotor positions come from the vehicle (:func:`airframe_14001_params`)
+AIRFRAME_14001: dict[str, int | float] = {
+    "SYS_AUTOSTART": 14001, "MAV_TYPE": MAV_TYPE_TRICOPTER, "CA_AIRFRAME": 8, "CA_ROTOR_COUNT": 3,
+    "CA_ROTOR2_TILT": 1, "CA_SV_TL_COUNT": 1, "CA_SV_TL0_MINA": -45.0, "CA_SV_TL0_MAXA": 45.0,
+    "CA_SV_TL0_TD": 90.0, "CA_SV_TL0_CT": 1, "PWM_MAIN_FUNC1": 101, "PWM_MAIN_FUNC2": 102,
+    "PWM_MAIN_FUNC3": 103, "PWM_MAIN_FUNC4": 201,
+}
+
+
+def airframe_14001_params(v: TricopterParams) -> dict[str, int | float]:
+    """:data:`AIRFRAME_14001` with the vehicle's rotor positions (CA_ROTORn_PX/PY, FRD m, unrounded)."""
+    out: dict[str, int | float] = dict(AIRFRAME_14001)
+    for i, r in enumerate(px4_geometry(v).rotors):
+        out[f"CA_ROTOR{i}_PX"] = r.px_m
+        out[f"CA_ROTOR{i}_PY"] = r.py_m
     return out
 
 

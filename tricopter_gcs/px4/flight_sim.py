@@ -33,14 +33,16 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from tricopter_gcs.constants import G0_M_S2  # PX4's CONSTANTS_ONE_G
 from tricopter_gcs.model.dynamics import rk4_step_quat, wrench
-from tricopter_gcs.model.frames import euler_to_quat, quat_to_euler
+from tricopter_gcs.model.frames import (
+    euler_to_quat, quat_conjugate, quat_from_dcm, quat_from_two_vectors, quat_multiply, quat_to_euler, quat_z_axis,
+)
 from tricopter_gcs.model.vehicle import P, TricopterParams
 from tricopter_gcs.px4.allocation import PX4Mix, allocate_kernel, thrust_to_motor_command
 
 __all__ = ["Px4FlightParams", "FLIGHT_LOG_COLUMNS", "run_px4_flight", "simulate_px4", "flight_params"]
 
-G0 = 9.80665  # CONSTANTS_ONE_G in PX4
 
 FLIGHT_LOG_COLUMNS = (
     "t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "roll_rad", "pitch_rad", "yaw_rad",
@@ -123,103 +125,6 @@ def flight_params(params: dict[str, float], mix: PX4Mix, defaults: dict[str, flo
     t = mix.geometry.tilts[0]
     return Px4FlightParams(k, mix.mix.copy(), mix.tilt_offsets.copy(), mix.act_min.copy(), mix.act_max.copy(),
                            math.radians(t.min_deg), math.radians(t.max_deg))
-
-
-# ----------------------------------------------------------------------------- quaternion helpers (PX4 math)
-@njit(cache=True)
-def _qmul(a, b):
-    out = np.empty(4)
-    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
-    return out
-
-
-@njit(cache=True)
-def _qinv(q):
-    out = np.empty(4)
-    out[0] = q[0]
-    out[1] = -q[1]
-    out[2] = -q[2]
-    out[3] = -q[3]
-    return out
-
-
-@njit(cache=True)
-def _qzaxis(q):
-    # third column of the DCM (body z in world)
-    a, b, c, d = q[0], q[1], q[2], q[3]
-    out = np.empty(3)
-    out[0] = 2.0 * (a * c + b * d)
-    out[1] = 2.0 * (c * d - a * b)
-    out[2] = a * a - b * b - c * c + d * d
-    return out
-
-
-@njit(cache=True)
-def _qnorm(q):
-    n = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
-    return q / n
-
-
-@njit(cache=True)
-def _q_from_two_vectors(src, dst):
-    cr = np.cross(src, dst)
-    dt = src[0] * dst[0] + src[1] * dst[1] + src[2] * dst[2]
-    q = np.empty(4)
-    if math.sqrt(cr[0] ** 2 + cr[1] ** 2 + cr[2] ** 2) < 1e-5 and dt < 0:
-        # 180 deg: any orthogonal axis
-        cr = np.array([abs(src[0]), abs(src[1]), abs(src[2])])
-        if cr[0] < cr[1]:
-            if cr[0] < cr[2]:
-                cr = np.array([1.0, 0.0, 0.0])
-            else:
-                cr = np.array([0.0, 0.0, 1.0])
-        else:
-            if cr[1] < cr[2]:
-                cr = np.array([0.0, 1.0, 0.0])
-            else:
-                cr = np.array([0.0, 0.0, 1.0])
-        q[0] = 0.0
-        c2 = np.cross(src, cr)
-        q[1], q[2], q[3] = c2[0], c2[1], c2[2]
-    else:
-        q[0] = dt
-        q[1], q[2], q[3] = cr[0], cr[1], cr[2]
-        q[0] += math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
-    return _qnorm(q)
-
-
-@njit(cache=True)
-def _q_from_dcm(r):
-    q = np.empty(4)
-    t = r[0, 0] + r[1, 1] + r[2, 2]
-    if t > 0.0:
-        s = math.sqrt(t + 1.0) * 2.0
-        q[0] = 0.25 * s
-        q[1] = (r[2, 1] - r[1, 2]) / s
-        q[2] = (r[0, 2] - r[2, 0]) / s
-        q[3] = (r[1, 0] - r[0, 1]) / s
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2.0
-        q[0] = (r[2, 1] - r[1, 2]) / s
-        q[1] = 0.25 * s
-        q[2] = (r[0, 1] + r[1, 0]) / s
-        q[3] = (r[0, 2] + r[2, 0]) / s
-    elif r[1, 1] > r[2, 2]:
-        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2.0
-        q[0] = (r[0, 2] - r[2, 0]) / s
-        q[1] = (r[0, 1] + r[1, 0]) / s
-        q[2] = 0.25 * s
-        q[3] = (r[1, 2] + r[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2.0
-        q[0] = (r[1, 0] - r[0, 1]) / s
-        q[1] = (r[0, 2] + r[2, 0]) / s
-        q[2] = (r[1, 2] + r[2, 1]) / s
-        q[3] = 0.25 * s
-    return _qnorm(q)
 
 
 @njit(cache=True)
@@ -305,7 +210,7 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
             verr = vsp - vel
             acc_sp = verr * gvp + vel_int - vel_dot * gvd
             # acceleration control (MPC_ACC_DECOUPLE = 1)
-            bz = np.array([-acc_sp[0], -acc_sp[1], G0])
+            bz = np.array([-acc_sp[0], -acc_sp[1], G0_M_S2])
             bz = bz / math.sqrt(bz[0] ** 2 + bz[1] ** 2 + bz[2] ** 2)
             dotp = bz[2]
             ang = math.acos(_clamp(dotp, -1.0, 1.0))
@@ -316,7 +221,7 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
                 rej[0] = 1.0
                 nrej = 1.0
             bz = math.cos(ang) * np.array([0.0, 0.0, 1.0]) + math.sin(ang) * rej / nrej
-            thrust_ned_z = acc_sp[2] * (hover / G0) - hover
+            thrust_ned_z = acc_sp[2] * (hover / G0_M_S2) - hover
             coll = min(thrust_ned_z / bz[2], -k[K_THR_MIN])
             thr_sp = bz * coll
             # vertical anti-windup
@@ -333,8 +238,8 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
                 thr_sp[0] *= txy_max / txy
                 thr_sp[1] *= txy_max / txy
             # tracking anti-windup in x/y
-            ax_prod = thr_sp[0] * (G0 / hover)
-            ay_prod = thr_sp[1] * (G0 / hover)
+            ax_prod = thr_sp[0] * (G0_M_S2 / hover)
+            ay_prod = thr_sp[1] * (G0_M_S2 / hover)
             if acc_sp[0] ** 2 + acc_sp[1] ** 2 > ax_prod ** 2 + ay_prod ** 2:
                 lx, ly = ax_prod, ay_prod
             else:
@@ -343,7 +248,7 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
             verr[0] -= arw * (acc_sp[0] - lx)
             verr[1] -= arw * (acc_sp[1] - ly)
             vel_int += verr * gvi * dtc
-            vel_int[2] = _clamp(vel_int[2], -G0, G0)  # limit thrust integral
+            vel_int[2] = _clamp(vel_int[2], -G0_M_S2, G0_M_S2)  # limit thrust integral
             # --- thrust -> attitude set-point (ControlMath::thrustToAttitude)
             body_z = -thr_sp
             nb = math.sqrt(body_z[0] ** 2 + body_z[1] ** 2 + body_z[2] ** 2)
@@ -362,24 +267,24 @@ def run_px4_flight(x0, p, k, mix, offsets, amin, amax, tilt_min, tilt_max, sp, d
                 rsp[j, 0] = body_x[j]
                 rsp[j, 1] = body_y[j]
                 rsp[j, 2] = body_z[j]
-            qd = _q_from_dcm(rsp)
+            qd = quat_from_dcm(rsp)
             thr_body = -math.sqrt(thr_sp[0] ** 2 + thr_sp[1] ** 2 + thr_sp[2] ** 2)
             # --- attitude control (AttitudeControl::update)
-            ez = _qzaxis(q)
-            ezd = _qzaxis(qd)
-            qd_red = _q_from_two_vectors(ez, ezd)
+            ez = quat_z_axis(q)
+            ezd = quat_z_axis(qd)
+            qd_red = quat_from_two_vectors(ez, ezd)
             if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
                 qd_red = qd.copy()
             else:
-                qd_red = _qmul(qd_red, q)
-            qd_dyaw = _qmul(_qinv(qd_red), qd)
+                qd_red = quat_multiply(qd_red, q)
+            qd_dyaw = quat_multiply(quat_conjugate(qd_red), qd)
             if qd_dyaw[0] < 0.0:
                 qd_dyaw = -qd_dyaw
             c0 = _clamp(qd_dyaw[0], -1.0, 1.0)
             c3 = _clamp(qd_dyaw[3], -1.0, 1.0)
             qyaw = np.array([math.cos(yaw_w * math.acos(c0)), 0.0, 0.0, math.sin(yaw_w * math.asin(c3))])
-            qdf = _qmul(qd_red, qyaw)
-            qe = _qmul(_qinv(q), qdf)
+            qdf = quat_multiply(qd_red, qyaw)
+            qe = quat_multiply(quat_conjugate(q), qdf)
             if qe[0] < 0.0:
                 qe = -qe
             rate_sp = np.empty(3)

@@ -1,7 +1,8 @@
 """What PX4's actuator set-points mean physically for the tricopter, read from PX4 parameter values (pure).
 
-The same semantics as the bridge's ``ActuatorMapConfig.from_px4_params`` (sitl_bridge/plant.py), kept here
-so the library (log analysis) can use them without importing the bridge:
+The one definition of PX4's output map: the log analysis reads it as :class:`OutputMap`, the bridge's
+``ActuatorMapConfig.from_px4_params`` (sitl_bridge/plant.py) takes its channels from :func:`output_functions`
+and its tilt sign from :func:`tilt_sign`.
 
 - ``actuator_motors.control[i]`` is the allocator's normalised *thrust* u in [0, 1] (thrust = CA_ROTORi_CT u);
   PX4's output turns it into the ESC command m with THR_MDL_FAC f (``f m^2 + (1 - f) m = u``), and the
@@ -22,7 +23,34 @@ import numpy as np
 
 from tricopter_gcs.px4.allocation import motor_command_to_thrust
 
-__all__ = ["OutputMap", "output_map_from_params"]
+__all__ = ["OutputMap", "output_map_from_params", "output_functions", "tilt_sign", "MOTOR_FUNCTIONS",
+           "SERVO_FUNCTION"]
+
+#: PX4 output functions (PWM_MAIN_FUNCn values) of Motor1..3 and Servo1
+MOTOR_FUNCTIONS = (101, 102, 103)
+SERVO_FUNCTION = 201
+
+
+def output_functions(params: Mapping[str, float], prefix: str = "PWM_MAIN") -> dict[int, int]:
+    """{output function: channel index (n - 1)} of ``<prefix>_FUNC1..16`` for Motor1..3 and Servo1; a
+    function set on two channels maps to the last one."""
+    chans: dict[int, int] = {}
+    for n in range(1, 17):
+        v = params.get(f"{prefix}_FUNC{n}")
+        if v is not None and int(v) in (*MOTOR_FUNCTIONS, SERVO_FUNCTION):
+            chans[int(v)] = n - 1
+    return chans
+
+
+def tilt_sign(direction_deg: float) -> float:
+    """alpha = sign * PX4's tilt angle: +1 for CA_SV_TL0_TD = 270, -1 for 90, NaN for a non-lateral tilt
+    (derivation in sitl_bridge/plant.py)."""
+    td = direction_deg % 360.0
+    if abs(td - 270.0) < 1e-6:
+        return 1.0
+    if abs(td - 90.0) < 1e-6:
+        return -1.0
+    return math.nan
 
 
 @dataclass(frozen=True)
@@ -39,12 +67,7 @@ class OutputMap:
     @property
     def alpha_sign(self) -> float:
         """alpha = sign * theta (+1 for TD = 270, -1 for TD = 90, NaN for a non-lateral tilt)."""
-        td = self.tilt_direction_deg % 360.0
-        if abs(td - 270.0) < 1e-6:
-            return 1.0
-        if abs(td - 90.0) < 1e-6:
-            return -1.0
-        return math.nan
+        return tilt_sign(self.tilt_direction_deg)
 
     def tilt_rad(self, s: np.ndarray) -> np.ndarray:
         """Model tilt alpha (rad) for servo commands s (clipped to [-1, 1])."""
@@ -74,16 +97,12 @@ _DEFAULTS = {"THR_MDL_FAC": 0.0, "CA_SV_TL0_MINA": 0.0, "CA_SV_TL0_MAXA": 90.0, 
 
 def output_map_from_params(params: Mapping[str, float], prefix: str = "PWM_MAIN") -> OutputMap:
     """The map PX4 uses with these parameter values; missing ones take PX4's defaults (and are listed)."""
-    chans: dict[int, int] = {}
-    for n in range(1, 17):
-        v = params.get(f"{prefix}_FUNC{n}")
-        if v is not None and int(v) in (101, 102, 103, 201):  # the last one wins, as in the bridge
-            chans[int(v)] = n - 1
+    chans = output_functions(params, prefix)
     missing = tuple(k for k in _DEFAULTS if k not in params)
     g = lambda k: float(params.get(k, _DEFAULTS[k]))  # noqa: E731
     return OutputMap(
-        motor_channels=(chans.get(101), chans.get(102), chans.get(103)),
-        servo_channel=chans.get(201),
+        motor_channels=tuple(chans.get(f) for f in MOTOR_FUNCTIONS),  # type: ignore[arg-type]
+        servo_channel=chans.get(SERVO_FUNCTION),
         thr_mdl_fac=g("THR_MDL_FAC"),
         tilt_min_deg=g("CA_SV_TL0_MINA"),
         tilt_max_deg=g("CA_SV_TL0_MAXA"),
