@@ -15,6 +15,8 @@ from typing import Any, Iterable, Mapping, Sequence
 from tricopter_gcs.flight.envelope import Breach, VehicleState
 from tricopter_gcs.flight.metrics import Criterion
 from tricopter_gcs.flight.plan import Envelope
+from tricopter_gcs.px4.modes import (EST_POS_HORIZ_REL, MAV_AUTOPILOT_PX4, MAV_TYPE_TRICOPTER, SENSOR_LASER,
+                                     SENSOR_OPTICAL_FLOW, SENSOR_PREARM, MainMode)
 
 __all__ = ["Gate", "SensorInputs", "EXIT_PASS", "EXIT_FAIL", "EXIT_INPUT", "EXIT_NO_VEHICLE", "EXIT_ABORTED",
            "EXIT_UNCONFIRMED", "MAV_TYPE_TRICOPTER", "MAV_AUTOPILOT_PX4", "MAIN_OFFBOARD", "SENSOR_OPTICAL_FLOW",
@@ -25,13 +27,7 @@ __all__ = ["Gate", "SensorInputs", "EXIT_PASS", "EXIT_FAIL", "EXIT_INPUT", "EXIT
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_ABORTED, EXIT_UNCONFIRMED = 0, 1, 2, 3, 4, 5
 
-MAV_TYPE_TRICOPTER = 15
-MAV_AUTOPILOT_PX4 = 12
-MAIN_OFFBOARD = 6                  # PX4 main mode
-# SYS_STATUS sensor bits
-SENSOR_OPTICAL_FLOW, SENSOR_LASER, SENSOR_PREARM = 64, 256, 268435456
-# ESTIMATOR_STATUS flag: horizontal position relative (flow)
-EST_POS_HORIZ_REL = 8
+MAIN_OFFBOARD = MainMode.OFFBOARD
 #: when the vehicle's failsafe acts first, a sensor silent this long (autopilot time) is named as the cause
 FAILSAFE_CAUSE_AGE_S = 0.25
 #: the phases in which the vehicle is airborne under the plan's control (the minimum height, the range

@@ -36,6 +36,7 @@ from tricopter_gcs.flight.gates import (EST_POS_HORIZ_REL, EXIT_ABORTED, EXIT_FA
 from tricopter_gcs.flight.link_budget import Arrivals, stream_bytes_per_s, stream_rates
 from tricopter_gcs.flight.metrics import Criterion, SegmentRecord, Series, evaluate_segment
 from tricopter_gcs.flight.plan import Plan, Segment
+from tricopter_gcs.px4.modes import MainMode, SubMode, decode_custom_mode
 
 __all__ = ["RunOptions", "RunResult", "HoverTest", "EXIT_PASS", "EXIT_FAIL", "EXIT_INPUT", "EXIT_NO_VEHICLE",
            "EXIT_ABORTED", "EXIT_UNCONFIRMED", "TELEMETRY_MESSAGES"]
@@ -44,9 +45,9 @@ log = logging.getLogger(__name__)
 
 # the exit codes, the vehicle and sensor constants the gates judge and the gate verdicts: flight/gates.py
 ARMED_FLAG = 128
-# PX4 custom modes (MAIN_OFFBOARD: flight/gates.py)
-MAIN_AUTO = 4
-SUB_LOITER, SUB_LAND = 3, 6
+# PX4 custom modes
+MAIN_AUTO = MainMode.AUTO
+SUB_LOITER, SUB_LAND = SubMode.LOITER, SubMode.LAND
 LANDED_ON_GROUND = 1
 
 TELEMETRY_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED",
@@ -113,10 +114,6 @@ class RunResult:
 
 class _Stop(Exception):
     pass
-
-
-def _mode(custom_mode: int) -> tuple[int, int]:
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
 def _wrap(a: float) -> float:
@@ -250,7 +247,7 @@ class HoverTest:
             first = self._heartbeat is None
             self._heartbeat = f
             armed = bool(int(f["base_mode"]) & ARMED_FLAG)
-            mode = _mode(int(f["custom_mode"]))
+            mode = decode_custom_mode(int(f["custom_mode"]))
             if first:  # the state found at connection, not a transition
                 self._event("vehicle_state", armed=armed, main_mode=mode[0], sub_mode=mode[1])
                 self._armed, self._mode = armed, mode
