@@ -74,15 +74,18 @@ _FIXED_INSTANCE = [
 def _fixed_instances(source: str) -> list[tuple[int, str]]:
     import re
 
-    return [(source.count("\n", 0, m.start()) + 1, why) for pattern, why in _FIXED_INSTANCE
-            for m in re.finditer(pattern, source)]
+    lines = source.splitlines()
+    found = [(source.count("\n", 0, m.start()) + 1, why) for pattern, why in _FIXED_INSTANCE
+             for m in re.finditer(pattern, source)]
+    # a number that starts no loop (an option parsed and refused, text matched) says so on its line
+    return [(n, why) for n, why in found if "# no loop" not in lines[n - 1]]
 
 
 def test_the_detector_finds_fixed_instances():
     # negative control for the test below
     src = ('a = 14550 + 3\nrun(["sitl", "up", "--instance", "40"])\nLoop(tmp, instance=61)\n'
            'ap.add_argument("--instance", type=int, default=88)\n"python bench.py --instance 60"\n'
-           'ok = 14550 + n\nrun(["--instance", str(n)])\n')
+           'ok = 14550 + n\nrun(["--instance", str(n)])\nmain(["--instance", "3"])  # no loop: refused\n')
     assert sorted(_fixed_instances(src)) == [(1, "a port base plus a literal instance"),
                                              (2, "--instance with a literal number"),
                                              (3, "instance= with a literal number"),

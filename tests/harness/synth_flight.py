@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Union
 
 from sitl_bridge.vehicle.ulog_writer import ULogEncoder
-from sitl_bridge.vehicle.estimator import quat_from_euler
+from tricopter_gcs.model.frames import euler_to_quat as quat_from_euler
 
 START_US = 1_000_000
 RATE_HZ = 50.0

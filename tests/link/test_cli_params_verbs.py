@@ -108,5 +108,5 @@ def test_waiting_for_a_heartbeat_says_so(loop_instance, capsys):
 
 def test_url_and_instance_exclude_each_other(capsys):
     with pytest.raises(SystemExit) as e:
-        main(["params", "show", "X", "--url", "udpin:127.0.0.1:1", "--instance", "3"])
+        main(["params", "show", "X", "--url", "udpin:127.0.0.1:1", "--instance", "3"])  # no loop: refused
     assert e.value.code == 2 and "not allowed with argument" in capsys.readouterr().err

@@ -27,12 +27,12 @@ def quick_start_block() -> str:
 def test_the_quick_start_block_is_short_and_uses_instance_0():
     block = quick_start_block()
     assert len(block.splitlines()) <= 30
-    assert block.count("--instance 0") == 5  # sitl up, two pushes, two hover tests
+    assert block.count("--instance 0") == 5  # no loop: the README's text (sitl up, two pushes, two hover tests)
     assert "cd " not in block  # from whatever folder the user is in
 
 
 def test_the_quick_start_runs_from_an_empty_folder(tmp_path, loop_instance):
-    block = quick_start_block().replace("--instance 0", f"--instance {loop_instance}")
+    block = quick_start_block().replace("--instance 0", f"--instance {loop_instance}")  # no loop: a free one
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     exe = bin_dir / "tricopter-gcs"
