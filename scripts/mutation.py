@@ -20,6 +20,7 @@ ONE worker (`--max-children 1`): the machine is shared. Details: docs/mutation-t
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import glob
 import json
@@ -50,19 +51,48 @@ def load_config() -> dict:
         return tomllib.load(f)["tool"]["mutmut"]
 
 
-def expand_tests(mod: dict) -> list[str]:
-    """The module's test paths, globs expanded (relative to the repository); a glob matching nothing adds
-    nothing, a plain path that does not exist is an error in the map."""
+#: a test file importing one of these flies the loop (PX4, the bridge: tens of seconds a test): never a fast test
+LOOP_HARNESSES = ("hover_harness", "px4_harness", "vehicle_loop", "report_flight")
+
+
+def _glob(pat: str) -> list[str]:
+    return sorted(glob.glob(pat, root_dir=REPO, recursive=True))
+
+
+def flies_the_loop(path: str) -> bool:
+    import re
+
+    text = (REPO / path).read_text(errors="replace")
+    return bool(re.search(r"^\s*(from|import)\s+(" + "|".join(LOOP_HARNESSES) + r")\b", text, re.M))
+
+
+def expand_tests(mod: dict, left_out: list[str] | None = None) -> list[str]:
+    """The module's test files, globs expanded (relative to the repository; ``tests/**/x.py`` finds x.py in
+    tests/ or any folder under it). A glob matching nothing adds nothing; a plain path that does not exist is
+    an error in the map. Files that import a loop harness are left out (named in ``left_out``)."""
     out: list[str] = []
     for pat in mod.get("tests", []):
         if any(c in pat for c in "*?["):
-            hits = sorted(glob.glob(pat, root_dir=REPO, recursive=True))
-            out += [h for h in hits if h.endswith(".py")]
+            out += [h for h in _glob(pat) if h.endswith(".py")]
         elif (REPO / pat).exists():
             out.append(pat)
         else:
             raise SystemExit(f"mutation.py: [tool.mutmut.modules] names {pat}, which does not exist")
-    return list(dict.fromkeys(out))
+    out = list(dict.fromkeys(out))
+    slow = [t for t in out if flies_the_loop(t)]
+    if left_out is not None:
+        left_out += slow
+    return [t for t in out if t not in slow]
+
+
+def expand_deselect(mod: dict) -> list[str]:
+    """``deselect`` entries ``path-or-glob::test``: one node id per file the glob finds."""
+    out: list[str] = []
+    for d in mod.get("deselect", []):
+        pat, _, rest = d.partition("::")
+        files = _glob(pat) if any(c in pat for c in "*?[") else [pat]
+        out += [f"{f}::{rest}" for f in files]
+    return out
 
 
 def module_prefix(path: str) -> str:
@@ -101,7 +131,7 @@ def run_inner(name: str, sample: int = 1) -> int:
     funcs = mod.get("functions", [])
     tests = expand_tests(mod)
     mdir = Path(MUTANTS) / name
-    selection = tests + [a for d in mod.get("deselect", []) for a in ("--deselect", d)]
+    selection = tests + [a for d in expand_deselect(mod) for a in ("--deselect", d)]
     selection += ["-m", mod.get("marker", "not slow and not sitl")]
 
     import mutmut.configuration as mc
@@ -165,10 +195,155 @@ def run_inner(name: str, sample: int = 1) -> int:
             entry["diff"] = [ln for ln in diff.splitlines()
                              if ln[:1] in "+-" and not ln.startswith(("+++", "---"))]
         mutants.append(entry)
-    out = {"module": name, "path": path, "functions": funcs, "tests": tests,
-           "deselect": mod.get("deselect", []), "sample": sample, "wall_s": round(wall, 1), "mutants": mutants}
+    if mod.get("decorated") and sample == 1:
+        mutants += run_decorated(name, mod, selection)
+        wall = time.monotonic() - t0
+    out = {"module": name, "path": path, "functions": funcs, "decorated": mod.get("decorated", []), "tests": tests,
+           "deselect": expand_deselect(mod), "sample": sample, "wall_s": round(wall, 1), "mutants": mutants}
     (mdir / "result.json").write_text(json.dumps(out, indent=1))
     return 0
+
+
+# ------------------------------------------------------------------------------------------ decorated functions
+# mutmut 3 never mutates a decorated function (a @property breaks its trampolines), and Criterion.passed or
+# PushReport.ok are verdicts. `decorated = ["Class.prop"]` in a module's map: this small AST mutator mutates
+# them, one mutant at a time, in a plain copy (mutants/<module>-decorated/), and runs the module's tests on it.
+_FLIP = {ast.Eq: ast.NotEq, ast.NotEq: ast.Eq, ast.Lt: ast.GtE, ast.GtE: ast.Lt, ast.Gt: ast.LtE, ast.LtE: ast.Gt,
+         ast.Is: ast.IsNot, ast.IsNot: ast.Is, ast.In: ast.NotIn, ast.NotIn: ast.In}
+_BOUNDARY = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt}
+
+
+def _mutations(node: ast.AST) -> list[tuple[str, object]]:
+    """(kind, argument) of every mutation of one node."""
+    out: list[tuple[str, object]] = []
+    if isinstance(node, ast.Compare):
+        for k, op in enumerate(node.ops):
+            if type(op) in _FLIP:
+                out.append(("cmp", (k, _FLIP[type(op)])))
+            if type(op) in _BOUNDARY:
+                out.append(("cmp", (k, _BOUNDARY[type(op)])))
+    elif isinstance(node, ast.BoolOp):
+        out.append(("boolop", None))
+    elif isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.Not, ast.USub)):
+        out.append(("unwrap", "operand"))
+    elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("abs", "bool", "float") \
+            and len(node.args) == 1:
+        out.append(("unwrap", "arg0"))
+    elif isinstance(node, ast.IfExp):
+        out.append(("ifexp", None))
+    elif isinstance(node, ast.Constant):
+        v = node.value
+        if isinstance(v, bool):
+            out.append(("const", not v))
+        elif isinstance(v, (int, float)):
+            out += [("const", v + 1), ("const", v - 1)]
+        elif isinstance(v, str):
+            out.append(("const", f"XX{v}XX"))
+    elif isinstance(node, ast.Return) and node.value is not None and \
+            not isinstance(node.value, (ast.Constant, ast.Compare, ast.UnaryOp)):  # those: the mutants above
+        out.append(("return", None))
+    return out
+
+
+def _apply(fn: ast.AST, index: int, kind: str, arg: object) -> ast.AST:
+    import copy
+
+    fn = copy.deepcopy(fn)
+    nodes = list(ast.walk(fn))
+    target = nodes[index]
+    if kind == "cmp":
+        k, op = arg
+        target.ops[k] = op()
+    elif kind == "boolop":
+        target.op = ast.Or() if isinstance(target.op, ast.And) else ast.And()
+    elif kind == "ifexp":
+        target.body, target.orelse = target.orelse, target.body
+    elif kind == "const":
+        target.value = arg
+    elif kind == "return":
+        target.value = ast.UnaryOp(op=ast.Not(), operand=target.value)
+    elif kind == "unwrap":
+        new = target.operand if arg == "operand" else target.args[0]
+        for parent in nodes:
+            for field, val in ast.iter_fields(parent):
+                if val is target:
+                    setattr(parent, field, new)
+                elif isinstance(val, list):
+                    for i, x in enumerate(val):
+                        if x is target:
+                            val[i] = new
+    return fn
+
+
+def _find_function(tree: ast.Module, qual: str) -> ast.FunctionDef:
+    parts = qual.split(".")
+    body = tree.body
+    node = None
+    for name in parts:
+        node = next(n for n in body if isinstance(n, (ast.ClassDef, ast.FunctionDef)) and n.name == name)
+        body = node.body
+    return node
+
+
+def run_decorated(name: str, mod: dict, selection: list[str]) -> list[dict]:
+    import difflib
+
+    path = mod["path"]
+    work = REPO / MUTANTS / f"{name}-decorated"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    for d in ("tricopter_gcs", "sitl_bridge", "tests"):
+        shutil.copytree(REPO / d, work / d, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy2(REPO / "pyproject.toml", work / "pyproject.toml")
+    src = (REPO / path).read_text()
+    lines = src.splitlines(keepends=True)
+    tree = ast.parse(src)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(PYTHONPATH=str(work), PYTHONDONTWRITEBYTECODE="1")
+    timeout = int(mod.get("timeout_s", 30))
+
+    def pytest_rc() -> int | None:
+        try:
+            return subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+                                   "-o", f"timeout={timeout}", *selection], cwd=work, env=env,
+                                  capture_output=True, text=True, timeout=20 * timeout).returncode
+        except subprocess.TimeoutExpired:
+            return None
+
+    if pytest_rc() != 0:  # the copy itself must pass, or every mutant would look killed
+        raise SystemExit(f"mutation.py: the tests fail on the unmutated copy {work}: no decorated mutants")
+    out = []
+    for qual in mod.get("decorated", []):
+        import copy
+
+        fn = _find_function(tree, qual)
+        plain = copy.deepcopy(fn)   # keeps the file's line numbers
+        plain.decorator_list = []
+        orig_text = ast.unparse(plain).splitlines()
+        pad = " " * fn.col_offset
+        n = 0
+        for index, node in enumerate(ast.walk(plain)):
+            for kind, arg in _mutations(node):
+                n += 1
+                mutant = _apply(plain, index, kind, arg)
+                text = ast.unparse(mutant).splitlines()
+                if text == orig_text:
+                    continue
+                body = "".join(pad + ln + "\n" for ln in text)
+                new = "".join(lines[:fn.lineno - 1]) + body + "".join(lines[fn.end_lineno:])
+                (work / path).write_text(new)
+                rc = pytest_rc()
+                status = "timeout" if rc is None else {0: "survived", 5: "no tests"}.get(rc, "killed")
+                diff = [d for d in difflib.unified_diff(orig_text, text, lineterm="", n=0)
+                        if d[:1] in "+-" and not d.startswith(("+++", "---"))]
+                line = getattr(node, "lineno", fn.lineno)
+                entry = {"name": f"{module_prefix(path)}.{qual}__ast_{n}", "status": status, "line": line}
+                if status not in ("killed", "timeout"):
+                    entry["diff"] = ["-" + pad + d[1:] if d[0] == "-" else "+" + pad + d[1:] for d in diff]
+                out.append(entry)
+    (work / path).write_text(src)
+    return out
 
 
 # ------------------------------------------------------------------------------------------ summary
@@ -201,13 +376,16 @@ def summarise(res: dict, equivalent: list[dict]) -> dict:
             survivors.append(mu)
     scored = counts["total"] - counts["equivalent"] - counts["skipped"]
     score = (counts["killed"] + counts["timeout"]) / scored if scored else None
-    return {"module": res["module"], "path": res["path"], "functions": res["functions"], "tests": res["tests"],
+    return {"module": res["module"], "path": res["path"], "functions": res["functions"],
+            "decorated": res.get("decorated", []), "tests": res["tests"],
             "sample": res.get("sample", 1), "wall_s": res["wall_s"], **counts, "score": None if score is None else round(score, 4),
             "survivors": survivors, "warnings": warnings}
 
 
 def print_summary(s: dict) -> None:
     print(f"\n== {s['module']}: {s['path']}" + (f" ({', '.join(s['functions'])})" if s["functions"] else ""))
+    if s.get("decorated"):
+        print(f"   decorated (mutated by mutation.py's AST mutator, not mutmut): {', '.join(s['decorated'])}")
     print(f"   tests: {', '.join(s['tests']) or '(none)'}")
     if s.get("sample", 1) > 1:
         print(f"   sample: 1/{s['sample']} of the mutants (numbers ending in {SAMPLE_DIGITS[s['sample']][1:]})")
@@ -238,10 +416,10 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    import mutmut
+    from importlib.metadata import version
 
     return {"nproc": os.cpu_count(), "cpu": model or platform.processor(), "python": platform.python_version(),
-            "mutmut": getattr(mutmut, "__version__", "?"),
+            "mutmut": version("mutmut"),
             "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime())}
 
 
@@ -277,8 +455,11 @@ def main(argv: list[str] | None = None) -> int:
         for n in names:
             m = mods[n]
             print(f"{n}: {m['path']}" + (f"  functions {', '.join(m['functions'])}" if m.get("functions") else ""))
-            print(f"    tests (today): {', '.join(expand_tests(m)) or '(none)'}   patterns: {', '.join(m['tests'])}")
-            for d in m.get("deselect", []):
+            slow: list[str] = []
+            print(f"    tests (today): {', '.join(expand_tests(m, slow)) or '(none)'}   patterns: {', '.join(m['tests'])}")
+            for t in slow:
+                print(f"    left out (imports a loop harness): {t}")
+            for d in expand_deselect(m):
                 print(f"    deselected: {d}")
         return 0
 
