@@ -52,6 +52,7 @@ def load_config() -> dict:
 
 
 #: a test file importing one of these flies the loop (PX4, the bridge: tens of seconds a test): never a fast test
+#: (tests/conftest.py marks the same files `loop`; `-m "not loop"` deselects them too)
 LOOP_HARNESSES = ("hover_harness", "px4_harness", "vehicle_loop", "report_flight")
 
 
@@ -63,7 +64,7 @@ def flies_the_loop(path: str) -> bool:
     import re
 
     text = (REPO / path).read_text(errors="replace")
-    return bool(re.search(r"^\s*(from|import)\s+(" + "|".join(LOOP_HARNESSES) + r")\b", text, re.M))
+    return bool(re.search(r"^\s*(from|import)\s+(harness\.)?(" + "|".join(LOOP_HARNESSES) + r")\b", text, re.M))
 
 
 def expand_tests(mod: dict, left_out: list[str] | None = None) -> list[str]:
@@ -132,7 +133,8 @@ def run_inner(name: str, sample: int = 1) -> int:
     tests = expand_tests(mod)
     mdir = Path(MUTANTS) / name
     selection = tests + [a for d in expand_deselect(mod) for a in ("--deselect", d)]
-    selection += ["-m", mod.get("marker", "not slow and not sitl")]
+    # never a loop test (conftest marks them: tests/loop/, an instance fixture, a loop harness imported)
+    selection += ["-m", mod.get("marker", "not slow and not loop")]
 
     import mutmut.configuration as mc
 
