@@ -1,0 +1,80 @@
+"""The rollback's own decisions that no verdict test saw (the survivors of the mutation run on
+`tricopter_gcs/link/param_protocol.py`, docs/mutation-testing.md), against the faulty parameter vehicle on
+loopback UDP:
+
+- a refused rollback set does not stop the rollback: every other touched parameter is still set back (the
+  push stops at its first failure, the rollback must not);
+- the progress callback hears the rollback as "rollback", one tick per parameter;
+- a value that moves again after every re-set gets exactly three read-back rounds (three re-sets), then it
+  is failed.
+"""
+from __future__ import annotations
+
+from harness.param_vehicle import link_to, snapshot_raw, vehicle
+from sitl_bridge.vehicle.param_defaults import default_px4_params
+from tricopter_gcs.link.param_protocol import ProtocolOptions, push
+from tricopter_gcs.px4.params import ParamSet, ParamType
+
+F = ParamType.REAL32
+DEFAULTS = default_px4_params()
+#: one request in flight: the rollback's first (refused) name fails before any other is sent
+ONE_AT_A_TIME = ProtocolOptions(window=1, min_total_s=0.2, settle_s=0.2, set_attempts=5, read_attempts=5,
+                                rollback_attempts=6, name_probe_attempts=5)
+#: no retry on a loaded machine (a retried set would be counted as a round): a request waits 1 s for its answer
+PATIENT = ProtocolOptions(timeout_s=1.0, min_timeout_s=1.0, max_timeout_s=1.0, min_total_s=1.0, settle_s=0.2,
+                          set_attempts=3, read_attempts=3, rollback_attempts=3, name_probe_attempts=3)
+NAMES = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
+
+
+def _six() -> ParamSet:
+    floats = [p for p in DEFAULTS.values() if p.type is F and not p.name.startswith("CA_")][:6]
+    return ParamSet(p.with_value(p.value + 2.0) for p in floats)
+
+
+def test_a_refused_rollback_set_does_not_stop_the_rollback():
+    """The last name of the push is refused (the push stops there and rolls back, latest first); the one
+    before it takes the push's set and refuses the rollback's, so it fails first in the rollback. One set
+    in flight: were the rollback to stop at that failure, the four before it would never be set back."""
+    desired = _six()
+    with vehicle() as r, link_to(r.url) as link:
+        order = [c.name for c in push(link, desired, dry_run=True, opts=ONE_AT_A_TIME).plan.changes]
+        r.reject_sets(order[-1])
+        # the push's set taken, the rollback's refused without a STATUSTEXT: it times out (a failure, where
+        # PX4's "unknown param" text would make it "unknown", which never stops a window)
+        r.reject_sets(order[-2], after_sets=1, text=None)
+        before = snapshot_raw(r)
+        rep = push(link, desired, opts=ONE_AT_A_TIME)
+        assert [c.name for c in rep.plan.changes] == order
+        assert rep.status == "rollback_failed" and rep.failed == (order[-1],)
+        assert rep.rollback.failed == (order[-2],) and rep.rollback.gone == ()
+        assert rep.rollback.restored == (order[-1], *reversed(order[:-2]))
+        after = snapshot_raw(r)
+        assert {n for n in before if after[n] != before[n]} == {order[-2]}
+        assert all(r.sets_of[n] == 2 for n in order[:-2])  # each set, then set back
+
+
+def test_progress_names_each_phase_with_one_tick_per_parameter():
+    desired = _six()
+    ticks: list[tuple[str, int, int]] = []
+    with vehicle() as r, link_to(r.url) as link:
+        refused = [c.name for c in push(link, desired, dry_run=True, opts=ONE_AT_A_TIME).plan.changes][-1]
+        r.reject_sets(refused)
+        rep = push(link, desired, opts=ONE_AT_A_TIME, progress=lambda what, done, total: ticks.append((what, done, total)))
+        assert rep.status == "rolled_back"
+    n = len(desired)
+    assert ticks == ([("plan", k, n) for k in range(1, n + 1)] + [("push", k, n) for k in range(1, n + 1)]
+                     + [("rollback", k, n) for k in range(1, n + 1)])
+
+
+def test_a_value_moved_after_every_re_set_gets_three_read_back_rounds():
+    """A module rewrites MC_ROLL_P after every set. Its sets: the push's (moved after its echo: the final
+    read-back sees it and rolls back), the rollback's, then one re-set per read-back round, three rounds;
+    the fourth read-back finds it moved again and it is failed."""
+    desired = ParamSet(DEFAULTS[n].with_value(DEFAULTS[n].value + 1.0) for n in NAMES)
+    with vehicle() as r, link_to(r.url) as link:
+        r.rewrite_after_sets("MC_ROLL_P", 3.25, after_sets=1, repeat=True)
+        rep = push(link, desired, opts=PATIENT)
+        assert rep.status == "rollback_failed" and rep.failed == ("MC_ROLL_P",)
+        assert rep.rollback.failed == ("MC_ROLL_P",) and sorted(rep.rollback.restored) == ["MC_PITCH_P", "MC_YAW_P"]
+        assert r.sets_of["MC_ROLL_P"] == 1 + 1 + 3
+        assert r.sets_of["MC_PITCH_P"] == r.sets_of["MC_YAW_P"] == 2  # the push's and the rollback's
