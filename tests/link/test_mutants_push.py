@@ -1,0 +1,79 @@
+"""Parts of `push` (tricopter_gcs/link/param_protocol.py) that the verdict tests did not pin, each a survivor
+of the mutation run (docs/mutation-testing.md), against the parameter vehicle on loopback UDP:
+
+- the report of a push that sends nothing (dry run, nothing to do): every field, not only the status;
+- a value that does not fit the vehicle's type: the whole message, and not one PARAM_SET sent;
+- names the vehicle does not have: re-read once more only when the link lost something (a clean link's
+  quick answer is final; a lossy link's is not), counted in reads the vehicle received.
+"""
+from __future__ import annotations
+
+import pytest
+
+from harness.param_vehicle import link_to, lossy, vehicle
+from sitl_bridge.vehicle.param_defaults import default_px4_params
+from tricopter_gcs.errors import InputError
+from tricopter_gcs.link.param_protocol import ProtocolOptions, push
+from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType
+
+I, F = ParamType.INT32, ParamType.REAL32
+DEFAULTS = default_px4_params()
+FAST = ProtocolOptions(min_total_s=0.2, settle_s=0.2, set_attempts=5, read_attempts=5, rollback_attempts=6,
+                       name_probe_attempts=5)
+#: a request waits 0.5 s for its answer: no retry of a present name on a loaded machine, so reads can be counted
+COUNTED = ProtocolOptions(timeout_s=0.5, min_timeout_s=0.5, max_timeout_s=0.5, min_total_s=0.0, settle_s=0.1,
+                          read_attempts=6, name_probe_attempts=6, quick_absent_attempts=2, quick_absent_s=0.0)
+
+
+@pytest.mark.parametrize("mode", ["dry_run", "nothing_to_do"])
+def test_a_push_that_sends_nothing_reports_nothing_done(mode):
+    roll = DEFAULTS["MC_ROLL_P"]
+    value = roll.value + 1.0 if mode == "dry_run" else roll.value
+    desired = ParamSet([roll.with_value(value), PX4Param("NO_SUCH_PARAM", 1, I)])
+    with vehicle() as r, link_to(r.url) as link:
+        rep = push(link, desired, dry_run=mode == "dry_run", opts=FAST)
+        assert r.sets_of == {}
+    assert rep.status == mode and rep.ok is True
+    assert (rep.stages, rep.verified, rep.failed, rep.appeared) == ((), (), (), ())
+    assert rep.unknown == ("NO_SUCH_PARAM",)
+    assert (rep.rebooted, rep.verified_after_reboot, rep.rollback, rep.backup) == (False, None, None, None)
+    assert (rep.n_sets_sent, rep.n_retries, dict(rep.mismatches)) == (0, 0, {})
+    assert rep.warnings == (() if mode == "dry_run" else ("1 parameter(s) not on the vehicle",))
+    assert [c.name for c in rep.plan.changes] == (["MC_ROLL_P"] if mode == "dry_run" else [])
+
+
+def test_a_value_that_does_not_fit_the_vehicle_type_is_refused_before_any_set():
+    desired = ParamSet([DEFAULTS["MC_ROLL_P"].with_value(7.0), PX4Param("CA_ROTOR_COUNT", 3.5, F),
+                        PX4Param("SYS_AUTOSTART", 4001.25, F)])
+    with vehicle() as r, link_to(r.url) as link:
+        with pytest.raises(InputError) as exc:
+            push(link, desired, opts=FAST)
+        assert r.sets_of == {}
+    assert str(exc.value) == ("2 value(s) do not fit the vehicle's parameter types, e.g. CA_ROTOR_COUNT = 3.5 "
+                              "(REAL32 in the file, INT32 on the vehicle); nothing sent")
+
+
+def test_an_absent_name_on_a_clean_link_is_not_read_again():
+    """One present name, one absent: the plan reads each (the absent one twice, quick_absent_attempts: every
+    other name answered at once), the push sets the present one, asks once more for the absent one (two
+    quick reads), and the final read-back reads the present one: 1 + 2 + 2 + 1 reads. A re-read of the absent
+    name after the plan (what a lossy link gets) would add name_probe_attempts = 6."""
+    desired = ParamSet([DEFAULTS["MC_ROLL_P"].with_value(7.0), PX4Param("NO_SUCH_PARAM", 1, I)])
+    with vehicle() as r, link_to(r.url) as link:
+        rep = push(link, desired, opts=COUNTED)
+        assert rep.status == "done" and rep.verified == ("MC_ROLL_P",) and rep.unknown == ("NO_SUCH_PARAM",)
+        assert r.received.get("PARAM_REQUEST_READ", 0) == 1 + 2 + 2 + 1
+        assert r.sets_of == {"MC_ROLL_P": 1}
+
+
+def test_an_absent_name_on_a_lossy_link_is_read_again_and_the_push_completes():
+    names = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
+    desired = ParamSet([*(DEFAULTS[n].with_value(DEFAULTS[n].value + 1.0) for n in names),
+                        PX4Param("NO_SUCH_PARAM", 1, I)])
+    # a small vehicle: the push re-lists it for the absent name (a lossy link), 30 % of datagrams lost each way
+    small = ParamSet([DEFAULTS[n] for n in (*names, "CA_ROTOR_COUNT", "SYS_AUTOSTART", "MPC_XY_P", "MPC_Z_P")])
+    with vehicle(params=small) as r, lossy(r.port, drop=0.3, seed=3) as px, link_to(px.url) as link:
+        rep = push(link, desired, opts=FAST)
+        assert rep.status == "done" and sorted(rep.verified) == sorted(names) and rep.unknown == ("NO_SUCH_PARAM",)
+        assert "NO_SUCH_PARAM" not in r.sets_of
+        assert all(r.server.value(n) == DEFAULTS[n].value + 1.0 for n in names)
