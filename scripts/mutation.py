@@ -123,8 +123,10 @@ def in_scope(name: str, path: str, funcs: list[str], sample: int = 1) -> bool:
 
 
 # ------------------------------------------------------------------------------------------ one module (child)
-def run_inner(name: str, sample: int = 1) -> int:
-    """In its own process: configure mutmut for module ``name`` and run it, then write result.json."""
+def run_inner(name: str, sample: int = 1, survivors: bool = False) -> int:
+    """In its own process: configure mutmut for module ``name`` and run it, then write result.json.
+    ``survivors``: test again only the mutants the last run left alive (mutants/<module>/result.json), with the
+    tests as they are now; the others keep their result."""
     os.chdir(REPO)
     cfg_all = load_config()
     mod = cfg_all["modules"][name]
@@ -165,6 +167,13 @@ def run_inner(name: str, sample: int = 1) -> int:
     names = [function_glob(path, f, sample) for f in funcs] if funcs or sample > 1 else []
     if sample > 1 and not funcs:
         names = [function_glob(path, None, sample)]
+    last = None
+    if survivors:
+        last = json.loads((mdir / "result.json").read_text())
+        names = [m["name"] for m in last["mutants"] if m["status"] not in KILLED | TIMEOUT and "__ast_" not in m["name"]]
+        if not names:
+            print("mutation.py: no survivors left to test", file=sys.stderr)
+            return 0
     t0 = time.monotonic()
     try:
         _run(names, 1)
@@ -198,7 +207,13 @@ def run_inner(name: str, sample: int = 1) -> int:
                              if ln[:1] in "+-" and not ln.startswith(("+++", "---"))]
         mutants.append(entry)
     if mod.get("decorated") and sample == 1:
-        mutants += run_decorated(name, mod, selection)
+        if last is not None:  # the decorated mutants: only the survivors again, the others as they were
+            keep = [m for m in last["mutants"] if "__ast_" in m["name"]]
+            again = {m["name"] for m in keep if m["status"] not in KILLED | TIMEOUT}
+            mutants += [m for m in keep if m["name"] not in again]
+            mutants += [m for m in run_decorated(name, mod, selection) if m["name"] in again]
+        else:
+            mutants += run_decorated(name, mod, selection)
         wall = time.monotonic() - t0
     out = {"module": name, "path": path, "functions": funcs, "decorated": mod.get("decorated", []), "tests": tests,
            "deselect": expand_deselect(mod), "sample": sample, "wall_s": round(wall, 1), "mutants": mutants}
@@ -440,12 +455,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", type=int, choices=sorted(SAMPLE_DIGITS), default=1,
                     help="test a fixed 1/K of the mutants (those whose number ends in 0 or 5 for K=5, ...): "
                          "a quicker estimate of the score, for CI")
+    ap.add_argument("--survivors", action="store_true",
+                    help="with the last run's mutants/<module>/ (implies --keep): test again only the mutants it "
+                         "left alive, with today's tests (after writing tests for them)")
     ap.add_argument("--list", action="store_true", help="print the module -> tests map and exit")
     ap.add_argument("--verbose", action="store_true", help="show mutmut's own output")
     ap.add_argument("--inner", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.inner:
-        return run_inner(a.inner, a.sample)
+        return run_inner(a.inner, a.sample, a.survivors)
 
     cfg = load_config()
     mods = cfg["modules"]
@@ -478,7 +496,9 @@ def main(argv: list[str] | None = None) -> int:
             if not a.json:
                 print_summary(s)
             continue
-        if not a.keep and mdir.exists():
+        if a.survivors and not (mdir / "result.json").exists():
+            ap.error(f"--survivors: no earlier run of {n} (mutants/{n}/result.json)")
+        if not (a.keep or a.survivors) and mdir.exists():
             shutil.rmtree(mdir)
         mdir.mkdir(parents=True, exist_ok=True)
         env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
@@ -486,7 +506,8 @@ def main(argv: list[str] | None = None) -> int:
         log = mdir.parent / f"{n}.log"
         t0 = time.monotonic()
         with open(log, "w") as lf:
-            p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--inner", n, "--sample", str(a.sample)], cwd=REPO, env=env,
+            p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--inner", n, "--sample", str(a.sample)]
+                               + (["--survivors"] if a.survivors else []), cwd=REPO, env=env,
                                stdout=None if a.verbose else lf, stderr=subprocess.STDOUT if not a.verbose else None)
         total_wall = time.monotonic() - t0
         rf = mdir / "result.json"
