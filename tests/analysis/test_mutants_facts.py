@@ -190,3 +190,11 @@ def test_the_messages_table_keeps_the_200_most_severe(log):
     rows = _tables(s)["Logged messages (most severe first)"]["rows"]
     assert len(rows) == 200 and rows[0] == [2.4, "ERROR", "the error"] and rows[-1] == [1.98, "INFO", "info 198"]
     assert (s["numbers"]["messages"], s["numbers"]["errors"], s["numbers"]["warnings"]) == (201, 1, 0)
+
+
+def test_status_without_a_vehicle_type_field_gives_no_type(log):
+    """Neither vehicle_type nor is_rotary_wing logged: the type is unknown (None), the rest as before."""
+    d = load_ulog(log)
+    vs = {k: v for k, v in d.topics["vehicle_status"].items() if k != "vehicle_type"}
+    n = facts(dataclasses.replace(d, topics={**d.topics, "vehicle_status": vs}))["numbers"]
+    assert n["vehicle_type"] is None and (n["armed_s"], n["failsafes"]) == (1.5, 1)
