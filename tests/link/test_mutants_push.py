@@ -4,7 +4,9 @@ of the mutation run (docs/mutation-testing.md), against the parameter vehicle on
 - the report of a push that sends nothing (dry run, nothing to do): every field, not only the status;
 - a value that does not fit the vehicle's type: the whole message, and not one PARAM_SET sent;
 - names the vehicle does not have: re-read once more only when the link lost something (a clean link's
-  quick answer is final; a lossy link's is not), counted in reads the vehicle received.
+  quick answer is final; a lossy link's is not), counted in reads the vehicle received;
+- the sets counted in the report are the sets the vehicle received;
+- a parameter that needs a reboot: the vehicle is rebooted only when the push is asked to.
 """
 from __future__ import annotations
 
@@ -63,6 +65,7 @@ def test_an_absent_name_on_a_clean_link_is_not_read_again():
         rep = push(link, desired, opts=COUNTED)
         assert rep.status == "done" and rep.verified == ("MC_ROLL_P",) and rep.unknown == ("NO_SUCH_PARAM",)
         assert r.received.get("PARAM_REQUEST_READ", 0) == 1 + 2 + 2 + 1
+        assert r.received.get("PARAM_REQUEST_LIST", 0) == 0  # a clean link's quick answer: no re-list
         assert r.sets_of == {"MC_ROLL_P": 1}
 
 
@@ -77,3 +80,29 @@ def test_an_absent_name_on_a_lossy_link_is_read_again_and_the_push_completes():
         assert rep.status == "done" and sorted(rep.verified) == sorted(names) and rep.unknown == ("NO_SUCH_PARAM",)
         assert "NO_SUCH_PARAM" not in r.sets_of
         assert all(r.server.value(n) == DEFAULTS[n].value + 1.0 for n in names)
+
+
+def test_the_sets_counted_are_the_sets_the_vehicle_received():
+    names = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
+    desired = ParamSet(DEFAULTS[n].with_value(DEFAULTS[n].value + 1.0) for n in names)
+    with vehicle() as r, link_to(r.url) as link:
+        rep = push(link, desired, opts=FAST)
+        assert rep.status == "done"
+        assert rep.n_sets_sent == sum(r.sets_of.values()) >= 3  # loopback loses nothing: every set arrived
+        assert rep.n_retries == rep.n_sets_sent - 3
+
+
+@pytest.mark.parametrize("reboot", [False, True])
+def test_a_reboot_only_when_asked_and_only_when_a_parameter_needs_it(tmp_path, reboot):
+    """SYS_AUTOSTART needs a reboot: without reboot=True it is set and verified, the vehicle is not rebooted
+    and the report lists it as needing one. With reboot=True but no such parameter: no reboot either."""
+    desired = ParamSet([PX4Param("SYS_AUTOSTART", 14001, I), DEFAULTS["MC_ROLL_P"].with_value(7.0)])
+    needs = {"SYS_AUTOSTART"}
+    if reboot:
+        desired = ParamSet([DEFAULTS["MC_ROLL_P"].with_value(7.0)])
+    with vehicle(persist_path=tmp_path / "p.params") as r, link_to(r.url) as link:
+        rep = push(link, desired, reboot=reboot, reboot_required=needs, opts=FAST)
+        assert rep.status == "done" and r.reboots == 0
+        assert (rep.rebooted, rep.verified_after_reboot) == (False, None)
+        assert rep.reboot_required == (() if reboot else ("SYS_AUTOSTART",))
+        assert sorted(rep.verified) == sorted(desired.keys())
