@@ -101,6 +101,10 @@ def test_the_refusal_names_what_the_log_says_it_is(params, listed):
     # the angular rate comes from vehicle_angular_velocity or, without it, the gyro in sensor_combined
     ({k: v for k, v in _without("vehicle_angular_velocity").items() if k != "sensor_combined"}
      | {"sensor_combined": ("accelerometer_m_s2[0]",)}, "vehicle_angular_velocity"),
+    # vehicle_angular_velocity logged without its xyz field does not count either
+    ({k: v for k, v in ALL_TOPICS.items() if k != "sensor_combined"}
+     | {"sensor_combined": ("accelerometer_m_s2[0]",), "vehicle_angular_velocity": ("timestamp_sample",)},
+     "vehicle_angular_velocity"),
     ({}, "actuator_motors, actuator_servos, sensor_combined, vehicle_angular_velocity"),
 ])
 def test_a_tricopter_log_without_a_needed_topic_names_it(topics, missing):

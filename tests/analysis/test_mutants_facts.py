@@ -198,3 +198,12 @@ def test_status_without_a_vehicle_type_field_gives_no_type(log):
     vs = {k: v for k, v in d.topics["vehicle_status"].items() if k != "vehicle_type"}
     n = facts(dataclasses.replace(d, topics={**d.topics, "vehicle_status": vs}))["numbers"]
     assert n["vehicle_type"] is None and (n["armed_s"], n["failsafes"]) == (1.5, 1)
+
+
+def test_status_without_nav_state_is_no_status(log):
+    """A vehicle_status without nav_state cannot give modes: the section says the flight is unknown."""
+    d = load_ulog(log)
+    vs = {k: v for k, v in d.topics["vehicle_status"].items() if k != "nav_state"}
+    s = facts(dataclasses.replace(d, topics={**d.topics, "vehicle_status": vs}))
+    assert s["notes"] == ["no vehicle_status: arming, modes and failsafes are unknown"]
+    assert "armed_s" not in s["numbers"] and s["figures"] == []
