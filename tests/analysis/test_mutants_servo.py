@@ -44,3 +44,12 @@ def test_every_verdict_line_in_full():
     s = _servo(1.0, 0.125, None)
     assert s["notes"] == ["servo direction correct (effectiveness +1.00 +- 0.12)"]
     assert s["numbers"] == {"reversed": False, "mis_trimmed": False}
+
+
+def test_a_hover_section_without_numbers_gives_no_trim_verdict():
+    """The hover section did not apply (no numbers at all): the direction is judged, the trim is not."""
+    ident = mc.Identification(section("identification", "Identification"), {"servo_effectiveness": (1.0, 0.125)})
+    for hover in ({}, {"available": False}):
+        s = mc.servo_sanity(ident, hover, V, 0.0625)
+        assert s["notes"] == ["servo direction correct (effectiveness +1.00 +- 0.12)"]
+        assert s["numbers"] == {"reversed": False, "mis_trimmed": False}
