@@ -206,6 +206,13 @@ def run_inner(name: str, sample: int = 1, survivors: bool = False) -> int:
             entry["diff"] = [ln for ln in diff.splitlines()
                              if ln[:1] in "+-" and not ln.startswith(("+++", "---"))]
         mutants.append(entry)
+    if last is not None:
+        # mutmut forgets every result when one of its cache files changes (pyproject.toml among them): a mutant
+        # not tested again keeps the last run's result
+        before = {m["name"]: m for m in last["mutants"] if "__ast_" not in m["name"]}
+        again = set(names)
+        mutants = [before[m["name"]] if m["name"] not in again and m["status"] in SKIPPED and m["name"] in before
+                   else m for m in mutants]
     if mod.get("decorated") and sample == 1:
         if last is not None:  # the decorated mutants: only the survivors again, the others as they were
             keep = [m for m in last["mutants"] if "__ast_" in m["name"]]
