@@ -207,3 +207,12 @@ def test_status_without_nav_state_is_no_status(log):
     s = facts(dataclasses.replace(d, topics={**d.topics, "vehicle_status": vs}))
     assert s["notes"] == ["no vehicle_status: arming, modes and failsafes are unknown"]
     assert "armed_s" not in s["numbers"] and s["figures"] == []
+
+
+def test_a_level_outside_syslog_is_shown_as_its_number(log):
+    """A logged level the syslog names do not cover (a damaged or foreign log: '9') is listed by its number,
+    and is neither an error nor a warning."""
+    d = load_ulog(log)
+    s = facts(dataclasses.replace(d, messages=[LoggedMessage(d.start_s + 0.5, 9, "odd level")]))
+    assert _tables(s)["Logged messages (most severe first)"]["rows"] == [[0.5, "9", "odd level"]]
+    assert (s["numbers"]["messages"], s["numbers"]["errors"], s["numbers"]["warnings"]) == (1, 0, 0)
