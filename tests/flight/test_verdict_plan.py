@@ -461,6 +461,9 @@ MESSAGES = [
     (toml(envelope="box_half_m = 50.5"), "envelope.box_half_m = 50.5: expected <= 50"),
     (toml(takeoff="height_m = 0"), "segment[1].height_m = 0: expected > 0"),
     ("plan = 3\n" + toml().replace('[plan]\nname = "v"\n', ""), "plan = 3: expected a table"),
+    ("envelope = 3\n" + toml().replace("[envelope]\n", "", 1), "envelope = 3: expected a table"),
+    ("gates = 3\n" + toml().replace("[gates]\n", "", 1), "gates = 3: expected a table"),
+    ("criteria = 3\n" + toml().replace("[criteria]\n", "", 1), "criteria = 3: expected a table"),
     (toml(criteria="motor_pct = 5"), "criteria.motor_pct = 5: unknown key (wrong unit? this key is "
                                      "motor_headroom_min) (known: height_max_m, height_rms_m, hold_max_m, hold_rms_m, "
                                      "motor_headroom_min, overshoot_pct, rise_s, servo_spread_max, servo_trim_max, "
@@ -500,6 +503,8 @@ MESSAGES = [
     (toml(segments=_T + _L + _H + _L), "segment[2].type = 'land': takeoff only first, land only last"),
     (toml(hold=STEP.format("dy_m = -0.85")), "segment[3] set-point x_m, y_m = (0.0, -0.85): outside 80 % of the "
                                              "envelope box (envelope.box_half_m = 1)"),
+    (toml(hold=STEP.format("dx_m = 0.85001\ndy_m = 0.10001")), "segment[3] set-point x_m, y_m = (0.85, 0.1): "
+                                                                "outside 80 % of the envelope box (envelope.box_half_m = 1)"),
     (toml(envelope="max_height_m = 1.0", takeoff="height_m = 0.90001\nclimb_m_s = 0.5"),
      "segment[1] set-point height_m = 0.9: above 90 % of envelope.max_height_m (1)"),
     (toml(envelope="min_height_m = 0.2", takeoff="height_m = 0.24999\nclimb_m_s = 0.5"),
@@ -518,3 +523,12 @@ def test_every_refusal_is_its_whole_line(tmp_path, text, line):
 def test_a_plan_without_a_plan_table_is_named_after_its_file(tmp_path):
     p = load(tmp_path, toml().replace('[plan]\nname = "v"\n', ""))
     assert (p.name, p.description, p.setpoints, p.setpoint_rate_hz) == ("plan", "", "offboard", 10.0)
+
+
+def test_a_plan_text_without_a_source_is_named_plan_in_brackets():
+    from tricopter_gcs.flight.plan import parse_plan
+
+    with pytest.raises(InputError) as ei:
+        parse_plan(toml(envelope="box_half_m = 0.04"))
+    assert str(ei.value) == "<plan>: envelope.box_half_m = 0.04: expected >= 0.05"
+    assert parse_plan(toml()).source == "<plan>"

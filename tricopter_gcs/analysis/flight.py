@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from tricopter_gcs.analysis.base import (
-    armed_at, euler_from_q, field, figure, finite, has, missing, mode_at, mode_name, per_mode_stats,
+    armed_at, euler_from_q, flight_start_s, parameter_changes, field, figure, finite, has, missing, mode_at, mode_name, per_mode_stats,
     quat_array, resample, rms, section, series, table, wrap_pi,
 )
 from tricopter_gcs.analysis.ulog_loader import ULogData
@@ -165,11 +165,22 @@ def parameters(d: ULogData, meant: Mapping[str, float] | None = None, meant_sour
     rows = [r for r in _param_rows(p, defaults) if r[2] is not None]
     unknown = [k for k in p if k not in defaults]
     s["numbers"].update({"parameters": len(p), "non_default": len(rows), "not_in_defaults": len(unknown),
-                         "changed_in_flight": len(d.changed_parameters), "defaults_from": src})
+                         "defaults_from": src})
     s["tables"].append(table(f"Non-default parameters (against {src})", ["name", "value", "default"], rows))
-    if d.changed_parameters:
-        s["tables"].append(table("Parameters changed during the log", ["t [s]", "name", "value"],
-                                 [[t - d.start_s, k, v] for t, k, v in d.changed_parameters[:300]]))
+    changes = parameter_changes(d)
+    flown_from = flight_start_s(d)
+    if d.boot_parameters:
+        s["notes"].append("values as flown: the boot values plus the changes logged before the flight started"
+                          + (f" ({flown_from - d.start_s:.2f} s)" if flown_from is not None else " (all: the log never flies)"))
+    s["numbers"]["changed_during_log"] = len(changes)
+    s["numbers"]["changed_in_flight"] = sum(1 for c in changes if c["when"] == "in flight")
+    if changes:
+        s["tables"].append(table("Parameters changed during the log", ["t [s]", "name", "from", "to", "when"],
+                                 [[c["t_s"] - d.start_s, c["name"], c["old"], c["new"], c["when"]] for c in changes[:300]]))
+    for c in changes:
+        if c["when"] == "in flight":
+            s["notes"].append(f"{c['name']} changed in flight at {c['t_s'] - d.start_s:.2f} s: {c['old']} -> {c['new']} "
+                              "(the model sections use the value at take-off)")
     if meant is not None:
         diff = []
         for k in sorted(meant):
@@ -184,9 +195,11 @@ def parameters(d: ULogData, meant: Mapping[str, float] | None = None, meant_sour
     return s
 
 
+#: (kind, measured topic, set-point topic, display unit); attitude and rates are shown in degrees as Flight
+#: Review shows them, while the section's numbers stay in SI (rad, rad/s)
 _TRACK = [
-    ("attitude", "vehicle_attitude", "vehicle_attitude_setpoint", "rad"),
-    ("rates", "vehicle_angular_velocity", "vehicle_rates_setpoint", "rad/s"),
+    ("attitude", "vehicle_attitude", "vehicle_attitude_setpoint", "deg"),
+    ("rates", "vehicle_angular_velocity", "vehicle_rates_setpoint", "deg/s"),
     ("position", "vehicle_local_position", "vehicle_local_position_setpoint", "m"),
     ("velocity", "vehicle_local_position", "vehicle_local_position_setpoint", "m/s"),
 ]
@@ -254,18 +267,21 @@ def tracking(d: ULogData) -> dict:
             s["notes"].append(f"{kind}: no armed samples with a finite set-point")
             continue
         any_ok = True
-        df = pd.DataFrame(err, columns=axes)
+        for i, ax in enumerate(axes):
+            s["numbers"][f"{kind}_{ax}_rms"] = finite(rms(err[:, i]))
+        k = math.degrees(1.0) if unit.startswith("deg") else 1.0
+        df = pd.DataFrame(err * k, columns=axes)
         modes = mode_at(d, t)
         for r in per_mode_stats(df, modes):
             rows_all.append([kind, r[0], r[1], r[2], r[3], r[4], unit])
-        for i, ax in enumerate(axes):
-            s["numbers"][f"{kind}_{ax}_rms"] = finite(rms(err[:, i]))
         tt = t - d.start_s
         s["figures"].append(figure(f"track_{kind}", f"{kind.capitalize()} and set-point", "t [s]", [
-            {"ylabel": f"{ax} [{unit}]", "series": [series("measured", tt, meas[:, i]), series("set-point", tt, spv[:, i], style="--")]}
+            {"ylabel": f"{ax} [{unit}]", "series": [series("measured", tt, meas[:, i] * k),
+                                                    series("set-point", tt, spv[:, i] * k, style="--")]}
             for i, ax in enumerate(axes)
         ]))
-    s["tables"].append(table("Tracking error per flight mode (armed)", ["quantity", "mode", "axis", "samples", "RMS", "max |e|", "unit"], rows_all))
+    s["tables"].append(table("Tracking error per flight mode (armed; the numbers above in rad, rad/s, m, m/s)",
+                             ["quantity", "mode", "axis", "samples", "RMS", "max |e|", "unit"], rows_all))
     if not any_ok:
         s["available"] = False
         s["reason"] = "no measured/set-point pair in the log: " + "; ".join(s["notes"])

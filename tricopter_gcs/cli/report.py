@@ -53,13 +53,25 @@ def run(args: argparse.Namespace) -> int:
 
     load_thresholds(args.thresholds)
     load_vehicle(args.vehicle)
+    if args.scheduler is not None:
+        from tricopter_gcs.parallel import parse_scheduler
+
+        parse_scheduler(args.scheduler)
+    from tricopter_gcs.io import check_output_dir, check_output_file
+
+    check_output_dir(args.out)
+    if args.fit_vehicle:
+        check_output_file(args.fit_vehicle, "--fit-vehicle")
     if len(args.logs) == 1:
         if args.against:
             rep = build_report(args.logs[0], opts)
             other = build_report(args.against, opts)
-            rep["comparison"] = compare(rep, other)
+            from tricopter_gcs.analysis.report import output_names
+
+            (stem, la), (_, lb) = output_names([args.logs[0], args.against])
+            rep["comparison"] = compare(rep, other, labels=(la, lb))
+            rep["label"] = la
             out = Path(args.out)
-            stem = Path(args.logs[0]).stem
             files = {"json": str(write_text_atomic(out / f"{stem}.report.json", render.to_json(rep))),
                      "md": str(write_text_atomic(out / f"{stem}.md", render.markdown(rep))),
                      "html": str(write_text_atomic(out / f"{stem}.html", render.html(rep)))}
@@ -112,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_one(path: str, code: int, files: dict, rep: dict | None, summary: dict | None = None) -> None:
     w = sys.stdout.write
-    failed = (rep or {}).get("failed") if rep else (summary or {}).get("failed", [])
-    w(f"{path}: {'check failed: ' + ', '.join(failed) if code == 1 else 'report written'}\n")
+    verdict = (rep or summary or {}).get("verdict") or ""
+    w(f"{path}: {verdict}\n")
     for k, v in files.items():
         w(f"  {k}: {v}\n")

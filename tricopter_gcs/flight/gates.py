@@ -93,6 +93,11 @@ class SensorInputs:
     arming_failures: tuple[str, ...] = ()   # STATUSTEXTs saying an arming check failed
     battery_pct: float | None = None
     min_battery_pct: float = 50.0       # plan.gates.min_battery_pct
+    #: freshness windows per sensor where the link's measured periods widen them (a slow link: the runner's
+    #: link budget, flight/link_budget.py); None: ``window_s``
+    window_flow_s: float | None = None
+    window_range_s: float | None = None
+    window_position_s: float | None = None
 
 
 def arming_failures(texts: Iterable[str]) -> tuple[str, ...]:
@@ -103,19 +108,22 @@ def arming_failures(texts: Iterable[str]) -> tuple[str, ...]:
 def readiness_gates(i: SensorInputs) -> list[Gate]:
     """optical_flow, range_finder, local_position, arming_checks, battery (in this order)."""
     now, gw = i.now_s, i.window_s
+    w_flow = gw if i.window_flow_s is None else i.window_flow_s
+    w_range = gw if i.window_range_s is None else i.window_range_s
+    w_pos = gw if i.window_position_s is None else i.window_position_s
     present, health = i.sensors_present, i.sensors_health
     out: list[Gate] = []
-    flow_ok = fresh(now, i.t_flow_s, gw) and _reported_healthy(present, health, SENSOR_OPTICAL_FLOW)
+    flow_ok = fresh(now, i.t_flow_s, w_flow) and _reported_healthy(present, health, SENSOR_OPTICAL_FLOW)
     out.append(Gate("optical_flow", flow_ok,
                     "optical flow arriving and healthy" if flow_ok else
-                    f"no healthy optical flow within {gw:g} s (last message "
+                    f"no healthy optical flow within {w_flow:.2g} s (last message "
                     f"{'never' if i.t_flow_s is None else f'{now - i.t_flow_s:.2f} s ago'}, SYS_STATUS health "
                     f"{'ok' if health & SENSOR_OPTICAL_FLOW else 'bad'})", {"quality": i.flow_quality}))
-    range_ok = fresh(now, i.t_range_s, gw) and _reported_healthy(present, health, SENSOR_LASER)
+    range_ok = fresh(now, i.t_range_s, w_range) and _reported_healthy(present, health, SENSOR_LASER)
     out.append(Gate("range_finder", range_ok, "range finder valid and within its limits" if range_ok else
-                    f"no valid range reading within {gw:g} s"))
+                    f"no valid range reading within {w_range:.2g} s"))
     est = i.estimator_flags
-    pos_ok = fresh(now, i.t_position_s, gw) and (est is None or bool(est & EST_POS_HORIZ_REL))
+    pos_ok = fresh(now, i.t_position_s, w_pos) and (est is None or bool(est & EST_POS_HORIZ_REL))
     out.append(Gate("local_position", pos_ok,
                     ("local position valid" + (" (ESTIMATOR_STATUS: relative horizontal position)"
                                                if est is not None else "")) if pos_ok else
@@ -164,9 +172,11 @@ def parameters_gate(rows: Sequence[Mapping[str, Any]], path: str, n_equal: int, 
 
 
 def parameters_gate_without_link(path: str | None) -> Gate:
-    """No parameter link: passes only when no configuration file is to be compared."""
-    return Gate("parameters", path is None,
-                "no parameter link given" + ("" if path is None else f": cannot compare with {path}"))
+    """No parameter link (``--link-url none``): the operator chose to fly without the comparison, so the gate
+    is skipped, and says what was not compared."""
+    return Gate("parameters", True, "skipped: no parameter link (--link-url none)" +
+                ("" if path is None else f"; the vehicle's parameters are not compared with {path}"),
+                {"skipped": True})
 
 
 def output_channels(values: Mapping[str, float]) -> tuple[list[int], list[int]] | None:
