@@ -27,6 +27,7 @@ from typing import Any, Callable, Hashable, Iterable, Mapping
 
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link.param_wire import param_id_str, param_value_raw
+from tricopter_gcs.link.request_window import LinkTiming, link_timing
 from tricopter_gcs.px4.param_codec import decode_bits, encode_bits
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType, UploadPlan, plan_upload
 
@@ -63,13 +64,17 @@ class VehicleArmedError(InputError):
 
 @dataclass(frozen=True)
 class ProtocolOptions:
-    """Timing and retry policy. Timeouts grow by ``backoff`` per attempt up to ``max_timeout_s``."""
+    """Timing and retry policy.
 
-    window: int = 16  # requests in flight
+    Per-request timeouts come from the link's measured round trip and the number of requests in flight adapts
+    between 1 and ``window`` (:mod:`tricopter_gcs.link.request_window`), so a link that queues (a narrow radio)
+    is not flooded with retries."""
+
+    window: int = 16  # most requests in flight
     timeout_s: float = 0.1  # first per-request timeout until round trips have been measured
-    min_timeout_s: float = 0.03  # lower bound of the adaptive timeout (4 x smoothed round trip + 10 ms)
+    min_timeout_s: float = 0.03  # lower bound of the adaptive timeout
     backoff: float = 1.5
-    max_timeout_s: float = 0.5
+    max_timeout_s: float = 0.5  # cap of the grown timeout, unless 2 x the measured one is larger
     set_attempts: int = 8  # PARAM_SET attempts per parameter before the final verification read
     read_attempts: int = 10  # PARAM_REQUEST_READ attempts (by index or name) per parameter
     name_probe_attempts: int = 10  # reads of a name that may not exist (unknown names get no reply)
@@ -78,10 +83,14 @@ class ProtocolOptions:
     list_first_timeout_s: float = 2.0  # no first PARAM_VALUE after a list request within this: resend
     list_requests: int = 3
     link_timeout_s: float = 5.0  # nothing at all from the vehicle for this long: link lost
+    #: a rollback keeps trying this long without any message from the vehicle before it gives up (a link
+    #: that was cut part-way through a push and comes back is rolled back)
+    rollback_link_timeout_s: float = 30.0
     max_stages: int = 3  # re-list rounds for parameters that appear later
     reboot_timeout_s: float = 30.0
-    #: after the last PARAM_SET of a push or a rollback, wait this long for any delayed (retried or duplicated)
-    #: set still on its way, then read every touched parameter back once more
+    #: after the last PARAM_SET of a push or a rollback, wait this long (at least 2 x the measured timeout:
+    #: retries may still be queued on a slow link) for any delayed set still on its way, then read every
+    #: touched parameter back once more
     settle_s: float = 0.3
 
     min_total_s: float = 1.5  # a request fails only after its attempts AND this long (a busy or starved host)
@@ -92,17 +101,24 @@ class ProtocolOptions:
     #: (PWM_MAIN_MIN/MAX/DIS, PWM_MAIN_TIM2): without this every push waited 2 x 1.5 s for them.
     quick_absent_attempts: int = 3
     quick_absent_s: float = 0.15
+    #: called often by every wait of the protocol; a true return (a reason, e.g. "SIGINT") raises
+    #: :class:`Interrupted` there (the CLI's signal handlers set it)
+    cancel: Callable[[], Any] | None = field(default=None, compare=False)
 
-    def attempt_timeout_s(self, attempt: int, rtt_s: float | None = None) -> float:
-        """Timeout of attempt ``attempt`` (0-based): 4 x smoothed round trip + 10 ms (within
-        [min_timeout_s, timeout_s]) grown by ``backoff`` per attempt, capped at 10 x the round trip (at least
-        0.2 s) and at ``max_timeout_s``."""
-        if rtt_s is None:
-            base, cap = self.timeout_s, self.max_timeout_s
-        else:
-            base = min(self.timeout_s, max(self.min_timeout_s, 4 * rtt_s + 0.01))
-            cap = min(self.max_timeout_s, max(0.2, 10 * rtt_s))
-        return min(cap, base * self.backoff ** max(0, attempt))
+
+class Interrupted(Exception):
+    """``ProtocolOptions.cancel`` returned a reason (a signal): the protocol stopped sending."""
+
+    def __init__(self, reason: Any) -> None:
+        super().__init__(str(reason))
+        self.reason = reason
+
+
+def _check_cancel(opts: "ProtocolOptions") -> None:
+    if opts.cancel is not None:
+        why = opts.cancel()
+        if why:
+            raise Interrupted(why)
 
 
 DEFAULT_OPTIONS = ProtocolOptions()
@@ -124,6 +140,7 @@ def _param_from_msg(m: Any) -> PX4Param | None:
 
 
 def _check_link(link: Any, opts: ProtocolOptions, what: str) -> None:
+    _check_cancel(opts)
     idle = time.monotonic() - link.last_rx_s
     if idle > opts.link_timeout_s:
         raise LinkError(f"{link.url}: link lost during {what}: nothing from vehicle {link.target_system} "
@@ -137,6 +154,8 @@ class _Req:
     deadline: float = 0.0
     sent_s: float = 0.0
     first_s: float = 0.0
+    seq: int = -1  # order of its latest send among all sends of the window
+    unmeasured: bool = False  # first sent while the link's round trip was still unknown
 
 
 
@@ -166,6 +185,7 @@ class _Window:
         self.quick_absent = quick_absent
         self.known_clean = known_clean  # the caller saw this link lose nothing just before
         self.late_answers = 0  # answers that needed more than one request: the link loses or delays
+        self._seq = 0
 
     @property
     def clean(self) -> bool:
@@ -176,13 +196,32 @@ class _Window:
         inflight: dict[Hashable, _Req] = {}
         pending = list(reversed(self.pending))
         aborted = False
+        timing = self.timing = link_timing(self.link)
+        limit = self.opts.window
+        # A request whose timeout has passed counts as lost only when a request sent after it was answered (the
+        # vehicle answers in order: it was dropped), or when nothing at all was answered for a first-attempt
+        # timeout. While answers keep coming the link is queueing, not losing (a narrow radio): resending then
+        # only lengthens the queue (RFC 6298 5.3 restarts its timer on every new acknowledgement likewise).
+        self._last_answer_s = time.monotonic()
+        self._answered_seq = -1
+
+        def lost(r: _Req, now: float) -> bool:
+            return r.deadline <= now and (self._answered_seq > r.seq or
+                                          now - self._last_answer_s >= timing.timeout(self.opts, 0))
+
+        def due(r: _Req) -> float:
+            if self._answered_seq > r.seq:
+                return r.deadline
+            return max(r.deadline, self._last_answer_s + timing.timeout(self.opts, 0))
+
         while pending and not aborted or inflight:
+            _check_cancel(self.opts)
             now = time.monotonic()
-            while pending and not aborted and len(inflight) < self.opts.window:
+            while pending and not aborted and len(inflight) < timing.window(limit):
                 r = _Req(pending.pop())
                 self._send(r, now)
                 inflight[r.key] = r
-            wait = min(r.deadline for r in inflight.values()) - time.monotonic() if inflight else 0.0
+            wait = min(due(r) for r in inflight.values()) - time.monotonic() if inflight else 0.0
             m = self.link.recv(types=("PARAM_VALUE", "STATUSTEXT"), timeout_s=max(0.0, min(wait, 0.05)))
             if m is not None and m.get_srcComponent() != self.link.target_component:
                 m = None  # another component of the vehicle (camera, gimbal): not an answer to us
@@ -194,19 +233,23 @@ class _Window:
                     if mm and self.unknown_key is not None:
                         k = self.unknown_key(mm.group(1))
                         if k in inflight:
-                            del inflight[k]
+                            self._answered(inflight.pop(k))
                             self.unknown.append(k)
                             self._tick()
                 else:
                     k = self.match(m)
                     if k is not None and k in inflight:
                         r = inflight.pop(k)
+                        self._answered(r)
                         if r.attempts == 1:  # unambiguous sample (Karn)
-                            sample = time.monotonic() - r.sent_s
-                            old = getattr(self.link, "rtt_s", None)
-                            self.link.rtt_s = sample if old is None else 0.875 * old + 0.125 * sample
-                        else:
+                            timing.sample(time.monotonic() - r.sent_s)
+                            self.link.rtt_s = timing.srtt
+                        elif timing.srtt is None:  # the first measurement: since the first send (upper bound)
+                            timing.sample(time.monotonic() - r.first_s)
+                            self.link.rtt_s = timing.srtt
+                        elif not r.unmeasured:  # resent before any round trip was known: not a loss
                             self.late_answers += 1
+                        timing.on_answer(limit)
                         self.done.append(k)
                         self._tick()
             now = time.monotonic()
@@ -216,11 +259,14 @@ class _Window:
             if self.quick_absent and self.clean and not pending and all(
                     r.attempts >= self.opts.quick_absent_attempts for r in inflight.values()):
                 quick_s = max(self.opts.quick_absent_s, 8 * (getattr(self.link, "rtt_s", None) or 0.0))
+            # a slow link is not a failed one: a request fails only once it has been tried for 10 first-attempt
+            # timeouts (the measured round trip) as well as min_total_s
+            fail_after_s = max(self.opts.min_total_s, 10 * timing.base_timeout(self.opts))
             for k, r in list(inflight.items()):
-                if r.deadline <= now:
+                if lost(r, now):
                     quick_fail = (quick_s is not None and r.attempts >= self.opts.quick_absent_attempts
                                   and now - r.first_s >= quick_s)
-                    if quick_fail or (r.attempts >= self.attempts and now - r.first_s >= self.opts.min_total_s):
+                    if quick_fail or (r.attempts >= self.attempts and now - r.first_s >= fail_after_s):
                         del inflight[k]
                         self.failed.append(k)
                         self._tick()
@@ -228,6 +274,8 @@ class _Window:
                             aborted = True
                     else:
                         self.n_retries += 1
+                        timing.on_timeout(now, self.opts, limit, silent=self._answered_seq <= r.seq,
+                                          first=r.attempts == 1)
                         self._send(r, now)
             _check_link(self.link, self.opts, self.what)
         if aborted:
@@ -236,14 +284,21 @@ class _Window:
             self.not_sent = []
         return self
 
+    def _answered(self, r: _Req) -> None:
+        self._last_answer_s = time.monotonic()
+        self._answered_seq = max(self._answered_seq, r.seq)
+
     def _send(self, r: _Req, now: float) -> None:
+        self._seq += 1
+        r.seq = self._seq
         self.send(r.key, r.attempts)
         self.sent.add(r.key)
         self.n_sent += 1
-        r.deadline = now + self.opts.attempt_timeout_s(r.attempts, getattr(self.link, "rtt_s", None))
+        r.deadline = now + link_timing(self.link).timeout(self.opts, r.attempts)
         r.sent_s = now
         if r.attempts == 0:
             r.first_s = now
+            r.unmeasured = link_timing(self.link).srtt is None
         r.attempts += 1
 
     def _tick(self) -> None:
@@ -570,8 +625,9 @@ class PushReport:
 
 
 def _settle(link: Any, opts: ProtocolOptions) -> None:
-    """Let late frames arrive (and be discarded) for ``opts.settle_s``."""
-    deadline = time.monotonic() + opts.settle_s
+    """Let late frames arrive (and be discarded) for ``opts.settle_s``, longer on a link whose measured round
+    trip says resends may still be queued (:meth:`LinkTiming.settle_s`)."""
+    deadline = time.monotonic() + link_timing(link).settle_s(opts)
     while (left := deadline - time.monotonic()) > 0:
         link.recv(timeout_s=min(left, 0.05))
 
