@@ -6,8 +6,11 @@ or link lost. Progress bars go to stderr, results to stdout (``--json``: one JSO
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import logging
+import shlex
+import signal
 import sys
 from pathlib import Path
 from typing import Any, Callable
@@ -67,6 +70,9 @@ def register(subparsers: Any) -> None:
                     help="reboot the vehicle when a changed parameter needs it, wait for it and verify again")
     pu.add_argument("--backup-dir", default=None, metavar="DIR",
                     help="where the backup .params file goes (default: beside FILE)")
+    pu.add_argument("--rollback-timeout-s", type=float, default=30.0, metavar="S",
+                    help="a rollback (after a failure, a lost link or Ctrl-C) keeps trying until the vehicle has "
+                         "said nothing for this long (default 30)")
     _add_link_options(pu)
     pu.set_defaults(func=run)
 
@@ -121,7 +127,12 @@ def _opts(args: argparse.Namespace):
 
     if args.link_timeout_s <= 0:
         raise InputError(f"--link-timeout-s {args.link_timeout_s}: must be positive")
-    return ProtocolOptions(link_timeout_s=args.link_timeout_s)
+    rollback_s = getattr(args, "rollback_timeout_s", None)
+    if rollback_s is not None and rollback_s <= 0:
+        raise InputError(f"--rollback-timeout-s {rollback_s}: must be positive")
+    if rollback_s is None:
+        return ProtocolOptions(link_timeout_s=args.link_timeout_s)
+    return ProtocolOptions(link_timeout_s=args.link_timeout_s, rollback_link_timeout_s=rollback_s)
 
 
 def _header_for(info: Any):
@@ -273,8 +284,20 @@ def _header_warnings(a: str, b: str, sides: dict, headers: dict) -> list[str]:
 
 # -- push ------------------------------------------------------------------------------------------------
 def _push(args: argparse.Namespace) -> int:
+    signals: list[str] = []
+    with _catch_signals(signals):
+        try:
+            return _push_signals(args, signals)
+        except _Stopped as exc:
+            sys.stderr.write(f"tricopter-gcs: error: {' '.join(str(exc).split())}\n")
+            return exc.exit_code
+
+
+def _push_signals(args: argparse.Namespace, signals: list[str]) -> int:
+    from dataclasses import replace
+
     from tricopter_gcs.io import write_text_atomic
-    from tricopter_gcs.link.param_protocol import push, vehicle_info
+    from tricopter_gcs.link.param_protocol import Interrupted, push, vehicle_info
     from tricopter_gcs.px4.param_file import format_qgc_params
 
     desired, file_hdr = _read_param_file(args.file)  # bad input: exit 2 before anything is sent
@@ -305,12 +328,16 @@ def _push(args: argparse.Namespace) -> int:
 
         try:
             rep = push(link, desired, backup=write_backup, force=args.force, dry_run=args.dry_run,
-                       reboot=args.reboot, reboot_required=reboot_pred, opts=_opts(args), progress=bars)
+                       reboot=args.reboot, reboot_required=reboot_pred,
+                       opts=replace(_opts(args), cancel=lambda: tuple(signals)), progress=bars)
+        except Interrupted as exc:
+            raise _Stopped(_signal_exit(exc.reason), f"interrupted ({exc.reason}) before any parameter was "
+                                                     "set: the vehicle is unchanged") from None
         except LinkError as exc:
             if not written:
-                raise
+                raise LinkError(f"{exc}; no parameter was set: the vehicle is unchanged") from None
             raise LinkError(f"{exc}; the vehicle may be partly changed: restore it with "
-                            f"'tricopter-gcs params push {written[-1]}'") from None
+                            f"{_restore_command(written[-1], args)}") from None
         finally:
             bars.close()
     warnings.extend(rep.warnings)
@@ -321,14 +348,80 @@ def _push(args: argparse.Namespace) -> int:
                    "warnings": warnings})
     else:
         _print_push(rep, args)
-    if rep.status == "rolled_back":
-        raise VerificationError(f"verification failed for {', '.join(rep.failed[:8])}; rolled back to the backup "
-                                f"{rep.backup} (vehicle verified unchanged)")
-    if rep.status == "rollback_failed":
-        raise VerificationError(f"verification failed for {', '.join(rep.failed[:8])} and the ROLLBACK FAILED for "
-                                f"{', '.join(rep.rollback.failed[:8])}: the vehicle differs from the backup "
-                                f"{rep.backup}; push that file again")
+    _verdict(rep, args)
     return 0
+
+
+def _verdict(rep: Any, args: argparse.Namespace) -> None:
+    """The last line and exit code of a push that did not end "done": raises unless it did."""
+    if rep.status not in ("rolled_back", "rollback_failed", "rollback_abandoned"):
+        return
+    if rep.interrupted:
+        cause = f"interrupted ({rep.interrupted}) during {rep.interrupted_phase}"
+    elif rep.link_lost:
+        cause = f"{rep.link_lost} (during {rep.interrupted_phase})"
+    else:
+        cause = f"verification failed for {', '.join(rep.failed[:8])}"
+    restore = _restore_command(rep.backup, args)
+    if rep.status == "rolled_back":
+        msg = f"{cause}; rolled back to the backup {rep.backup} (vehicle verified unchanged)"
+    elif rep.status == "rollback_abandoned":
+        msg = (f"{cause}; ROLLBACK ABANDONED ({rep.rollback_stopped}): the vehicle may be partly changed; "
+               f"restore it with {restore}")
+    else:
+        why = f" ({rep.rollback_stopped})" if rep.rollback_stopped else ""
+        msg = (f"{cause} and the ROLLBACK FAILED for {', '.join(rep.rollback.failed[:8])}{why}: the vehicle "
+               f"differs from the backup {rep.backup}; restore it with {restore}")
+    if rep.interrupted:
+        raise _Stopped(_signal_exit(rep.interrupted), msg)
+    if rep.link_lost and rep.status != "rolled_back":
+        raise LinkError(msg)
+    raise VerificationError(msg)
+
+
+class _Stopped(RuntimeError):
+    """A push stopped by a signal: its one-line verdict and the signal's exit code (128 + signal number)."""
+
+    def __init__(self, exit_code: int, msg: str) -> None:
+        super().__init__(msg)
+        self.exit_code = exit_code
+
+
+def _signal_exit(name: str) -> int:
+    try:
+        return 128 + int(signal.Signals[name])
+    except KeyError:
+        return 130
+
+
+def _restore_command(backup: Any, args: argparse.Namespace) -> str:
+    """The exact command that pushes the backup back over the same link."""
+    from tricopter_gcs.link.connection import DEFAULT_URL
+
+    cmd = ["tricopter-gcs", "params", "push", str(backup), "--url", getattr(args, "url", DEFAULT_URL)]
+    for opt, key in (("--target-system", "target_system"), ("--target-component", "target_component"),
+                     ("--signing-key", "signing_key")):
+        if getattr(args, key, None) is not None:
+            cmd += [opt, str(getattr(args, key))]
+    return "'" + " ".join(shlex.quote(c) for c in cmd) + "'"
+
+
+@contextlib.contextmanager
+def _catch_signals(signals: list[str]):
+    """SIGINT and SIGTERM append their name to ``signals`` instead of stopping the process: the push checks
+    the list while it waits and rolls back (see ``ProtocolOptions.cancel``)."""
+    def handler(signum: int, _frame: Any) -> None:
+        name = signal.Signals(signum).name
+        signals.append(name)
+        sys.stderr.write(f"\n{name}: stopping the push (a rollback follows; another Ctrl-C abandons it)\n"
+                         if len(signals) == 1 else f"\n{name} again: abandoning the rollback\n")
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def _print_push(rep: Any, args: argparse.Namespace) -> None:

@@ -37,6 +37,7 @@ __all__ = [
     "PushReport",
     "RollbackReport",
     "VehicleArmedError",
+    "Interrupted",
     "pull",
     "read_params",
     "push",
@@ -52,6 +53,8 @@ HASH_CHECK_NAME = "_HASH_CHECK"
 MAV_PARAM_TYPE_UINT32 = 5
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 REBOOT_SILENCE_S = 0.3  # no message at all for this long after the ACK: the vehicle is rebooting
+#: a rollback round that failed with nothing from the vehicle for this long is repeated (the link is down)
+ROLLBACK_SILENT_S = 2.0
 _UNKNOWN_RE = re.compile(r"\[pm\] unknown param: (\S+)")
 _UNKNOWN_ID_RE = re.compile(r"\[pm\] unknown param ID: (-?\d+)")
 
@@ -101,8 +104,9 @@ class ProtocolOptions:
     #: (PWM_MAIN_MIN/MAX/DIS, PWM_MAIN_TIM2): without this every push waited 2 x 1.5 s for them.
     quick_absent_attempts: int = 3
     quick_absent_s: float = 0.15
-    #: called often by every wait of the protocol; a true return (a reason, e.g. "SIGINT") raises
-    #: :class:`Interrupted` there (the CLI's signal handlers set it)
+    #: called often by every wait of the protocol: the interruptions so far (a sequence of reasons, e.g.
+    #: ("SIGINT",)); a non-empty one raises :class:`Interrupted` there (the CLI's signal handlers fill it). A
+    #: push interrupted after its first set rolls back, and only a further interruption stops that rollback
     cancel: Callable[[], Any] | None = field(default=None, compare=False)
 
 
@@ -118,7 +122,7 @@ def _check_cancel(opts: "ProtocolOptions") -> None:
     if opts.cancel is not None:
         why = opts.cancel()
         if why:
-            raise Interrupted(why)
+            raise Interrupted(why[0] if isinstance(why, (tuple, list)) else why)
 
 
 DEFAULT_OPTIONS = ProtocolOptions()
@@ -577,8 +581,9 @@ class RollbackReport:
 @dataclass(frozen=True)
 class PushReport:
     """Outcome of :func:`push`. ``status``: ``done``, ``nothing_to_do``, ``dry_run``, ``rolled_back`` (a
-    verification failed; the vehicle is back at the backup), ``rollback_failed`` (it is not: see
-    ``rollback.failed``)."""
+    verification failed, the push was interrupted or its link lost; the vehicle is back at the backup),
+    ``rollback_failed`` (it is not: see ``rollback.failed`` and ``rollback_stopped``), ``rollback_abandoned``
+    (a further interruption stopped the rollback: the vehicle may be partly changed)."""
 
     status: str
     plan: UploadPlan
@@ -597,6 +602,10 @@ class PushReport:
     duration_s: float
     mismatches: Mapping[str, Any] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    interrupted: str | None = None  # the signal (``ProtocolOptions.cancel``) that stopped the push
+    link_lost: str | None = None  # the link error that stopped it
+    interrupted_phase: str | None = None  # "apply" or "verify"
+    rollback_stopped: str | None = None  # why the rollback stopped short (abandoned, the vehicle silent)
 
     @property
     def ok(self) -> bool:
@@ -620,6 +629,10 @@ class PushReport:
             "n_retries": self.n_retries,
             "duration_s": round(self.duration_s, 3),
             "mismatches": {k: v for k, v in self.mismatches.items()},
+            "interrupted": self.interrupted,
+            "link_lost": self.link_lost,
+            "interrupted_phase": self.interrupted_phase,
+            "rollback_stopped": self.rollback_stopped,
             "warnings": list(self.warnings),
         }
 
@@ -629,6 +642,7 @@ def _settle(link: Any, opts: ProtocolOptions) -> None:
     trip says resends may still be queued (:meth:`LinkTiming.settle_s`)."""
     deadline = time.monotonic() + link_timing(link).settle_s(opts)
     while (left := deadline - time.monotonic()) > 0:
+        _check_cancel(opts)
         link.recv(timeout_s=min(left, 0.05))
 
 
@@ -706,7 +720,10 @@ def push(
     first PARAM_SET (the CLI writes a timestamped .params file); its return value (e.g. the path) is kept in
     the report. It is called again with the grown set when later stages touch more parameters.
     Raises VehicleArmedError if the vehicle is armed (unless ``force``), InputError when file values do not fit
-    the vehicle's types (nothing sent), LinkError when the link is lost.
+    the vehicle's types (nothing sent), LinkError when the link is lost and :class:`Interrupted` on an
+    interruption (``opts.cancel``) before the first PARAM_SET (nothing sent). After it, a lost link or an
+    interruption rolls back like a failed verification (status ``rolled_back``, ``rollback_failed`` or
+    ``rollback_abandoned``, with ``interrupted`` / ``link_lost`` set).
     """
     t0 = time.monotonic()
     warnings: list[str] = []
@@ -751,23 +768,59 @@ def push(
     appeared: set[str] = set()
     verified: list[str] = []
     stages: list[UploadPlan] = []
-    n_sent = n_retries = 0
-    backup_ref: Any = None
-    stage_plan = plan
+    counts = {"sent": 0, "retries": 0}
+    ref: dict[str, Any] = {"backup": None}
     remaining = {p.name: p for p in plan.not_on_vehicle}
     mismatches: dict[str, Any] = {}
+
+    def rolled_back(failed: Iterable[str], **kw: Any) -> PushReport:
+        rb, why, abandoned = _rollback_transaction(link, backup_values, list(reversed(order)), appeared, opts,
+                                                   progress)
+        status = "rolled_back" if rb.ok else "rollback_abandoned" if abandoned else "rollback_failed"
+        kw.setdefault("reboot_required", tuple(n for s in stages for n in s.reboot_required))
+        return report(status, stages=tuple(stages), verified=tuple(n for n in verified if n not in set(failed)),
+                      failed=tuple(failed), appeared=tuple(sorted(appeared)), unknown=tuple(sorted(remaining)),
+                      rollback=rb, backup=ref["backup"], n_sets_sent=counts["sent"], n_retries=counts["retries"],
+                      mismatches=mismatches, rollback_stopped=why, **kw)
+
+    phase = {"name": "plan"}
+    try:
+        return _apply(link, plan, opts, progress, reboot, reboot_required, backup, backup_values, order, appeared,
+                      verified, stages, counts, ref, remaining, mismatches, warnings, rolled_back, report, phase,
+                      plan_clean=bool(st.get("clean")))
+    except Interrupted as exc:
+        if not order:
+            raise  # nothing was sent: the vehicle is as it was
+        return rolled_back([], interrupted=str(exc.reason), interrupted_phase=phase["name"])
+    except LinkError as exc:
+        if not order:
+            raise
+        return rolled_back([], link_lost=str(exc), interrupted_phase=phase["name"])
+
+
+def _apply(link: Any, plan: UploadPlan, opts: ProtocolOptions, progress: Progress | None, reboot: bool,
+           reboot_required: Any, backup: Callable[[ParamSet], Any] | None, backup_values: dict[str, PX4Param],
+           order: list[str], appeared: set[str], verified: list[str], stages: list[UploadPlan], counts: dict,
+           ref: dict, remaining: dict[str, PX4Param], mismatches: dict[str, Any], warnings: list[str],
+           rolled_back: Callable[..., "PushReport"], report: Callable[..., "PushReport"],
+           phase: dict, plan_clean: bool) -> "PushReport":
+    """The stages of a push after its plan (see :func:`push`); ``order`` lists every name that may have been
+    set so far, before its PARAM_SET goes out, so that an interruption anywhere rolls back all of them."""
+    stage_plan = plan
+    res: _SetResult | None = None
     for stage in range(opts.max_stages + 1):
         if stage_plan.changes:
             stages.append(stage_plan)
             for c in stage_plan.changes:
                 backup_values.setdefault(c.name, c.current_param)
             if backup is not None:
-                backup_ref = backup(ParamSet(backup_values[n] for n in sorted(backup_values)))
+                ref["backup"] = backup(ParamSet(backup_values[n] for n in sorted(backup_values)))
             targets = [c.target_param for c in stage_plan.changes]
+            phase["name"] = "apply"
+            order.extend(t.name for t in targets if t.name not in order)
             res = _set_and_verify(link, targets, opts, opts.set_attempts, "push", progress, stop_on_failure=True)
-            n_sent += res.n_sent
-            n_retries += res.n_retries
-            order.extend(n for n in res.attempted if n not in order)
+            counts["sent"] += res.n_sent
+            counts["retries"] += res.n_retries
             verified.extend(res.verified)
             failed = list(res.failed) + list(res.unknown)
             if failed:
@@ -775,22 +828,18 @@ def push(
                     seen = res.last_seen.get(n)
                     mismatches[n] = {"target": next(t.value for t in targets if t.name == n),
                                      "vehicle": None if seen is None else seen.value}
-                rb = _rollback(link, backup_values, list(reversed(order)), appeared, opts, progress)
-                return report("rolled_back" if rb.ok else "rollback_failed", stages=tuple(stages),
-                              verified=tuple(verified), failed=tuple(failed), appeared=tuple(sorted(appeared)),
-                              unknown=tuple(sorted(remaining)), rollback=rb, backup=backup_ref,
-                              n_sets_sent=n_sent, n_retries=n_retries, mismatches=mismatches,
-                              reboot_required=tuple(n for s in stages for n in s.reboot_required))
+                return rolled_back(failed)
         if not remaining or stage == opts.max_stages or not stage_plan.changes:
             break
         # parameters that were missing may exist now (CA_* after CA_ROTOR_COUNT): first ask for them by name
         # (cheap; also recovers a name whose read replies were all lost), then re-list for the rest
         pst: dict = {}
+        n_retries = res.n_retries if res is not None else 0
         probed, _ = read_params(link, remaining.keys(), opts, attempts=opts.name_probe_attempts,
                                 what="re-read missing", probe=True, stats=pst,
-                                known_clean=bool(st.get("clean")) and res.n_retries == 0)
+                                known_clean=plan_clean and n_retries == 0)
         listed = probed
-        link_clean = res.n_retries == 0 and bool(pst.get("clean"))
+        link_clean = n_retries == 0 and bool(pst.get("clean"))
         if len(probed) < len(remaining) and not link_clean:
             listed = pull(link, opts, progress=None).params
         now_there = {n: p for n, p in remaining.items() if n in listed}
@@ -809,6 +858,7 @@ def push(
     all_reboot = tuple(n for s in stages for n in s.reboot_required)
     rebooted = False
     verified_after: bool | None = None
+    phase["name"] = "verify"
     if reboot and all_reboot:
         reboot_and_wait(link, opts)
         rebooted = True
@@ -820,12 +870,7 @@ def push(
             for n in bad:
                 seen = found.get(n)
                 mismatches[n] = {"target": targets[n].value, "vehicle": None if seen is None else seen.value}
-            rb = _rollback(link, backup_values, list(reversed(order)), appeared, opts, progress)
-            return report("rolled_back" if rb.ok else "rollback_failed", stages=tuple(stages),
-                          verified=tuple(verified), failed=tuple(bad), appeared=tuple(sorted(appeared)),
-                          unknown=tuple(sorted(remaining)), rollback=rb, backup=backup_ref, n_sets_sent=n_sent,
-                          n_retries=n_retries, rebooted=True, verified_after_reboot=False, mismatches=mismatches,
-                          reboot_required=all_reboot)
+            return rolled_back(bad, rebooted=True, verified_after_reboot=False, reboot_required=all_reboot)
     if not rebooted:
         # a delayed set may still land after its echo was verified: settle, read everything back once more
         final = {c.name: c.target_param for s in stages for c in s.changes if c.name in set(verified)}
@@ -833,18 +878,45 @@ def push(
         if moved:
             for n in moved:
                 mismatches[n] = {"target": final[n].value, "vehicle": "changed after its echo"}
-            rb = _rollback(link, backup_values, list(reversed(order)), appeared, opts, progress)
-            return report("rolled_back" if rb.ok else "rollback_failed", stages=tuple(stages),
-                          verified=tuple(n for n in verified if n not in moved), failed=tuple(moved),
-                          appeared=tuple(sorted(appeared)), unknown=tuple(sorted(remaining)), rollback=rb,
-                          backup=backup_ref, n_sets_sent=n_sent, n_retries=n_retries, mismatches=mismatches,
-                          reboot_required=all_reboot)
+            return rolled_back(moved, reboot_required=all_reboot)
     if remaining:
         warnings.append(f"{len(remaining)} parameter(s) not on the vehicle, not set: {', '.join(sorted(remaining)[:8])}")
     return report("done", stages=tuple(stages), verified=tuple(verified), unknown=tuple(sorted(remaining)),
-                  appeared=tuple(sorted(appeared)), backup=backup_ref, n_sets_sent=n_sent, n_retries=n_retries,
-                  reboot_required=all_reboot, rebooted=rebooted, verified_after_reboot=verified_after,
-                  mismatches=mismatches)
+                  appeared=tuple(sorted(appeared)), backup=ref["backup"], n_sets_sent=counts["sent"],
+                  n_retries=counts["retries"], reboot_required=all_reboot, rebooted=rebooted,
+                  verified_after_reboot=verified_after, mismatches=mismatches)
+
+
+def _rollback_transaction(link: Any, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
+                          opts: ProtocolOptions,
+                          progress: Progress | None) -> tuple[RollbackReport, str | None, bool]:
+    """:func:`_rollback` until every name is back, or until the vehicle has said nothing at all for
+    ``opts.rollback_link_timeout_s`` (a cut link that comes back is rolled back when it does), or until a
+    further interruption. Returns (the last round's report, why it stopped short or None, whether an
+    interruption abandoned it).
+
+    A round that fails while the vehicle still answers (it refuses a set) is final; a round that fails while
+    the link is silent is repeated. Interruptions seen before the rollback started do not stop it: only a new
+    one (a second Ctrl-C) does."""
+    seen = tuple(opts.cancel() or ()) if opts.cancel is not None else ()
+    outer = opts.cancel
+    ropts = replace(opts, link_timeout_s=opts.rollback_link_timeout_s,
+                    cancel=None if outer is None else (lambda: tuple(outer() or ())[len(seen):]))
+    everything = RollbackReport((), (), tuple(n for n in order if n in backup))
+    try:
+        while True:
+            rb = _rollback(link, backup, order, appeared, ropts, progress)
+            if rb.ok:
+                return rb, None, False
+            idle = time.monotonic() - link.last_rx_s
+            if idle < ROLLBACK_SILENT_S:
+                return rb, None, False  # the vehicle answers and refuses: repeating would not change that
+            if idle > opts.rollback_link_timeout_s:
+                return rb, f"nothing from vehicle {link.target_system} for {idle:.1f} s", False
+    except Interrupted as exc:
+        return everything, f"a further {exc.reason}", True
+    except LinkError as exc:
+        return everything, str(exc), False
 
 
 def reboot_and_wait(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS) -> float:
