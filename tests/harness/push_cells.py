@@ -50,6 +50,7 @@ class Cell:
     event: str | None = None  # "SIGINT", "SIGTERM", "cut"
     moment: str | None = None  # "plan", "apply", "verify"
     second_sigint_s: float | None = None  # a second Ctrl-C this long after the first
+    extra_args: tuple[str, ...] = ()
 
 
 @dataclass
@@ -93,14 +94,16 @@ def _moment_reached(r, moment: str, base_reads: list[int]) -> bool:
     raise ValueError(moment)
 
 
-def run_cell(cell: Cell, tmp: Path, timeout_s: float = 600.0, seed: int = 1) -> Outcome:
+def run_cell(cell: Cell, tmp: Path, timeout_s: float = 600.0, seed: int = 1, after=None) -> Outcome:
+    """Run ``cell``; ``after(outcome, vehicle, relay, old_state)`` (optional) is called once the verdict is taken,
+    with the vehicle and relay still up."""
     new = new_state()
     with vehicle() as r:
         old = snapshot_raw(r)
         with Relay(r.port, delay_s=cell.delay_ms / 1000, rate_up=cell.rate, loss=cell.loss, seed=seed) as rel:
             t0 = time.monotonic()
             p = subprocess.Popen([*CLI, "params", "push", str(GENERATED_PARAMS), "--url", rel.url,
-                                  "--backup-dir", str(tmp)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  "--backup-dir", str(tmp), *cell.extra_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                  text=True, env=env())
             fired = cell.event is None
             base: list[int] = []
@@ -112,6 +115,8 @@ def run_cell(cell: Cell, tmp: Path, timeout_s: float = 600.0, seed: int = 1) -> 
                     if _moment_reached(r, cell.moment, base):
                         if cell.event == "cut":
                             rel.cut(CUT_S)
+                        elif cell.event == "dead":  # the vehicle never answers again (until the relay closes)
+                            rel.cut(1e9)
                         else:
                             p.send_signal(getattr(signal, cell.event))
                             if cell.second_sigint_s is not None:
@@ -122,12 +127,15 @@ def run_cell(cell: Cell, tmp: Path, timeout_s: float = 600.0, seed: int = 1) -> 
                 out, err = p.communicate(timeout=timeout_s)
             seconds = time.monotonic() - t0
             stats = dict(rel.stats)
-        time.sleep(0.05)
-        after = snapshot_raw(r)
-    state = "new" if after == new else "old" if after == old else "MIXED"
-    lines = err.strip().splitlines() or out.strip().splitlines() or [""]
-    last = lines[-1]
-    backup = None
-    if "backup " in last:
-        backup = last.split("backup ")[1].split(" ")[0]
-    return Outcome(cell, p.returncode, last, state, seconds, fired, out, err, stats, backup)
+            time.sleep(0.05)
+            now = snapshot_raw(r)
+            state = "new" if now == new else "old" if now == old else "MIXED"
+            lines = err.strip().splitlines() or out.strip().splitlines() or [""]
+            last = lines[-1]
+            backup = None
+            if "backup " in last:
+                backup = last.split("backup ")[1].split(" ")[0]
+            o = Outcome(cell, p.returncode, last, state, seconds, fired, out, err, stats, backup)
+            if after is not None:
+                after(o, r, rel, old)
+    return o

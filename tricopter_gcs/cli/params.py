@@ -370,8 +370,9 @@ def _verdict(rep: Any, args: argparse.Namespace) -> None:
                f"restore it with {restore}")
     else:
         why = f" ({rep.rollback_stopped})" if rep.rollback_stopped else ""
+        differs = "may differ" if rep.rollback_stopped else "differs"
         msg = (f"{cause} and the ROLLBACK FAILED for {', '.join(rep.rollback.failed[:8])}{why}: the vehicle "
-               f"differs from the backup {rep.backup}; restore it with {restore}")
+               f"{differs} from the backup {rep.backup}; restore it with {restore}")
     if rep.interrupted:
         raise _Stopped(_signal_exit(rep.interrupted), msg)
     if rep.link_lost and rep.status != "rolled_back":
