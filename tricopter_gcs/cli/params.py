@@ -9,6 +9,7 @@ import argparse
 import contextlib
 import datetime as _dt
 import logging
+import re
 import shlex
 import signal
 import sys
@@ -70,6 +71,9 @@ def register(subparsers: Any) -> None:
                     help="reboot the vehicle when a changed parameter needs it, wait for it and verify again")
     pu.add_argument("--backup-dir", default=None, metavar="DIR",
                     help="where the backup .params file goes (default: beside FILE)")
+    pu.add_argument("--skip-unknown", action="store_true",
+                    help="push the rest when the file names parameters that are neither on the vehicle nor known "
+                         "PX4 parameters (default: list them, send nothing, exit 1)")
     pu.add_argument("--rollback-timeout-s", type=float, default=30.0, metavar="S",
                     help="a rollback (after a failure, a lost link or Ctrl-C) keeps trying until the vehicle has "
                          "said nothing for this long (default 30)")
@@ -145,19 +149,22 @@ def _header_for(info: Any):
                      git_revision="unknown")
 
 
-def _reboot_predicate(version: str | None) -> tuple[Callable[[str], bool], str | None]:
-    """Which parameters need a reboot, from the project's PX4 metadata table (lazy import)."""
+def _reboot_predicate(version: str | None) -> tuple[Callable[[str], bool], str | None,
+                                                     Callable[[str], bool] | None]:
+    """Which parameters need a reboot, and which names PX4 knows, from the project's PX4 metadata table
+    (lazy import; without it no name is called unknown)."""
     try:
         from tricopter_gcs.px4.metadata import param_table
     except ImportError:
-        return (lambda _n: False), "PX4 metadata table unavailable: cannot tell which parameters need a reboot"
+        return ((lambda _n: False), "PX4 metadata table unavailable: cannot tell which parameters need a reboot",
+                None)
     try:
         table = param_table(version or "1.16")
         note = None
     except Exception:
         table = param_table("1.16")
         note = f"no PX4 metadata for version {version}; reboot flags from the v1.16 table"
-    return (lambda n: bool(n in table and table[n].reboot_required)), note
+    return (lambda n: bool(n in table and table[n].reboot_required)), note, (lambda n: n in table)
 
 
 def _fmt(v: Any) -> str:
@@ -312,7 +319,7 @@ def _push_signals(args: argparse.Namespace, signals: list[str]) -> int:
         if file_hdr is not None and file_hdr.vehicle_id != info.system_id:
             warnings.append(f"{args.file} was written for vehicle {file_hdr.vehicle_id}; connected to vehicle "
                             f"{info.system_id}")
-        reboot_pred, note = _reboot_predicate(info.px4_version)
+        reboot_pred, note, known = _reboot_predicate(info.px4_version)
         if note:
             warnings.append(note)
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
@@ -329,7 +336,8 @@ def _push_signals(args: argparse.Namespace, signals: list[str]) -> int:
         try:
             rep = push(link, desired, backup=write_backup, force=args.force, dry_run=args.dry_run,
                        reboot=args.reboot, reboot_required=reboot_pred,
-                       opts=replace(_opts(args), cancel=lambda: tuple(signals)), progress=bars)
+                       opts=replace(_opts(args), cancel=lambda: tuple(signals)), progress=bars,
+                       known_name=known, skip_unknown=args.skip_unknown)
         except Interrupted as exc:
             raise _Stopped(_signal_exit(exc.reason), f"interrupted ({exc.reason}) before any parameter was "
                                                      "set: the vehicle is unchanged") from None
@@ -425,6 +433,12 @@ def _catch_signals(signals: list[str]):
             signal.signal(s, h)
 
 
+#: PX4's PWM output driver parameters (pwm_out's module.yaml): a board with PWM outputs has them, a SITL build
+#: does not; known PX4 names, so not "unknown", but never settable there
+_HW_ONLY = re.compile(r"PWM_(MAIN|AUX)_(MIN|MAX|DIS|FAIL|TIM)\d+$")
+_HW_ONLY_WHY = "hardware PWM output parameter this vehicle lacks (a SITL build has no PWM driver)"
+
+
 def _print_push(rep: Any, args: argparse.Namespace) -> None:
     out = sys.stdout
     plan = rep.plan
@@ -433,7 +447,8 @@ def _print_push(rep: Any, args: argparse.Namespace) -> None:
             flag = "  (reboot)" if c.reboot_required else ""
             out.write(f"set   {c.name:<16} {_fmt(c.current)} -> {_fmt(c.target)}{flag}\n")
         for p in plan.not_on_vehicle:
-            out.write(f"skip  {p.name:<16} not on the vehicle (may appear after other changes)\n")
+            why = _HW_ONLY_WHY if _HW_ONLY.match(p.name) else "not on the vehicle (may appear after other changes)"
+            out.write(f"skip  {p.name:<16} {why}\n")
     if rep.status == "dry_run":
         out.write(f"dry run: {len(plan.changes)} to change, {len(plan.unchanged)} already equal, "
                   f"{len(plan.not_on_vehicle)} not on the vehicle; nothing sent\n")
@@ -447,8 +462,12 @@ def _print_push(rep: Any, args: argparse.Namespace) -> None:
                   f"backup: {rep.backup}\n")
         if rep.appeared:
             out.write(f"appeared after earlier changes and pushed: {', '.join(rep.appeared)}\n")
-        if rep.unknown:
-            out.write(f"not on the vehicle, not set: {', '.join(rep.unknown)}\n")
+        hw = [n for n in rep.unknown if _HW_ONLY.match(n)]
+        other = [n for n in rep.unknown if not _HW_ONLY.match(n)]
+        if hw:
+            out.write(f"{_HW_ONLY_WHY}, not set: {', '.join(hw)}\n")
+        if other:
+            out.write(f"not on the vehicle, not set: {', '.join(other)}\n")
         if rep.reboot_required:
             if rep.rebooted:
                 out.write(f"rebooted; {len(rep.reboot_required)} reboot parameter(s) verified after the reboot\n")

@@ -25,7 +25,7 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Hashable, Iterable, Mapping
 
-from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.errors import InputError, LinkError, VerificationError
 from tricopter_gcs.link.param_wire import param_id_str, param_value_raw
 from tricopter_gcs.link.request_window import LinkTiming, link_timing
 from tricopter_gcs.px4.param_codec import decode_bits, encode_bits
@@ -37,6 +37,7 @@ __all__ = [
     "PushReport",
     "RollbackReport",
     "VehicleArmedError",
+    "UnknownNamesError",
     "Interrupted",
     "pull",
     "read_params",
@@ -63,6 +64,17 @@ Progress = Callable[[str, int, int], None]  # (phase, done, total)
 
 class VehicleArmedError(InputError):
     """The vehicle is armed and the operation would change it (exit 2; use force to override)."""
+
+
+class UnknownNamesError(VerificationError):
+    """Names to push that are neither on the vehicle nor known parameters of its firmware (misspelt?): nothing
+    was sent (exit 1)."""
+
+    def __init__(self, names: Iterable[str]) -> None:
+        self.names = tuple(names)
+        shown = ", ".join(self.names[:20]) + (f" and {len(self.names) - 20} more" if len(self.names) > 20 else "")
+        super().__init__(f"{len(self.names)} name(s) are neither on the vehicle nor known PX4 parameters: {shown}; "
+                         "nothing sent (check the spelling, or use --skip-unknown to push the rest)")
 
 
 @dataclass(frozen=True)
@@ -713,8 +725,14 @@ def push(
     reboot_required: Callable[[str], bool] | Iterable[str] = (),
     opts: ProtocolOptions = DEFAULT_OPTIONS,
     progress: Progress | None = None,
+    known_name: Callable[[str], bool] | None = None,
+    skip_unknown: bool = False,
 ) -> PushReport:
     """Plan, back up, apply, verify; roll back on any failure.
+
+    ``known_name``: names the vehicle lacks are checked with it (a parameter of the vehicle's firmware that
+    may appear after other changes, or a misspelt one): unknown names raise :class:`UnknownNamesError` before
+    anything is sent, unless ``skip_unknown`` (then they are left out, with a warning).
 
     ``backup`` is called with the vehicle's current values of every parameter the plan touches *before* the
     first PARAM_SET (the CLI writes a timestamped .params file); its return value (e.g. the path) is kept in
@@ -738,6 +756,14 @@ def push(
         more, _ = read_params(link, absent, opts, attempts=opts.name_probe_attempts, what="plan (re-read)")
         current = current.updated(more.values())
     plan = plan_upload(want, current, reboot_required)
+    unknown_names = sorted(p.name for p in plan.not_on_vehicle if known_name is not None and not known_name(p.name))
+    if unknown_names and not skip_unknown:
+        raise UnknownNamesError(unknown_names)
+    if unknown_names:
+        warnings.append(f"{len(unknown_names)} name(s) neither on the vehicle nor known PX4 parameters, skipped: "
+                        f"{', '.join(unknown_names[:8])}")
+        want = ParamSet(p for p in want.values() if p.name not in set(unknown_names))
+        plan = plan_upload(want, current, reboot_required)
     if plan.type_conflicts:
         d, v = plan.type_conflicts[0]
         raise InputError(f"{len(plan.type_conflicts)} value(s) do not fit the vehicle's parameter types, e.g. "
