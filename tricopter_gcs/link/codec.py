@@ -72,9 +72,13 @@ class MavCodec:
         self._enc.seq = (self._enc.seq + 1) % 256
         return data
 
-    def parse(self, data: bytes, only: frozenset[int] | None = None) -> list[Any]:
+    def parse(self, data: bytes, only: frozenset[int] | None = None, datagram: bool = False) -> list[Any]:
         """All complete messages in ``data`` (partial frames are kept for the next call). Corrupt frames are
         counted in :attr:`bad_frames` and dropped; unknown message ids are dropped too.
+
+        ``datagram``: ``data`` is one UDP datagram, which holds whole frames only: nothing of an earlier one is
+        kept, and a partial frame left at its end is junk (a bad frame), not the start of the next datagram
+        (else one truncated junk datagram swallows the vehicle's next heartbeat).
 
         ``only``: the message ids the caller keeps. Whole frames of other ids are stepped over from their
         headers, not decoded (no CRC, no message object): 0.5 us a frame instead of 11 us
@@ -83,6 +87,8 @@ class MavCodec:
         :attr:`skipped_systems` (for "last heard" book-keeping). Anything the walk cannot frame (a partial
         frame, another start byte) goes to the full parser as it is."""
         self.skipped_systems = set()
+        if datagram and self._dec.buf_len():
+            self._reset()
         if only is not None and not self._dec.buf_len():
             data = self._step_over(data, only)
         out = []
@@ -90,7 +96,11 @@ class MavCodec:
             msgs = self._dec.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some malformed frames even with robust parsing
             self.bad_frames += 1
+            self._reset()
             return out
+        if datagram and self._dec.buf_len():
+            self.bad_frames += 1
+            self._reset()
         for m in msgs:
             if m.get_type() == BAD_DATA or m.get_type() == "UNKNOWN" or m.get_type().startswith("UNKNOWN"):
                 self.bad_frames += 1
@@ -98,6 +108,14 @@ class MavCodec:
             self.messages_parsed += 1
             out.append(m)
         return out
+
+    def _reset(self) -> None:
+        """Drop whatever partial frame the parser holds."""
+        d = self._dec
+        d.buf = bytearray()
+        d.buf_index = 0
+        d.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        d.have_prefix_error = False
 
     def _step_over(self, data: bytes, only: frozenset[int]) -> bytes:
         kept = bytearray()

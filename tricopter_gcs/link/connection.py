@@ -157,6 +157,8 @@ def _udp_socket() -> socket.socket:
 
 
 class _UdpIn:
+    datagrams = True  # each read is one datagram of whole frames
+
     def __init__(self, host: str, port: int) -> None:
         self.sock = _udp_socket()
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -351,7 +353,7 @@ class Link:
         data = self._t.read(timeout_s)
         if data:
             addr = getattr(self._t, "last_addr", None)
-            msgs = self.codec.parse(data, only)
+            msgs = self.codec.parse(data, only, datagram=getattr(self._t, "datagrams", False))
             if self.target_system and self.target_system in self.codec.skipped_systems:
                 self.last_rx_s = time.monotonic()  # heard from, though nothing of it was kept
             for m in msgs:
