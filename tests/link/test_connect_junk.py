@@ -26,6 +26,10 @@ def test_a_junk_datagram_never_swallows_the_next_one():
             assert [m.get_type() for m in c.parse(HB, datagram=True)] == ["HEARTBEAT"]  # ...and forgotten
 
 
+MARKED = MavCodec(1, 1).encode("HEARTBEAT", type=2, autopilot=12, base_mode=29, custom_mode=777, system_status=3,
+                               mavlink_version=3)
+
+
 def _free_port() -> int:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -59,3 +63,26 @@ def test_20_connects_with_3_s_of_junk_at_the_ground_station_port_none_fails():
         assert junk.sent > 0
     assert failures == []
     assert min(bad) > 0, bad
+
+
+def test_link_over_udp_gets_every_heartbeat_that_follows_a_junk_datagram():
+    port = _free_port()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rng = random.Random(3)
+    with vehicle(gcs_port=port, heartbeat_period_s=1.0):
+        link = open_link(f"udpin:127.0.0.1:{port}", heartbeat_timeout_s=5.0)
+        try:
+            sent = 0
+            for _ in range(20):
+                for d in junk_datagrams(rng):
+                    tx.sendto(d, ("127.0.0.1", port))
+                    tx.sendto(MARKED, ("127.0.0.1", port))  # a heartbeat from system 1 right after it
+                    sent += 1
+            got, t_end = 0, time.monotonic() + 2.0
+            while time.monotonic() < t_end and got < sent:
+                m = link.recv(types=("HEARTBEAT",), timeout_s=0.1)
+                got += m is not None and m.custom_mode == 777
+            assert got == sent and link.codec.bad_frames > 0
+        finally:
+            link.close()
+            tx.close()
