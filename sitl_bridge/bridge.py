@@ -709,6 +709,7 @@ class Bridge:
         self._apply_faults_if_changed()
         codec = MavCodec(source_system=c.source_system, source_component=c.source_component)
         with self._lock:
+            bad_before = self._stats.bad_frames  # the count covers every session, not only the latest
             self._stats.sessions += 1
             self._stats.lockstep_start_s = -1.0
             self._stats.connected = True
@@ -785,7 +786,7 @@ class Bridge:
                             self._handle_command(msg)
                         else:
                             self._stats.unknown_messages += 1
-                    self._stats.bad_frames = codec.bad_frames
+                    self._stats.bad_frames = bad_before + codec.bad_frames
                 now = time.monotonic()
                 if lockstep:
                     if got_reply:
