@@ -1,7 +1,8 @@
 """A UDP relay on loopback that makes a link slow, narrow, lossy or cut, for the push fault matrix.
 
 :class:`Relay` listens on 127.0.0.1:``port`` (0 = OS-assigned) for a client and forwards to
-127.0.0.1:``server_port``; datagrams from the server go back to the client's last address. Per direction:
+127.0.0.1:``server_port`` from 127.0.0.1:``back_port`` (0 = OS-assigned); datagrams from the server go back
+to the client's last address. Per direction:
 
 * ``delay_s``: every datagram is held this long (a long link, not a slow one);
 * ``rate_up`` / ``rate_down``: at most this many datagrams per second leave in that direction; the rest wait
@@ -56,7 +57,8 @@ class Relay:
     """Loopback UDP relay with delay, rate cap, loss and cuts (see the module doc). A context manager."""
 
     def __init__(self, server_port: int, *, delay_s: float = 0.0, rate_up: float | None = None,
-                 rate_down: float | None = None, loss: float = 0.0, seed: int = 1, port: int = 0) -> None:
+                 rate_down: float | None = None, loss: float = 0.0, seed: int = 1, port: int = 0,
+                 back_port: int = 0) -> None:
         self.server = ("127.0.0.1", server_port)
         self.loss = float(loss)
         self._rng = random.Random(seed)
@@ -66,10 +68,13 @@ class Relay:
         self.front.bind(("127.0.0.1", port))
         self.port = self.front.getsockname()[1]
         self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
+        if back_port:  # e.g. PX4's ground-station port 14550+N, which PX4 SITL answers to
+            self.back.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.back.bind(("127.0.0.1", back_port))
         self.client: tuple[str, int] | None = None
         self.stats = {"up": 0, "down": 0, "lost": 0, "cut": 0, "max_queue_up": 0, "max_queue_down": 0}
         self._cut_until = 0.0
+        self.up_ids: dict[int, int] = {}  # MAVLink 2 message id -> datagrams from the client (before faults)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"relay-{self.port}", daemon=True)
@@ -108,6 +113,9 @@ class Relay:
         self.close()
 
     def _take(self, lane: _Lane, key: str, data: bytes, now: float) -> None:
+        if key == "up" and len(data) >= 10 and data[0] == 0xFD:  # MAVLink 2: count message ids going up
+            mid = data[7] | data[8] << 8 | data[9] << 16
+            self.up_ids[mid] = self.up_ids.get(mid, 0) + 1
         if now < self._cut_until:
             self.stats["cut"] += 1
             return
