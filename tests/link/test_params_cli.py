@@ -171,7 +171,10 @@ def test_link_lost_mid_push_exit_3_names_the_backup(tmp_path, capsys):
 
         th = threading.Thread(target=cut, daemon=True)
         th.start()
-        assert main(["params", "push", str(f), "--url", r.url, "--link-timeout-s", "0.5"]) == 3
+        # the rollback waits for the vehicle for --rollback-timeout-s, then gives up: ROLLBACK FAILED, exit 3
+        assert main(["params", "push", str(f), "--url", r.url, "--link-timeout-s", "0.5",
+                     "--rollback-timeout-s", "1"]) == 3
         th.join()
         err = capsys.readouterr().err
-        assert "link lost" in err and "params-backup-vehicle1-" in err and "restore it with" in err
+        assert "link lost" in err and "ROLLBACK FAILED" in err and "params-backup-vehicle1-" in err
+        assert "restore it with 'tricopter-gcs params push " in err

@@ -205,12 +205,15 @@ def test_nothing_verified_when_no_parameter_answers_after_the_reboot(tmp_path):
         assert sorted(rep.rollback.failed) == ["MC_ROLL_P", "SYS_AUTOSTART"]
 
 
-def test_a_vehicle_that_never_comes_back_is_a_link_error_not_a_verdict(tmp_path):
+def test_a_vehicle_that_never_comes_back_is_a_lost_link_and_a_failed_rollback(tmp_path):
+    """The set was verified, the reboot never ends: the push rolls back, and the rollback, finding the vehicle
+    silent for rollback_link_timeout_s, fails with the link error as its reason (not a verification verdict)."""
     desired = ParamSet([PX4Param("SYS_AUTOSTART", 14001, I)])
     with vehicle(reboot_s=math.inf) as r, link_to(r.url) as link:
-        with pytest.raises(LinkError, match="did not come back within 1 s"):
-            _reboot_push(r, link, desired, opts=replace(FAST, reboot_timeout_s=1.0))
-        assert r.reboots == 1
+        rep = _reboot_push(r, link, desired, opts=replace(FAST, reboot_timeout_s=1.0, rollback_link_timeout_s=1.0))
+        assert rep.status == "rollback_failed" and rep.failed == () and rep.interrupted_phase == "verify"
+        assert "did not come back within 1 s" in rep.link_lost and "link lost during" in rep.rollback_stopped
+        assert rep.rollback.failed == ("SYS_AUTOSTART",) and r.reboots == 1
 
 
 def test_a_parameter_that_appears_only_after_the_reboot_is_reported_not_set(tmp_path):

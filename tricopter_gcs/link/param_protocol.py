@@ -843,8 +843,13 @@ def _apply(link: Any, plan: UploadPlan, opts: ProtocolOptions, progress: Progres
                 ref["backup"] = backup(ParamSet(backup_values[n] for n in sorted(backup_values)))
             targets = [c.target_param for c in stage_plan.changes]
             phase["name"] = "apply"
+            # every name of the stage counts as touched while its PARAM_SETs go out (an interruption rolls them all
+            # back); once the stage returns, only those actually sent
+            n_before = len(order)
             order.extend(t.name for t in targets if t.name not in order)
             res = _set_and_verify(link, targets, opts, opts.set_attempts, "push", progress, stop_on_failure=True)
+            sent = set(res.attempted)
+            order[n_before:] = [n for n in order[n_before:] if n in sent]
             counts["sent"] += res.n_sent
             counts["retries"] += res.n_retries
             verified.extend(res.verified)
