@@ -8,8 +8,6 @@ import shlex
 import subprocess
 from pathlib import Path
 
-import pytest
-
 from harness.param_vehicle import snapshot_raw
 from harness.paths import CLI, env
 from harness.push_cells import Cell, run_cell

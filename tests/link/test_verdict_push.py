@@ -5,11 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import pytest
-
 from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
-from tricopter_gcs.errors import LinkError
 from tricopter_gcs.link.param_protocol import ProtocolOptions, push
 from tricopter_gcs.px4.param_codec import encode_bits
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType

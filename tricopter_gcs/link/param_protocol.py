@@ -39,6 +39,7 @@ __all__ = [
     "VehicleArmedError",
     "UnknownNamesError",
     "Interrupted",
+    "LinkTiming",  # re-exported: ``link.timing`` after a push (request_window.py)
     "pull",
     "read_params",
     "push",
