@@ -6,8 +6,12 @@ or link lost. Progress bars go to stderr, results to stdout (``--json``: one JSO
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import logging
+import re
+import shlex
+import signal
 import sys
 from pathlib import Path
 from typing import Any, Callable
@@ -69,6 +73,12 @@ def register(subparsers: Any) -> None:
                     help="reboot the vehicle when a changed parameter needs it, wait for it and verify again")
     pu.add_argument("--backup-dir", default=None, metavar="DIR",
                     help="where the backup .params file goes (default: beside FILE)")
+    pu.add_argument("--skip-unknown", action="store_true",
+                    help="push the rest when the file names parameters that are neither on the vehicle nor known "
+                         "PX4 parameters (default: list them, send nothing, exit 1)")
+    pu.add_argument("--rollback-timeout-s", type=float, default=30.0, metavar="S",
+                    help="a rollback (after a failure, a lost link or Ctrl-C) keeps trying until the vehicle has "
+                         "said nothing for this long (default 30)")
     _add_link_options(pu)
     pu.set_defaults(func=run)
 
@@ -128,7 +138,12 @@ def _opts(args: argparse.Namespace):
 
     if args.link_timeout_s <= 0:
         raise InputError(f"--link-timeout-s {args.link_timeout_s}: must be positive")
-    return ProtocolOptions(link_timeout_s=args.link_timeout_s)
+    rollback_s = getattr(args, "rollback_timeout_s", None)
+    if rollback_s is not None and rollback_s <= 0:
+        raise InputError(f"--rollback-timeout-s {rollback_s}: must be positive")
+    if rollback_s is None:
+        return ProtocolOptions(link_timeout_s=args.link_timeout_s)
+    return ProtocolOptions(link_timeout_s=args.link_timeout_s, rollback_link_timeout_s=rollback_s)
 
 
 def _header_for(info: Any):
@@ -141,19 +156,22 @@ def _header_for(info: Any):
                      git_revision="unknown")
 
 
-def _reboot_predicate(version: str | None) -> tuple[Callable[[str], bool], str | None]:
-    """Which parameters need a reboot, from the project's PX4 metadata table (lazy import)."""
+def _reboot_predicate(version: str | None) -> tuple[Callable[[str], bool], str | None,
+                                                     Callable[[str], bool] | None]:
+    """Which parameters need a reboot, and which names PX4 knows, from the project's PX4 metadata table
+    (lazy import; without it no name is called unknown)."""
     try:
         from tricopter_gcs.px4.metadata import param_table
     except ImportError:
-        return (lambda _n: False), "PX4 metadata table unavailable: cannot tell which parameters need a reboot"
+        return ((lambda _n: False), "PX4 metadata table unavailable: cannot tell which parameters need a reboot",
+                None)
     try:
         table = param_table(version or "1.16")
         note = None
     except Exception:
         table = param_table("1.16")
         note = f"no PX4 metadata for version {version}; reboot flags from the v1.16 table"
-    return (lambda n: bool(n in table and table[n].reboot_required)), note
+    return (lambda n: bool(n in table and table[n].reboot_required)), note, (lambda n: n in table)
 
 
 def _fmt(v: Any) -> str:
@@ -303,9 +321,23 @@ def _push(args: argparse.Namespace) -> int:
 def push_transaction(args: argparse.Namespace, make_desired: Callable[[Any], Any], label: str, file_hdr: Any,
                      backup_dir: Path) -> int:
     """The verified push of ``make_desired(link)`` (a ParamSet, built on the open link): backup, apply, verify,
-    roll back on failure. ``params push FILE`` and ``params set NAME VALUE`` both go through here."""
+    roll back on failure, SIGINT/SIGTERM included. ``params push FILE`` and ``params set NAME VALUE`` both go
+    through here."""
+    signals: list[str] = []
+    with _catch_signals(signals):
+        try:
+            return _push_signals(args, signals, make_desired, label, file_hdr, backup_dir)
+        except _Stopped as exc:
+            sys.stderr.write(f"tricopter-gcs: error: {' '.join(str(exc).split())}\n")
+            return exc.exit_code
+
+
+def _push_signals(args: argparse.Namespace, signals: list[str], make_desired: Callable[[Any], Any], label: str,
+                  file_hdr: Any, backup_dir: Path) -> int:
+    from dataclasses import replace
+
     from tricopter_gcs.io import write_text_atomic
-    from tricopter_gcs.link.param_protocol import push, vehicle_info
+    from tricopter_gcs.link.param_protocol import Interrupted, push, vehicle_info
     from tricopter_gcs.px4.param_file import format_qgc_params
 
     warnings: list[str] = []
@@ -319,7 +351,7 @@ def push_transaction(args: argparse.Namespace, make_desired: Callable[[Any], Any
         if file_hdr is not None and file_hdr.vehicle_id != info.system_id:
             warnings.append(f"{label} was written for vehicle {file_hdr.vehicle_id}; connected to vehicle "
                             f"{info.system_id}")
-        reboot_pred, note = _reboot_predicate(info.px4_version)
+        reboot_pred, note, known = _reboot_predicate(info.px4_version)
         if note:
             warnings.append(note)
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
@@ -335,12 +367,17 @@ def push_transaction(args: argparse.Namespace, make_desired: Callable[[Any], Any
 
         try:
             rep = push(link, desired, backup=write_backup, force=args.force, dry_run=args.dry_run,
-                       reboot=args.reboot, reboot_required=reboot_pred, opts=_opts(args), progress=bars)
+                       reboot=args.reboot, reboot_required=reboot_pred,
+                       opts=replace(_opts(args), cancel=lambda: tuple(signals)), progress=bars,
+                       known_name=known, skip_unknown=args.skip_unknown)
+        except Interrupted as exc:
+            raise _Stopped(_signal_exit(exc.reason), f"interrupted ({exc.reason}) before any parameter was "
+                                                     "set: the vehicle is unchanged") from None
         except LinkError as exc:
             if not written:
-                raise
+                raise LinkError(f"{exc}; no parameter was set: the vehicle is unchanged") from None
             raise LinkError(f"{exc}; the vehicle may be partly changed: restore it with "
-                            f"'tricopter-gcs params push {written[-1]}'") from None
+                            f"{_restore_command(written[-1], args)}") from None
         finally:
             bars.close()
     warnings.extend(rep.warnings)
@@ -351,14 +388,90 @@ def push_transaction(args: argparse.Namespace, make_desired: Callable[[Any], Any
                    **rep.to_dict(), "warnings": warnings})
     else:
         _print_push(rep, args)
-    if rep.status == "rolled_back":
-        raise VerificationError(f"verification failed for {', '.join(rep.failed[:8])}; rolled back to the backup "
-                                f"{rep.backup} (vehicle verified unchanged)")
-    if rep.status == "rollback_failed":
-        raise VerificationError(f"verification failed for {', '.join(rep.failed[:8])} and the ROLLBACK FAILED for "
-                                f"{', '.join(rep.rollback.failed[:8])}: the vehicle differs from the backup "
-                                f"{rep.backup}; push that file again")
+    _verdict(rep, args)
     return 0
+
+
+def _verdict(rep: Any, args: argparse.Namespace) -> None:
+    """The last line and exit code of a push that did not end "done": raises unless it did."""
+    if rep.status not in ("rolled_back", "rollback_failed", "rollback_abandoned"):
+        return
+    if rep.interrupted:
+        cause = f"interrupted ({rep.interrupted}) during {rep.interrupted_phase}"
+    elif rep.link_lost:
+        cause = f"{rep.link_lost} (during {rep.interrupted_phase})"
+    else:
+        cause = f"verification failed for {', '.join(rep.failed[:8])}"
+    restore = _restore_command(rep.backup, args)
+    if rep.status == "rolled_back":
+        msg = f"{cause}; rolled back to the backup {rep.backup} (vehicle verified unchanged)"
+    elif rep.status == "rollback_abandoned":
+        msg = (f"{cause}; ROLLBACK ABANDONED ({rep.rollback_stopped}): the vehicle may be partly changed; "
+               f"restore it with {restore}")
+    else:
+        why = f" ({rep.rollback_stopped})" if rep.rollback_stopped else ""
+        differs = "may differ" if rep.rollback_stopped else "differs"
+        msg = (f"{cause} and the ROLLBACK FAILED for {', '.join(rep.rollback.failed[:8])}{why}: the vehicle "
+               f"{differs} from the backup {rep.backup}; restore it with {restore}")
+    if rep.interrupted:
+        raise _Stopped(_signal_exit(rep.interrupted), msg)
+    if rep.link_lost and rep.status != "rolled_back":
+        raise LinkError(msg)
+    raise VerificationError(msg)
+
+
+class _Stopped(RuntimeError):
+    """A push stopped by a signal: its one-line verdict and the signal's exit code (128 + signal number)."""
+
+    def __init__(self, exit_code: int, msg: str) -> None:
+        super().__init__(msg)
+        self.exit_code = exit_code
+
+
+def _signal_exit(name: str) -> int:
+    try:
+        return 128 + int(signal.Signals[name])
+    except KeyError:
+        return 130
+
+
+def _restore_command(backup: Any, args: argparse.Namespace) -> str:
+    """The exact command that pushes the backup back over the same link."""
+    from tricopter_gcs.link.connection import DEFAULT_URL
+
+    from tricopter_gcs.cli.urls import resolve_url
+
+    url = getattr(args, "url", None) or (resolve_url(args) if hasattr(args, "_default_url") else DEFAULT_URL)
+    cmd = ["tricopter-gcs", "params", "push", str(backup), "--url", url]
+    for opt, key in (("--target-system", "target_system"), ("--target-component", "target_component"),
+                     ("--signing-key", "signing_key")):
+        if getattr(args, key, None) is not None:
+            cmd += [opt, str(getattr(args, key))]
+    return "'" + " ".join(shlex.quote(c) for c in cmd) + "'"
+
+
+@contextlib.contextmanager
+def _catch_signals(signals: list[str]):
+    """SIGINT and SIGTERM append their name to ``signals`` instead of stopping the process: the push checks
+    the list while it waits and rolls back (see ``ProtocolOptions.cancel``)."""
+    def handler(signum: int, _frame: Any) -> None:
+        name = signal.Signals(signum).name
+        signals.append(name)
+        sys.stderr.write(f"\n{name}: stopping the push (a rollback follows; another Ctrl-C abandons it)\n"
+                         if len(signals) == 1 else f"\n{name} again: abandoning the rollback\n")
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+#: PX4's PWM output driver parameters (pwm_out's module.yaml): a board with PWM outputs has them, a SITL build
+#: does not; known PX4 names, so not "unknown", but never settable there
+_HW_ONLY = re.compile(r"PWM_(MAIN|AUX)_(MIN|MAX|DIS|FAIL|TIM)\d+$")
+_HW_ONLY_WHY = "hardware PWM output parameter this vehicle lacks (a SITL build has no PWM driver)"
 
 
 def _print_push(rep: Any, args: argparse.Namespace) -> None:
@@ -369,7 +482,8 @@ def _print_push(rep: Any, args: argparse.Namespace) -> None:
             flag = "  (reboot)" if c.reboot_required else ""
             out.write(f"set   {c.name:<16} {_fmt(c.current)} -> {_fmt(c.target)}{flag}\n")
         for p in plan.not_on_vehicle:
-            out.write(f"skip  {p.name:<16} not on the vehicle (may appear after other changes)\n")
+            why = _HW_ONLY_WHY if _HW_ONLY.match(p.name) else "not on the vehicle (may appear after other changes)"
+            out.write(f"skip  {p.name:<16} {why}\n")
     if rep.status == "dry_run":
         out.write(f"dry run: {len(plan.changes)} to change, {len(plan.unchanged)} already equal, "
                   f"{len(plan.not_on_vehicle)} not on the vehicle; nothing sent\n")
@@ -383,8 +497,12 @@ def _print_push(rep: Any, args: argparse.Namespace) -> None:
                   f"backup: {rep.backup}\n")
         if rep.appeared:
             out.write(f"appeared after earlier changes and pushed: {', '.join(rep.appeared)}\n")
-        if rep.unknown:
-            out.write(f"not on the vehicle, not set: {', '.join(rep.unknown)}\n")
+        hw = [n for n in rep.unknown if _HW_ONLY.match(n)]
+        other = [n for n in rep.unknown if not _HW_ONLY.match(n)]
+        if hw:
+            out.write(f"{_HW_ONLY_WHY}, not set: {', '.join(hw)}\n")
+        if other:
+            out.write(f"not on the vehicle, not set: {', '.join(other)}\n")
         if rep.reboot_required:
             if rep.rebooted:
                 out.write(f"rebooted; {len(rep.reboot_required)} reboot parameter(s) verified after the reboot\n")

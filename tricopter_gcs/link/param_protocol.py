@@ -25,8 +25,9 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Hashable, Iterable, Mapping
 
-from tricopter_gcs.errors import InputError, LinkError
+from tricopter_gcs.errors import InputError, LinkError, VerificationError
 from tricopter_gcs.link.param_wire import param_id_str, param_value_raw
+from tricopter_gcs.link.request_window import LinkTiming, link_timing
 from tricopter_gcs.px4.param_codec import decode_bits, encode_bits
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType, UploadPlan, plan_upload
 
@@ -36,6 +37,9 @@ __all__ = [
     "PushReport",
     "RollbackReport",
     "VehicleArmedError",
+    "UnknownNamesError",
+    "Interrupted",
+    "LinkTiming",  # re-exported: ``link.timing`` after a push (request_window.py)
     "pull",
     "read_params",
     "push",
@@ -51,6 +55,8 @@ HASH_CHECK_NAME = "_HASH_CHECK"
 MAV_PARAM_TYPE_UINT32 = 5
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 REBOOT_SILENCE_S = 0.3  # no message at all for this long after the ACK: the vehicle is rebooting
+#: a rollback round that failed with nothing from the vehicle for this long is repeated (the link is down)
+ROLLBACK_SILENT_S = 2.0
 _UNKNOWN_RE = re.compile(r"\[pm\] unknown param: (\S+)")
 _UNKNOWN_ID_RE = re.compile(r"\[pm\] unknown param ID: (-?\d+)")
 
@@ -61,15 +67,30 @@ class VehicleArmedError(InputError):
     """The vehicle is armed and the operation would change it (exit 2; use force to override)."""
 
 
+class UnknownNamesError(VerificationError):
+    """Names to push that are neither on the vehicle nor known parameters of its firmware (misspelt?): nothing
+    was sent (exit 1)."""
+
+    def __init__(self, names: Iterable[str]) -> None:
+        self.names = tuple(names)
+        shown = ", ".join(self.names[:20]) + (f" and {len(self.names) - 20} more" if len(self.names) > 20 else "")
+        super().__init__(f"{len(self.names)} name(s) are neither on the vehicle nor known PX4 parameters: {shown}; "
+                         "nothing sent (check the spelling, or use --skip-unknown to push the rest)")
+
+
 @dataclass(frozen=True)
 class ProtocolOptions:
-    """Timing and retry policy. Timeouts grow by ``backoff`` per attempt up to ``max_timeout_s``."""
+    """Timing and retry policy.
 
-    window: int = 16  # requests in flight
+    Per-request timeouts come from the link's measured round trip and the number of requests in flight adapts
+    between 1 and ``window`` (:mod:`tricopter_gcs.link.request_window`), so a link that queues (a narrow radio)
+    is not flooded with retries."""
+
+    window: int = 16  # most requests in flight
     timeout_s: float = 0.1  # first per-request timeout until round trips have been measured
-    min_timeout_s: float = 0.03  # lower bound of the adaptive timeout (4 x smoothed round trip + 10 ms)
+    min_timeout_s: float = 0.03  # lower bound of the adaptive timeout
     backoff: float = 1.5
-    max_timeout_s: float = 0.5
+    max_timeout_s: float = 0.5  # cap of the grown timeout, unless 2 x the measured one is larger
     set_attempts: int = 8  # PARAM_SET attempts per parameter before the final verification read
     read_attempts: int = 10  # PARAM_REQUEST_READ attempts (by index or name) per parameter
     name_probe_attempts: int = 10  # reads of a name that may not exist (unknown names get no reply)
@@ -78,10 +99,14 @@ class ProtocolOptions:
     list_first_timeout_s: float = 2.0  # no first PARAM_VALUE after a list request within this: resend
     list_requests: int = 3
     link_timeout_s: float = 5.0  # nothing at all from the vehicle for this long: link lost
+    #: a rollback keeps trying this long without any message from the vehicle before it gives up (a link
+    #: that was cut part-way through a push and comes back is rolled back)
+    rollback_link_timeout_s: float = 30.0
     max_stages: int = 3  # re-list rounds for parameters that appear later
     reboot_timeout_s: float = 30.0
-    #: after the last PARAM_SET of a push or a rollback, wait this long for any delayed (retried or duplicated)
-    #: set still on its way, then read every touched parameter back once more
+    #: after the last PARAM_SET of a push or a rollback, wait this long (at least 2 x the measured timeout:
+    #: retries may still be queued on a slow link) for any delayed set still on its way, then read every
+    #: touched parameter back once more
     settle_s: float = 0.3
 
     min_total_s: float = 1.5  # a request fails only after its attempts AND this long (a busy or starved host)
@@ -92,17 +117,25 @@ class ProtocolOptions:
     #: (PWM_MAIN_MIN/MAX/DIS, PWM_MAIN_TIM2): without this every push waited 2 x 1.5 s for them.
     quick_absent_attempts: int = 3
     quick_absent_s: float = 0.15
+    #: called often by every wait of the protocol: the interruptions so far (a sequence of reasons, e.g.
+    #: ("SIGINT",)); a non-empty one raises :class:`Interrupted` there (the CLI's signal handlers fill it). A
+    #: push interrupted after its first set rolls back, and only a further interruption stops that rollback
+    cancel: Callable[[], Any] | None = field(default=None, compare=False)
 
-    def attempt_timeout_s(self, attempt: int, rtt_s: float | None = None) -> float:
-        """Timeout of attempt ``attempt`` (0-based): 4 x smoothed round trip + 10 ms (within
-        [min_timeout_s, timeout_s]) grown by ``backoff`` per attempt, capped at 10 x the round trip (at least
-        0.2 s) and at ``max_timeout_s``."""
-        if rtt_s is None:
-            base, cap = self.timeout_s, self.max_timeout_s
-        else:
-            base = min(self.timeout_s, max(self.min_timeout_s, 4 * rtt_s + 0.01))
-            cap = min(self.max_timeout_s, max(0.2, 10 * rtt_s))
-        return min(cap, base * self.backoff ** max(0, attempt))
+
+class Interrupted(Exception):
+    """``ProtocolOptions.cancel`` returned a reason (a signal): the protocol stopped sending."""
+
+    def __init__(self, reason: Any) -> None:
+        super().__init__(str(reason))
+        self.reason = reason
+
+
+def _check_cancel(opts: "ProtocolOptions") -> None:
+    if opts.cancel is not None:
+        why = opts.cancel()
+        if why:
+            raise Interrupted(why[0] if isinstance(why, (tuple, list)) else why)
 
 
 DEFAULT_OPTIONS = ProtocolOptions()
@@ -124,6 +157,7 @@ def _param_from_msg(m: Any) -> PX4Param | None:
 
 
 def _check_link(link: Any, opts: ProtocolOptions, what: str) -> None:
+    _check_cancel(opts)
     idle = time.monotonic() - link.last_rx_s
     if idle > opts.link_timeout_s:
         raise LinkError(f"{link.url}: link lost during {what}: nothing from vehicle {link.target_system} "
@@ -137,6 +171,8 @@ class _Req:
     deadline: float = 0.0
     sent_s: float = 0.0
     first_s: float = 0.0
+    seq: int = -1  # order of its latest send among all sends of the window
+    unmeasured: bool = False  # first sent while the link's round trip was still unknown
 
 
 
@@ -166,6 +202,7 @@ class _Window:
         self.quick_absent = quick_absent
         self.known_clean = known_clean  # the caller saw this link lose nothing just before
         self.late_answers = 0  # answers that needed more than one request: the link loses or delays
+        self._seq = 0
 
     @property
     def clean(self) -> bool:
@@ -176,13 +213,32 @@ class _Window:
         inflight: dict[Hashable, _Req] = {}
         pending = list(reversed(self.pending))
         aborted = False
+        timing = self.timing = link_timing(self.link)
+        limit = self.opts.window
+        # A request whose timeout has passed counts as lost only when a request sent after it was answered (the
+        # vehicle answers in order: it was dropped), or when nothing at all was answered for a first-attempt
+        # timeout. While answers keep coming the link is queueing, not losing (a narrow radio): resending then
+        # only lengthens the queue (RFC 6298 5.3 restarts its timer on every new acknowledgement likewise).
+        self._last_answer_s = time.monotonic()
+        self._answered_seq = -1
+
+        def lost(r: _Req, now: float) -> bool:
+            return r.deadline <= now and (self._answered_seq > r.seq or
+                                          now - self._last_answer_s >= timing.timeout(self.opts, 0))
+
+        def due(r: _Req) -> float:
+            if self._answered_seq > r.seq:
+                return r.deadline
+            return max(r.deadline, self._last_answer_s + timing.timeout(self.opts, 0))
+
         while pending and not aborted or inflight:
+            _check_cancel(self.opts)
             now = time.monotonic()
-            while pending and not aborted and len(inflight) < self.opts.window:
+            while pending and not aborted and len(inflight) < timing.window(limit):
                 r = _Req(pending.pop())
                 self._send(r, now)
                 inflight[r.key] = r
-            wait = min(r.deadline for r in inflight.values()) - time.monotonic() if inflight else 0.0
+            wait = min(due(r) for r in inflight.values()) - time.monotonic() if inflight else 0.0
             m = self.link.recv(types=("PARAM_VALUE", "STATUSTEXT"), timeout_s=max(0.0, min(wait, 0.05)))
             if m is not None and m.get_srcComponent() != self.link.target_component:
                 m = None  # another component of the vehicle (camera, gimbal): not an answer to us
@@ -194,19 +250,23 @@ class _Window:
                     if mm and self.unknown_key is not None:
                         k = self.unknown_key(mm.group(1))
                         if k in inflight:
-                            del inflight[k]
+                            self._answered(inflight.pop(k))
                             self.unknown.append(k)
                             self._tick()
                 else:
                     k = self.match(m)
                     if k is not None and k in inflight:
                         r = inflight.pop(k)
+                        self._answered(r)
                         if r.attempts == 1:  # unambiguous sample (Karn)
-                            sample = time.monotonic() - r.sent_s
-                            old = getattr(self.link, "rtt_s", None)
-                            self.link.rtt_s = sample if old is None else 0.875 * old + 0.125 * sample
-                        else:
+                            timing.sample(time.monotonic() - r.sent_s)
+                            self.link.rtt_s = timing.srtt
+                        elif timing.srtt is None:  # the first measurement: since the first send (upper bound)
+                            timing.sample(time.monotonic() - r.first_s)
+                            self.link.rtt_s = timing.srtt
+                        elif not r.unmeasured:  # resent before any round trip was known: not a loss
                             self.late_answers += 1
+                        timing.on_answer(limit)
                         self.done.append(k)
                         self._tick()
             now = time.monotonic()
@@ -216,11 +276,14 @@ class _Window:
             if self.quick_absent and self.clean and not pending and all(
                     r.attempts >= self.opts.quick_absent_attempts for r in inflight.values()):
                 quick_s = max(self.opts.quick_absent_s, 8 * (getattr(self.link, "rtt_s", None) or 0.0))
+            # a slow link is not a failed one: a request fails only once it has been tried for 10 first-attempt
+            # timeouts (the measured round trip) as well as min_total_s
+            fail_after_s = max(self.opts.min_total_s, 10 * timing.base_timeout(self.opts))
             for k, r in list(inflight.items()):
-                if r.deadline <= now:
+                if lost(r, now):
                     quick_fail = (quick_s is not None and r.attempts >= self.opts.quick_absent_attempts
                                   and now - r.first_s >= quick_s)
-                    if quick_fail or (r.attempts >= self.attempts and now - r.first_s >= self.opts.min_total_s):
+                    if quick_fail or (r.attempts >= self.attempts and now - r.first_s >= fail_after_s):
                         del inflight[k]
                         self.failed.append(k)
                         self._tick()
@@ -228,6 +291,8 @@ class _Window:
                             aborted = True
                     else:
                         self.n_retries += 1
+                        timing.on_timeout(now, self.opts, limit, silent=self._answered_seq <= r.seq,
+                                          first=r.attempts == 1)
                         self._send(r, now)
             _check_link(self.link, self.opts, self.what)
         if aborted:
@@ -236,14 +301,21 @@ class _Window:
             self.not_sent = []
         return self
 
+    def _answered(self, r: _Req) -> None:
+        self._last_answer_s = time.monotonic()
+        self._answered_seq = max(self._answered_seq, r.seq)
+
     def _send(self, r: _Req, now: float) -> None:
+        self._seq += 1
+        r.seq = self._seq
         self.send(r.key, r.attempts)
         self.sent.add(r.key)
         self.n_sent += 1
-        r.deadline = now + self.opts.attempt_timeout_s(r.attempts, getattr(self.link, "rtt_s", None))
+        r.deadline = now + link_timing(self.link).timeout(self.opts, r.attempts)
         r.sent_s = now
         if r.attempts == 0:
             r.first_s = now
+            r.unmeasured = link_timing(self.link).srtt is None
         r.attempts += 1
 
     def _tick(self) -> None:
@@ -522,8 +594,9 @@ class RollbackReport:
 @dataclass(frozen=True)
 class PushReport:
     """Outcome of :func:`push`. ``status``: ``done``, ``nothing_to_do``, ``dry_run``, ``rolled_back`` (a
-    verification failed; the vehicle is back at the backup), ``rollback_failed`` (it is not: see
-    ``rollback.failed``)."""
+    verification failed, the push was interrupted or its link lost; the vehicle is back at the backup),
+    ``rollback_failed`` (it is not: see ``rollback.failed`` and ``rollback_stopped``), ``rollback_abandoned``
+    (a further interruption stopped the rollback: the vehicle may be partly changed)."""
 
     status: str
     plan: UploadPlan
@@ -542,6 +615,10 @@ class PushReport:
     duration_s: float
     mismatches: Mapping[str, Any] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    interrupted: str | None = None  # the signal (``ProtocolOptions.cancel``) that stopped the push
+    link_lost: str | None = None  # the link error that stopped it
+    interrupted_phase: str | None = None  # "apply" or "verify"
+    rollback_stopped: str | None = None  # why the rollback stopped short (abandoned, the vehicle silent)
 
     @property
     def ok(self) -> bool:
@@ -565,14 +642,20 @@ class PushReport:
             "n_retries": self.n_retries,
             "duration_s": round(self.duration_s, 3),
             "mismatches": {k: v for k, v in self.mismatches.items()},
+            "interrupted": self.interrupted,
+            "link_lost": self.link_lost,
+            "interrupted_phase": self.interrupted_phase,
+            "rollback_stopped": self.rollback_stopped,
             "warnings": list(self.warnings),
         }
 
 
 def _settle(link: Any, opts: ProtocolOptions) -> None:
-    """Let late frames arrive (and be discarded) for ``opts.settle_s``."""
-    deadline = time.monotonic() + opts.settle_s
+    """Let late frames arrive (and be discarded) for ``opts.settle_s``, longer on a link whose measured round
+    trip says resends may still be queued (:meth:`LinkTiming.settle_s`)."""
+    deadline = time.monotonic() + link_timing(link).settle_s(opts)
     while (left := deadline - time.monotonic()) > 0:
+        _check_cancel(opts)
         link.recv(timeout_s=min(left, 0.05))
 
 
@@ -643,14 +726,23 @@ def push(
     reboot_required: Callable[[str], bool] | Iterable[str] = (),
     opts: ProtocolOptions = DEFAULT_OPTIONS,
     progress: Progress | None = None,
+    known_name: Callable[[str], bool] | None = None,
+    skip_unknown: bool = False,
 ) -> PushReport:
     """Plan, back up, apply, verify; roll back on any failure.
+
+    ``known_name``: names the vehicle lacks are checked with it (a parameter of the vehicle's firmware that
+    may appear after other changes, or a misspelt one): unknown names raise :class:`UnknownNamesError` before
+    anything is sent, unless ``skip_unknown`` (then they are left out, with a warning).
 
     ``backup`` is called with the vehicle's current values of every parameter the plan touches *before* the
     first PARAM_SET (the CLI writes a timestamped .params file); its return value (e.g. the path) is kept in
     the report. It is called again with the grown set when later stages touch more parameters.
     Raises VehicleArmedError if the vehicle is armed (unless ``force``), InputError when file values do not fit
-    the vehicle's types (nothing sent), LinkError when the link is lost.
+    the vehicle's types (nothing sent), LinkError when the link is lost and :class:`Interrupted` on an
+    interruption (``opts.cancel``) before the first PARAM_SET (nothing sent). After it, a lost link or an
+    interruption rolls back like a failed verification (status ``rolled_back``, ``rollback_failed`` or
+    ``rollback_abandoned``, with ``interrupted`` / ``link_lost`` set).
     """
     t0 = time.monotonic()
     warnings: list[str] = []
@@ -665,6 +757,14 @@ def push(
         more, _ = read_params(link, absent, opts, attempts=opts.name_probe_attempts, what="plan (re-read)")
         current = current.updated(more.values())
     plan = plan_upload(want, current, reboot_required)
+    unknown_names = sorted(p.name for p in plan.not_on_vehicle if known_name is not None and not known_name(p.name))
+    if unknown_names and not skip_unknown:
+        raise UnknownNamesError(unknown_names)
+    if unknown_names:
+        warnings.append(f"{len(unknown_names)} name(s) neither on the vehicle nor known PX4 parameters, skipped: "
+                        f"{', '.join(unknown_names[:8])}")
+        want = ParamSet(p for p in want.values() if p.name not in set(unknown_names))
+        plan = plan_upload(want, current, reboot_required)
     if plan.type_conflicts:
         d, v = plan.type_conflicts[0]
         raise InputError(f"{len(plan.type_conflicts)} value(s) do not fit the vehicle's parameter types, e.g. "
@@ -695,23 +795,64 @@ def push(
     appeared: set[str] = set()
     verified: list[str] = []
     stages: list[UploadPlan] = []
-    n_sent = n_retries = 0
-    backup_ref: Any = None
-    stage_plan = plan
+    counts = {"sent": 0, "retries": 0}
+    ref: dict[str, Any] = {"backup": None}
     remaining = {p.name: p for p in plan.not_on_vehicle}
     mismatches: dict[str, Any] = {}
+
+    def rolled_back(failed: Iterable[str], **kw: Any) -> PushReport:
+        rb, why, abandoned = _rollback_transaction(link, backup_values, list(reversed(order)), appeared, opts,
+                                                   progress)
+        status = "rolled_back" if rb.ok else "rollback_abandoned" if abandoned else "rollback_failed"
+        kw.setdefault("reboot_required", tuple(n for s in stages for n in s.reboot_required))
+        return report(status, stages=tuple(stages), verified=tuple(n for n in verified if n not in set(failed)),
+                      failed=tuple(failed), appeared=tuple(sorted(appeared)), unknown=tuple(sorted(remaining)),
+                      rollback=rb, backup=ref["backup"], n_sets_sent=counts["sent"], n_retries=counts["retries"],
+                      mismatches=mismatches, rollback_stopped=why, **kw)
+
+    phase = {"name": "plan"}
+    try:
+        return _apply(link, plan, opts, progress, reboot, reboot_required, backup, backup_values, order, appeared,
+                      verified, stages, counts, ref, remaining, mismatches, warnings, rolled_back, report, phase,
+                      plan_clean=bool(st.get("clean")))
+    except Interrupted as exc:
+        if not order:
+            raise  # nothing was sent: the vehicle is as it was
+        return rolled_back([], interrupted=str(exc.reason), interrupted_phase=phase["name"])
+    except LinkError as exc:
+        if not order:
+            raise
+        return rolled_back([], link_lost=str(exc), interrupted_phase=phase["name"])
+
+
+def _apply(link: Any, plan: UploadPlan, opts: ProtocolOptions, progress: Progress | None, reboot: bool,
+           reboot_required: Any, backup: Callable[[ParamSet], Any] | None, backup_values: dict[str, PX4Param],
+           order: list[str], appeared: set[str], verified: list[str], stages: list[UploadPlan], counts: dict,
+           ref: dict, remaining: dict[str, PX4Param], mismatches: dict[str, Any], warnings: list[str],
+           rolled_back: Callable[..., "PushReport"], report: Callable[..., "PushReport"],
+           phase: dict, plan_clean: bool) -> "PushReport":
+    """The stages of a push after its plan (see :func:`push`); ``order`` lists every name that may have been
+    set so far, before its PARAM_SET goes out, so that an interruption anywhere rolls back all of them."""
+    stage_plan = plan
+    res: _SetResult | None = None
     for stage in range(opts.max_stages + 1):
         if stage_plan.changes:
             stages.append(stage_plan)
             for c in stage_plan.changes:
                 backup_values.setdefault(c.name, c.current_param)
             if backup is not None:
-                backup_ref = backup(ParamSet(backup_values[n] for n in sorted(backup_values)))
+                ref["backup"] = backup(ParamSet(backup_values[n] for n in sorted(backup_values)))
             targets = [c.target_param for c in stage_plan.changes]
+            phase["name"] = "apply"
+            # every name of the stage counts as touched while its PARAM_SETs go out (an interruption rolls them all
+            # back); once the stage returns, only those actually sent
+            n_before = len(order)
+            order.extend(t.name for t in targets if t.name not in order)
             res = _set_and_verify(link, targets, opts, opts.set_attempts, "push", progress, stop_on_failure=True)
-            n_sent += res.n_sent
-            n_retries += res.n_retries
-            order.extend(n for n in res.attempted if n not in order)
+            sent = set(res.attempted)
+            order[n_before:] = [n for n in order[n_before:] if n in sent]
+            counts["sent"] += res.n_sent
+            counts["retries"] += res.n_retries
             verified.extend(res.verified)
             failed = list(res.failed) + list(res.unknown)
             if failed:
@@ -719,22 +860,18 @@ def push(
                     seen = res.last_seen.get(n)
                     mismatches[n] = {"target": next(t.value for t in targets if t.name == n),
                                      "vehicle": None if seen is None else seen.value}
-                rb = _rollback(link, backup_values, list(reversed(order)), appeared, opts, progress)
-                return report("rolled_back" if rb.ok else "rollback_failed", stages=tuple(stages),
-                              verified=tuple(verified), failed=tuple(failed), appeared=tuple(sorted(appeared)),
-                              unknown=tuple(sorted(remaining)), rollback=rb, backup=backup_ref,
-                              n_sets_sent=n_sent, n_retries=n_retries, mismatches=mismatches,
-                              reboot_required=tuple(n for s in stages for n in s.reboot_required))
+                return rolled_back(failed)
         if not remaining or stage == opts.max_stages or not stage_plan.changes:
             break
         # parameters that were missing may exist now (CA_* after CA_ROTOR_COUNT): first ask for them by name
         # (cheap; also recovers a name whose read replies were all lost), then re-list for the rest
         pst: dict = {}
+        n_retries = res.n_retries if res is not None else 0
         probed, _ = read_params(link, remaining.keys(), opts, attempts=opts.name_probe_attempts,
                                 what="re-read missing", probe=True, stats=pst,
-                                known_clean=bool(st.get("clean")) and res.n_retries == 0)
+                                known_clean=plan_clean and n_retries == 0)
         listed = probed
-        link_clean = res.n_retries == 0 and bool(pst.get("clean"))
+        link_clean = n_retries == 0 and bool(pst.get("clean"))
         if len(probed) < len(remaining) and not link_clean:
             listed = pull(link, opts, progress=None).params
         now_there = {n: p for n, p in remaining.items() if n in listed}
@@ -753,6 +890,7 @@ def push(
     all_reboot = tuple(n for s in stages for n in s.reboot_required)
     rebooted = False
     verified_after: bool | None = None
+    phase["name"] = "verify"
     if reboot and all_reboot:
         reboot_and_wait(link, opts)
         rebooted = True
@@ -764,12 +902,7 @@ def push(
             for n in bad:
                 seen = found.get(n)
                 mismatches[n] = {"target": targets[n].value, "vehicle": None if seen is None else seen.value}
-            rb = _rollback(link, backup_values, list(reversed(order)), appeared, opts, progress)
-            return report("rolled_back" if rb.ok else "rollback_failed", stages=tuple(stages),
-                          verified=tuple(verified), failed=tuple(bad), appeared=tuple(sorted(appeared)),
-                          unknown=tuple(sorted(remaining)), rollback=rb, backup=backup_ref, n_sets_sent=n_sent,
-                          n_retries=n_retries, rebooted=True, verified_after_reboot=False, mismatches=mismatches,
-                          reboot_required=all_reboot)
+            return rolled_back(bad, rebooted=True, verified_after_reboot=False, reboot_required=all_reboot)
     if not rebooted:
         # a delayed set may still land after its echo was verified: settle, read everything back once more
         final = {c.name: c.target_param for s in stages for c in s.changes if c.name in set(verified)}
@@ -777,18 +910,45 @@ def push(
         if moved:
             for n in moved:
                 mismatches[n] = {"target": final[n].value, "vehicle": "changed after its echo"}
-            rb = _rollback(link, backup_values, list(reversed(order)), appeared, opts, progress)
-            return report("rolled_back" if rb.ok else "rollback_failed", stages=tuple(stages),
-                          verified=tuple(n for n in verified if n not in moved), failed=tuple(moved),
-                          appeared=tuple(sorted(appeared)), unknown=tuple(sorted(remaining)), rollback=rb,
-                          backup=backup_ref, n_sets_sent=n_sent, n_retries=n_retries, mismatches=mismatches,
-                          reboot_required=all_reboot)
+            return rolled_back(moved, reboot_required=all_reboot)
     if remaining:
         warnings.append(f"{len(remaining)} parameter(s) not on the vehicle, not set: {', '.join(sorted(remaining)[:8])}")
     return report("done", stages=tuple(stages), verified=tuple(verified), unknown=tuple(sorted(remaining)),
-                  appeared=tuple(sorted(appeared)), backup=backup_ref, n_sets_sent=n_sent, n_retries=n_retries,
-                  reboot_required=all_reboot, rebooted=rebooted, verified_after_reboot=verified_after,
-                  mismatches=mismatches)
+                  appeared=tuple(sorted(appeared)), backup=ref["backup"], n_sets_sent=counts["sent"],
+                  n_retries=counts["retries"], reboot_required=all_reboot, rebooted=rebooted,
+                  verified_after_reboot=verified_after, mismatches=mismatches)
+
+
+def _rollback_transaction(link: Any, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
+                          opts: ProtocolOptions,
+                          progress: Progress | None) -> tuple[RollbackReport, str | None, bool]:
+    """:func:`_rollback` until every name is back, or until the vehicle has said nothing at all for
+    ``opts.rollback_link_timeout_s`` (a cut link that comes back is rolled back when it does), or until a
+    further interruption. Returns (the last round's report, why it stopped short or None, whether an
+    interruption abandoned it).
+
+    A round that fails while the vehicle still answers (it refuses a set) is final; a round that fails while
+    the link is silent is repeated. Interruptions seen before the rollback started do not stop it: only a new
+    one (a second Ctrl-C) does."""
+    seen = tuple(opts.cancel() or ()) if opts.cancel is not None else ()
+    outer = opts.cancel
+    ropts = replace(opts, link_timeout_s=opts.rollback_link_timeout_s,
+                    cancel=None if outer is None else (lambda: tuple(outer() or ())[len(seen):]))
+    everything = RollbackReport((), (), tuple(n for n in order if n in backup))
+    try:
+        while True:
+            rb = _rollback(link, backup, order, appeared, ropts, progress)
+            if rb.ok:
+                return rb, None, False
+            idle = time.monotonic() - link.last_rx_s
+            if idle < ROLLBACK_SILENT_S:
+                return rb, None, False  # the vehicle answers and refuses: repeating would not change that
+            if idle > opts.rollback_link_timeout_s:
+                return rb, f"nothing from vehicle {link.target_system} for {idle:.1f} s", False
+    except Interrupted as exc:
+        return everything, f"a further {exc.reason}", True
+    except LinkError as exc:
+        return everything, str(exc), False
 
 
 def reboot_and_wait(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS) -> float:
