@@ -154,10 +154,11 @@ class Px4Loop:
 
     def _exited(self) -> str | None:
         """Why the start cannot go on: the bridge or PX4 has exited (None while both run)."""
-        if self.bridge is not None and self.bridge.poll() is not None:
-            return f"the bridge exited (exit code {self.bridge.returncode})"
+        # PX4 first: when PX4 dies the bridge's session ends and the bridge exits too
         if self.px4 is not None and self.px4.proc is not None and self.px4.proc.poll() is not None:
             return f"PX4 exited (exit code {self.px4.proc.returncode})"
+        if self.bridge is not None and self.bridge.poll() is not None:
+            return f"the bridge exited (exit code {self.bridge.returncode})"
         return None
 
     def _halt_px4(self) -> None:
@@ -219,7 +220,16 @@ class Px4Loop:
 
     def start(self) -> dict[str, Any]:
         """Boot, configure, store, reboot, verify (reboot again if PX4 lost it), set the origin, wait until PX4
-        may arm. Returns the report."""
+        may arm. Returns the report. A link lost because PX4 or the bridge exited says so first."""
+        try:
+            return self._start()
+        except LinkError as exc:
+            why = self._exited()
+            if why is None or str(exc).startswith(why):
+                raise
+            raise LinkError(f"{why} during start-up: {exc}") from None
+
+    def _start(self) -> dict[str, Any]:
         from tricopter_gcs.link.commands import set_global_origin, wait_position_settled
 
         self.rootfs.mkdir(parents=True, exist_ok=True)

@@ -1,11 +1,13 @@
 """Exceptions that the CLI turns into a one-line message and an exit code."""
 from __future__ import annotations
 
-__all__ = ["InputError", "LinkError", "VerificationError", "cut", "MESSAGE_MAX"]
+__all__ = ["InputError", "LinkError", "VerificationError", "cut", "MESSAGE_MAX", "MESSAGE_TAIL"]
 
-#: the longest value a message quotes, and the longest one-line message the CLI prints
+#: the longest value a message quotes, and the longest one-line message the CLI prints (an overlong one loses
+#: its middle, so that its end, where a restore command stands, is kept whole)
 VALUE_MAX = 80
-MESSAGE_MAX = 600
+MESSAGE_MAX = 900
+MESSAGE_TAIL = 500
 
 
 def cut(value: object, limit: int = VALUE_MAX) -> str:

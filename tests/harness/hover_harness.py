@@ -88,9 +88,14 @@ class Loop:
         u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             u.sendto(text.encode(), ("127.0.0.1", self.control_port))
-            r, _, _ = select.select([u], [], [], 5.0)
-            assert r, "no reply from the bridge's control channel"
-            reply = json.loads(u.recvfrom(65536)[0].decode())
+            end = time.monotonic() + 5.0
+            while True:  # the reply comes from the control port; a stray datagram of another test is dropped
+                r, _, _ = select.select([u], [], [], max(0.0, end - time.monotonic()))
+                assert r, "no reply from the bridge's control channel"
+                data, sender = u.recvfrom(65536)
+                if sender[1] == self.control_port:
+                    break
+            reply = json.loads(data.decode())
         finally:
             u.close()
         assert reply.get("ok"), reply

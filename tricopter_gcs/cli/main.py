@@ -15,7 +15,7 @@ import math
 import sys
 from typing import Any, NoReturn, Sequence
 
-from tricopter_gcs.errors import MESSAGE_MAX, InputError, LinkError, VerificationError
+from tricopter_gcs.errors import MESSAGE_MAX, MESSAGE_TAIL, InputError, LinkError, VerificationError
 
 __all__ = ["build_parser", "main", "entrypoint", "add_vehicle_option", "add_json_option", "emit_json"]
 
@@ -148,11 +148,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _error_out(message: str, code: int, as_json: bool, prefix: str = "tricopter-gcs: error: ") -> int:
-    """The one error line on stderr (whitespace folded, cut to MESSAGE_MAX characters) and, with --json, the
+    """The one error line on stderr (whitespace folded; over MESSAGE_MAX characters its middle is cut) and, with --json, the
     same as ``{"error": ..., "exit_code": ...}`` on stdout, so that a JSON reader always gets an object."""
     msg = " ".join(message.split())
     if len(msg) > MESSAGE_MAX:
-        msg = msg[:MESSAGE_MAX] + "..."
+        msg = msg[:MESSAGE_MAX - MESSAGE_TAIL] + " ... " + msg[-MESSAGE_TAIL:]
     sys.stderr.write(f"{prefix}{msg}\n")
     if as_json and not _json_written:
         try:

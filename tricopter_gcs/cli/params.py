@@ -369,7 +369,7 @@ def _push_signals(args: argparse.Namespace, signals: list[str], make_desired: Ca
             rep = push(link, desired, backup=write_backup, force=args.force, dry_run=args.dry_run,
                        reboot=args.reboot, reboot_required=reboot_pred,
                        opts=replace(_opts(args), cancel=lambda: tuple(signals)), progress=bars,
-                       known_name=known, skip_unknown=args.skip_unknown)
+                       known_name=known, skip_unknown=getattr(args, "skip_unknown", False))
         except Interrupted as exc:
             raise _Stopped(_signal_exit(exc.reason), f"interrupted ({exc.reason}) before any parameter was "
                                                      "set: the vehicle is unchanged") from None
