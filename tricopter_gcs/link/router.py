@@ -34,9 +34,8 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
 from tricopter_gcs.errors import InputError, LinkError
-from tricopter_gcs.link import serial_port
 from tricopter_gcs.link.codec import mavlink2
-from tricopter_gcs.link.connection import _UdpIn, _UdpOut, parse_url
+from tricopter_gcs.link.connection import _Serial, _UdpIn, _UdpOut, parse_url
 
 __all__ = ["Router", "FrameSplitter", "parse_forward", "free_udp_port", "link_byte_rate"]
 
@@ -186,15 +185,11 @@ class _Endpoint:
     heard: bool = False
 
 
-class _SerialPort:
+class _SerialPort(_Serial):
+    """The link's serial port (opened the same way), read and written without blocking by the router."""
+
     def __init__(self, device: str, baud: int) -> None:
-        if baud not in serial_port.BAUDS:
-            raise InputError(f"serial:{device}:{baud}: unsupported baud rate (use one of {sorted(serial_port.BAUDS)})")
-        try:
-            self.fd = serial_port.open_raw(device, baud)
-        except OSError as exc:
-            raise LinkError(f"serial:{device}: cannot open: {exc.strerror}") from None
-        self.where = f"serial:{device}"
+        super().__init__(device, baud)
         self.stream = True
 
     def fileno(self) -> int:
