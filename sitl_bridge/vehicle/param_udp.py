@@ -50,6 +50,7 @@ from typing import Any, Iterable, Mapping
 
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from sitl_bridge.vehicle.param_server import PX4ParamServer
+from sitl_bridge.vehicle.relay import UdpProxy
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.io import write_text_atomic
 from tricopter_gcs.link.param_wire import ParamCodec, param_id_str, param_value_raw
@@ -404,48 +405,19 @@ class ParamResponder:
                 self.save()
 
 
-class LossyUdpProxy:
+class LossyUdpProxy(UdpProxy):
     """UDP proxy 127.0.0.1:``port`` <-> 127.0.0.1:``server_port`` that drops ``drop`` of the datagrams in
     each direction, sends ``duplicate`` of them twice and delays ``reorder`` of them by up to
     ``reorder_delay_s`` so later ones overtake them. Seeded: the same seed gives the same decisions."""
 
     def __init__(self, server_port: int, *, drop: float = 0.3, duplicate: float = 0.05, reorder: float = 0.05,
                  reorder_delay_s: float = 0.02, seed: int = 1, port: int = 0) -> None:
-        self.server = ("127.0.0.1", server_port)
+        super().__init__(server_port, port, name="lossy-proxy")
         self.drop, self.duplicate, self.reorder, self.reorder_delay_s = drop, duplicate, reorder, reorder_delay_s
         self._rng = random.Random(seed)
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", port))
-        self.port = self.front.getsockname()[1]
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
-        self.client: tuple[str, int] | None = None
         self.stats = {"up": 0, "down": 0, "dropped": 0, "duplicated": 0, "reordered": 0}
         self._held: list[tuple[float, int, socket.socket, tuple[str, int], bytes]] = []
         self._n = itertools.count()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"lossy-proxy-{self.port}", daemon=True)
-
-    @property
-    def url(self) -> str:
-        return f"udpout:127.0.0.1:{self.port}"
-
-    def start(self) -> "LossyUdpProxy":
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5.0)
-        self.front.close()
-        self.back.close()
-
-    def __enter__(self) -> "LossyUdpProxy":
-        return self.start()
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
 
     def _forward(self, sock: socket.socket, dest: tuple[str, int], data: bytes) -> None:
         rng = self._rng

@@ -53,17 +53,12 @@ class _Lane:
         return out
 
 
-class Relay:
-    """Loopback UDP relay with delay, rate cap, loss and cuts (see the module doc). A context manager."""
+class UdpProxy:
+    """The common part of the loopback test proxies: a front socket the client talks to (``port``, 0: a free
+    one), a back socket towards 127.0.0.1:``server_port``, a thread running ``_run``; a context manager."""
 
-    def __init__(self, server_port: int, *, delay_s: float = 0.0, rate_up: float | None = None,
-                 rate_down: float | None = None, loss: float = 0.0, seed: int = 1, port: int = 0,
-                 back_port: int = 0) -> None:
+    def __init__(self, server_port: int, port: int = 0, back_port: int = 0, name: str = "proxy") -> None:
         self.server = ("127.0.0.1", server_port)
-        self.loss = float(loss)
-        self._rng = random.Random(seed)
-        self.up = _Lane(delay_s, rate_up)
-        self.down = _Lane(delay_s, rate_down)
         self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.front.bind(("127.0.0.1", port))
         self.port = self.front.getsockname()[1]
@@ -72,16 +67,49 @@ class Relay:
             self.back.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.back.bind(("127.0.0.1", back_port))
         self.client: tuple[str, int] | None = None
-        self.stats = {"up": 0, "down": 0, "lost": 0, "cut": 0, "max_queue_up": 0, "max_queue_down": 0}
-        self._cut_until = 0.0
-        self.up_ids: dict[int, int] = {}  # MAVLink 2 message id -> datagrams from the client (before faults)
-        self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"relay-{self.port}", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=f"{name}-{self.port}", daemon=True)
+
+    def _run(self) -> None:  # pragma: no cover - each proxy has its own
+        raise NotImplementedError
 
     @property
     def url(self) -> str:
         return f"udpout:127.0.0.1:{self.port}"
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        self.front.close()
+        self.back.close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class Relay(UdpProxy):
+    """Loopback UDP relay with delay, rate cap, loss and cuts (see the module doc). A context manager."""
+
+    def __init__(self, server_port: int, *, delay_s: float = 0.0, rate_up: float | None = None,
+                 rate_down: float | None = None, loss: float = 0.0, seed: int = 1, port: int = 0,
+                 back_port: int = 0) -> None:
+        super().__init__(server_port, port, back_port, name="relay")
+        self.loss = float(loss)
+        self._rng = random.Random(seed)
+        self.up = _Lane(delay_s, rate_up)
+        self.down = _Lane(delay_s, rate_down)
+        self.stats = {"up": 0, "down": 0, "lost": 0, "cut": 0, "max_queue_up": 0, "max_queue_down": 0}
+        self._cut_until = 0.0
+        self.up_ids: dict[int, int] = {}  # MAVLink 2 message id -> datagrams from the client (before faults)
+        self._lock = threading.Lock()
 
     def cut(self, duration_s: float) -> None:
         """Drop everything, both ways, for ``duration_s`` from now (queued datagrams too)."""
@@ -94,23 +122,6 @@ class Relay:
     @property
     def is_cut(self) -> bool:
         return time.monotonic() < self._cut_until
-
-    def start(self) -> "Relay":
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5.0)
-        self.front.close()
-        self.back.close()
-
-    def __enter__(self) -> "Relay":
-        return self.start()
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
 
     def _take(self, lane: _Lane, key: str, data: bytes, now: float) -> None:
         if key == "up" and len(data) >= 10 and data[0] == 0xFD:  # MAVLink 2: count message ids going up
