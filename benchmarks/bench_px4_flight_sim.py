@@ -11,10 +11,11 @@ import numpy as np
 from tricopter_gcs.io import load_gains, load_vehicle
 from tricopter_gcs.px4.airframe import ca_params, px4_hover_trim
 from tricopter_gcs.px4.allocation import build_mix, geometry_from_params
-from tricopter_gcs.px4.flight_sim import flight_params, simulate_px4
 from tricopter_gcs.px4.gain_conversion import convert_gains
 from tricopter_gcs.px4.generate import generate
 from tricopter_gcs.px4.metadata import param_table
+from tricopter_gcs.sim.gain_check import check_generated
+from tricopter_gcs.sim.px4_structure import flight_params, simulate_px4
 
 
 def main() -> None:
@@ -39,7 +40,7 @@ def main() -> None:
     print(f"60 s of flight at 1 kHz physics / 250 Hz PX4 loops: {t_run * 1e3:.1f} ms "
           f"({60.0 / t_run:.0f}x real time)")
     t0 = time.perf_counter()
-    generate(v, g, "1.16")
+    generate(v, g, "1.16", check=check_generated)
     print(f"generate() with all checks (4 steps x 2 structures x 20 s, 30 s hover): "
           f"{time.perf_counter() - t0:.2f} s")
 

@@ -59,7 +59,7 @@ def default_configuration(vehicle_spec: str, gains_spec: str, version: str) -> t
     v, g = load_vehicle(None if vehicle_spec == "paper" else vehicle_spec), load_gains(gains_spec)
     prov = Provenance(command=f"tricopter-gcs sitl up --autopilot px4 --vehicle {vehicle_spec} --gains {gains_spec}",
                       tool_version=__version__)
-    res = generate(v, g, version, provenance=prov, simulate=False)
+    res = generate(v, g, version, provenance=prov)
     name = next(k for k in res.files if k.startswith("px4_params/") and k.endswith(".params"))
     return Path(name).name, res.files[name]
 

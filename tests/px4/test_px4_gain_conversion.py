@@ -9,10 +9,10 @@ import pytest
 
 from tricopter_gcs.px4.airframe import ca_params, px4_hover_trim
 from tricopter_gcs.px4.allocation import build_mix, geometry_from_params
-from tricopter_gcs.px4.flight_sim import flight_params
-from tricopter_gcs.px4.gain_check import compare_steps, hover_check
 from tricopter_gcs.px4.gain_conversion import convert_gains
 from tricopter_gcs.px4.metadata import check_params, param_table
+from tricopter_gcs.sim.gain_check import compare_steps, hover_check
+from tricopter_gcs.sim.px4_structure import flight_params
 
 
 def _setup(v, g, version="1.16"):
@@ -136,7 +136,7 @@ def test_px4_structure_with_actuator_lag(paper_vehicle, gains_name):
     """With the motor lag (motor_time_constant_s) and the servo lag and rate limit of the vehicle file, PX4's
     structure with the converted parameters still reaches a 0.25 m x/y step within 5 mm."""
     from tricopter_gcs.io import load_gains
-    from tricopter_gcs.px4.flight_sim import FLIGHT_LOG_COLUMNS, simulate_px4
+    from tricopter_gcs.sim.px4_structure import FLIGHT_LOG_COLUMNS, simulate_px4
 
     v = paper_vehicle
     _, trim, conv, params, fp = _setup(v, load_gains(gains_name))
@@ -153,8 +153,8 @@ def test_px4_structure_with_actuator_lag(paper_vehicle, gains_name):
 
 def _yaw_step(v, mix, trim, params, tq_hz):
     """A 0.3 rad yaw step from hover in PX4's structure with the servo's and motors' dynamics."""
-    from tricopter_gcs.px4.flight_sim import FLIGHT_LOG_COLUMNS, simulate_px4
-    from tricopter_gcs.px4.gain_check import HOVER_Z_M
+    from tricopter_gcs.sim.px4_structure import FLIGHT_LOG_COLUMNS, simulate_px4
+    from tricopter_gcs.sim.gain_check import HOVER_Z_M
 
     defaults = {n: m.default for n, m in param_table("1.16").items()}
     fp = flight_params(dict(params, MC_YAW_TQ_CUTOFF=tq_hz), mix, defaults)

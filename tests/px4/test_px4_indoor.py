@@ -16,7 +16,7 @@ from tricopter_gcs.px4.param_file import parse_param_text
 
 @pytest.mark.parametrize("version", ["1.14", "1.15", "1.16"])
 def test_each_version_gets_a_working_indoor_estimator(version):
-    res = generate(load_vehicle(None), load_gains("tuned"), version, simulate=False)
+    res = generate(load_vehicle(None), load_gains("tuned"), version)
     text = next(t for k, t in res.files.items() if k.endswith("-tuned.params"))
     params, _ = parse_param_text(text, "generated")
     table = param_table(version)
@@ -40,5 +40,5 @@ def test_each_version_gets_a_working_indoor_estimator(version):
 
 
 def test_the_indoor_settings_can_be_left_out():
-    res = generate(load_vehicle(None), load_gains("tuned"), "1.16", OutputOptions(indoor_flow=False), simulate=False)
+    res = generate(load_vehicle(None), load_gains("tuned"), "1.16", OutputOptions(indoor_flow=False))
     assert not set(indoor_flow_params("1.16")) & set(res.params)

@@ -523,7 +523,7 @@ def _detect_steps(t: np.ndarray, sp: np.ndarray, min_step: float, hold_s: float)
 
 
 def steps_section(d: ULogData, v: TricopterParams) -> dict:
-    from tricopter_gcs.px4.gain_check import _metrics
+    from tricopter_gcs.sim.gain_check import _metrics
 
     s = section("steps", "Step responses (set-point steps the flight made) against the model")
     hold = 4.0
@@ -594,7 +594,7 @@ class _StepModel:
         return self._cache[key]
 
     def __call__(self, ax: str, step: float, hold: float):
-        from tricopter_gcs.px4.gain_check import _metrics
+        from tricopter_gcs.sim.gain_check import _metrics
 
         t, y = self.curve(ax, step, hold)
         return _metrics("model", ax, t, y * step, 0.0, step, not np.all(np.isfinite(y)))
@@ -607,7 +607,7 @@ _STEP_COLUMN = {"x": "x_m", "y": "y_m", "z": "z_m", "yaw": "yaw_rad"}  # column 
 
 def _step_start(ht, ax: str, step: float) -> tuple[np.ndarray, np.ndarray]:
     """Initial state (at rest in hover, with the hover roll) and the stepped set-point of a model step."""
-    from tricopter_gcs.px4.gain_check import HOVER_Z_M
+    from tricopter_gcs.sim.gain_check import HOVER_Z_M
 
     x0 = np.zeros(12)
     x0[2] = HOVER_Z_M
@@ -650,7 +650,7 @@ def _step_model(d: ULogData, v: TricopterParams) -> _StepModel | None:
         return None
     try:
         from tricopter_gcs.px4.allocation import build_mix, geometry_from_params
-        from tricopter_gcs.px4.flight_sim import FLIGHT_LOG_COLUMNS, flight_params, simulate_px4
+        from tricopter_gcs.sim.px4_structure import FLIGHT_LOG_COLUMNS, flight_params, simulate_px4
         from tricopter_gcs.px4.metadata import param_table
 
         mix = build_mix(geometry_from_params(params))

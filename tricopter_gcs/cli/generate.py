@@ -1,7 +1,7 @@
 """`tricopter-gcs generate`: the PX4 configuration (parameters, control allocation, legacy mixer) of a vehicle.
 
-Everything is computed and validated in memory (``tricopter_gcs.px4.generate``) before the first file is
-written, so a failure writes nothing. Files go to ``DIR/mixer/`` and ``DIR/px4_params/``.
+Everything is computed and validated in memory (``tricopter_gcs.px4.generate``, with the simulation check
+``tricopter_gcs.sim.gain_check`` unless --no-sim) before the first file is written, so a failure writes nothing. Files go to ``DIR/mixer/`` and ``DIR/px4_params/``.
 """
 from __future__ import annotations
 
@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from tricopter_gcs.px4.airframe import OutputOptions, options_from_mapping
     from tricopter_gcs.px4.generate import Provenance, generate
     from tricopter_gcs.px4.metadata import normalise_version
+    from tricopter_gcs.sim.gain_check import check_generated
 
     version = normalise_version(args.px4)  # fail early on an unknown version
     check_output_dir(args.out)  # before the simulations
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         mixer_command=shlex.join(base + ["--px4", version] + opt_part) + " (mixer files: vehicle and outputs only)",
         mixer_input_sha256=mixer_hash,
     )
-    result = generate(vehicle, gains, version, opts, prov, simulate=not args.no_sim)
+    result = generate(vehicle, gains, version, opts, prov, check=None if args.no_sim else check_generated)
 
     out = Path(args.out)
     # the output subfolders (a file named mixer/ in --out) are refused before the first file is written

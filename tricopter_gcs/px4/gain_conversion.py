@@ -20,7 +20,7 @@ rad/(m/s); position x,y (m/s)/m; position z N/m):
   with ki_a dropped this equals PX4's law with MC_x_P = kp_a / (1 + kd_a), P = kp_r (1 + kd_a) / (K G),
   I = ki_r (1 + kd_a) / (K G), D = kd_r / (K G). Dropped: the attitude integral kp_r ki_a int(e) (PX4 has
   no attitude integrator; the rate integrator holds steady trims instead). Approximation, measured by
-  ``px4.flight_sim``.
+  ``sim.px4_structure``.
 * K = 1 unless P would leave PX4's range; then K = P_raw / clamp(P_raw) (P, I, D divided by K).
 * Velocity x/y: tilt theta ~ a/g, so MPC_XY_VEL_{P,I,D}_ACC = g * k (paper rad/(m/s) -> m/s^2 per m/s).
   PX4 has one x/y gain set: the mean of the x and y values is used (stated in the report).
@@ -185,9 +185,7 @@ def convert_gains(
     if "MC_YAW_TQ_CUTOFF" in table:
         # v1.16's yaw-torque low-pass (default 2 Hz) is not in the paper's rate loop. It is meant for the torque
         # that spinning rotors up and down makes in a differential-thrust yaw; here the tilt servo makes the
-        # yaw torque and the filter only adds lag inside the yaw loop. Measured on PX4 v1.16.0 SITL with the
-        # tuned set: at 2 Hz MC_YAW_P 5.0 diverges in the first hold, 2.8 rings until the envelope aborts;
-        # at 0 the paper plan passes. ``px4.flight_sim`` with the servo's dynamics shows the same.
+        # yaw torque and the filter only adds lag inside the yaw loop (measurements: docs/px4-findings.md).
         b.add("MC_YAW_TQ_CUTOFF", 0.0, "Hz", "0 (off): the paper's rate loop has no torque filter; with tilt-servo "
               "yaw PX4's 2 Hz default only adds lag inside the yaw loop")
 

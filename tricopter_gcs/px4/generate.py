@@ -13,15 +13,18 @@ Files (``<veh>`` = the vehicle's name, ``<gains>`` = the gain set's name):
 * ``mixer/<veh>.effectiveness.md``: effectiveness matrix, PX4's mix and scaling, hover trim;
 * ``px4_params/<veh>-<gains>.params`` and ``.nsh``: the full set (allocation + outputs + gains + the indoor
   optical-flow estimator, arming and logging settings of :mod:`tricopter_gcs.px4.indoor` for the version);
-* ``px4_params/<veh>-<gains>.summary.md``: every gain conversion with its formula, the approximations, the
-  step responses of both structures and the hover yaw-trim check.
+* ``px4_params/<veh>-<gains>.summary.md``: every gain conversion with its formula, the approximations and the
+  hover trim, followed by the report of the optional ``check`` (``sim.gain_check.check_generated``: the step
+  responses of both structures and the hover yaw-trim check).
 
-Pure code.
+The check is passed in because it is a simulation: ``px4`` holds PX4's formats and sits below ``sim`` in the
+layers, so the caller (the CLI) composes the two. Pure code.
 """
 from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -32,15 +35,14 @@ from tricopter_gcs.errors import InputError
 from tricopter_gcs.model.vehicle import TricopterParams
 from tricopter_gcs.px4.airframe import (
     OutputOptions,
+    Px4HoverTrim,
     ca_params,
     output_params,
     px4_hover_trim,
 )
-from tricopter_gcs.px4.allocation import AXES, build_mix, geometry_from_params
-from tricopter_gcs.px4.gain_check import compare_steps, hover_check
+from tricopter_gcs.px4.allocation import AXES, PX4Mix, build_mix, geometry_from_params
 from tricopter_gcs.px4.gain_conversion import convert_gains
 from tricopter_gcs.px4.indoor import indoor_flow_settings
-from tricopter_gcs.px4.flight_sim import flight_params
 from tricopter_gcs.px4.metadata import check_params, normalise_version, param_table, table_source
 from tricopter_gcs.px4.mixer_file import (
     legacy_airframe,
@@ -52,7 +54,7 @@ from tricopter_gcs.px4.mixer_file import (
 from tricopter_gcs.px4.param_file import format_float32, format_qgc_params, QgcHeader
 from tricopter_gcs.px4.params import PX4Param, ParamType
 
-__all__ = ["Provenance", "GenerateResult", "generate", "slug"]
+__all__ = ["Provenance", "GenerateResult", "Px4Config", "CheckReport", "Check", "generate", "slug", "format_signless"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,32 @@ class GenerateResult:
     files: dict[str, str]
     params: dict[str, int | float]
     summary: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Px4Config:
+    """The validated configuration a check of :func:`generate` receives: the full parameter set, the version's
+    metadata defaults (for the parameters not generated), PX4's mix and the hover trim."""
+
+    vehicle: TricopterParams
+    gains: CascadeGains
+    version: str
+    params: dict[str, int | float]
+    defaults: dict[str, float]
+    mix: PX4Mix
+    trim: Px4HoverTrim
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """A check's result: ``markdown`` ends the summary.md; ``summary`` is ``GenerateResult.summary["simulation"]``."""
+
+    markdown: str
+    summary: dict[str, Any]
+
+
+#: a check of the generated configuration (``sim.gain_check.check_generated``)
+Check = Callable[[Px4Config], CheckReport]
 
 
 def slug(name: str) -> str:
@@ -139,10 +167,11 @@ def generate(
     version: str = "1.16",
     opts: OutputOptions | None = None,
     provenance: Provenance | None = None,
-    simulate: bool = True,
+    check: Check | None = None,
 ) -> GenerateResult:
-    """Compute every file (see the module docstring). :class:`InputError` for an unsupported PX4 version, a
-    vehicle whose hover is beyond its actuators, or a value outside PX4's ranges; nothing is returned then."""
+    """Compute every file (see the module docstring); ``check`` (none: no simulation) reports on the validated
+    parameters before the files are built. :class:`InputError` for an unsupported PX4 version, a vehicle whose
+    hover is beyond its actuators, or a value outside PX4's ranges; nothing is returned then."""
     ver = normalise_version(version)
     opts = opts or OutputOptions()
     opts.check()
@@ -185,19 +214,10 @@ def generate(
     mix_text = legacy_main_mix(v, _header(prov, True, ver), opts.servo_output, v.name)
     parse_mixer(mix_text, f"mixer/{veh}.main.mix")
 
-    # --- checks in simulation
-    sim: dict[str, Any] = {}
-    steps = ()
-    hc = None
-    if simulate:
-        defaults = {n: m.default for n, m in table.items()}
-        fp = flight_params(full, mix, defaults)
-        steps = compare_steps(v, g, fp, trim)
-        hc = hover_check(v, fp, trim)
-        sim = {
-            "steps": [{"step": s.step, "paper": asdict(s.paper), "px4": asdict(s.px4)} for s in steps],
-            "hover": asdict(hc),
-        }
+    # --- the caller's check (a simulation)
+    report = None
+    if check is not None:
+        report = check(Px4Config(v, g, ver, full, {n: m.default for n, m in table.items()}, mix, trim))
 
     files: dict[str, str] = {}
     hm = _header(prov, True, ver)
@@ -264,7 +284,7 @@ def generate(
         nsh.append(f"# reboot required for: {', '.join(reboot)}")
     nsh.append("")
     files[f"{stem}.nsh"] = "\n".join(nsh)
-    files[f"{stem}.summary.md"] = _summary_md(v, g, conv, trim, steps, hc, ver, prov)
+    files[f"{stem}.summary.md"] = _summary_md(v, g, conv, trim, ver, prov, report)
 
     summary = {
         "vehicle": v.name,
@@ -285,7 +305,7 @@ def generate(
         "thrust_gain_n": conv.thrust_gain_n,
         "conversions": [asdict(r) for r in conv.rows],
         "approximations": list(conv.approximations),
-        "simulation": sim,
+        "simulation": report.summary if report is not None else {},
     }
     return GenerateResult(files, full, summary)
 
@@ -330,7 +350,7 @@ def _effectiveness_md(v: TricopterParams, mix, trim, ver: str, prov: Provenance)
         + ", ".join(f"{x:.4f}" for x in trim.actuator_sp),
         "- ESC commands m = sqrt(u) (THR_MDL_FAC 1): " + ", ".join(f"{x:.4f}" for x in trim.motor_command),
         "- normalised set-point that PX4 must hold: "
-        + ", ".join(f"{a} {_f(c, '{:+.4f}')}" for a, c in zip(AXES, trim.control)),
+        + ", ".join(f"{a} {format_signless(c, '{:+.4f}')}" for a, c in zip(AXES, trim.control)),
         f"- hover thrust (MPC_THR_HOVER) = {trim.thrust_hover:.4f}; yaw trim {trim.control[2]:+.4f} "
         "(held by the yaw-rate integrator, limited by MC_YR_INT_LIM)",
         "",
@@ -345,7 +365,7 @@ def _effectiveness_md(v: TricopterParams, mix, trim, ver: str, prov: Provenance)
     return "\n".join(lines)
 
 
-def _f(x: float, fmt: str) -> str:
+def format_signless(x: float, fmt: str) -> str:
     """Format for the committed summaries: no negative zero, so tiny platform differences do not flip a sign."""
     if not math.isfinite(x):
         return "inf"
@@ -353,7 +373,7 @@ def _f(x: float, fmt: str) -> str:
     return fmt.format(0.0) if float(s) == 0.0 else s
 
 
-def _summary_md(v, g, conv, trim, steps, hc, ver: str, prov: Provenance) -> str:
+def _summary_md(v, g, conv, trim, ver: str, prov: Provenance, report: CheckReport | None) -> str:
     lines = [
         f"# PX4 v{ver} parameters for {v.name} with gain set '{g.name}'",
         "",
@@ -378,40 +398,10 @@ def _summary_md(v, g, conv, trim, steps, hc, ver: str, prov: Provenance) -> str:
         "## Hover trim in PX4's units",
         "",
         "- normalised set-point [roll, pitch, yaw, Tz]: "
-        + ", ".join(_f(trim.control[i], "{:+.4f}") for i in (0, 1, 2, 5)),
+        + ", ".join(format_signless(trim.control[i], "{:+.4f}") for i in (0, 1, 2, 5)),
         f"- yaw trim {trim.control[2]:+.4f} vs MC_YR_INT_LIM {conv.params['MC_YR_INT_LIM']:g}; pitch trim "
         f"{trim.control[1]:+.4f} vs MC_PR_INT_LIM {conv.params['MC_PR_INT_LIM']:g}",
         "",
     ]
-    if steps:
-        lines += [
-            "## Step responses: paper structure vs PX4 structure with these parameters",
-            "",
-            "Nonlinear model, RK4 1 kHz, controllers 250 Hz, ideal actuators, from rest at the hover point "
-            "(z = -0.45 m), integrators empty, 20 s.",
-            "",
-            "| step | structure | rise 10-90 % [s] | overshoot [%] | settling 5 % [s] | final error |",
-            "|---|---|---|---|---|---|",
-        ]
-        for s in steps:
-            for m in (s.paper, s.px4):
-                if m.diverged:
-                    lines.append(f"| {s.step} | {m.structure} | diverged | | | |")
-                else:
-                    lines.append(f"| {s.step} | {m.structure} | {_f(m.rise_s, '{:.2f}')} | "
-                                 f"{_f(m.overshoot_pct, '{:.0f}')} | {_f(m.settling_s, '{:.1f}')} | "
-                                 f"{_f(m.final_error, '{:+.3f}')} |")
-        lines.append("")
-    if hc is not None:
-        lines += [
-            "## Hover hold in PX4's structure (30 s from a cold start)",
-            "",
-            f"- yaw-rate integrator {_f(hc.yaw_integrator, '{:+.4f}')} (trim {_f(hc.yaw_trim, '{:+.4f}')}, "
-            f"limit {hc.yaw_int_limit:g})",
-            "- mean yaw rate over the last 5 s: "
-            + ("|r| < 1e-6 rad/s" if abs(hc.yaw_drift_rad_s) < 1e-6 else f"{hc.yaw_drift_rad_s:+.1e} rad/s")
-            + f"; servo {hc.servo_command:+.4f}",
-            f"- settled (yaw rate -> 0 inside the integrator limit): {'yes' if hc.settled else 'NO'}",
-            "",
-        ]
-    return "\n".join(lines)
+    text = "\n".join(lines)
+    return text + "\n" + report.markdown if report is not None and report.markdown else text

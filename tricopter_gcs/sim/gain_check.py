@@ -1,13 +1,15 @@
 """Measure what the gain conversion costs: step responses of the paper's structure (``sim.closed_loop``)
-against PX4's structure with the converted parameters (``px4.flight_sim``), and the hover trim check.
+against PX4's structure with the converted parameters (``sim.px4_structure``), and the hover trim check.
 
 Both start from rest at the hover position (x = y = 0, z = -0.45 m, level except the model's hover roll),
-integrators empty, ideal actuators, RK4 at 1 kHz, controllers at 250 Hz. Pure code.
+integrators empty, ideal actuators, RK4 at 1 kHz, controllers at 250 Hz. :func:`check_generated` is the check
+``px4.generate.generate`` takes: both measurements on the generated parameters, as the summary's last sections.
+Pure code.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -15,10 +17,13 @@ from tricopter_gcs.control.gains import CascadeGains
 from tricopter_gcs.model.allocation import control_limits, mixer_inverse
 from tricopter_gcs.model.vehicle import TricopterParams
 from tricopter_gcs.px4.airframe import Px4HoverTrim
-from tricopter_gcs.px4.flight_sim import FLIGHT_LOG_COLUMNS, Px4FlightParams, simulate_px4
+from tricopter_gcs.px4.generate import CheckReport, Px4Config
+from tricopter_gcs.px4.generate import format_signless as _f
 from tricopter_gcs.sim.closed_loop import LOG_COLUMNS, STATUS_OK, run_closed_loop
+from tricopter_gcs.sim.px4_structure import FLIGHT_LOG_COLUMNS, K_YIL, Px4FlightParams, flight_params, simulate_px4
 
-__all__ = ["StepMetrics", "StepComparison", "HoverCheck", "compare_steps", "hover_check", "STEPS", "HOVER_Z_M"]
+__all__ = ["StepMetrics", "StepComparison", "HoverCheck", "compare_steps", "hover_check", "check_generated",
+           "STEPS", "HOVER_Z_M"]
 
 HOVER_Z_M = -0.45
 #: (name, set-point offset from the hover point [dx, dy, dz, dyaw], monitored column, size)
@@ -126,8 +131,6 @@ def compare_steps(v: TricopterParams, g: CascadeGains, fp: Px4FlightParams, trim
 def hover_check(v: TricopterParams, fp: Px4FlightParams, trim: Px4HoverTrim, duration_s: float = 30.0,
                 rate_int0: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> HoverCheck:
     """Hold the hover point in PX4's structure from a cold start; report the yaw-rate trim."""
-    from tricopter_gcs.px4.flight_sim import K_YIL
-
     x0 = _x0(trim)
     lf, div = simulate_px4(v, fp, (0.0, 0.0, HOVER_Z_M, 0.0), duration_s, x0, rate_int0=rate_int0)
     cf = {c: i for i, c in enumerate(FLIGHT_LOG_COLUMNS)}
@@ -141,3 +144,51 @@ def hover_check(v: TricopterParams, fp: Px4FlightParams, trim: Px4HoverTrim, dur
     settled = (not div) and abs(drift) < 1e-3 and abs(yaw_err) < 0.01 and abs(yint) < lim - 1e-6
     return HoverCheck(float(r[-1]), drift, yaw_err, yint, trim.control[2], lim, float(lf[-1, cf["servo"]]),
                       settled)
+
+
+def check_generated(config: Px4Config) -> CheckReport:
+    """The steps of :data:`STEPS` in both structures and the hover hold, on the generated parameters."""
+    v, trim = config.vehicle, config.trim
+    fp = flight_params(config.params, config.mix, config.defaults)
+    steps = compare_steps(v, config.gains, fp, trim)
+    hc = hover_check(v, fp, trim)
+    summary = {
+        "steps": [{"step": s.step, "paper": asdict(s.paper), "px4": asdict(s.px4)} for s in steps],
+        "hover": asdict(hc),
+    }
+    return CheckReport(_report_md(steps, hc), summary)
+
+
+def _report_md(steps: tuple[StepComparison, ...], hc: HoverCheck) -> str:
+    """The summary.md sections of the check (the committed summaries hold them: keep the format)."""
+    lines = [
+        "## Step responses: paper structure vs PX4 structure with these parameters",
+        "",
+        "Nonlinear model, RK4 1 kHz, controllers 250 Hz, ideal actuators, from rest at the hover point "
+        "(z = -0.45 m), integrators empty, 20 s.",
+        "",
+        "| step | structure | rise 10-90 % [s] | overshoot [%] | settling 5 % [s] | final error |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in steps:
+        for m in (s.paper, s.px4):
+            if m.diverged:
+                lines.append(f"| {s.step} | {m.structure} | diverged | | | |")
+            else:
+                lines.append(f"| {s.step} | {m.structure} | {_f(m.rise_s, '{:.2f}')} | "
+                             f"{_f(m.overshoot_pct, '{:.0f}')} | {_f(m.settling_s, '{:.1f}')} | "
+                             f"{_f(m.final_error, '{:+.3f}')} |")
+    lines += [
+        "",
+        "## Hover hold in PX4's structure (30 s from a cold start)",
+        "",
+        f"- yaw-rate integrator {_f(hc.yaw_integrator, '{:+.4f}')} (trim {_f(hc.yaw_trim, '{:+.4f}')}, "
+        f"limit {hc.yaw_int_limit:g})",
+        "- mean yaw rate over the last 5 s: "
+        + ("|r| < 1e-6 rad/s" if abs(hc.yaw_drift_rad_s) < 1e-6 else f"{hc.yaw_drift_rad_s:+.1e} rad/s")
+        + f"; servo {hc.servo_command:+.4f}",
+        f"- settled (yaw rate -> 0 inside the integrator limit): {'yes' if hc.settled else 'NO'}",
+        "",
+    ]
+    return "\n".join(lines)
+

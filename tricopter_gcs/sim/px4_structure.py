@@ -1,6 +1,7 @@
-"""PX4's multicopter control structure flying the foundation's nonlinear model, for the gain-conversion check.
+"""PX4's multicopter control structure flying the nonlinear model (numba): the simulation behind ``sim.gain_check``
+and the PX4-structure prediction of ``analysis.model_check``.
 
-The loops follow PX4 (v1.14-v1.16 source, read through the search tool):
+The loops follow PX4's source (v1.14-v1.16):
 
 * ``PositionControl`` (mc_pos_control): P position -> velocity set-point (|v_xy| <= MPC_XY_VEL_MAX,
   v_z in [-MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN]); PID velocity -> acceleration with D on the filtered
@@ -78,7 +79,7 @@ def flight_params(params: dict[str, float], mix: PX4Mix, defaults: dict[str, flo
     d = dict(defaults or {})
     d.update(params)
 
-    def g(n: str, fallback: float | None = None) -> float:
+    def param(n: str, fallback: float | None = None) -> float:
         if n in d:
             return float(d[n])
         if fallback is None:
@@ -86,42 +87,42 @@ def flight_params(params: dict[str, float], mix: PX4Mix, defaults: dict[str, flo
         return fallback
 
     k = np.zeros(N_K)
-    k[K_XY_P] = g("MPC_XY_P")
-    k[K_Z_P] = g("MPC_Z_P")
-    k[K_XY_VP] = g("MPC_XY_VEL_P_ACC")
-    k[K_XY_VI] = g("MPC_XY_VEL_I_ACC")
-    k[K_XY_VD] = g("MPC_XY_VEL_D_ACC")
-    k[K_Z_VP] = g("MPC_Z_VEL_P_ACC")
-    k[K_Z_VI] = g("MPC_Z_VEL_I_ACC")
-    k[K_Z_VD] = g("MPC_Z_VEL_D_ACC")
-    k[K_VXY_MAX] = g("MPC_XY_VEL_MAX")
-    k[K_VZ_UP] = g("MPC_Z_VEL_MAX_UP")
-    k[K_VZ_DN] = g("MPC_Z_VEL_MAX_DN")
-    k[K_TILT_MAX] = math.radians(g("MPC_TILTMAX_AIR"))
-    k[K_THR_MIN] = g("MPC_THR_MIN", 0.12)
-    k[K_THR_MAX] = g("MPC_THR_MAX", 1.0)
-    k[K_THR_HOVER] = g("MPC_THR_HOVER")
-    k[K_THR_XY_MARG] = g("MPC_THR_XY_MARG", 0.3)
-    k[K_VELD_LP_HZ] = g("MPC_VELD_LP", 5.0)
-    k[K_ROLL_P] = g("MC_ROLL_P")
-    k[K_PITCH_P] = g("MC_PITCH_P")
-    k[K_YAW_P] = g("MC_YAW_P")
-    k[K_YAW_W] = g("MC_YAW_WEIGHT", 0.4)
-    k[K_RR_MAX] = math.radians(g("MC_ROLLRATE_MAX"))
-    k[K_PR_MAX] = math.radians(g("MC_PITCHRATE_MAX"))
-    k[K_YR_MAX] = math.radians(g("MC_YAWRATE_MAX"))
+    k[K_XY_P] = param("MPC_XY_P")
+    k[K_Z_P] = param("MPC_Z_P")
+    k[K_XY_VP] = param("MPC_XY_VEL_P_ACC")
+    k[K_XY_VI] = param("MPC_XY_VEL_I_ACC")
+    k[K_XY_VD] = param("MPC_XY_VEL_D_ACC")
+    k[K_Z_VP] = param("MPC_Z_VEL_P_ACC")
+    k[K_Z_VI] = param("MPC_Z_VEL_I_ACC")
+    k[K_Z_VD] = param("MPC_Z_VEL_D_ACC")
+    k[K_VXY_MAX] = param("MPC_XY_VEL_MAX")
+    k[K_VZ_UP] = param("MPC_Z_VEL_MAX_UP")
+    k[K_VZ_DN] = param("MPC_Z_VEL_MAX_DN")
+    k[K_TILT_MAX] = math.radians(param("MPC_TILTMAX_AIR"))
+    k[K_THR_MIN] = param("MPC_THR_MIN", 0.12)
+    k[K_THR_MAX] = param("MPC_THR_MAX", 1.0)
+    k[K_THR_HOVER] = param("MPC_THR_HOVER")
+    k[K_THR_XY_MARG] = param("MPC_THR_XY_MARG", 0.3)
+    k[K_VELD_LP_HZ] = param("MPC_VELD_LP", 5.0)
+    k[K_ROLL_P] = param("MC_ROLL_P")
+    k[K_PITCH_P] = param("MC_PITCH_P")
+    k[K_YAW_P] = param("MC_YAW_P")
+    k[K_YAW_W] = param("MC_YAW_WEIGHT", 0.4)
+    k[K_RR_MAX] = math.radians(param("MC_ROLLRATE_MAX"))
+    k[K_PR_MAX] = math.radians(param("MC_PITCHRATE_MAX"))
+    k[K_YR_MAX] = math.radians(param("MC_YAWRATE_MAX"))
     for base, (kp, ki, kd) in (("ROLLRATE", (K_RP, K_RI, K_RD)), ("PITCHRATE", (K_PP, K_PI, K_PD)),
                                ("YAWRATE", (K_YP, K_YI, K_YD))):
-        kk = g(f"MC_{base}_K", 1.0)
-        k[kp] = kk * g(f"MC_{base}_P")
-        k[ki] = kk * g(f"MC_{base}_I")
-        k[kd] = kk * g(f"MC_{base}_D")
-    k[K_RIL] = g("MC_RR_INT_LIM")
-    k[K_PIL] = g("MC_PR_INT_LIM")
-    k[K_YIL] = g("MC_YR_INT_LIM")
-    k[K_THR_MDL] = g("THR_MDL_FAC", 0.0)
-    k[K_DGYRO_HZ] = g("IMU_DGYRO_CUTOFF", 30.0)
-    k[K_YAW_TQ_HZ] = g("MC_YAW_TQ_CUTOFF", 0.0)  # v1.16+ (default 2 Hz there); absent before: no filter
+        kk = param(f"MC_{base}_K", 1.0)
+        k[kp] = kk * param(f"MC_{base}_P")
+        k[ki] = kk * param(f"MC_{base}_I")
+        k[kd] = kk * param(f"MC_{base}_D")
+    k[K_RIL] = param("MC_RR_INT_LIM")
+    k[K_PIL] = param("MC_PR_INT_LIM")
+    k[K_YIL] = param("MC_YR_INT_LIM")
+    k[K_THR_MDL] = param("THR_MDL_FAC", 0.0)
+    k[K_DGYRO_HZ] = param("IMU_DGYRO_CUTOFF", 30.0)
+    k[K_YAW_TQ_HZ] = param("MC_YAW_TQ_CUTOFF", 0.0)  # v1.16+ (default 2 Hz there); absent before: no filter
     t = mix.geometry.tilts[0]
     return Px4FlightParams(k, mix.mix.copy(), mix.tilt_offsets.copy(), mix.act_min.copy(), mix.act_max.copy(),
                            math.radians(t.min_deg), math.radians(t.max_deg))
