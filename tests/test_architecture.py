@@ -16,6 +16,54 @@ def test_import_contracts_hold(repo):
     assert "0 broken" in r.stdout, r.stdout
 
 
+# ----------------------------------------------------------------------------- px4 holds formats only
+# tricopter_gcs.px4 is PX4's formats (parameters, allocation, files); the simulations that fly PX4's structure
+# live in tricopter_gcs.sim, one layer up. The layers contract (run above) enforces it; these two tests say so
+# by name: the contract's order, and a direct scan that also sees imports inside functions.
+def _layer_index(layers: list[str], package: str) -> int:
+    return next(i for i, layer in enumerate(layers) if package in (p.strip() for p in layer.split("|")))
+
+
+def test_the_layers_contract_puts_px4_below_sim(repo):
+    import tomllib
+
+    contracts = tomllib.loads((repo / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+    layers = next(c["layers"] for c in contracts if c["type"] == "layers")
+    assert _layer_index(layers, "tricopter_gcs.sim") < _layer_index(layers, "tricopter_gcs.px4"), layers
+
+
+def _imports_of(source: str, package: str) -> list[int]:
+    """Lines of every import of ``package`` or a module inside it (top level or inside a function)."""
+    import ast
+
+    def inside(name: str | None) -> bool:
+        return name is not None and (name == package or name.startswith(package + "."))
+
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import) and any(inside(a.name) for a in node.names):
+            found.append(node.lineno)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and (
+                inside(node.module) or (node.module == package.rpartition(".")[0]
+                                        and any(a.name == package.rpartition(".")[2] for a in node.names))):
+            found.append(node.lineno)
+    return sorted(found)
+
+
+def test_the_detector_finds_imports_of_sim():
+    # negative control for the test below
+    src = ("import tricopter_gcs.sim.closed_loop\nfrom tricopter_gcs.simulate import x\n"
+           "def f():\n    from tricopter_gcs.sim.gain_check import hover_check\n"
+           "from tricopter_gcs import sim\nfrom tricopter_gcs.px4 import allocation\n")
+    assert _imports_of(src, "tricopter_gcs.sim") == [1, 4, 5]
+
+
+def test_no_px4_module_imports_sim(repo):
+    bad = [f"{p.relative_to(repo)}:{line}" for p in sorted((repo / "tricopter_gcs" / "px4").rglob("*.py"))
+           for line in _imports_of(p.read_text(), "tricopter_gcs.sim")]
+    assert not bad, "tricopter_gcs.px4 holds PX4's formats; simulations go in tricopter_gcs.sim: " + "; ".join(bad)
+
+
 def _hard_dependencies() -> set[str]:
     """The import names of pyproject's [project] dependencies (each distribution here imports by its own name)."""
     import re
@@ -154,7 +202,7 @@ def test_the_detector_finds_second_definitions():
         "sitl_bridge/vehicle/app.py": 'MAV_TYPE_TRICOPTER = 15\nairframe = {"CA_SV_TL0_MINA": -45.0}\n',
         "sitl_bridge/plant.py": "        if v is not None and int(v) in (101, 102, 103, 201):\n",
         "tricopter_gcs/analysis/base.py": 'NAV_STATES = {\n    0: "MANUAL", 4: "AUTO_LOITER",\n}\n',
-        "tricopter_gcs/px4/flight_sim.py": "@njit\ndef _qmul(a, b):\n    pass\n",
+        "tricopter_gcs/sim/px4_structure.py": "@njit\ndef _qmul(a, b):\n    pass\n",
         "tricopter_gcs/px4/modes.py": "def decode_custom_mode(custom_mode):\n    return (custom_mode >> 16) & 0xFF\n",
     }
     found = _second_definitions(src)
@@ -165,7 +213,7 @@ def test_the_detector_finds_second_definitions():
         "sitl_bridge/vehicle/commander.py:5: custom-mode decoding",
         "sitl_bridge/vehicle/app.py:1: MAV type / autopilot id", "sitl_bridge/vehicle/app.py:2: CA_* values typed by hand",
         "sitl_bridge/plant.py:1: output functions", "tricopter_gcs/analysis/base.py:2: vehicle_status / MAV_TYPE names",
-        "tricopter_gcs/px4/flight_sim.py:2: quaternion helper",
+        "tricopter_gcs/sim/px4_structure.py:2: quaternion helper",
     ]), found
 
 
