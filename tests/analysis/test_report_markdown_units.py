@@ -44,7 +44,7 @@ def test_pipes_in_headers_and_cells_are_escaped():
 
 
 def test_fidelity_markdown_escapes_tau():
-    from tricopter_gcs.report import fidelity_markdown
+    from tricopter_gcs.plots import fidelity_markdown
 
     summaries = [{"gain_set": "paper", "claims": [{"claim": "|tau| within 0.05 N m", "paper": "yes",
                                                     "simulated": "max |tau| 0.04", "verdict": "holds"}]}]

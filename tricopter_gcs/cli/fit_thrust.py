@@ -30,9 +30,9 @@ def run(args: argparse.Namespace) -> int:
     fit = fit_thrust(parse_thrust_csv(read_text(path), str(path)))
     d = fit.to_dict()
     if args.plot:
-        from tricopter_gcs import report
+        from tricopter_gcs import plots
 
-        d["plot"] = str(report.plot_thrust_fit(fit, Path(args.plot)))
+        d["plot"] = str(plots.plot_thrust_fit(fit, Path(args.plot)))
     if args.json:
         emit_json(d)
         return 0

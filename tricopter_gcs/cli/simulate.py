@@ -104,17 +104,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_outputs(out: Path, results, summaries, main, figures: bool) -> list[str]:
-    from tricopter_gcs import report
+    from tricopter_gcs import plots
     from tricopter_gcs.io import write_text_atomic
 
     files = []
     for r in results:
-        files.append(str(report.write_timeseries_csv(r, out / f"timeseries_{_safe(r.gains.name)}.csv")))
+        files.append(str(plots.write_timeseries_csv(r, out / f"timeseries_{_safe(r.gains.name)}.csv")))
     if figures:
-        files.append(str(report.plot_position(results, out / "fig6_position.png")))
-        files.append(str(report.plot_attitude(results, out / "fig7_attitude.png")))
-        files.append(str(report.plot_inputs(results, out / "fig8_inputs.png")))
-    md = report.fidelity_markdown(summaries, {s["gain_set"]: s["linear_loops"] for s in summaries})
+        files.append(str(plots.plot_position(results, out / "fig6_position.png")))
+        files.append(str(plots.plot_attitude(results, out / "fig7_attitude.png")))
+        files.append(str(plots.plot_inputs(results, out / "fig8_inputs.png")))
+    md = plots.fidelity_markdown(summaries, {s["gain_set"]: s["linear_loops"] for s in summaries})
     files.append(str(write_text_atomic(out / "fidelity.md", md)))
     files.append(str(write_text_atomic(out / "summary.json", json.dumps(_clean(main), indent=2) + "\n")))
     return files

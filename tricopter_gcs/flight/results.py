@@ -107,7 +107,7 @@ def _telemetry_csv(r: RunResult) -> str:
 
 
 def _plots(r: RunResult, s: Any, out: Path) -> list[str]:
-    from tricopter_gcs.report import _plt, _save  # the project's one matplotlib entry (Agg)
+    from tricopter_gcs.plots import _plt, _save  # the project's one matplotlib entry (Agg)
 
     if len(s.t_s) == 0:
         return []

@@ -1,5 +1,6 @@
-"""Rendering: figures (PNG) and tables (Markdown/CSV) from result dataclasses. Only this module imports
-matplotlib, lazily and with the non-interactive Agg backend."""
+"""The PNG plots and the result files of ``simulate`` and ``fit-thrust``: the paper's figures 4 and 6-8, the
+time-series CSV and the fidelity table (Markdown) from their result dataclasses. The project's one matplotlib
+entry (``_plt``, ``_save``: lazily imported, non-interactive Agg backend), also for the hover-test plots."""
 from __future__ import annotations
 
 import io
@@ -43,37 +44,35 @@ def _styles(i: int) -> dict:
     return [{"lw": 1.6}, {"lw": 1.2, "ls": "--"}, {"lw": 1.0, "ls": ":"}][i % 3]
 
 
-def plot_position(results: Sequence, path: Path) -> Path:
-    """Fig. 6 equivalent: x, y and altitude (-z) for each result."""
+def _result_rows(results: Sequence, rows: Sequence[tuple[str, float, str]], title: str):
+    """One panel per (column, sign, y label), stacked, each with every result (a line style per gain set)."""
     plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig, axes = plt.subplots(len(rows), 1, figsize=(8, 7), sharex=True)
     for i, r in enumerate(results):
-        t = r.t_s
-        for ax, (col, sign, label) in zip(axes, (("x_m", 1, "x [m]"), ("y_m", 1, "y [m]"), ("z_m", -1, "altitude -z [m]"))):
-            ax.plot(t, sign * r.col(col), label=f"{r.gains.name}", **_styles(i))
+        for ax, (col, sign, label) in zip(axes, rows):
+            ax.plot(r.t_s, sign * r.col(col), label=r.gains.name, **_styles(i))
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
+    axes[0].legend(title="gain set")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return fig, axes
+
+
+def plot_position(results: Sequence, path: Path) -> Path:
+    """Fig. 6 equivalent: x, y and altitude (-z) for each result."""
+    fig, axes = _result_rows(results, (("x_m", 1, "x [m]"), ("y_m", 1, "y [m]"), ("z_m", -1, "altitude -z [m]")),
+                             "Position in the inertial (NED) frame (cf. paper Fig. 6)")
     sc = results[0].scenario
     axes[0].axhline(sc.target_ned_m[0], color="k", lw=0.6, alpha=0.5)
     axes[2].axhline(-sc.target_ned_m[2], color="k", lw=0.6, alpha=0.5)
-    axes[0].legend(title="gain set")
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Position in the inertial (NED) frame (cf. paper Fig. 6)")
     return _save(fig, path)
 
 
 def plot_attitude(results: Sequence, path: Path) -> Path:
     """Fig. 7 equivalent: roll, pitch, yaw."""
-    plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for i, r in enumerate(results):
-        for ax, col in zip(axes, ("roll_rad", "pitch_rad", "yaw_rad")):
-            ax.plot(r.t_s, r.col(col), label=r.gains.name, **_styles(i))
-            ax.set_ylabel(col.replace("_rad", " [rad]"))
-            ax.grid(True, alpha=0.3)
-    axes[0].legend(title="gain set")
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Attitude (cf. paper Fig. 7)")
+    fig, _ = _result_rows(results, [(c, 1, c.replace("_rad", " [rad]")) for c in ("roll_rad", "pitch_rad", "yaw_rad")],
+                          "Attitude (cf. paper Fig. 7)")
     return _save(fig, path)
 
 
