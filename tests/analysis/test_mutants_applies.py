@@ -1,4 +1,4 @@
-"""Whether the tricopter analysis applies to a log (`analysis.model_check.tricopter_applies`): the three ways a
+"""Whether the tricopter analysis applies to a log (`analysis.flight_data.tricopter_applies`): the three ways a
 log says "single-tilt tricopter" (MAV_TYPE 15, airframe 14001/14002, the control-allocation parameters), each
 on both sides; the parameter defaults when a key is absent; the topics the analysis needs, each missing on its
 own; and the exact reason given for a log it refuses (the report prints it as the section's reason).
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tricopter_gcs.analysis.model_check import tricopter_applies
+from tricopter_gcs.analysis.flight_data import tricopter_applies
 from tricopter_gcs.analysis.ulog_loader import ULogData
 
 NEEDS = ("; needs MAV_TYPE 15, airframe 14001/14002 or CA_AIRFRAME 8 with 3 rotors and a tilt servo)")

@@ -1,4 +1,4 @@
-"""Which log rows the model comparison uses (`analysis.model_check.prepare`): only rows in the air, found
+"""Which log rows the model comparison uses (`analysis.flight_data.prepare`): only rows in the air, found
 on a synthetic PX4-like log where the answer is known.
 
 Two bugs seen on real PX4 v1.16.0 SITL logs, both pinned here:
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tricopter_gcs.analysis.model_check import LIFTOFF_HEIGHT_M, prepare
+from tricopter_gcs.analysis.flight_data import LIFTOFF_HEIGHT_M, prepare
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.io import load_vehicle
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 
 from harness.synth_flight import START_US, deg, hop, write_flight
-from tricopter_gcs.analysis import model_check
+from tricopter_gcs.analysis import flight_data
 from tricopter_gcs.analysis.base import as_flown, param_at, parameter_changes
 from tricopter_gcs.analysis.report import ReportOptions, build_report
 from tricopter_gcs.analysis.ulog_loader import load_ulog
@@ -32,12 +32,12 @@ def log(tmp_path):
 def test_configuration_after_boot_is_read_as_the_tricopter(log):
     d = load_ulog(log)
     # read at boot alone it is airframe 10016's quadrotor
-    ok, why = model_check.tricopter_applies(d)
+    ok, why = flight_data.tricopter_applies(d)
     assert not ok and why.startswith("not a single-tilt tricopter (MAV_TYPE 2, airframe 10016, CA_ROTOR_COUNT 4")
     f = as_flown(d)
     assert (f.initial_parameters["MAV_TYPE"], f.initial_parameters["SYS_AUTOSTART"]) == (15, 14001)
     assert f.boot_parameters["MAV_TYPE"] == 2 and f.initial_parameters["MPC_XY_VEL_MAX"] == 12.0  # the in-flight change is not the take-off value
-    ok, why = model_check.tricopter_applies(f)
+    ok, why = flight_data.tricopter_applies(f)
     # the tricopter now; this test log has no actuator or IMU topics, so the model says what is missing
     assert not ok and why.startswith("a tricopter, but actuator_motors, actuator_servos"), why
     rep = build_report(log, ReportOptions())

@@ -63,7 +63,7 @@ def test_nominal_flight_agrees_with_the_model(flights):
     v = load_vehicle()
     assert f["kt_over_m_scale"][0] == pytest.approx(1.0, abs=0.01)
     assert f["kt_over_m_scale"][1] < 0.01
-    # The angular fits, six flights on 2026-12-22 (after the interval-mean commands in model_check.prepare):
+    # The angular fits, six flights on 2026-12-22 (after the interval-mean commands in flight_data.prepare):
     # Jxx -0.9 to -2.3 %, Jyy +0.1 to -2.0 %, Jzz -0.5 to +4.0 %, servo effectiveness 0.962-1.005 (the yaw pair
     # is one number, eff = Jzz_file / Jzz_fit), lag 0.020-0.025 s (file 0.020). With the end sample held over
     # each interval, as before, the same six logs read eff 0.987-1.059, Jzz to -5.6 % and lag 0.035 s: the

@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 
 from tricopter_gcs.analysis import model_check as mc
+from tricopter_gcs.analysis.flight_data import FlightData, actuator_rate_hz
+from tricopter_gcs.analysis.prediction import predict
 from tricopter_gcs.analysis.report import load_thresholds
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.io import load_vehicle
@@ -110,7 +112,7 @@ RATE_HZ = 50.0
 T_HOLD, T_END = 8.0, 38.0  # steady hover (constant tilt) up to T_HOLD, then tilt and motor excitation
 
 
-def _flight(k: float, da: float = 0.0, rate_hz: float = RATE_HZ, noise: float = 2.0, seed: int = 1) -> mc.FlightData:
+def _flight(k: float, da: float = 0.0, rate_hz: float = RATE_HZ, noise: float = 2.0, seed: int = 1) -> FlightData:
     """Hand-built flight data: the tilt command is the hover tilt + ``da`` and, after T_HOLD, a two-tone
     excitation of 0.05 rad about 0.015 rad above it (so the median over all rows is not the
     hover's); the motors +-1 %. The measured angular acceleration is the model's with the tilt
@@ -130,15 +132,15 @@ def _flight(k: float, da: float = 0.0, rate_hz: float = RATE_HZ, noise: float = 
     s = np.array([OMAP.servo_command(a) for a in alpha])
     z = np.zeros((n, 3))
     air = np.ones(n, dtype=bool)
-    fd = mc.FlightData(t, w, w, s, alpha, (w / V.omega_max_rad_s) ** 2, z, z, z.copy(), air, ~on, OMAP, False, V)
-    sf, _ = mc.predict(fd, V)
-    _, dom = mc.predict(fd, V, alpha=trim + k * exc)
+    fd = FlightData(t, w, w, s, alpha, (w / V.omega_max_rad_s) ** 2, z, z, z.copy(), air, ~on, OMAP, False, V)
+    sf, _ = predict(fd, V)
+    _, dom = predict(fd, V, alpha=trim + k * exc)
     fd.acc = sf + rng.normal(0.0, 0.05, (n, 3))
     fd.dgyro = dom + rng.normal(0.0, noise, (n, 3))
     return fd
 
 
-def _chain(fd: mc.FlightData) -> tuple[mc.Identification, dict, dict]:
+def _chain(fd: FlightData) -> tuple[mc.Identification, dict, dict]:
     d = ULogData(path=Path("synthetic.ulg"), topics={}, initial_parameters={}, changed_parameters=[], info={})
     ident = mc.identification(fd, V)
     hover = mc.hover_section(fd, d, V)
@@ -187,7 +189,7 @@ def test_chain_angular_fits_and_servo_verdict_need_40_hz():
     """At 25 Hz the angular fits (servo effectiveness among them) are shown but not used: no servo verdict.
     At 50 Hz the same flight gives one."""
     slow = mc.identification(_flight(-1.0, rate_hz=25.0), V)
-    assert mc.actuator_rate_hz(_flight(-1.0, rate_hz=25.0)) == pytest.approx(25.0)
+    assert actuator_rate_hz(_flight(-1.0, rate_hz=25.0)) == pytest.approx(25.0)
     for k in ("servo_effectiveness", "jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2", "servo_lag_s", "yaw_torque_bias_nm"):
         assert k not in slow.fitted
     assert "kt_over_m_scale" in slow.fitted

@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from tricopter_gcs.analysis import flight, incidents, model_check
+from tricopter_gcs.analysis import flight, flight_data, identify, incidents, model_check
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
 from tricopter_gcs.errors import InputError, cut
 
@@ -103,7 +103,7 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", flight.indoor),
                      ("vibration", flight.vibration)):
         secs[name] = _guard(name, fn, d)
-    ok, why = model_check.tricopter_applies(d)
+    ok, why = flight_data.tricopter_applies(d)
     model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
     in_flight = [c for c in parameter_changes(d) if c["when"] == "in flight"]
     if in_flight:
@@ -112,7 +112,7 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     fitted: dict = {}
     if ok:
         try:
-            fd = model_check.prepare(d, v)
+            fd = flight_data.prepare(d, v)
             model["actuator_motors_meaning"] = ("ESC command (reference vehicle)" if fd.esc_commands
                                                 else "allocator thrust set-point (PX4)")
             model["output_map"] = {"servo_channel": fd.omap.servo_channel, "motor_channels": fd.omap.motor_channels,
@@ -264,7 +264,7 @@ def fit_vehicle_toml(vehicle_spec: str | None, fitted: dict[str, tuple[float, fl
     from tricopter_gcs.model.vehicle import TricopterParams
 
     v = load_vehicle(vehicle_spec)
-    newv = model_check.fitted_vehicle(v, fitted, mass_kg)
+    newv = identify.fitted_vehicle(v, fitted, mass_kg)
     text = read_text(_resolve("vehicles", vehicle_spec, "paper"))
     section = ""
     out = [f"# Fitted from flight log {log_name} by `tricopter-gcs report --fit-vehicle` (kt at mass {newv.mass_kg:.4g} kg)"]
