@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from tricopter_gcs.analysis import flight, flight_data, identify, incidents, model_check
+from tricopter_gcs.analysis import flight, flight_data, identify, incidents, model_check, sensing
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
 from tricopter_gcs.errors import InputError, cut
 
@@ -100,8 +100,8 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     except Exception as exc:  # noqa: BLE001 - damaged data: say so, go on
         secs["incidents"], incident_checks = _failed("incidents", "Crash and failsafe", exc), []
     secs["params"] = _guard("params", flight.parameters, d, meant, options.params or "")
-    for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", flight.indoor),
-                     ("vibration", flight.vibration)):
+    for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", sensing.indoor),
+                     ("vibration", sensing.vibration)):
         secs[name] = _guard(name, fn, d)
     ok, why = flight_data.tricopter_applies(d)
     model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
