@@ -18,6 +18,9 @@ work that is vectorised over a chunk.
 - ``"local:N"``: a Dask cluster of N worker processes (one thread each) on 127.0.0.1 is started and stopped.
 - any other address (``tcp://host:port``, ``tls://...``): an existing Dask scheduler and its workers.
 
+Without a scheduler the batch ``report`` runs one log per task in a pool of local processes instead
+(:func:`map_processes`, ``--workers N``; no Dask).
+
 A worker that dies takes its running tasks with it; the scheduler runs them again elsewhere (up to
 ``distributed.scheduler.allowed-failures`` times, Dask's default 3), so no item is lost. The count of tasks run
 again comes from the scheduler's own record (its ``remove-worker`` events), not from a guess.
@@ -37,7 +40,7 @@ from typing import Any, Callable, Sequence
 
 from tricopter_gcs.errors import InputError, LinkError, cut
 
-__all__ = ["MapResult", "Executor", "map_chunks", "parse_scheduler", "describe", "lean_environment", "LEAN_CONFIG",
+__all__ = ["MapResult", "Executor", "map_chunks", "map_processes", "parse_scheduler", "describe", "lean_environment", "LEAN_CONFIG",
            "SCHEDULER_HELP"]
 
 SCHEDULER_HELP = ("run on a Dask cluster: local:N starts N worker processes on this machine, tcp://HOST:PORT uses "
@@ -292,6 +295,20 @@ def map_chunks(fn: Callable, items: Sequence, chunk_size: int, scheduler: str | 
         res = ex.map_chunks(fn, items, chunk_size, progress=progress, batched=batched)
         res.info["wall_time_s"] = time.perf_counter() - t0
         return res
+
+
+def map_processes(fn: Callable, items: Sequence, workers: int | None = None) -> list:
+    """``fn`` over ``items`` in a pool of local processes (``concurrent.futures``, no Dask): ``workers``
+    processes (default the CPU count, at most one per item); 1 worker, or one item, runs in this process.
+    Results in the order of ``items``."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = workers or os.cpu_count() or 1
+    if n <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    with ProcessPoolExecutor(max_workers=min(n, len(items))) as ex:
+        return list(ex.map(fn, items))
 
 
 def describe(info: dict, unit: str = "items") -> str:

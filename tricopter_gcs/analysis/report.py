@@ -1,7 +1,7 @@
 """The post-flight report as data: ``build_report(path, options)`` returns one JSON-able dict with every
 section, number, table and figure (series); ``report_one`` is the picklable per-log unit of work (load,
-analyse, write the HTML/Markdown/JSON files) and ``run_batch`` maps it over several logs through one
-executor seam (``map_logs``), so another scheduler can replace the process pool.
+analyse, write the HTML/Markdown/JSON files) and ``run_batch`` maps it over several logs through
+``tricopter_gcs.parallel`` (a local process pool, or any mapper such as a Dask executor's).
 
 Sections that do not apply say why (``available`` false and ``reason``); damage to the file is in
 ``sections.facts.damage``. Checks against the thresholds file give ``checks`` and ``failed``.
@@ -12,7 +12,6 @@ import math
 import os
 import re
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -24,7 +23,7 @@ from tricopter_gcs.analysis import flight, flight_data, identify, incidents, mod
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
 from tricopter_gcs.errors import InputError, cut
 
-__all__ = ["ReportOptions", "build_report", "analyse", "verdict", "report_one", "run_batch", "map_logs", "compare",
+__all__ = ["ReportOptions", "build_report", "analyse", "verdict", "report_one", "run_batch", "compare",
            "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult", "output_names"]
 
 
@@ -382,16 +381,6 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
         return ReportResult(str(path), False, 2, " ".join(str(exc).split()), summary={"label": label or Path(path).name})
 
 
-def map_logs(fn: Callable, items: list, workers: int | None = None) -> list:
-    """The executor seam: ``fn`` over ``items`` in a process pool (``workers``: default the CPU count, 1 =
-    in this process). Results in the order of ``items``."""
-    n = workers or os.cpu_count() or 1
-    if n <= 1 or len(items) <= 1:
-        return [fn(x) for x in items]
-    with ProcessPoolExecutor(max_workers=min(n, len(items))) as ex:
-        return list(ex.map(fn, items))
-
-
 def _one(args: tuple) -> ReportResult:
     path, options, *names = args
     return report_one(path, options, False, *names)
@@ -399,14 +388,15 @@ def _one(args: tuple) -> ReportResult:
 
 def run_batch(paths: list[str], options: ReportOptions, workers: int | None = None,
               mapper: Callable[[Callable, list], list] | None = None) -> list[ReportResult]:
-    """One report per log (in parallel through ``mapper``, default :func:`map_logs`), plus an index page
-    comparing them in ``options.out``."""
+    """One report per log (in parallel through ``mapper``, default ``parallel.map_processes`` with ``workers``
+    processes), plus an index page comparing them in ``options.out``."""
     from tricopter_gcs.analysis import render
     from tricopter_gcs.io import write_text_atomic
+    from tricopter_gcs.parallel import map_processes
 
     names = output_names([str(p) for p in paths])
     items = [(str(p), options, stem, label) for p, (stem, label) in zip(paths, names)]
-    results = (mapper or (lambda f, xs: map_logs(f, xs, workers)))(_one, items)
+    results = (mapper or (lambda f, xs: map_processes(f, xs, workers)))(_one, items)
     if options.out:
         write_text_atomic(Path(options.out) / "index.html", render.index_html(results))
         write_text_atomic(Path(options.out) / "index.md", render.index_markdown(results))
