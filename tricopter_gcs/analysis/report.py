@@ -1,7 +1,7 @@
 """The post-flight report as data: ``build_report(path, options)`` returns one JSON-able dict with every
 section, number, table and figure (series); ``report_one`` is the picklable per-log unit of work (load,
-analyse, write the HTML/Markdown/JSON files) and ``run_batch`` maps it over several logs through one
-executor seam (``map_logs``), so another scheduler can replace the process pool.
+analyse, write the HTML/Markdown/JSON files) and ``run_batch`` maps it over several logs through
+``tricopter_gcs.parallel`` (a local process pool, or any mapper such as a Dask executor's).
 
 Sections that do not apply say why (``available`` false and ``reason``); damage to the file is in
 ``sections.facts.damage``. Checks against the thresholds file give ``checks`` and ``failed``.
@@ -12,7 +12,6 @@ import math
 import os
 import re
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -20,11 +19,11 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from tricopter_gcs.analysis import flight, incidents, model_check
+from tricopter_gcs.analysis import flight, flight_data, identify, incidents, model_check, sensing
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
 from tricopter_gcs.errors import InputError, cut
 
-__all__ = ["ReportOptions", "build_report", "analyse", "verdict", "report_one", "run_batch", "map_logs", "compare",
+__all__ = ["ReportOptions", "build_report", "analyse", "verdict", "report_one", "run_batch", "compare",
            "load_thresholds", "merged_frame", "fit_vehicle_toml", "ReportResult", "output_names"]
 
 
@@ -100,10 +99,10 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     except Exception as exc:  # noqa: BLE001 - damaged data: say so, go on
         secs["incidents"], incident_checks = _failed("incidents", "Crash and failsafe", exc), []
     secs["params"] = _guard("params", flight.parameters, d, meant, options.params or "")
-    for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", flight.indoor),
-                     ("vibration", flight.vibration)):
+    for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", sensing.indoor),
+                     ("vibration", sensing.vibration)):
         secs[name] = _guard(name, fn, d)
-    ok, why = model_check.tricopter_applies(d)
+    ok, why = flight_data.tricopter_applies(d)
     model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
     in_flight = [c for c in parameter_changes(d) if c["when"] == "in flight"]
     if in_flight:
@@ -112,7 +111,7 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     fitted: dict = {}
     if ok:
         try:
-            fd = model_check.prepare(d, v)
+            fd = flight_data.prepare(d, v)
             model["actuator_motors_meaning"] = ("ESC command (reference vehicle)" if fd.esc_commands
                                                 else "allocator thrust set-point (PX4)")
             model["output_map"] = {"servo_channel": fd.omap.servo_channel, "motor_channels": fd.omap.motor_channels,
@@ -264,7 +263,7 @@ def fit_vehicle_toml(vehicle_spec: str | None, fitted: dict[str, tuple[float, fl
     from tricopter_gcs.model.vehicle import TricopterParams
 
     v = load_vehicle(vehicle_spec)
-    newv = model_check.fitted_vehicle(v, fitted, mass_kg)
+    newv = identify.fitted_vehicle(v, fitted, mass_kg)
     text = read_text(_resolve("vehicles", vehicle_spec, "paper"))
     section = ""
     out = [f"# Fitted from flight log {log_name} by `tricopter-gcs report --fit-vehicle` (kt at mass {newv.mass_kg:.4g} kg)"]
@@ -382,16 +381,6 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
         return ReportResult(str(path), False, 2, " ".join(str(exc).split()), summary={"label": label or Path(path).name})
 
 
-def map_logs(fn: Callable, items: list, workers: int | None = None) -> list:
-    """The executor seam: ``fn`` over ``items`` in a process pool (``workers``: default the CPU count, 1 =
-    in this process). Results in the order of ``items``."""
-    n = workers or os.cpu_count() or 1
-    if n <= 1 or len(items) <= 1:
-        return [fn(x) for x in items]
-    with ProcessPoolExecutor(max_workers=min(n, len(items))) as ex:
-        return list(ex.map(fn, items))
-
-
 def _one(args: tuple) -> ReportResult:
     path, options, *names = args
     return report_one(path, options, False, *names)
@@ -399,14 +388,15 @@ def _one(args: tuple) -> ReportResult:
 
 def run_batch(paths: list[str], options: ReportOptions, workers: int | None = None,
               mapper: Callable[[Callable, list], list] | None = None) -> list[ReportResult]:
-    """One report per log (in parallel through ``mapper``, default :func:`map_logs`), plus an index page
-    comparing them in ``options.out``."""
+    """One report per log (in parallel through ``mapper``, default ``parallel.map_processes`` with ``workers``
+    processes), plus an index page comparing them in ``options.out``."""
     from tricopter_gcs.analysis import render
     from tricopter_gcs.io import write_text_atomic
+    from tricopter_gcs.parallel import map_processes
 
     names = output_names([str(p) for p in paths])
     items = [(str(p), options, stem, label) for p, (stem, label) in zip(paths, names)]
-    results = (mapper or (lambda f, xs: map_logs(f, xs, workers)))(_one, items)
+    results = (mapper or (lambda f, xs: map_processes(f, xs, workers)))(_one, items)
     if options.out:
         write_text_atomic(Path(options.out) / "index.html", render.index_html(results))
         write_text_atomic(Path(options.out) / "index.md", render.index_markdown(results))

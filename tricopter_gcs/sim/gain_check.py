@@ -73,7 +73,7 @@ class HoverCheck:
     settled: bool
 
 
-def _metrics(structure: str, name: str, t: np.ndarray, y: np.ndarray, y0: float, step: float,
+def step_metrics(structure: str, name: str, t: np.ndarray, y: np.ndarray, y0: float, step: float,
              diverged: bool) -> StepMetrics:
     if diverged or not np.all(np.isfinite(y)):
         return StepMetrics(structure, name, math.inf, math.inf, math.inf, math.inf, True)
@@ -121,9 +121,9 @@ def compare_steps(v: TricopterParams, g: CascadeGains, fp: Px4FlightParams, trim
         log, status, kk = run_closed_loop(x0, p, p, g.gains_array(), g.limits_array(), control_limits(v),
                                           mixer_inverse(v), sp, 0.001, 4, n, 10)
         log = log[:kk]
-        paper = _metrics("paper", name, log[:, cp["t_s"]], log[:, cp[col]], y0, step, status != STATUS_OK)
+        paper = step_metrics("paper", name, log[:, cp["t_s"]], log[:, cp[col]], y0, step, status != STATUS_OK)
         lf, div = simulate_px4(v, fp, tuple(sp), duration_s, x0)
-        px4 = _metrics("px4", name, lf[:, cf["t_s"]], lf[:, cf[col]], y0, step, div)
+        px4 = step_metrics("px4", name, lf[:, cf["t_s"]], lf[:, cf[col]], y0, step, div)
         out.append(StepComparison(name, paper, px4))
     return tuple(out)
 
