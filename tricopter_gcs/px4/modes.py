@@ -3,8 +3,9 @@
 - Custom modes: HEARTBEAT.custom_mode packs the main mode in byte 2 and the sub mode in byte 3
   (``src/modules/commander/px4_custom_mode.h``); the sub mode is set only for the AUTO main mode. Modes by
   name (QGroundControl's and MAVSDK's names) in :data:`MODES`.
-- MAVLink ids of the vehicle PX4 is here: MAV_TYPE_TRICOPTER, MAV_AUTOPILOT_PX4; the HEARTBEAT base_mode
-  flags (MAV_MODE_FLAG) and MAV_LANDED_STATE (EXTENDED_SYS_STATE).
+- MAVLink ids of the vehicle PX4 is here: MAV_TYPE_TRICOPTER, MAV_AUTOPILOT_PX4 (MAV_AUTOPILOT_INVALID: a
+  component that is no autopilot); the HEARTBEAT base_mode flags (MAV_MODE_FLAG), MAV_LANDED_STATE
+  (EXTENDED_SYS_STATE), the downward range finder's orientation and the command that sets a stream's rate.
 - vehicle_status (the uORB topic in the ULog): nav_state names (PX4 v1.10+) and the arming_state values.
 - Status bits: SYS_STATUS onboard_control_sensors (MAV_SYS_STATUS_SENSOR) and ESTIMATOR_STATUS flags
   (ESTIMATOR_STATUS_FLAGS) that the toolkit reads or the reference vehicle sends.
@@ -15,7 +16,8 @@ from enum import IntEnum
 
 __all__ = [
     "MainMode", "SubMode", "MODES", "encode_custom_mode", "decode_custom_mode", "mode_name",
-    "MAV_TYPE_TRICOPTER", "MAV_AUTOPILOT_PX4", "MAV_TYPE_NAMES",
+    "MAV_TYPE_TRICOPTER", "MAV_AUTOPILOT_PX4", "MAV_AUTOPILOT_INVALID", "MAV_TYPE_NAMES",
+    "MAV_SENSOR_ROTATION_PITCH_270", "MAV_CMD_SET_MESSAGE_INTERVAL",
     "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED", "MAV_MODE_FLAG_AUTO_ENABLED", "MAV_MODE_FLAG_GUIDED_ENABLED",
     "MAV_MODE_FLAG_STABILIZE_ENABLED", "MAV_MODE_FLAG_HIL_ENABLED", "MAV_MODE_FLAG_MANUAL_INPUT_ENABLED",
     "MAV_MODE_FLAG_SAFETY_ARMED", "LandedState",
@@ -85,6 +87,8 @@ def mode_name(custom_mode: int) -> str:
 # ----------------------------------------------------------------------------- MAVLink ids and flags
 MAV_TYPE_TRICOPTER = 15
 MAV_AUTOPILOT_PX4 = 12
+#: HEARTBEAT.autopilot of a component that is not an autopilot (a ground station, a camera, MAVSDK itself)
+MAV_AUTOPILOT_INVALID = 8
 #: MAV_TYPE names for the report (the types a PX4 log may carry in its MAV_TYPE parameter)
 MAV_TYPE_NAMES = {1: "fixed wing", 2: "quadrotor", 13: "hexarotor", 14: "octorotor", 15: "tricopter",
                   19: "VTOL tailsitter duo", 20: "VTOL tailsitter quad", 21: "VTOL tiltrotor", 22: "VTOL fixed rotor",
@@ -98,6 +102,12 @@ MAV_MODE_FLAG_STABILIZE_ENABLED = 16
 MAV_MODE_FLAG_HIL_ENABLED = 32
 MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+#: DISTANCE_SENSOR.orientation of a downward-facing range finder
+MAV_SENSOR_ROTATION_PITCH_270 = 25
+#: COMMAND_LONG: param1 a message id, param2 its interval in us (-1: stop it)
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 
 
 class LandedState(IntEnum):
