@@ -122,10 +122,7 @@ _FACTS = [
      r"euler_from_quat|rot_from_quat)\s*\("),
 ]
 #: known second definitions, each with the reason it stays for now
-_FACT_EXCEPTIONS = {
-    # the gates leave runner.py on another branch (issue 23); its mode decoding already uses px4.modes
-    ("MAV type / autopilot id", "tricopter_gcs/flight/runner.py"),
-}
+_FACT_EXCEPTIONS: set[tuple[str, str]] = set()
 
 
 def _second_definitions(sources: dict[str, str]) -> list[str]:

@@ -3,7 +3,7 @@ edge: the vehicle and disarmed gates, the freshness window and SYS_STATUS health
 arming checks, the battery gate and that its result counts, the parameter diff (values, types, parameters only
 in the file) and its gate, the output channels, the operator gate, which envelope checks apply in which phase
 (the flow check not below flow_min_height_m), the link-silence limit, the failsafe cause, the run's verdict.
-Then the runner's own gate sequence (HoverTest._gates) on MAVLink fields as MAVSDK delivers them."""
+Then the runner's own gate sequence (HoverTest._gates, flight/preflight.py) on MAVLink fields as MAVSDK delivers them."""
 from __future__ import annotations
 
 import json
@@ -424,7 +424,7 @@ def _runner_gates(battery=80, flow_until_ms=2000, health=ALL, statustext=None, e
 
     ht = HoverTest(parse_plan(PLAN, "gates.toml"),
                    RunOptions(mavsdk_url=mavsdk, link_url=None, simulation=simulation, yes=yes, confirm=confirm))
-    q = ht._q
+    q = ht.session.inbox
     for k in range(0, 41):
         ms = 50 * k
         q.put(("ATTITUDE", json.dumps({"time_boot_ms": ms, "roll": 0.0, "pitch": 0.0, "yaw": 0.1, "yawspeed": 0.0})))
@@ -506,28 +506,28 @@ def test_runner_gates_ask_the_operator_only_off_loopback_and_only_when_the_rest_
     assert failed(gates) == ["operator"]
 
 
-# ------------------------------------------------------------------ the runner's in-flight check (HoverTest._check)
+# ------------------------------------------------------------------ the runner's in-flight check (Flight.check)
 def _checker(**state):
     from tricopter_gcs.flight.runner import HoverTest, RunOptions
 
     plan = parse_plan(PLAN.replace("[gates]", "[envelope]\nflow_min_height_m = 0.3\nsensor_timeout_s = 0.5\n[gates]"),
                       "check.toml")
     ht = HoverTest(plan, RunOptions(mavsdk_url="udpin://127.0.0.1:1", link_url=None))
-    ht._clock_ms = int(NOW * 1000)
-    ht.s = VehicleState(t_s=NOW, t_armed_s=NOW - 5.0, height_m=0.6, t_position_s=NOW, t_flow_s=NOW, flow_quality=200,
-                        t_range_s=NOW, battery_pct=90.0)
-    ht.s = replace(ht.s, **state)
-    ht._armed = True
+    ht.tel.clock_ms = int(NOW * 1000)
+    ht.tel.s = VehicleState(t_s=NOW, t_armed_s=NOW - 5.0, height_m=0.6, t_position_s=NOW, t_flow_s=NOW,
+                            flow_quality=200, t_range_s=NOW, battery_pct=90.0)
+    ht.tel.s = replace(ht.tel.s, **state)
+    ht.tel.armed = True
     ht.r.t_armed_s = NOW - 5.0
     return ht
 
 
 def _stop_reason(ht, phase):
-    from tricopter_gcs.flight.runner import _Stop
+    from tricopter_gcs.flight.sequence import Stop
 
     try:
-        ht._check(phase)
-    except _Stop as stop:
+        ht.flight.check(phase)
+    except Stop as stop:
         return stop.args[0].reason
     return None
 
@@ -546,19 +546,19 @@ def test_runner_check_applies_the_flow_check_from_flow_min_height_up_in_holds_on
 
 def test_runner_check_names_the_cause_when_the_vehicle_leaves_offboard():
     ht = _checker(t_range_s=NOW - 0.3)
-    ht._offboard_started, ht._mode = True, (4, 3)
+    ht.flight.offboard_started, ht.tel.mode = True, (4, 3)
     assert _stop_reason(ht, "hold") == "range_lost"          # 0.3 s > 0.25 s: named, inside the envelope's 0.5 s
     ht = _checker()
-    ht._offboard_started, ht._mode = True, (4, 3)
+    ht.flight.offboard_started, ht.tel.mode = True, (4, 3)
     assert _stop_reason(ht, "hold") == "vehicle_failsafe"
-    ht._mode = (G.MAIN_OFFBOARD, 0)
+    ht.tel.mode = (G.MAIN_OFFBOARD, 0)
     assert _stop_reason(ht, "hold") is None
     ht = _checker()
-    ht._offboard_started, ht._mode = True, (4, 3)             # PX4's Hold flying a hold of a "hold" plan
-    ht.plan = replace(ht.plan, setpoints="hold")
+    ht.flight.offboard_started, ht.tel.mode = True, (4, 3)      # PX4's Hold flying a hold of a "hold" plan
+    ht.flight.plan = replace(ht.flight.plan, setpoints="hold")
     assert _stop_reason(ht, "hold") is None and _stop_reason(ht, "step") == "vehicle_failsafe"
     ht = _checker()
-    ht._armed = False
+    ht.tel.armed = False
     assert _stop_reason(ht, "hold") == "disarmed_in_flight"
     ht.request_stop("SIGINT")
     assert _stop_reason(ht, "hold") == "operator"

@@ -1,5 +1,5 @@
 """Pass criteria (flight/metrics.py) against hand-made series whose figures are known exactly, and the verdict
-that turns a failed criterion into status ``failed`` (HoverTest._evaluate in flight/runner.py, no vehicle):
+that turns a failed criterion into status ``failed`` (flight/evaluate.py, no vehicle):
 settling time to the sample, the settling band (and its 2 cm floor), rise and overshoot, the hold statistics
 with errors on both sides of the set-point, and both kinds of criterion (<= and >=) at their thresholds."""
 from __future__ import annotations
@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from tricopter_gcs.flight.evaluate import evaluate
 from tricopter_gcs.flight.metrics import Criterion, SegmentRecord, Series, evaluate_segment, step_response
 from tricopter_gcs.flight.plan import Criteria, Segment, parse_plan
 from tricopter_gcs.flight.results import results_dict
@@ -247,7 +248,7 @@ def test_criterion_verdict(value, threshold, op, passed):
     assert c.to_dict()["verdict"] == ("pass" if passed else "fail")
 
 
-# ------------------------------------------------------------------ the run's verdict (HoverTest._evaluate)
+# ------------------------------------------------------------------ the run's verdict (evaluate)
 PLAN = """
 [plan]
 name = "verdict"
@@ -281,7 +282,7 @@ def _run_with_hold(motor_max: float, status: str = "completed", dip: float = 0.0
                                     sp_end=(0, 0, 0.5, 0), completed=True))
     r.segments.append(SegmentRecord(segment=hold, t_start_s=10.0, t_end_s=20.0, sp_start=(0, 0, 0.5, 0),
                                     sp_end=(0, 0, 0.5, 0), completed=completed))
-    ht._evaluate()
+    evaluate(r)
     return r
 
 

@@ -1,10 +1,13 @@
 """The verdicts of a hover test that are not the envelope or a criterion (pure: plain data in, results out):
-the gates before arming, which envelope checks apply in which phase, the cause named when the vehicle's own
-failsafe acts first, and the run's verdict from its criteria. The runner (:mod:`.runner`) gathers the data
-over MAVSDK and the parameter link, calls these, and records what they return.
+the gates before arming (and the inputs they judge, taken from the telemetry tracker), the parameter
+comparison, which envelope checks apply in which phase, the in-flight breach (the operator's stop, a silent
+link, the envelope, the vehicle's own failsafe, a disarm), the cause named when the vehicle's failsafe acts
+first, and the run's verdict from its criteria. The runner's modules (:mod:`.preflight`, :mod:`.sequence`)
+gather the data over MAVSDK and the parameter link, call these, and record what they return.
 
-Every time here is autopilot time (seconds), except ``silent_s`` of :func:`telemetry_breach`, which is the
-ground side's wall time (a silent link brings no autopilot time to measure its silence with).
+Every time here is autopilot time (seconds), except ``silent_s`` of :func:`telemetry_breach` and
+:func:`in_flight_breach`, which is the ground side's wall time (a silent link brings no autopilot time to
+measure its silence with).
 """
 from __future__ import annotations
 
@@ -12,18 +15,20 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
-from tricopter_gcs.flight.envelope import Breach, VehicleState
+from tricopter_gcs.flight.envelope import Breach, VehicleState, check_envelope
 from tricopter_gcs.flight.metrics import Criterion
 from tricopter_gcs.flight.plan import Envelope
+from tricopter_gcs.flight.telemetry import TelemetryTracker
+from tricopter_gcs.px4.params import PX4Param, diff
 from tricopter_gcs.px4.modes import (EST_POS_HORIZ_REL, MAV_AUTOPILOT_PX4, MAV_TYPE_TRICOPTER, SENSOR_LASER,
                                      SENSOR_OPTICAL_FLOW, SENSOR_PREARM, MainMode)
 
 __all__ = ["Gate", "SensorInputs", "EXIT_PASS", "EXIT_FAIL", "EXIT_INPUT", "EXIT_NO_VEHICLE", "EXIT_ABORTED",
            "EXIT_UNCONFIRMED", "MAV_TYPE_TRICOPTER", "MAV_AUTOPILOT_PX4", "MAIN_OFFBOARD", "SENSOR_OPTICAL_FLOW",
            "SENSOR_LASER", "SENSOR_PREARM", "EST_POS_HORIZ_REL", "FAILSAFE_CAUSE_AGE_S", "vehicle_gates", "fresh",
-           "arming_failures", "readiness_gates", "gates_passed", "failed_gates_message", "param_diff_rows", "parameters_gate",
-           "parameters_gate_without_link", "output_channels", "is_simulation", "operator_gate", "envelope_flags",
-           "offboard_expected", "telemetry_breach", "failsafe_breach", "run_verdict"]
+           "arming_failures", "sensor_inputs", "readiness_gates", "gates_passed", "failed_gates_message", "param_diff_rows", "parameters_gate",
+           "parameters_gate_without_link", "parameters_verdict", "output_channels", "is_simulation", "operator_gate", "envelope_flags",
+           "offboard_expected", "telemetry_breach", "failsafe_breach", "in_flight_breach", "run_verdict"]
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_ABORTED, EXIT_UNCONFIRMED = 0, 1, 2, 3, 4, 5
 
@@ -101,6 +106,22 @@ def arming_failures(texts: Iterable[str]) -> tuple[str, ...]:
     return tuple(t for t in texts if "Preflight Fail" in t or "Arming denied" in t)
 
 
+def sensor_inputs(tel: TelemetryTracker, window_s: float, min_battery_pct: float,
+                  statustexts: Iterable[str]) -> SensorInputs:
+    """What the readiness gates judge, from the tracker's state and the STATUSTEXTs received so far; each
+    sensor's window widened to the period its messages arrive at (a slow link)."""
+    s, ss, arr = tel.s, tel.sys_status or {}, tel.arrivals
+    return SensorInputs(
+        now_s=tel.now or 0.0, window_s=window_s, t_flow_s=s.t_flow_s, t_range_s=s.t_range_s,
+        t_position_s=s.t_position_s, flow_quality=s.flow_quality,
+        sensors_present=int(ss.get("onboard_control_sensors_present", 0)),
+        sensors_health=int(ss.get("onboard_control_sensors_health", 0)), estimator_flags=tel.est_flags,
+        arming_failures=arming_failures(statustexts), battery_pct=s.battery_pct, min_battery_pct=min_battery_pct,
+        window_flow_s=arr.window_s("OPTICAL_FLOW_RAD", window_s),
+        window_range_s=arr.window_s("DISTANCE_SENSOR", window_s),
+        window_position_s=arr.window_s("LOCAL_POSITION_NED", window_s))
+
+
 def readiness_gates(i: SensorInputs) -> list[Gate]:
     """optical_flow, range_finder, local_position, arming_checks, battery (in this order)."""
     now, gw = i.now_s, i.window_s
@@ -175,6 +196,17 @@ def parameters_gate_without_link(path: str | None) -> Gate:
                 {"skipped": True})
 
 
+def parameters_verdict(expected: Mapping[str, PX4Param] | None, pulled: Mapping[str, PX4Param], path: str | None,
+                       allow: bool) -> tuple[Gate, list[dict[str, Any]]]:
+    """(the parameters gate, the differences) of the parameters pulled from the vehicle against those of the
+    file ``path`` (``expected``; None: no file named, the gate passes on the pull alone)."""
+    if expected is None:
+        return Gate("parameters", True, f"{len(pulled)} parameters pulled (no configuration file named)"), []
+    d = diff(expected, pulled)
+    rows = param_diff_rows(d)
+    return parameters_gate(rows, str(path), d.n_equal, allow), rows
+
+
 def output_channels(values: Mapping[str, float]) -> tuple[list[int], list[int]] | None:
     """(motor channels in motor order 1, 2, 3; tilt-servo channels) from the PWM_MAIN_FUNCn values (101-103:
     motors 1-3, 201: servo 1), or None unless there are exactly three motors and a servo."""
@@ -244,6 +276,27 @@ def failsafe_breach(s: VehicleState, now_s: float, env: Envelope, mode: tuple[in
         if age > FAILSAFE_CAUSE_AGE_S:
             return Breach(key, age, FAILSAFE_CAUSE_AGE_S, f"{what} silent for {age:.2f} s; {took}")
     return Breach("vehicle_failsafe", float(mode[0]), float(MAIN_OFFBOARD), took)
+
+
+def in_flight_breach(phase: str, tel: TelemetryTracker, env: Envelope, setpoints: str, silent_s: float,
+                     offboard_started: bool, t_armed_s: float | None, stop_reason: str | None) -> Breach | None:
+    """The first reason to abort now, in this order: the operator's stop (``stop_reason``), the link silent
+    (``silent_s``, wall time), the envelope in this phase, the vehicle out of offboard mode where the plan
+    flies offboard (its own failsafe: the cause named), the vehicle disarmed after arming."""
+    if stop_reason is not None:
+        return Breach("operator", 0.0, 0.0, f"stopped by the operator ({stop_reason})")
+    b = telemetry_breach(silent_s, env)
+    if b is not None:
+        return b
+    airborne, flow_checked = envelope_flags(phase, tel.s.height_m, env)
+    b = check_envelope(tel.s, env, airborne=airborne, flow_checked=flow_checked)
+    if b is not None:
+        return b
+    if offboard_started and tel.armed and offboard_expected(setpoints, phase) and tel.mode[0] != MAIN_OFFBOARD:
+        return failsafe_breach(tel.s, tel.now or 0.0, env, tel.mode)
+    if tel.armed is False and t_armed_s is not None:
+        return Breach("disarmed_in_flight", 0.0, 0.0, "the vehicle disarmed during the test")
+    return None
 
 
 # ------------------------------------------------------------------------------------------ the run's verdict

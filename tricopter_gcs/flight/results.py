@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from tricopter_gcs.flight.runner import RunResult
+from tricopter_gcs.flight.run_types import RunResult
 from tricopter_gcs.io import write_text_atomic
 
 __all__ = ["results_dict", "write_results", "TELEMETRY_COLUMNS"]
