@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))  # harness.instances: free loop instances
 from harness.instances import take_instance  # noqa: E402
 
-from sitl_bridge.px4 import Px4Process, find_px4_build, gcs_claim_url  # noqa: E402
+from sitl_bridge.px4_process import Px4Process, find_px4_build, gcs_claim_url  # noqa: E402
 from tricopter_gcs.link.connection import open_link  # noqa: E402
 from tricopter_gcs.link.param_protocol import push  # noqa: E402
 from tricopter_gcs.px4.metadata import param_table  # noqa: E402

@@ -28,7 +28,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
 from harness.instances import take_instance  # noqa: E402
-from sitl_bridge.px4 import find_px4_build, gcs_claim_url  # noqa: E402
+from sitl_bridge.px4_process import find_px4_build, gcs_claim_url  # noqa: E402
 from sitl_bridge.px4_loop import Px4Loop, Px4LoopConfig  # noqa: E402
 from tricopter_gcs.errors import InputError, LinkError  # noqa: E402
 from tricopter_gcs.px4.param_file import parse_param_text  # noqa: E402

@@ -1,7 +1,7 @@
 """The real-PX4 loop behind ``tricopter-gcs sitl up --autopilot px4``: bridge + PX4 SITL, configured from
 the generated files with the toolkit's own parameter push, left ready to arm on flow and range.
 
-Sequence (why: :mod:`sitl_bridge.px4`): boot 1 (bridge without a log) -> push the configuration ->
+Sequence (why: :mod:`sitl_bridge.px4_process`): boot 1 (bridge without a log) -> push the configuration ->
 store it (MAV_CMD_PREFLIGHT_STORAGE) and wait until ``parameters.bson`` holds it -> stop PX4 -> boot 2
 (bridge with the ground-truth log) -> push again, which must find nothing to change: a value that had to be
 set again means PX4 booted without it (boot-time parameters such as EKF2_HGT_REF would then be PX4's), so
@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from sitl_bridge.px4 import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_url, claim_api_link, gcs_claim_url,
-                             gcs_url, simulator_port, wait_ready, wait_saved)
+from sitl_bridge.px4_process import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_url, claim_api_link,
+                                     gcs_claim_url, gcs_url, simulator_port, wait_ready, wait_saved)
 from tricopter_gcs.errors import InputError, LinkError
 
 __all__ = ["Px4LoopConfig", "Px4Loop", "default_configuration"]

@@ -230,7 +230,7 @@ def run_up(args: argparse.Namespace) -> int:
 
 
 def _say_ready(instance: int, autopilot: str, extra: str = "") -> None:
-    from sitl_bridge.px4 import api_url, gcs_url
+    from sitl_bridge.px4_process import api_url, gcs_url
 
     sys.stderr.write(f"sitl up: ready: {autopilot} autopilot, instance {instance}; ground tools --url "
                      f"{gcs_url(instance)} (or --instance {instance}); MAVSDK {api_url(instance)}{extra}\n")
@@ -239,7 +239,7 @@ def _say_ready(instance: int, autopilot: str, extra: str = "") -> None:
 
 def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
     """The real-PX4 loop (sitl_bridge.px4_loop): start, say ready, serve until SIGINT/SIGTERM or a death."""
-    from sitl_bridge.px4 import find_px4_build
+    from sitl_bridge.px4_process import find_px4_build
     from sitl_bridge.px4_loop import Px4Loop, Px4LoopConfig
 
     if not 0 <= args.instance <= 100:

@@ -10,7 +10,7 @@ import pytest
 
 from harness.paths import PX4_DIR
 from harness.px4_harness import PX4_TIMEOUT, needs_px4
-from sitl_bridge.px4 import read_parameters_bson, unsaved
+from sitl_bridge.px4_process import read_parameters_bson, unsaved
 
 
 def bson(items: dict) -> bytes:
@@ -52,7 +52,7 @@ def test_unsaved_compares_floats_as_float32_and_names_every_difference():
 
 
 def _loop(tmp_path, n):
-    from sitl_bridge.px4 import find_px4_build
+    from sitl_bridge.px4_process import find_px4_build
     from sitl_bridge.px4_loop import Px4Loop, Px4LoopConfig
 
     return Px4Loop(Px4LoopConfig(build=find_px4_build(PX4_DIR), rootfs=tmp_path / "rootfs", instance=n,
@@ -63,7 +63,7 @@ def _loop(tmp_path, n):
 @PX4_TIMEOUT
 @pytest.mark.px4
 def test_px4_flight_boot_starts_from_the_stored_configuration(tmp_path, loop_instance):
-    from sitl_bridge.px4 import wait_saved
+    from sitl_bridge.px4_process import wait_saved
     from tricopter_gcs.px4.param_file import parse_param_text
 
     loop = _loop(tmp_path, loop_instance)

@@ -11,7 +11,7 @@ import time
 import pytest
 
 from harness.paths import CLI, GENERATED_PARAMS, PX4_DIR, env
-from sitl_bridge.px4 import Px4Process, find_px4_build, gcs_port
+from sitl_bridge.px4_process import Px4Process, find_px4_build, gcs_port
 from sitl_bridge.vehicle.relay import Relay
 from tricopter_gcs.link.connection import open_link
 from tricopter_gcs.link.param_protocol import pull, read_params

@@ -46,7 +46,7 @@ def _pull_funcs(url: str) -> dict[str, int]:
 @PX4_TIMEOUT
 @pytest.mark.px4
 def test_px4_push_disables_the_outputs_the_stock_mapping_left(tmp_path, loop_instance):
-    from sitl_bridge.px4 import find_px4_build
+    from sitl_bridge.px4_process import find_px4_build
     from sitl_bridge.px4_loop import Px4Loop, Px4LoopConfig
 
     generated, _ = parse_param_text(GENERATED_PARAMS.read_text(), GENERATED_PARAMS.name)
