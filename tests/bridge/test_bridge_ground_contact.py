@@ -353,7 +353,7 @@ def test_four_feet_from_a_vehicle_file_stand_level(tmp_path):
 # ------------------------------------------------------------------------------------------ through the bridge
 def test_bridge_csv_has_foot_forces_and_contact_state_and_px4_feels_the_touchdown(paper_vehicle, tmp_path):
     from harness.bridge_standin import Px4StandIn, running_bridge
-    from sitl_bridge.bridge import SpawnState
+    from sitl_bridge.bridge_config import SpawnState
 
     log = tmp_path / "gt.csv"
     spawn = SpawnState(pos_ned_m=(0.0, 0.0, -0.2))  # released 0.2 m up, rotors stopped

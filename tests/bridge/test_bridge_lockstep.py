@@ -392,7 +392,8 @@ def test_gps_option_sends_hil_gps_in_px4_units(paper_vehicle):
 
 
 def test_fault_spec_parsing_and_validation(paper_vehicle):
-    from sitl_bridge.bridge import Bridge, BridgeConfig, FaultConfig, parse_faults
+    from sitl_bridge.bridge import Bridge
+    from sitl_bridge.bridge_config import BridgeConfig, FaultConfig, parse_faults
 
     f = parse_faults("flow_dropout, motor_failed=2,noise_scale=0.5,servo_stuck_deg=10")
     assert f == FaultConfig(flow_dropout=True, motor_failed=2, noise_scale=0.5, servo_stuck=True, servo_stuck_deg=10.0)

@@ -200,7 +200,7 @@ def running_bridge(vehicle, **config):
 
 def hover_spawn(vehicle, height_m: float = 1.0, vel_ned_m_s=(0.0, 0.0, 0.0)):
     """A SpawnState in the exact hover trim of the model (rotors and tilt at trim, trim roll)."""
-    from sitl_bridge.bridge import SpawnState
+    from sitl_bridge.bridge_config import SpawnState
     from tricopter_gcs.model.allocation import hover_trim
 
     tr = hover_trim(vehicle)

@@ -51,25 +51,25 @@ HOLD_MAX_WALL_S = 0.05
 
 
 class PacedBridge(Bridge):
-    """The real bridge, which before each step waits while its time is past :attr:`hold_until_s` (a
-    callable giving a simulation time, or None: no hold). The hold paces the simulation to the test client
-    only; the bridge's protocol towards the vehicle is unchanged."""
+    """The real bridge, which before each step (its :meth:`~Bridge.on_step` hook) waits while its time is
+    past :attr:`hold_until_s` (a callable giving a simulation time, or None: no hold). The hold paces the
+    simulation to the test client only; the bridge's protocol towards the vehicle is unchanged."""
 
     def __init__(self, *a: Any, **kw: Any) -> None:
         super().__init__(*a, **kw)
         self.hold_until_s: Callable[[], float] | None = None
         self.held_steps = 0
         self.hold_overruns = 0
+        self.on_step(self._hold)
 
-    def _apply_faults_if_changed(self) -> None:
-        super()._apply_faults_if_changed()
+    def _hold(self, t_s: float, plant: Any) -> None:
         hold = self.hold_until_s
-        if hold is not None and self.plant.t_s > hold():
+        if hold is not None and t_s > hold():
             self.held_steps += 1
             # never more than HOLD_MAX_WALL_S per step: a client that reads nothing timestamped (or a
             # vehicle that sends nothing) slows the loop to that pace instead of stopping it
             give_up = time.monotonic() + HOLD_MAX_WALL_S
-            while self.hold_until_s is not None and self.plant.t_s > self.hold_until_s():
+            while self.hold_until_s is not None and t_s > self.hold_until_s():
                 if time.monotonic() > give_up:
                     self.hold_overruns += 1
                     break

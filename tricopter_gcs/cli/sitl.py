@@ -70,8 +70,10 @@ def _register_bridge(sitl_sub: Any) -> None:
     lg = b.add_mutually_exclusive_group()
     lg.add_argument("--log", metavar="FILE",
                     help="ground-truth CSV of each session (session k > 1: FILE_k; default: "
-                         "sitl-groundtruth-<UTC time>.csv in the current folder)")
+                         "sitl-groundtruth-<UTC time>.csv in --out)")
     lg.add_argument("--no-log", action="store_true", help="do not write a ground-truth log")
+    b.add_argument("--out", metavar="DIR", default=None,
+                   help="run folder for the ground-truth CSV when --log names no file (default: the current folder)")
     b.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     act = b.add_mutually_exclusive_group()
     act.add_argument("--px4-params", metavar="FILE",
@@ -172,16 +174,15 @@ def build_bridge_config(args: argparse.Namespace, vehicle: Any):
     """The BridgeConfig for parsed ``sitl bridge`` arguments (InputError on bad values)."""
     from dataclasses import replace
 
-    from sitl_bridge.bridge import BridgeConfig, parse_faults
+    from sitl_bridge.bridge_config import BridgeConfig, parse_faults
     from sitl_bridge.plant import ActuatorMapConfig, PlantConfig
     from sitl_bridge.sensors import SensorConfig
+    from sitl_bridge.truth_log import default_log_path
 
     speed = _parse_speed(args)
     log_path = None if args.no_log else args.log
     if log_path is None and not args.no_log:
-        import datetime
-
-        log_path = f"sitl-groundtruth-{datetime.datetime.now(datetime.timezone.utc):%Y%m%dT%H%M%SZ}.csv"
+        log_path = str(default_log_path(args.out or "."))
     try:
         faults = parse_faults(args.faults or "")
     except ValueError as exc:
