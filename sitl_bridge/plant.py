@@ -1,101 +1,52 @@
 """The tricopter plant behind the bridge: the foundation's nonlinear model plus what a real flight needs.
 
-Pure (no I/O). The rigid-body equations are not copied here: every step calls
-:func:`tricopter_gcs.model.dynamics.wrench` (eq. 8) and :func:`tricopter_gcs.model.dynamics.rk4_step_quat`
-(eqs. 9, 11 with a quaternion). This module adds, in one compiled kernel (:func:`advance`):
+Pure (no I/O). :class:`Plant` holds the state and steps it with the compiled kernel
+(:func:`sitl_bridge.plant_kernel.advance`: rotor and servo dynamics, ground contact, the model's
+integration); the HIL_ACTUATOR_CONTROLS channels are turned into rotor speed and tilt commands by
+:class:`~sitl_bridge.actuators.ActuatorMap`.
 
-- first-order rotor-speed dynamics, ``dw/dt = (w_cmd - w) / motor_time_constant_s`` (exact discretisation);
-- the tilt servo: first-order lag (``servo_time_constant_s``) with a rate limit (``servo_rate_max_rad_s``);
-- ground contact through the vehicle's landing gear (``TricopterParams.gear``, the vehicle file's
-  ``[landing_gear]``): every foot is a contact point with a normal spring-damper against a flat floor (the
-  floor only pushes: ``F_n = max(0, k d + c d_dot)`` for a penetration d) and Coulomb friction: a foot that
-  sticks is held by a tangential spring-damper (the same k and c) to the point where it touched, until
-  that force exceeds ``friction_static F_n``; then it slides with ``friction_sliding F_n`` against its
-  velocity until it slows below ``STICK_SPEED_M_S`` and sticks again, its spring holding the last sliding
-  force (no creep under a steady push below friction). The rotor hubs and the top of the fuselage are contact
-  points too (same law), so a vehicle that tips over lies on its arms instead of falling through the
-  floor. There is no landed state in the physics: on the ground the rigid body keeps integrating with the
-  feet's forces and torques (it rests at the attitude its feet give, slides when pushed beyond friction,
-  tips over when its CG passes beyond the feet). The floor is placed so that the CG of the vehicle standing
-  level on its feet rests at ``z = ground_z_m`` (exact when the feet are at one depth and share the weight
-  equally, as the default gear does). "Landed" is only reported (:attr:`PlantState.landed`: all feet in
-  contact and at rest). A stiff contact is integrated stably by sub-steps of at most
-  ``contact_substep_s`` (0.25 ms) whenever a contact point can reach the floor within the step;
-- what the IMU needs: the step's mean specific force (FRD: rotor, drag and contact forces over the mass,
-  the touchdown impulse included) and mean kinematic acceleration (NED, ``dv / dt``), and the body rates;
-- optional wind and isotropic linear drag ``F = -c (v - v_wind)`` (NED, N), passed to the model as its
-  external force.
-
-Actuators (:class:`ActuatorMap`) follow PX4's output semantics for HIL_ACTUATOR_CONTROLS:
-
-- motors: ``controls[motor_channels[i]]`` in [0, 1]. ``motor_curve="thrust"`` is PX4's ``THR_MDL_FAC``
-  model: rotor thrust / max thrust ``= f u^2 + (1 - f) u`` (f = ``thr_mdl_fac``, PX4 default 0), i.e.
-  ``w = w_max sqrt(f u^2 + (1 - f) u)``; ``motor_curve="speed"`` is linear in speed,
-  ``w = w_min + u (w_max - w_min)``. ``u <= 0`` (disarmed, PX4 sends 0) stops the rotor.
-- the tilt servo: ``s = controls[servo_channel]`` in [-1, 1] gives PX4's tilt angle
-  ``theta = lerp(CA_SV_TL0_MINA, CA_SV_TL0_MAXA, (s + 1) / 2)`` towards ``CA_SV_TL0_TD``.
-
-Servo sign (derivation, checked against PX4 source): PX4's ``ActuatorEffectivenessRotors::tiltedAxis``
-returns ``Dcm(Euler(0, -theta, TD)) * (0, 0, -1)``. ``Ry(-theta) (0,0,-1) = (sin theta, 0, -cos theta)``
-and ``Rz(TD = 90 deg)`` turns x into y, so the thrust axis is ``(0, sin theta, -cos theta)``: a positive
-PX4 tilt with TD = 90 (towards the right) pushes the rear rotor's thrust towards **+y** body. The model's
-alpha has ``F_y = -kt w3^2 sin(alpha)``: thrust towards **-y** for positive alpha. Hence
-``alpha = -theta`` for TD = 90 (and ``alpha = +theta`` for TD = 270); other TD values are not a single
-lateral tilt and are rejected. Check of the yaw sign: the rear rotor sits at x = -l < 0, so the yaw torque
-``tau_z = x F_y`` is ``-l T sin(theta) < 0`` for positive theta. PX4 agrees:
-``ActuatorEffectivenessTilts::updateTorqueSign`` rotates the rotor position (-l, 0, 0) by -TD, giving
-y' = +l > 0, and sets the servo's yaw effectiveness to -1. The pseudo-inverse therefore commands
-``s = -c_yaw``: a positive yaw demand gives s < 0, theta < 0, alpha > 0 and ``tau_z = l kt w3^2 sin(alpha)
-> 0``, the yaw PX4 asked for (docs/px4-facts.md B reaches the same ``s = -c_yaw``; PX4 v1.16 SITL was
-measured to move the servo to +0.10 for a +0.5 rad/s yaw-rate error, i.e. to demand negative yaw torque
-with a positive servo command).
+- Ground contact is through the vehicle's landing gear (``TricopterParams.gear``, the vehicle file's
+  ``[landing_gear]``), the rotor hubs and the top of the fuselage. There is no landed state in the physics:
+  on the ground the rigid body keeps integrating with the feet's forces and torques (it rests at the
+  attitude its feet give, slides when pushed beyond friction, tips over when its CG passes beyond the feet).
+  The floor is placed so that the CG of the vehicle standing level on its feet rests at ``z = ground_z_m``
+  (exact when the feet are at one depth and share the weight equally, as the default gear does). "Landed" is
+  only reported (:attr:`PlantState.landed`: all feet in contact and at rest).
+- What the IMU needs: the step's mean specific force (FRD) and mean kinematic acceleration (NED), and the
+  body rates.
+- Optional wind and isotropic linear drag ``F = -c (v - v_wind)`` (NED, N), and a push at the CG.
+- Faults: a failed motor and a stuck servo (:meth:`Plant.set_faults`).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
-from numba import njit
 
-from tricopter_gcs.model.dynamics import rk4_step_quat, wrench
+from sitl_bridge.actuators import ActuatorMap, ActuatorMapConfig
+from sitl_bridge.plant_kernel import N_CONTACT_STATE, advance, aux_array, gear_array, set_push
+from tricopter_gcs.model.dynamics import wrench
 from tricopter_gcs.model.frames import euler_to_quat, quat_to_euler, quat_to_rot_frd_to_ned
 from tricopter_gcs.model.state import N_STATE_QUAT, Q
 from tricopter_gcs.model.vehicle import P, TricopterParams
-from tricopter_gcs.px4.airframe import AIRFRAME_14001
-from tricopter_gcs.px4.output_map import (
-    MOTOR_FUNCTIONS, SERVO_FUNCTION, output_functions, output_map_from_params, tilt_sign,
-)
 
 __all__ = [
     "replace_actuators",
-    "ActuatorMapConfig",
-    "ActuatorMap",
     "PlantConfig",
     "PlantState",
     "Plant",
-    "advance",
-    "MOTOR_CURVES",
+    "flight_state",
+    "tilt_deg",
 ]
 
-MOTOR_CURVES = ("thrust", "speed")
-
-# aux array layout of the kernel
-_A_DRAG, _A_WN, _A_WE, _A_WD, _A_PN, _A_PE, _A_PD = range(7)
-_N_AUX = 7
-# gear array layout of the kernel: per-foot k, c, friction static / sliding, floor z (NED), stick speed
-_G_K, _G_C, _G_MUS, _G_MUK, _G_FLOOR, _G_VSTICK = range(6)
-_N_GEAR = 6
-# contact state per point: in contact, sliding, anchor north, anchor east (where the sticking foot is held)
-_C_IN, _C_SLIP, _C_AN, _C_AE = range(4)
-
-#: a sliding foot sticks again below this speed (m/s)
-STICK_SPEED_M_S = 0.005
-#: "landed" (ground truth): all feet in contact, speed and body rates below these
 #: tilt from upright (deg) beyond which the vehicle is upset: on its side or back, or tumbling (PX4's attitude
 #: failure default, FD_FAIL_R / FD_FAIL_P 60 deg)
 UPSET_TILT_DEG = 60.0
+#: "landed" (ground truth): all feet in contact, speed and body rates below these
+LANDED_SPEED_M_S = 0.01
+LANDED_RATE_RAD_S = 0.02
 
 
 def tilt_deg(q_frd_to_ned) -> float:
@@ -114,164 +65,6 @@ def flight_state(state: "PlantState") -> str:
     if state.landed:
         return "landed"
     return "on the ground" if state.feet_in_contact > 0 else "flying"
-
-
-LANDED_SPEED_M_S = 0.01
-LANDED_RATE_RAD_S = 0.02
-
-#: PX4's stock tricopter outputs (airframe 14001; THR_MDL_FAC at PX4's default, 0): the default actuator map
-_STOCK = output_map_from_params(AIRFRAME_14001)
-
-
-@dataclass(frozen=True)
-class ActuatorMapConfig:
-    """How HIL_ACTUATOR_CONTROLS channels drive the rotors and the tilt servo.
-
-    Defaults: PX4's stock tricopter, airframe 14001 (``tricopter_gcs.px4.airframe.AIRFRAME_14001``:
-    PWM_MAIN_FUNC1..4 = Motor1-3, Servo1; CA_SV_TL0_MINA -45, MAXA 45, TD 90)."""
-
-    motor_channels: tuple[int, int, int] = _STOCK.motor_channels  # type: ignore[assignment]
-    servo_channel: int = _STOCK.servo_channel  # type: ignore[assignment]
-    motor_curve: str = "thrust"
-    thr_mdl_fac: float = _STOCK.thr_mdl_fac
-    tilt_min_deg: float = _STOCK.tilt_min_deg  # CA_SV_TL0_MINA
-    tilt_max_deg: float = _STOCK.tilt_max_deg  # CA_SV_TL0_MAXA
-    tilt_direction_deg: float = _STOCK.tilt_direction_deg  # CA_SV_TL0_TD
-
-    @classmethod
-    def from_px4_params(cls, params: Mapping[str, float], base: "ActuatorMapConfig | None" = None,
-                        prefix: str | tuple[str, ...] = "PWM_MAIN") -> "ActuatorMapConfig":
-        """The map PX4 will use with these parameter values (name -> number): motor channels from
-        ``<prefix>_FUNCn`` = 101..103, the servo channel from ``_FUNCn`` = 201 (channel index n - 1, the
-        order of HIL_ACTUATOR_CONTROLS.controls), tilt from CA_SV_TL0_MINA/MAXA/TD, THR_MDL_FAC.
-        Missing values keep ``base`` (default: this class's defaults). SITL uses ``PWM_MAIN`` (pwm_out_sim),
-        HITL ``HIL_ACT``; with a tuple of prefixes the first one that assigns any function is used."""
-        b = base or cls()
-        chans: dict[int, int] = {}
-        for pre in ((prefix,) if isinstance(prefix, str) else prefix):
-            chans = output_functions(params, pre)
-            if chans:
-                break
-        motors = tuple(chans.get(f, b.motor_channels[i]) for i, f in enumerate(MOTOR_FUNCTIONS))
-        servo = chans.get(SERVO_FUNCTION, b.servo_channel)
-        fac = params.get("THR_MDL_FAC")
-        return replace(
-            b,
-            motor_channels=motors,  # type: ignore[arg-type]
-            servo_channel=servo,
-            motor_curve="thrust" if fac is not None else b.motor_curve,
-            thr_mdl_fac=float(fac) if fac is not None else b.thr_mdl_fac,
-            tilt_min_deg=float(params.get("CA_SV_TL0_MINA", b.tilt_min_deg)),
-            tilt_max_deg=float(params.get("CA_SV_TL0_MAXA", b.tilt_max_deg)),
-            tilt_direction_deg=float(params.get("CA_SV_TL0_TD", b.tilt_direction_deg)),
-        ).validate()
-
-    @classmethod
-    def for_toolkit_params(cls, vehicle: TricopterParams) -> "ActuatorMapConfig":
-        """The map that matches the PX4 parameters this toolkit generates for ``vehicle``
-        (``tricopter_gcs.px4.airframe``: its CA_* values, THR_MDL_FAC and default output functions)."""
-        from tricopter_gcs.px4.airframe import OutputOptions, ca_params, output_params
-
-        values: dict[str, float] = {}
-        values.update(ca_params(vehicle))
-        values.update(output_params(OutputOptions()))
-        return cls.from_px4_params(values)
-
-    def validate(self) -> "ActuatorMapConfig":
-        chans = list(self.motor_channels) + [self.servo_channel]
-        if len(self.motor_channels) != 3:
-            raise ValueError(f"motor_channels must name 3 channels, got {self.motor_channels!r}")
-        if any((not isinstance(c, int)) or c < 0 or c > 15 for c in chans):
-            raise ValueError(f"channels must be integers 0..15, got motors {self.motor_channels!r} servo {self.servo_channel!r}")
-        if len(set(chans)) != 4:
-            raise ValueError(f"channels must be distinct, got motors {self.motor_channels!r} servo {self.servo_channel!r}")
-        if self.motor_curve not in MOTOR_CURVES:
-            raise ValueError(f"motor_curve must be one of {MOTOR_CURVES}, got {self.motor_curve!r}")
-        if not 0.0 <= self.thr_mdl_fac <= 1.0:
-            raise ValueError(f"thr_mdl_fac must be in [0, 1] (PX4 THR_MDL_FAC), got {self.thr_mdl_fac!r}")
-        if not self.tilt_min_deg < self.tilt_max_deg:
-            raise ValueError(f"tilt_min_deg ({self.tilt_min_deg}) must be < tilt_max_deg ({self.tilt_max_deg})")
-        td = self.tilt_direction_deg % 360.0
-        if not (abs(td - 90.0) < 1e-9 or abs(td - 270.0) < 1e-9):
-            raise ValueError(
-                f"tilt_direction_deg must be 90 or 270 (a lateral tilt, as in the model), got {self.tilt_direction_deg!r}"
-            )
-        return self
-
-
-class ActuatorMap:
-    """HIL_ACTUATOR_CONTROLS channels <-> rotor speed commands (rad/s) and model tilt alpha (rad).
-
-    Also gives the inverse (:meth:`motor_command`, :meth:`servo_command`), which a PX4 stand-in needs to
-    command a given rotor speed or tilt."""
-
-    def __init__(self, vehicle: TricopterParams, config: ActuatorMapConfig | None = None) -> None:
-        self.config = (config or ActuatorMapConfig()).validate()
-        self.vehicle = vehicle
-        c = self.config
-        self._wmax = vehicle.omega_max_rad_s
-        self._wmin = vehicle.omega_min_rad_s
-        self._f = c.thr_mdl_fac
-        self._lo = math.radians(c.tilt_min_deg)
-        self._hi = math.radians(c.tilt_max_deg)
-        # alpha = sign * theta_px4 (see module docstring); validate() admits TD = 90 or 270 only
-        self._sign = tilt_sign(c.tilt_direction_deg)
-        self._mch = tuple(c.motor_channels)
-        self._sch = c.servo_channel
-
-    # ---------------------------------------------------------------- forward
-    def motor_speed(self, u: float) -> float:
-        """Rotor speed command (rad/s) for a motor channel value u in [0, 1] (clipped)."""
-        if not u > 0.0:  # also NaN
-            return 0.0
-        if u > 1.0:
-            u = 1.0
-        if self.config.motor_curve == "speed":
-            return self._wmin + u * (self._wmax - self._wmin)
-        frac = self._f * u * u + (1.0 - self._f) * u
-        return max(self._wmin, self._wmax * math.sqrt(frac))
-
-    def tilt(self, s: float) -> float:
-        """Model tilt alpha (rad) for a servo channel value s in [-1, 1] (clipped; NaN -> centre)."""
-        if not math.isfinite(s):
-            s = 0.0
-        s = min(1.0, max(-1.0, s))
-        theta = self._lo + (self._hi - self._lo) * (s + 1.0) * 0.5
-        return self._sign * theta
-
-    def commands(self, controls: Sequence[float]) -> tuple[np.ndarray, float]:
-        """(rotor speed commands [w1, w2, w3] rad/s, alpha command rad) from the 16 controls."""
-        w = np.array([self.motor_speed(float(controls[ch])) for ch in self._mch])
-        return w, self.tilt(float(controls[self._sch]))
-
-    # ---------------------------------------------------------------- inverse
-    def motor_command(self, omega_rad_s: float) -> float:
-        """The motor channel value u in [0, 1] that commands rotor speed ``omega_rad_s``."""
-        w = min(max(omega_rad_s, 0.0), self._wmax)
-        if w <= 0.0:
-            return 0.0
-        if self.config.motor_curve == "speed":
-            return min(1.0, max(0.0, (w - self._wmin) / (self._wmax - self._wmin)))
-        frac = (w / self._wmax) ** 2
-        f = self._f
-        if f < 1e-12:
-            return frac
-        # f u^2 + (1 - f) u - frac = 0
-        return (-(1.0 - f) + math.sqrt((1.0 - f) ** 2 + 4.0 * f * frac)) / (2.0 * f)
-
-    def servo_command(self, alpha_rad: float) -> float:
-        """The servo channel value s in [-1, 1] that commands model tilt ``alpha_rad``."""
-        theta = self._sign * alpha_rad
-        s = 2.0 * (theta - self._lo) / (self._hi - self._lo) - 1.0
-        return min(1.0, max(-1.0, s))
-
-    def controls_for(self, omega_rad_s: Sequence[float], alpha_rad: float, n: int = 16) -> list[float]:
-        """A full controls[] vector commanding rotor speeds and tilt (other channels 0)."""
-        out = [0.0] * n
-        for ch, w in zip(self._mch, omega_rad_s):
-            out[ch] = self.motor_command(float(w))
-        out[self._sch] = self.servo_command(alpha_rad)
-        return out
 
 
 @dataclass(frozen=True)
@@ -331,177 +124,6 @@ class PlantState:
         return -float(self.pos_ned_m[2])
 
 
-@njit(cache=True)
-def _contact_possible(x, pts, floor_z, g, dt):
-    # can any contact point reach the floor within dt? (start state, falling with g, rotating at |w|)
-    r = quat_to_rot_frd_to_ned(x[6:10])
-    wmag = math.sqrt(x[10] * x[10] + x[11] * x[11] + x[12] * x[12])
-    vz = x[5] if x[5] > 0.0 else 0.0
-    for i in range(pts.shape[0]):
-        z = x[2] + r[2, 0] * pts[i, 0] + r[2, 1] * pts[i, 1] + r[2, 2] * pts[i, 2]
-        reach = math.sqrt(pts[i, 0] ** 2 + pts[i, 1] ** 2 + pts[i, 2] ** 2)
-        if z + (vz + wmag * reach) * dt + 0.5 * g * dt * dt + 0.002 >= floor_z:
-            return True
-    return False
-
-
-@njit(cache=True)
-def _contact_wrench(x, pts, gp, cs, f_ned, tau_frd, fn):
-    """Contact forces of all points for the state x (held over the sub-step): adds the NED force to f_ned
-    and the torque about the CG (FRD) to tau_frd, writes the normal forces into fn, updates cs."""
-    r = quat_to_rot_frd_to_ned(x[6:10])
-    k, c = gp[_G_K], gp[_G_C]
-    mus, muk = gp[_G_MUS], gp[_G_MUK]
-    floor_z = gp[_G_FLOOR]
-    w0, w1, w2 = x[10], x[11], x[12]
-    for i in range(pts.shape[0]):
-        rx, ry, rz = pts[i, 0], pts[i, 1], pts[i, 2]
-        oz = r[2, 0] * rx + r[2, 1] * ry + r[2, 2] * rz
-        d = x[2] + oz - floor_z
-        if d <= 0.0:
-            cs[i, _C_IN] = 0.0
-            cs[i, _C_SLIP] = 0.0
-            fn[i] = 0.0
-            continue
-        ox = r[0, 0] * rx + r[0, 1] * ry + r[0, 2] * rz
-        oy = r[1, 0] * rx + r[1, 1] * ry + r[1, 2] * rz
-        # velocity of the point: v + R (w x r)
-        bx = w1 * rz - w2 * ry
-        by = w2 * rx - w0 * rz
-        bz = w0 * ry - w1 * rx
-        vn = x[3] + r[0, 0] * bx + r[0, 1] * by + r[0, 2] * bz
-        ve = x[4] + r[1, 0] * bx + r[1, 1] * by + r[1, 2] * bz
-        vd = x[5] + r[2, 0] * bx + r[2, 1] * by + r[2, 2] * bz
-        f_n = k * d + c * vd
-        if f_n < 0.0:
-            f_n = 0.0  # the floor does not pull
-        pn = x[0] + ox
-        pe = x[1] + oy
-        if cs[i, _C_IN] == 0.0:  # touches: held where it touched
-            cs[i, _C_IN] = 1.0
-            cs[i, _C_SLIP] = 0.0
-            cs[i, _C_AN] = pn
-            cs[i, _C_AE] = pe
-        vt = math.sqrt(vn * vn + ve * ve)
-        ftn = 0.0
-        fte = 0.0
-        if cs[i, _C_SLIP] != 0.0:
-            if vt < gp[_G_VSTICK]:
-                # slowed down: sticks, its spring holding the last sliding force (anchor kept)
-                cs[i, _C_SLIP] = 0.0
-            else:
-                ftn = -muk * f_n * vn / vt
-                fte = -muk * f_n * ve / vt
-                cs[i, _C_AN] = pn + ftn / k
-                cs[i, _C_AE] = pe + fte / k
-        if cs[i, _C_SLIP] == 0.0:
-            ftn = -k * (pn - cs[i, _C_AN]) - c * vn
-            fte = -k * (pe - cs[i, _C_AE]) - c * ve
-            ft = math.sqrt(ftn * ftn + fte * fte)
-            if ft > mus * f_n:  # static friction exceeded: slides
-                cs[i, _C_SLIP] = 1.0
-                s = muk * f_n / ft
-                ftn *= s
-                fte *= s
-                cs[i, _C_AN] = pn + ftn / k
-                cs[i, _C_AE] = pe + fte / k
-        fz = -f_n
-        f_ned[0] += ftn
-        f_ned[1] += fte
-        f_ned[2] += fz
-        # torque about the CG in FRD: r x (R^T F)
-        fx = r[0, 0] * ftn + r[1, 0] * fte + r[2, 0] * fz
-        fy = r[0, 1] * ftn + r[1, 1] * fte + r[2, 1] * fz
-        fzb = r[0, 2] * ftn + r[1, 2] * fte + r[2, 2] * fz
-        tau_frd[0] += ry * fzb - rz * fy
-        tau_frd[1] += rz * fx - rx * fzb
-        tau_frd[2] += rx * fy - ry * fx
-        fn[i] = f_n
-
-
-@njit(cache=True)
-def advance(x, act, cmd, p, aux, dt, nsub_air, h_contact, pts, nfeet, gp, cs, sf_out, acc_out, fn_out):
-    """Advance the plant by ``dt`` seconds, in place: ``nsub_air`` equal sub-steps, or sub-steps of at most
-    ``h_contact`` when a contact point can reach the floor within the step.
-
-    x: 13-state (pos NED, vel NED, q_frd_to_ned, rates FRD); act: [w1, w2, w3, alpha] actual actuator
-    state; cmd: [w1, w2, w3, alpha] commands; p: ``TricopterParams.to_array()``; aux: [drag, wind n, e, d,
-    push n, e, d (N, at the CG)];
-    pts: (n, 3) contact points (FRD from the CG; the first ``nfeet`` are the feet); gp: gear array; cs:
-    (n, 4) contact state. Each sub-step holds the rotor wrench and the contact forces of its start state and
-    integrates the model (:func:`rk4_step_quat`). Writes the step's mean specific force (FRD, m/s^2), mean
-    kinematic acceleration (NED, m/s^2) and mean normal force per point (N) into sf_out / acc_out / fn_out.
-    Returns how many feet touch the floor at the end of the step."""
-    m = p[P.MASS]
-    g = p[P.G]
-    npts = pts.shape[0]
-    contact = _contact_possible(x, pts, gp[_G_FLOOR], g, dt)
-    nsub = nsub_air
-    if contact:
-        nc = int(math.ceil(dt / h_contact - 1e-9))
-        if nc > nsub:
-            nsub = nc
-    else:
-        for i in range(npts):
-            cs[i, _C_IN] = 0.0
-            cs[i, _C_SLIP] = 0.0
-    h = dt / nsub
-    tau_m = p[P.MOTOR_TAU]
-    tau_s = p[P.SERVO_TAU]
-    km = 1.0 - math.exp(-h / tau_m)
-    ks = 1.0 - math.exp(-h / tau_s)
-    rate_step = p[P.SERVO_RATE] * h
-    drag = aux[_A_DRAG]
-    f_ext = np.zeros(3)
-    tau_c = np.zeros(3)
-    fn = np.zeros(npts)
-    v0 = np.empty(3)
-    for i in range(3):
-        v0[i] = x[3 + i]
-        sf_out[i] = 0.0
-    for i in range(npts):
-        fn_out[i] = 0.0
-    for _ in range(nsub):
-        for i in range(3):
-            act[i] += km * (cmd[i] - act[i])
-            if act[i] < 0.0:
-                act[i] = 0.0
-        da = ks * (cmd[3] - act[3])
-        if da > rate_step:
-            da = rate_step
-        elif da < -rate_step:
-            da = -rate_step
-        act[3] += da
-        if act[3] < p[P.TILT_MIN]:
-            act[3] = p[P.TILT_MIN]
-        elif act[3] > p[P.TILT_MAX]:
-            act[3] = p[P.TILT_MAX]
-        wr = wrench(act[0], act[1], act[2], act[3], p)
-        for i in range(3):
-            f_ext[i] = -drag * (x[3 + i] - aux[_A_WN + i]) + aux[_A_PN + i]
-        if contact:
-            tau_c[:] = 0.0
-            _contact_wrench(x, pts, gp, cs, f_ext, tau_c, fn)
-            for i in range(3):
-                wr[3 + i] += tau_c[i]
-            for i in range(npts):
-                fn_out[i] += fn[i] * h
-        r = quat_to_rot_frd_to_ned(x[6:10])
-        for i in range(3):
-            sf_out[i] += (wr[i] + r[0, i] * f_ext[0] + r[1, i] * f_ext[1] + r[2, i] * f_ext[2]) * h / m
-        x[:] = rk4_step_quat(x, wr, f_ext, p, h)
-    for i in range(3):
-        sf_out[i] /= dt
-        acc_out[i] = (x[3 + i] - v0[i]) / dt
-    for i in range(npts):
-        fn_out[i] /= dt
-    r = quat_to_rot_frd_to_ned(x[6:10])
-    n_in = 0
-    for i in range(nfeet):
-        if x[2] + r[2, 0] * pts[i, 0] + r[2, 1] * pts[i, 1] + r[2, 2] * pts[i, 2] > gp[_G_FLOOR]:
-            n_in += 1
-    return n_in
-
 
 class Plant:
     """The simulated tricopter: state arrays, actuator map, faults, one :meth:`step` per lockstep step.
@@ -515,9 +137,7 @@ class Plant:
         self.actuator_map = ActuatorMap(vehicle, self.config.actuators)
         self._p = vehicle.to_array()
         c = self.config
-        self._aux = np.zeros(_N_AUX)
-        self._aux[_A_DRAG] = c.linear_drag_n_per_m_s
-        self._aux[_A_WN:_A_WD + 1] = c.wind_ned_m_s
+        self._aux = aux_array(c.linear_drag_n_per_m_s, c.wind_ned_m_s)
         gear = vehicle.gear
         self.gear = gear
         self.n_feet = gear.n_feet
@@ -525,16 +145,10 @@ class Plant:
         # body points that touch when it tips over: the rotor hubs and the top of the fuselage
         body = np.vstack((vehicle.rotor_positions_frd_m(), [[0.0, 0.0, -0.5 * vehicle.fuselage_height_m]]))
         self.contact_points_frd_m = np.ascontiguousarray(np.vstack((feet, body)))
-        self._gp = np.zeros(_N_GEAR)
-        self._gp[_G_K] = gear.stiffness_n_per_m
-        self._gp[_G_C] = gear.damping_n_s_per_m
-        self._gp[_G_MUS] = gear.friction_static
-        self._gp[_G_MUK] = gear.friction_sliding
-        self._gp[_G_VSTICK] = STICK_SPEED_M_S
         #: NED z of the floor: the feet are compressed by the weight's equal share when the CG is at ground_z_m
         self.floor_z_m = c.ground_z_m + float(feet[:, 2].max()) - vehicle.weight_n / (gear.n_feet * gear.stiffness_n_per_m)
-        self._gp[_G_FLOOR] = self.floor_z_m
-        self._cs = np.zeros((self.contact_points_frd_m.shape[0], 4))
+        self._gp = gear_array(gear, self.floor_z_m)
+        self._cs = np.zeros((self.contact_points_frd_m.shape[0], N_CONTACT_STATE))
         #: the contact's fastest decay rate (1/s): the feet's damping against the mass and against each
         #: principal inertia (normal and tangential damping on every foot at once)
         ft = feet
@@ -665,7 +279,7 @@ class Plant:
         f = np.asarray(force_ned_n, dtype=float)
         if f.shape != (3,) or not np.all(np.isfinite(f)):
             raise ValueError(f"force_ned_n must be 3 finite numbers, got {force_ned_n!r}")
-        self._aux[_A_PN:_A_PD + 1] = f
+        set_push(self._aux, f)
 
     @property
     def foot_normal_forces_n(self) -> np.ndarray:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl_bridge.plant import ActuatorMap, ActuatorMapConfig
+from sitl_bridge.actuators import ActuatorMap, ActuatorMapConfig
 from tricopter_gcs.io import load_vehicle, read_text
 from tricopter_gcs.px4.allocation import thrust_to_motor_command
 from tricopter_gcs.px4.output_map import output_map_from_params

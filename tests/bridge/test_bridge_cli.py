@@ -66,7 +66,7 @@ def test_the_plant_kernel_is_compiled_before_the_bridge_listens():
     """In a fresh process, building a Bridge compiles (or loads) the plant's numba kernel, so the stall of a
     fresh checkout (16 s idle, 46 s beside four CPU-bound jobs) comes before the banner, not in the first
     lockstep step, where the client's 20 s wait ran out."""
-    code = ("from sitl_bridge.plant import advance\n"
+    code = ("from sitl_bridge.plant_kernel import advance\n"
             "from sitl_bridge.bridge import Bridge, BridgeConfig\n"
             "from tricopter_gcs.io import load_vehicle\n"
             "before = len(advance.signatures)\n"

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sitl_bridge.plant import ActuatorMap, ActuatorMapConfig, Plant, PlantConfig
+from sitl_bridge.actuators import ActuatorMap, ActuatorMapConfig
+from sitl_bridge.plant import Plant, PlantConfig
 from tricopter_gcs.model.allocation import hover_trim
 from tricopter_gcs.model.dynamics import wrench
 from tricopter_gcs.px4.allocation import YAW, build_mix, geometry_from_params

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from sitl_bridge.plant import ActuatorMap
+from sitl_bridge.actuators import ActuatorMap
 from sitl_bridge.vehicle.commander import Commander, LandedState, MainMode, SubMode, custom_mode_of
 from sitl_bridge.vehicle.controller import LOOP_CODES, FlightController, gain_param_defaults
 from sitl_bridge.vehicle.estimator import Estimate, Estimator

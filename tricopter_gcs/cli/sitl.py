@@ -173,7 +173,8 @@ def build_bridge_config(args: argparse.Namespace, vehicle: Any):
     from dataclasses import replace
 
     from sitl_bridge.bridge import BridgeConfig, parse_faults
-    from sitl_bridge.plant import ActuatorMapConfig, PlantConfig
+    from sitl_bridge.actuators import ActuatorMapConfig
+    from sitl_bridge.plant import PlantConfig
     from sitl_bridge.sensors import SensorConfig
 
     speed = _parse_speed(args)

@@ -1,7 +1,7 @@
 """What PX4's actuator set-points mean physically for the tricopter, read from PX4 parameter values (pure).
 
 The one definition of PX4's output map: the log analysis reads it as :class:`OutputMap`, the bridge's
-``ActuatorMapConfig.from_px4_params`` (sitl_bridge/plant.py) takes its channels from :func:`output_functions`
+``ActuatorMapConfig.from_px4_params`` (sitl_bridge/actuators.py) takes its channels from :func:`output_functions`
 and its tilt sign from :func:`tilt_sign`.
 
 - ``actuator_motors.control[i]`` is the allocator's normalised *thrust* u in [0, 1] (thrust = CA_ROTORi_CT u);
@@ -10,7 +10,7 @@ and its tilt sign from :func:`tilt_sign`.
   whatever f is (below ``omega_min`` the rotor idles at ``omega_min``; u <= 0 stops it);
 - ``actuator_servos.control[0]`` is the tilt command s in [-1, 1]: PX4 angle theta =
   lerp(CA_SV_TL0_MINA, CA_SV_TL0_MAXA, (s + 1) / 2) towards CA_SV_TL0_TD; the model's alpha is +theta for
-  TD = 270 and -theta for TD = 90 (derivation in sitl_bridge/plant.py);
+  TD = 270 and -theta for TD = 90 (derivation in sitl_bridge/actuators.py);
 - output channels (``actuator_outputs``): PWM_MAIN_FUNCn = 101..103 (Motor1..3), 201 (Servo1).
 """
 from __future__ import annotations
@@ -44,7 +44,7 @@ def output_functions(params: Mapping[str, float], prefix: str = "PWM_MAIN") -> d
 
 def tilt_sign(direction_deg: float) -> float:
     """alpha = sign * PX4's tilt angle: +1 for CA_SV_TL0_TD = 270, -1 for 90, NaN for a non-lateral tilt
-    (derivation in sitl_bridge/plant.py)."""
+    (derivation in sitl_bridge/actuators.py)."""
     td = direction_deg % 360.0
     if abs(td - 270.0) < 1e-6:
         return 1.0
