@@ -1,24 +1,17 @@
-"""Battery and actuator-output telemetry of the reference vehicle (BATTERY_STATUS, SYS_STATUS battery
-fields, SERVO_OUTPUT_RAW), so that a ground tool can watch the battery and the actuators as on PX4 SITL.
+"""The reference vehicle's simulated battery (PX4 SITL's ``battery_simulator`` and its parameters).
 
-The battery follows PX4 SITL's ``battery_simulator`` and its parameters: while armed the charge falls
-linearly by 100 % per SIM_BAT_DRAIN seconds of vehicle time, never below SIM_BAT_MIN_PCT; disarmed it
-is full again; SIM_BAT_ENABLE 0 reports no battery. The voltage is BAT1_N_CELLS cells interpolated between
-BAT1_V_EMPTY and BAT1_V_CHARGED. A test lowers SIM_BAT_DRAIN / SIM_BAT_MIN_PCT to get a low battery, the
-same way it would on PX4 SITL.
-
-SERVO_OUTPUT_RAW reports the outputs in PX4's PWM convention for the simulated outputs: motors
-1000 + 1000 x command (0..1), servos 1500 + 500 x command (-1..1), 0 on unused channels.
-
-Hooks in :mod:`sitl_bridge.vehicle.app`: ``self.battery = SimBattery()`` at boot, ``update()`` every step,
-the SYS_STATUS battery fields and :data:`BUILDERS` for the two messages.
+While armed the charge falls linearly by 100 % per SIM_BAT_DRAIN seconds of vehicle time, never below
+SIM_BAT_MIN_PCT; disarmed it is full again; SIM_BAT_ENABLE 0 reports no battery. The voltage is BAT1_N_CELLS
+cells interpolated between BAT1_V_EMPTY and BAT1_V_CHARGED. A test lowers SIM_BAT_DRAIN / SIM_BAT_MIN_PCT to
+get a low battery, the same way it would on PX4 SITL. The messages that report it (SYS_STATUS,
+BATTERY_STATUS) are built in :mod:`sitl_bridge.vehicle.telemetry`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
-__all__ = ["SimBattery", "BUILDERS"]
+__all__ = ["SimBattery"]
 
 
 @dataclass
@@ -50,30 +43,3 @@ class SimBattery:
     def millivolts(self) -> int:
         return int(round(self.voltage_v * 1000)) if self.enabled else 0
 
-
-def _battery_status(veh: Any, _e: Any) -> dict[str, Any] | None:
-    b = veh.battery
-    if not b.enabled:
-        return None
-    mv = min(65534, b.millivolts)
-    cells = min(10, int(veh.param("BAT1_N_CELLS")) or 3)
-    volts = [mv // cells] * cells + [65535] * (10 - cells)
-    return dict(id=0, battery_function=1, type=3, temperature=32767, voltages=volts[:10], current_battery=-1,
-                current_consumed=-1, energy_consumed=-1, battery_remaining=b.pct, time_remaining=0,
-                charge_state=1 if b.pct > 15 else 2, voltages_ext=[0, 0, 0, 0], mode=0, fault_bitmask=0)
-
-
-def _servo_output_raw(veh: Any, _e: Any) -> dict[str, Any]:
-    amap = veh.actuators.config
-    raw = [0] * 16
-    controls = getattr(veh, "_controls", None) or [0.0] * 16
-    for ch in amap.motor_channels:
-        raw[ch] = int(round(1000 + 1000 * float(controls[ch]))) if veh.commander.armed else 1000
-    raw[amap.servo_channel] = int(round(1500 + 500 * float(controls[amap.servo_channel])))
-    return dict(time_usec=veh.t_us & 0xFFFFFFFF, port=0, **{f"servo{k + 1}_raw": raw[k] for k in range(16)})
-
-
-#: message name -> builder(vehicle, estimate) for ReferenceVehicle._build
-BUILDERS: dict[str, Callable[[Any, Any], dict[str, Any] | None]] = {
-    "BATTERY_STATUS": _battery_status, "SERVO_OUTPUT_RAW": _servo_output_raw,
-}

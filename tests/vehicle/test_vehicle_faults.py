@@ -168,7 +168,7 @@ def test_generated_px4_parameter_file_matches_the_vehicle_table(generated_params
     """Every parameter `tricopter-gcs generate` writes for PX4 v1.16 exists on the vehicle with PX4's type."""
     from pathlib import Path
 
-    from sitl_bridge.vehicle.app import vehicle_params
+    from sitl_bridge.vehicle.params import vehicle_params
     from tricopter_gcs.io import load_gains, load_vehicle
     from tricopter_gcs.px4.param_file import parse_qgc_params
 
