@@ -51,6 +51,7 @@ from typing import Any, Iterable, Mapping
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from sitl_bridge.vehicle.param_server import PX4ParamServer
 from sitl_bridge.vehicle.relay import UdpProxy
+from sitl_bridge.vehicle.telemetry import PX4_SW_VERSION as PX4_V1_16_0_SW_VERSION
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.io import write_text_atomic
 from tricopter_gcs.link.param_wire import ParamCodec, param_id_str, param_value_raw
@@ -63,7 +64,6 @@ __all__ = ["ParamResponder", "LossyUdpProxy", "PX4_V1_16_0_SW_VERSION", "PX4_V1_
 
 log = logging.getLogger(__name__)
 
-PX4_V1_16_0_SW_VERSION = 0x011000FF
 PX4_V1_16_0_CAPABILITIES = 0xE8FF  # measured; includes PARAM_ENCODE_BYTEWISE (0x10)
 MAV_TYPE_QUADROTOR = 2
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
