@@ -1,27 +1,24 @@
-"""`tricopter-gcs sitl ...`: the SITL/HITL bridge (and, when installed, the reference vehicle).
+"""`tricopter-gcs sitl ...`: the SITL/HITL bridge, its fault channel, the reference vehicle and the whole loop.
 
-``sitl bridge`` is defined here. Other ``sitl`` sub-commands are added by ``sitl_bridge.vehicle.cli``
-(``register(sitl_subparsers)``) when that module exists, so this file does not change when they do.
+Every ``sitl`` sub-command is registered here: ``sitl bridge`` and ``sitl fault`` are defined in this
+module, ``sitl vehicle`` and ``sitl up`` in :mod:`tricopter_gcs.cli.sitl_up`.
 """
 from __future__ import annotations
 
 import argparse
-import importlib
-import importlib.util
 import logging
 import math
 import signal
 import sys
 from typing import Any
 
+from tricopter_gcs.cli import sitl_up
 from tricopter_gcs.cli.main import add_json_option, add_vehicle_option, emit_json
 from tricopter_gcs.errors import InputError, LinkError
 
-__all__ = ["register", "run_bridge", "VEHICLE_CLI_MODULE"]
+__all__ = ["register", "run_bridge"]
 
 log = logging.getLogger(__name__)
-
-VEHICLE_CLI_MODULE = "sitl_bridge.vehicle.cli"
 
 
 def register(subparsers: Any) -> None:
@@ -33,12 +30,8 @@ def register(subparsers: Any) -> None:
     sitl_sub = p.add_subparsers(dest="sitl_command", metavar="SITL_COMMAND", required=True)
     _register_bridge(sitl_sub)
     _register_fault(sitl_sub)
-    try:
-        spec = importlib.util.find_spec(VEHICLE_CLI_MODULE)
-    except ModuleNotFoundError:  # sitl_bridge.vehicle itself absent
-        spec = None
-    if spec is not None:
-        importlib.import_module(VEHICLE_CLI_MODULE).register(sitl_sub)
+    sitl_up.register_vehicle(sitl_sub)
+    sitl_up.register_up(sitl_sub)
 
 
 def _register_bridge(sitl_sub: Any) -> None:
@@ -144,18 +137,7 @@ def run_fault(args: argparse.Namespace) -> int:
 
 
 def _parse_speed(args: argparse.Namespace) -> float | None:
-    if args.realtime:
-        return 1.0
-    s = str(args.speed).strip().lower()
-    if s in ("max", "inf", "fast"):
-        return None
-    try:
-        v = float(s)
-    except ValueError:
-        raise InputError(f"--speed {args.speed!r}: expected a positive factor or 'max'") from None
-    if not (math.isfinite(v) and v > 0):
-        raise InputError(f"--speed {args.speed!r}: expected a positive factor or 'max'")
-    return v
+    return 1.0 if args.realtime else sitl_up.parse_speed(args.speed)
 
 
 def _parse_vec3(text: str, opt: str) -> tuple[float, float, float]:
@@ -255,7 +237,7 @@ def run_bridge(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt
 
     # SIGINT too, explicitly: a process started as a script's background job (`cmd &`) inherits SIGINT ignored,
-    # and Python then installs no KeyboardInterrupt for it (measured: `sitl up` ran on after SIGINT)
+    # and Python then installs no KeyboardInterrupt for it
     old_term, old_int = signal.signal(signal.SIGTERM, _term), signal.signal(signal.SIGINT, _term)
     try:
         while handle.is_alive():

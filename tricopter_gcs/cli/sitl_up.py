@@ -1,6 +1,8 @@
-"""`tricopter-gcs sitl vehicle` and `tricopter-gcs sitl up`: the reference vehicle, alone or with the bridge.
+"""`tricopter-gcs sitl vehicle` and `tricopter-gcs sitl up`: the reference vehicle alone, or the whole loop
+(the bridge as a child process plus the reference vehicle or a real PX4 SITL build).
 
-Registered into the ``sitl`` command by :mod:`tricopter_gcs.cli.sitl` (``register(sitl_subparsers)``).
+Registered with the other ``sitl`` sub-commands by :mod:`tricopter_gcs.cli.sitl`; the vehicle and the loops
+come from ``sitl_bridge`` (imported when a command runs, as the CLI composes the library and the bridge).
 """
 from __future__ import annotations
 
@@ -14,14 +16,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tricopter_gcs.cli.main import emit_json
 from tricopter_gcs.errors import InputError, LinkError
 
-__all__ = ["register", "run_vehicle", "run_up"]
+__all__ = ["register_vehicle", "register_up", "run_vehicle", "run_up", "parse_speed"]
 
 BRIDGE_EXIT_TIMEOUT_S = 10.0
 #: how long the reference vehicle waits for its bridge to listen: the bridge compiles the plant's kernels before
-#: it listens, and with a cold kernel cache (the first run after an install) that took over 30 s on a loaded
-#: 2-core machine, where `sitl up` then failed with "no simulator accepted a connection"
+#: it listens, which with a cold kernel cache (the first run after an install) takes tens of seconds on a
+#: loaded machine
 BRIDGE_START_TIMEOUT_S = 180.0
 
 
@@ -42,7 +45,7 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="at the end, print one JSON object (steps, simulated time, flight logs) on stdout")
 
 
-def register(sitl_sub: Any) -> None:
+def register_vehicle(sitl_sub: Any) -> None:
     v = sitl_sub.add_parser(
         "vehicle", help="run the PX4-compatible reference vehicle against a running bridge",
         description="The paper's controller as a PX4 SITL stand-in: connects to the simulator on TCP "
@@ -54,6 +57,8 @@ def register(sitl_sub: Any) -> None:
                    help="give up if no simulator accepts within this time (default: retry forever, as PX4)")
     v.set_defaults(func=run_vehicle)
 
+
+def register_up(sitl_sub: Any) -> None:
     u = sitl_sub.add_parser(
         "up", help="start the whole loop: bridge plus autopilot (reference vehicle or real PX4 SITL), until interrupted",
         description="Start the lockstep bridge (a child process) and an autopilot: the reference vehicle "
@@ -114,8 +119,7 @@ def _serve(cfg: Any, as_json: bool = False) -> int:
         veh.stop()
 
     # SIGINT as well as SIGTERM, explicitly: started as a script's background job (`sitl up &`) a process
-    # inherits SIGINT ignored and Python installs no KeyboardInterrupt, so Ctrl-C semantics would be lost
-    # (measured: the tests' SIGINT left `sitl up` and its bridge running for 30 minutes)
+    # inherits SIGINT ignored and Python installs no KeyboardInterrupt, so Ctrl-C would not stop it
     old, old_int = signal.signal(signal.SIGTERM, _term), signal.signal(signal.SIGINT, _term)
     try:
         try:
@@ -137,8 +141,6 @@ def _serve(cfg: Any, as_json: bool = False) -> int:
         signal.signal(signal.SIGTERM, old)
         signal.signal(signal.SIGINT, old_int)
     if as_json:
-        from tricopter_gcs.cli.main import emit_json
-
         emit_json({"instance": cfg.instance, "steps": veh.steps, "sim_time_s": veh.t_us * 1e-6,
                    "rootfs": str(veh.rootfs), "flight_logs": [str(p) for p in veh.completed_logs]})
         return 0
@@ -153,17 +155,24 @@ def run_vehicle(args: argparse.Namespace) -> int:
     return _serve(_config(args), as_json=args.json)
 
 
-def _speed_arg(text: str) -> str:
+def parse_speed(text: str) -> float | None:
+    """A ``--speed`` value: a positive factor of real time, or None for 'max' (lockstep as fast as possible)."""
     s = str(text).strip().lower()
     if s in ("max", "inf", "fast"):
-        return "max"
+        return None
     try:
         v = float(s)
     except ValueError:
         raise InputError(f"--speed {text!r}: expected a positive factor or 'max'") from None
     if not (math.isfinite(v) and v > 0):
         raise InputError(f"--speed {text!r}: expected a positive factor or 'max'")
-    return repr(v)
+    return v
+
+
+def _speed_arg(text: str) -> str:
+    """``--speed`` as the bridge's and PX4's command lines take it ('max' or the factor)."""
+    v = parse_speed(text)
+    return "max" if v is None else repr(v)
 
 
 def _pin_cpu(spec: str, speed: str) -> int | None:
@@ -282,8 +291,6 @@ def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
         signal.signal(signal.SIGTERM, old_term)
         rep = loop.stop()
     if args.json:
-        from tricopter_gcs.cli.main import emit_json
-
         emit_json(rep)
     else:
         sys.stdout.write(f"sitl up: PX4 stopped after {rep.get('sim_time_s') or 0:.1f} s simulated; "
