@@ -29,7 +29,8 @@ from sitl_bridge.vehicle.param_defaults import default_px4_params  # noqa: E402
 from sitl_bridge.vehicle.param_server import PX4ParamServer  # noqa: E402
 from sitl_bridge.vehicle.param_udp import LossyUdpProxy, ParamResponder  # noqa: E402
 from tricopter_gcs.link.connection import open_link  # noqa: E402
-from tricopter_gcs.link.param_protocol import pull, push  # noqa: E402
+from tricopter_gcs.link.param_pull import pull  # noqa: E402
+from tricopter_gcs.link.param_push import push  # noqa: E402
 from tricopter_gcs.px4.params import ParamSet, ParamType  # noqa: E402
 
 MAVPROXY_VENV = Path(os.environ.get("MAVPROXY_VENV", "/tmp/mavproxy-venv"))

@@ -25,7 +25,7 @@ from harness.instances import take_instance  # noqa: E402
 
 from sitl_bridge.px4 import Px4Process, find_px4_build, gcs_claim_url  # noqa: E402
 from tricopter_gcs.link.connection import open_link  # noqa: E402
-from tricopter_gcs.link.param_protocol import push  # noqa: E402
+from tricopter_gcs.link.param_push import push  # noqa: E402
 from tricopter_gcs.px4.metadata import param_table  # noqa: E402
 from tricopter_gcs.px4.param_file import parse_param_text  # noqa: E402
 

@@ -46,9 +46,23 @@ SKIPPED = {"skipped", "not checked", "check was interrupted by user"}
 
 
 # ------------------------------------------------------------------------------------------ configuration
+#: the keys a module's ``same_tests_as = "other"`` takes from that other module (when it has none of its own)
+SHARED_TEST_KEYS = ("tests", "deselect", "timeout_s")
+
+
 def load_config() -> dict:
     with open(REPO / "pyproject.toml", "rb") as f:
-        return tomllib.load(f)["tool"]["mutmut"]
+        cfg = tomllib.load(f)["tool"]["mutmut"]
+    mods = cfg.get("modules", {})
+    for mod in mods.values():
+        other = mod.get("same_tests_as")
+        if other is not None:
+            if other not in mods:
+                raise SystemExit(f"mutation.py: same_tests_as = {other!r} names no module of [tool.mutmut.modules]")
+            for key in SHARED_TEST_KEYS:
+                if key in mods[other]:
+                    mod.setdefault(key, mods[other][key])
+    return cfg
 
 
 #: a test file importing one of these flies the loop (PX4, the bridge: tens of seconds a test): never a fast test

@@ -167,7 +167,7 @@ class Px4Loop:
 
     # -------------------------------------------------------------------- configuration
     def _push(self, link: Any, desired: Any, what: str) -> Any:
-        from tricopter_gcs.link.param_protocol import push
+        from tricopter_gcs.link.param_push import push
         from tricopter_gcs.px4.metadata import param_table
 
         table = param_table(self.report.get("px4_version") or "1.16")
@@ -181,7 +181,7 @@ class Px4Loop:
 
     def _desired(self, link: Any) -> Any:
         from tricopter_gcs.io import read_text, write_text_atomic
-        from tricopter_gcs.link.param_protocol import vehicle_info
+        from tricopter_gcs.link.vehicle_info import vehicle_info
         from tricopter_gcs.px4.param_file import parse_param_text
 
         info = vehicle_info(link)

@@ -6,7 +6,7 @@ from typing import Iterator
 
 from sitl_bridge.vehicle.param_udp import LossyUdpProxy, ParamResponder
 from tricopter_gcs.link.connection import open_link
-from tricopter_gcs.link.param_protocol import ProtocolOptions
+from tricopter_gcs.link.param_options import ProtocolOptions
 
 #: fast heartbeats so that connecting and reboot detection take tens of milliseconds
 HB_S = 0.05

@@ -1,4 +1,4 @@
-"""Parts of `push` (tricopter_gcs/link/param_protocol.py) that the verdict tests did not pin, each a survivor
+"""Parts of `push` (tricopter_gcs/link/param_push.py) that the verdict tests did not pin, each a survivor
 of the mutation run (docs/mutation-testing.md), against the parameter vehicle on loopback UDP:
 
 - the report of a push that sends nothing (dry run, nothing to do): every field, not only the status;
@@ -15,7 +15,8 @@ import pytest
 from harness.param_vehicle import link_to, lossy, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.errors import InputError
-from tricopter_gcs.link.param_protocol import ProtocolOptions, push
+from tricopter_gcs.link.param_options import ProtocolOptions
+from tricopter_gcs.link.param_push import push
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType
 
 I, F = ParamType.INT32, ParamType.REAL32

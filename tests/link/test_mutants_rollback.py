@@ -1,5 +1,5 @@
 """The rollback's own decisions that no verdict test saw (the survivors of the mutation run on
-`tricopter_gcs/link/param_protocol.py`, docs/mutation-testing.md), against the faulty parameter vehicle on
+`tricopter_gcs/link/param_rollback.py`, docs/mutation-testing.md), against the faulty parameter vehicle on
 loopback UDP:
 
 - a refused rollback set does not stop the rollback: every other touched parameter is still set back (the
@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
-from tricopter_gcs.link.param_protocol import ProtocolOptions, push
+from tricopter_gcs.link.param_options import ProtocolOptions
+from tricopter_gcs.link.param_push import push
 from tricopter_gcs.px4.params import ParamSet, ParamType
 
 F = ParamType.REAL32

@@ -9,9 +9,10 @@ import pytest
 from harness.param_vehicle import link_to, lossy, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.errors import InputError
-from tricopter_gcs.link.param_protocol import (
-    ProtocolOptions, VehicleArmedError, pull, push, read_params, vehicle_info,
-)
+from tricopter_gcs.link.param_options import ProtocolOptions
+from tricopter_gcs.link.param_pull import pull, read_params
+from tricopter_gcs.link.param_push import VehicleArmedError, push
+from tricopter_gcs.link.vehicle_info import vehicle_info
 from tricopter_gcs.px4.param_codec import encode_bits
 from tricopter_gcs.px4.param_file import format_qgc_params, parse_qgc_params
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType

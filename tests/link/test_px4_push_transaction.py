@@ -14,7 +14,7 @@ from harness.paths import CLI, GENERATED_PARAMS, PX4_DIR, env
 from sitl_bridge.px4 import Px4Process, find_px4_build, gcs_port
 from sitl_bridge.vehicle.relay import Relay
 from tricopter_gcs.link.connection import open_link
-from tricopter_gcs.link.param_protocol import pull, read_params
+from tricopter_gcs.link.param_pull import pull, read_params
 from tricopter_gcs.px4.param_codec import encode_bits
 
 HAVE_PX4 = (PX4_DIR / "bin" / "px4").is_file()

@@ -17,7 +17,7 @@ from sitl_bridge.vehicle.param_server import PX4ParamServer
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.link.codec import MavCodec
 from tricopter_gcs.link.connection import open_link
-from tricopter_gcs.link.param_protocol import pull
+from tricopter_gcs.link.param_pull import pull
 from tricopter_gcs.link.param_wire import ParamCodec, param_value_raw
 from tricopter_gcs.link.router import FrameSplitter, Router, needs_router, parse_forward
 

@@ -10,7 +10,9 @@ import pytest
 
 from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_udp import PX4_REJECT_TEXT
-from tricopter_gcs.link.param_protocol import ProtocolOptions, read_params, reboot_and_wait
+from tricopter_gcs.link.commands import reboot_and_wait
+from tricopter_gcs.link.param_options import ProtocolOptions
+from tricopter_gcs.link.param_pull import read_params
 from tricopter_gcs.link.param_wire import param_id_str, param_value_raw
 from tricopter_gcs.px4.param_codec import encode_bits
 from tricopter_gcs.px4.params import PX4Param, ParamType

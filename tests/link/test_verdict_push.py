@@ -1,4 +1,4 @@
-"""Verdicts of `push` (tricopter_gcs/link/param_protocol.py): each status given where it must be and not
+"""Verdicts of `push` (tricopter_gcs/link/param_push.py): each status given where it must be and not
 where it must not, with the names it lists, against the faulty parameter vehicle on loopback UDP."""
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from dataclasses import replace
 
 from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
-from tricopter_gcs.link.param_protocol import ProtocolOptions, push
+from tricopter_gcs.link.param_options import ProtocolOptions
+from tricopter_gcs.link.param_push import push
 from tricopter_gcs.px4.param_codec import encode_bits
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType
 

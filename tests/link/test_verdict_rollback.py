@@ -1,11 +1,12 @@
-"""Verdicts of the rollback (`_rollback` in tricopter_gcs/link/param_protocol.py): each of its lists
+"""Verdicts of the rollback (`rollback` in tricopter_gcs/link/param_rollback.py): each of its lists
 (restored, gone, failed) given where it must be and not where it must not, against the faulty parameter
 vehicle on loopback UDP. The push fails on purpose (a refused set) to make it roll back."""
 from __future__ import annotations
 
 from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
-from tricopter_gcs.link.param_protocol import ProtocolOptions, push
+from tricopter_gcs.link.param_options import ProtocolOptions
+from tricopter_gcs.link.param_push import push
 from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType
 
 I, F = ParamType.INT32, ParamType.REAL32

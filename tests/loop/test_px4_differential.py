@@ -17,7 +17,7 @@ from harness.px4_harness import (HAVE_PX4, PILOT_TYPES, PX4_DIR, PX4_TIMEOUT, NA
                          ground_truth, mavsdk_url_hears_the_vehicle)
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.log_download import download_log, list_logs
-from tricopter_gcs.link.param_protocol import pull
+from tricopter_gcs.link.param_pull import pull
 
 pytestmark = [PX4_TIMEOUT, pytest.mark.skipif(not HAVE_PX4, reason=f"no PX4 SITL build at {PX4_DIR} (set PX4_SITL_DIR)"),
               pytest.mark.px4]

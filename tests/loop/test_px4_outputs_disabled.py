@@ -35,7 +35,7 @@ def test_the_committed_file_maps_each_output_once():
 
 def _pull_funcs(url: str) -> dict[str, int]:
     from tricopter_gcs.link.connection import open_link
-    from tricopter_gcs.link.param_protocol import pull
+    from tricopter_gcs.link.param_pull import pull
 
     with open_link(url, heartbeat_timeout_s=30) as link:
         got = pull(link).params

@@ -134,7 +134,7 @@ class _Bars:
 
 
 def _opts(args: argparse.Namespace):
-    from tricopter_gcs.link.param_protocol import ProtocolOptions
+    from tricopter_gcs.link.param_options import ProtocolOptions
 
     if args.link_timeout_s <= 0:
         raise InputError(f"--link-timeout-s {args.link_timeout_s}: must be positive")
@@ -147,7 +147,7 @@ def _opts(args: argparse.Namespace):
 
 
 def _header_for(info: Any):
-    from tricopter_gcs.link.param_protocol import vehicle_type_name
+    from tricopter_gcs.link.vehicle_info import vehicle_type_name
     from tricopter_gcs.px4.param_file import QgcHeader
 
     return QgcHeader(vehicle_id=info.system_id, component_id=info.component_id,
@@ -194,7 +194,8 @@ def _pull_vehicle(args: argparse.Namespace, also_names: Any = ()):
     """(vehicle info, pull report, parameters) of the vehicle at ``--url``, with a progress bar. PX4 lists only
     its active parameters; ``also_names`` missing from the list are read by name as well (the push's plan does
     the same), so that ``diff vehicle FILE`` and ``push --dry-run`` agree. The third item also holds those."""
-    from tricopter_gcs.link.param_protocol import pull, read_params, vehicle_info
+    from tricopter_gcs.link.param_pull import pull, read_params
+    from tricopter_gcs.link.vehicle_info import vehicle_info
 
     bars = _Bars()
     with _open(args) as link:
@@ -337,7 +338,9 @@ def _push_signals(args: argparse.Namespace, signals: list[str], make_desired: Ca
     from dataclasses import replace
 
     from tricopter_gcs.io import write_text_atomic
-    from tricopter_gcs.link.param_protocol import Interrupted, push, vehicle_info
+    from tricopter_gcs.link.param_options import Interrupted
+    from tricopter_gcs.link.param_push import push
+    from tricopter_gcs.link.vehicle_info import vehicle_info
     from tricopter_gcs.px4.param_file import format_qgc_params
 
     warnings: list[str] = []

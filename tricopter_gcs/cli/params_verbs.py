@@ -51,7 +51,7 @@ def _fmt(v: Any) -> str:
 # -- show ------------------------------------------------------------------------------------------------
 def run_show(args: argparse.Namespace) -> int:
     from tricopter_gcs.cli.params import _open, _opts
-    from tricopter_gcs.link.param_protocol import pull, read_params
+    from tricopter_gcs.link.param_pull import pull, read_params
     from tricopter_gcs.px4.params import is_valid_param_name
 
     patterns = [n for n in args.names if any(c in n for c in "*?[")]
@@ -127,7 +127,7 @@ def typed_value(name: str, text: str, ptype: Any) -> Any:
 
 def run_set(args: argparse.Namespace) -> int:
     from tricopter_gcs.cli.params import _opts, push_transaction
-    from tricopter_gcs.link.param_protocol import read_params
+    from tricopter_gcs.link.param_pull import read_params
     from tricopter_gcs.px4.params import ParamSet
 
     assignments = parse_assignments(args.pairs)  # bad input: exit 2 before connecting

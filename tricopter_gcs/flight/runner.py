@@ -485,7 +485,8 @@ class HoverTest:
             return G.parameters_gate_without_link(path)
         from tricopter_gcs.link.connection import open_link
         from tricopter_gcs.link.log_download import list_logs
-        from tricopter_gcs.link.param_protocol import pull, vehicle_info
+        from tricopter_gcs.link.param_pull import pull
+        from tricopter_gcs.link.vehicle_info import vehicle_info
 
         expected = None
         if path is not None:

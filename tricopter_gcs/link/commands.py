@@ -1,5 +1,5 @@
 """Vehicle commands over a :class:`~tricopter_gcs.link.connection.Link`: COMMAND_LONG with its
-acknowledgement, PX4 modes, arming, the EKF origin, and the vehicle's own clock.
+acknowledgement, PX4 modes, arming, the EKF origin, storing parameters, a reboot, and the vehicle's own clock.
 
 PX4 facts used here (``docs/px4-facts.md`` D and E, PX4 ``src/modules/commander``):
 - PX4's custom modes (main and sub mode) are defined in :mod:`tricopter_gcs.px4.modes`; MAVSDK and
@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from tricopter_gcs.errors import LinkError
+from tricopter_gcs.link.param_options import DEFAULT_OPTIONS, ProtocolOptions
 from tricopter_gcs.px4.modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 from tricopter_gcs.px4.modes import MODES as PX4_MODES
 from tricopter_gcs.px4.modes import decode_custom_mode as decode_px4_mode
@@ -27,7 +29,7 @@ from tricopter_gcs.px4.modes import mode_name as px4_mode_name
 __all__ = [
     "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
     "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "PX4_MODES", "DEFAULT_ORIGIN",
-    "wait_position_settled", "SETTLED_EPH_M", "store_parameters", "MAV_CMD_PREFLIGHT_STORAGE",
+    "wait_position_settled", "SETTLED_EPH_M", "store_parameters", "MAV_CMD_PREFLIGHT_STORAGE", "reboot_and_wait",
 ]
 
 #: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): the paper's lab, the
@@ -39,6 +41,8 @@ DEFAULT_ORIGIN = (53.4669, -2.2339, 50.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_PREFLIGHT_STORAGE = 245  # param1 1: write the parameters to persistent storage
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246  # param1 1: reboot the autopilot
+REBOOT_SILENCE_S = 0.3  # no message at all for this long after the ACK: the vehicle is rebooting
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
 
@@ -106,6 +110,30 @@ def store_parameters(link: Any, **kw: Any) -> CommandResult:
     thread (``src/modules/commander/Commander.cpp``, ``WorkerThread::Request::ParamSaveDefault``), so an ACK
     says the save was started, not that it is on disk."""
     return command_long(link, MAV_CMD_PREFLIGHT_STORAGE, 1.0, **kw)
+
+
+def reboot_and_wait(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS) -> float:
+    """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN(1); wait for the ACK, the heartbeat to stop and to come back (within
+    ``opts.reboot_timeout_s``). Returns the seconds until the vehicle was back. LinkError on timeout or a
+    refused reboot."""
+    t0 = time.monotonic()
+    ack = command_long(link, MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0, timeout_s=2.5, retries=4)
+    if ack.result is None:
+        raise LinkError(f"{link.url}: no answer to the reboot command")
+    if not ack.accepted:
+        raise LinkError(f"{link.url}: vehicle refused to reboot (MAV_RESULT {ack.result})")
+    # the vehicle goes silent (nothing at all for REBOOT_SILENCE_S), then heartbeats come back
+    went_down = False
+    deadline = t0 + opts.reboot_timeout_s
+    while time.monotonic() < deadline:
+        m = link.recv(types=("HEARTBEAT",), timeout_s=0.05)
+        now = time.monotonic()
+        if not went_down:
+            went_down = now - link.last_rx_s >= REBOOT_SILENCE_S
+        elif m is not None and m.get_srcComponent() == link.target_component:
+            return now - t0
+    what = "come back" if went_down else "go down"
+    raise LinkError(f"{link.url}: vehicle did not {what} within {opts.reboot_timeout_s:g} s after the reboot command")
 
 
 def set_mode(link: Any, mode: str, **kw: Any) -> CommandResult:

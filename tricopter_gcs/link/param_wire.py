@@ -5,6 +5,7 @@ bits form a *signalling NaN* is quieted on the way through a double (0x7F800001 
 INT32 parameter with such a value (2139095041..2143289343 or -8388607..-4194305, bytewise encoded) would
 be corrupted. :class:`ParamCodec` therefore builds the payload of these two messages from raw bytes and reads
 them back from the received frame's bytes. Everything else is plain :class:`~tricopter_gcs.link.codec.MavCodec`.
+:func:`param_from_msg` turns a received PARAM_VALUE into a :class:`~tricopter_gcs.px4.params.PX4Param`.
 """
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ import struct
 from typing import Any
 
 from tricopter_gcs.link.codec import MavCodec
+from tricopter_gcs.px4.param_codec import decode_bits
+from tricopter_gcs.px4.params import PX4Param, ParamType
 
-__all__ = ["ParamCodec", "param_value_raw", "param_id_str"]
+__all__ = ["ParamCodec", "param_value_raw", "param_id_str", "param_from_msg"]
 
 _SET_TAIL = struct.Struct("<BB16sB")  # after param_value: target_system, target_component, param_id, param_type
 _VALUE_TAIL = struct.Struct("<HH16sB")  # after param_value: param_count, param_index, param_id, param_type
@@ -55,6 +58,18 @@ def param_value_raw(msg: Any) -> bytes:
         if payload or (buf[0] in (0xFD, 0xFE)):
             return payload[:4].ljust(4, b"\x00")
     return struct.pack("<f", float(msg.param_value))
+
+
+def param_from_msg(m: Any) -> PX4Param | None:
+    """The INT32 or REAL32 parameter a PARAM_VALUE carries (bit for bit), None for any other type or value."""
+    t = int(m.param_type)
+    if t not in (6, 9):
+        return None
+    name = param_id_str(m)
+    try:
+        return PX4Param(name, decode_bits(param_value_raw(m), t), ParamType(t))
+    except ValueError:
+        return None
 
 
 class ParamCodec(MavCodec):
