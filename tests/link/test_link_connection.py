@@ -14,7 +14,8 @@ from harness.param_vehicle import link_to, vehicle
 from sitl_bridge.vehicle.param_server import PX4ParamServer
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.errors import InputError, LinkError
-from tricopter_gcs.link.connection import Endpoint, load_signing_key, open_link, parse_url
+from tricopter_gcs.link.connection import load_signing_key, open_link
+from tricopter_gcs.link.url import Endpoint, parse_url
 from tricopter_gcs.link.param_pull import read_params
 from tricopter_gcs.link.param_wire import ParamCodec, param_value_raw
 

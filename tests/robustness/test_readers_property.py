@@ -286,7 +286,7 @@ def test_csv_reader_refuses_malformed(row, col, bad):
     st.builds(lambda k: f"{k}:x", st.text(alphabet="qwrvb", min_size=1, max_size=8)),
     st.builds(lambda v: f"udpout:127.0.0.1:5?local_port={v}", st.one_of(st.just(HUGE_INT), st.just("0"), st.just("x")))))
 def test_link_url_refuses_malformed(url):
-    from tricopter_gcs.link.connection import parse_url
+    from tricopter_gcs.link.url import parse_url
 
     with pytest.raises(InputError) as ei:
         parse_url(url)

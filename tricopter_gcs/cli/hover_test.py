@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.url is not None:
         if args.mavsdk_url or args.link_url not in (None, "none"):
             raise InputError("--url gives both links: leave out --mavsdk-url and --link-url")
-        from tricopter_gcs.link.connection import parse_url
+        from tricopter_gcs.link.url import parse_url
         from tricopter_gcs.link.router import Router
 
         kind = parse_url(args.url).kind

@@ -24,7 +24,7 @@ ULOG_MAGIC = b"ULog\x01\x12\x35"
 
 def _link_options(p: argparse.ArgumentParser) -> None:
     from tricopter_gcs.cli.urls import add_url_options
-    from tricopter_gcs.link.connection import DEFAULT_URL
+    from tricopter_gcs.link.url import DEFAULT_URL
 
     add_url_options(p, DEFAULT_URL, forward=True)
     p.add_argument("--heartbeat-timeout-s", type=float, default=5.0, metavar="S",

@@ -25,7 +25,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("origin", help="set the EKF origin of a vehicle without GPS (once per boot)",
                               description=__doc__.splitlines()[0])
     from tricopter_gcs.cli.urls import add_url_options
-    from tricopter_gcs.link.connection import DEFAULT_URL
+    from tricopter_gcs.link.url import DEFAULT_URL
 
     add_url_options(p, DEFAULT_URL, forward=True)
     p.add_argument("--lat-deg", type=float, default=DEFAULT_LAT, help=f"latitude (default {DEFAULT_LAT})")

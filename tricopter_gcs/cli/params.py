@@ -28,7 +28,7 @@ VEHICLE = "vehicle"
 
 def _add_link_options(p: argparse.ArgumentParser) -> None:
     from tricopter_gcs.cli.urls import add_url_options
-    from tricopter_gcs.link.connection import DEFAULT_URL
+    from tricopter_gcs.link.url import DEFAULT_URL
 
     add_url_options(p, DEFAULT_URL, forward=True)
     p.add_argument("--target-system", type=int, default=None, metavar="ID",
@@ -440,7 +440,7 @@ def _signal_exit(name: str) -> int:
 
 def _restore_command(backup: Any, args: argparse.Namespace) -> str:
     """The exact command that pushes the backup back over the same link."""
-    from tricopter_gcs.link.connection import DEFAULT_URL
+    from tricopter_gcs.link.url import DEFAULT_URL
 
     from tricopter_gcs.cli.urls import resolve_url
 

@@ -35,8 +35,7 @@ __all__ = [
 #: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): the paper's lab, the
 #: University of Manchester, whose Earth field the bridge's magnetometer models (declination -1 deg,
 #: ``sitl_bridge.sensors.EarthField``). PX4 takes the declination at the origin from its world magnetic model
-#: (EKF2_DECL_TYPE bit 0): with PX4 SITL's home in Zurich (+3.3 deg there) PX4's heading sat 0.076 rad (4.4 deg)
-#: off the true one for a whole flight (measured 2026-12-17)
+#: (EKF2_DECL_TYPE bit 0), so an origin elsewhere turns its heading off the true one (docs/reference.md)
 DEFAULT_ORIGIN = (53.4669, -2.2339, 50.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -162,13 +161,10 @@ def wait_position_settled(link: Any, max_eph_m: float = SETTLED_EPH_M, hold_s: f
     """Wait until the vehicle's ESTIMATOR_STATUS reports a horizontal position accuracy below ``max_eph_m``
     for ``hold_s`` of vehicle time; returns that accuracy (m), or None after ``timeout_s`` of vehicle time.
 
-    Why, measured on PX4 v1.16.0 SITL without GPS (10 boots at --speed 1, logs from boot): EKF2 starts its
-    fake-position fusion about 1.16 s after boot with a 10 m standard deviation per axis (eph 14.14 m) and
-    brings it down to 0.014 m within 0.2 s. In the 4 boots where SET_GPS_GLOBAL_ORIGIN arrived inside that
-    0.2 s window (1.348-1.36 s, or 1.556 s when fusion started at 1.54 s) eph stayed at 14.14 m for good:
-    on the ground flow measures velocity only, nothing shrinks it again, and commander calls the local
-    position invalid (eph > COM_POS_FS_EPH, 5 m), so the pre-arm checks never pass. An origin sent later
-    (1.37-2.33 s) never did this."""
+    Why: an origin that reaches EKF2 while its first fake-position fix is still converging can leave the
+    horizontal accuracy at its initial 14 m for good (on the ground flow measures velocity only), so commander
+    calls the local position invalid (eph > COM_POS_FS_EPH) and the pre-arm checks never pass; the
+    measurements are in docs/px4-findings.md."""
     wall_end = time.monotonic() + (wall_timeout_s if wall_timeout_s is not None else 30.0 + 5 * timeout_s)
     t0: float | None = None
     good_since: float | None = None

@@ -1,7 +1,7 @@
 """A small MAVLink router: the one owner of a vehicle's one port, shared by every ground tool.
 
 A Pixhawk has one USB port or one telemetry radio, and a serial port can be opened by one program only. The
-router opens it (``serial:DEVICE:BAUD``, a ``/dev/...`` path, or a UDP URL of :mod:`tricopter_gcs.link.connection`)
+router opens it (``serial:DEVICE:BAUD``, a ``/dev/...`` path, or a UDP URL of :mod:`tricopter_gcs.link.url`)
 and relays between it and local UDP endpoints:
 
 - every whole MAVLink frame read from the port goes to every endpoint, one frame per datagram;
@@ -35,7 +35,8 @@ from typing import Any, Iterable, Sequence
 
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link.codec import mavlink2
-from tricopter_gcs.link.connection import _Serial, _UdpIn, _UdpOut, parse_url
+from tricopter_gcs.link.connection import _Serial, _UdpIn, _UdpOut
+from tricopter_gcs.link.url import parse_url
 
 __all__ = ["Router", "FrameSplitter", "parse_forward", "free_udp_port", "link_byte_rate"]
 
