@@ -80,7 +80,8 @@ def _param_gate(plan: Plan, opt: RunOptions, r: RunResult, session: MavsdkSessio
     if opt.link_url is None:  # --link-url none: the operator chose to fly without the comparison
         return G.parameters_gate_without_link(path), set()
     from tricopter_gcs.link.connection import open_link
-    from tricopter_gcs.link.param_protocol import pull, vehicle_info
+    from tricopter_gcs.link.param_pull import pull
+    from tricopter_gcs.link.vehicle_info import vehicle_info
 
     expected = None
     if path is not None:

@@ -1,5 +1,5 @@
 """Vehicle commands over a :class:`~tricopter_gcs.link.connection.Link`: COMMAND_LONG with its
-acknowledgement, PX4 modes, arming, the EKF origin, and the vehicle's own clock.
+acknowledgement, PX4 modes, arming, the EKF origin, storing parameters, a reboot, and the vehicle's own clock.
 
 PX4 facts used here (``docs/px4-facts.md`` D and E, PX4 ``src/modules/commander``):
 - PX4's custom modes (main and sub mode) are defined in :mod:`tricopter_gcs.px4.modes`; MAVSDK and
@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from tricopter_gcs.errors import LinkError
+from tricopter_gcs.link.param_options import DEFAULT_OPTIONS, ProtocolOptions
 from tricopter_gcs.px4.modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 from tricopter_gcs.px4.modes import MODES as PX4_MODES
 from tricopter_gcs.px4.modes import decode_custom_mode as decode_px4_mode
@@ -27,18 +29,19 @@ from tricopter_gcs.px4.modes import mode_name as px4_mode_name
 __all__ = [
     "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
     "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "PX4_MODES", "DEFAULT_ORIGIN",
-    "wait_position_settled", "SETTLED_EPH_M", "store_parameters", "MAV_CMD_PREFLIGHT_STORAGE",
+    "wait_position_settled", "SETTLED_EPH_M", "store_parameters", "MAV_CMD_PREFLIGHT_STORAGE", "reboot_and_wait",
 ]
 
 #: where the EKF origin goes when there is no GPS (lat deg, lon deg, alt m AMSL): the paper's lab, the
 #: University of Manchester, whose Earth field the bridge's magnetometer models (declination -1 deg,
 #: ``sitl_bridge.sensors.EarthField``). PX4 takes the declination at the origin from its world magnetic model
-#: (EKF2_DECL_TYPE bit 0): with PX4 SITL's home in Zurich (+3.3 deg there) PX4's heading sat 0.076 rad (4.4 deg)
-#: off the true one for a whole flight (measured 2026-12-17)
+#: (EKF2_DECL_TYPE bit 0), so an origin elsewhere turns its heading off the true one (docs/reference.md)
 DEFAULT_ORIGIN = (53.4669, -2.2339, 50.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_PREFLIGHT_STORAGE = 245  # param1 1: write the parameters to persistent storage
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246  # param1 1: reboot the autopilot
+REBOOT_SILENCE_S = 0.3  # no message at all for this long after the ACK: the vehicle is rebooting
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}
 
@@ -108,6 +111,30 @@ def store_parameters(link: Any, **kw: Any) -> CommandResult:
     return command_long(link, MAV_CMD_PREFLIGHT_STORAGE, 1.0, **kw)
 
 
+def reboot_and_wait(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS) -> float:
+    """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN(1); wait for the ACK, the heartbeat to stop and to come back (within
+    ``opts.reboot_timeout_s``). Returns the seconds until the vehicle was back. LinkError on timeout or a
+    refused reboot."""
+    t0 = time.monotonic()
+    ack = command_long(link, MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0, timeout_s=2.5, retries=4)
+    if ack.result is None:
+        raise LinkError(f"{link.url}: no answer to the reboot command")
+    if not ack.accepted:
+        raise LinkError(f"{link.url}: vehicle refused to reboot (MAV_RESULT {ack.result})")
+    # the vehicle goes silent (nothing at all for REBOOT_SILENCE_S), then heartbeats come back
+    went_down = False
+    deadline = t0 + opts.reboot_timeout_s
+    while time.monotonic() < deadline:
+        m = link.recv(types=("HEARTBEAT",), timeout_s=0.05)
+        now = time.monotonic()
+        if not went_down:
+            went_down = now - link.last_rx_s >= REBOOT_SILENCE_S
+        elif m is not None and m.get_srcComponent() == link.target_component:
+            return now - t0
+    what = "come back" if went_down else "go down"
+    raise LinkError(f"{link.url}: vehicle did not {what} within {opts.reboot_timeout_s:g} s after the reboot command")
+
+
 def set_mode(link: Any, mode: str, **kw: Any) -> CommandResult:
     """Switch PX4 to ``mode`` (a key of :data:`PX4_MODES`)."""
     try:
@@ -134,13 +161,10 @@ def wait_position_settled(link: Any, max_eph_m: float = SETTLED_EPH_M, hold_s: f
     """Wait until the vehicle's ESTIMATOR_STATUS reports a horizontal position accuracy below ``max_eph_m``
     for ``hold_s`` of vehicle time; returns that accuracy (m), or None after ``timeout_s`` of vehicle time.
 
-    Why, measured on PX4 v1.16.0 SITL without GPS (10 boots at --speed 1, logs from boot): EKF2 starts its
-    fake-position fusion about 1.16 s after boot with a 10 m standard deviation per axis (eph 14.14 m) and
-    brings it down to 0.014 m within 0.2 s. In the 4 boots where SET_GPS_GLOBAL_ORIGIN arrived inside that
-    0.2 s window (1.348-1.36 s, or 1.556 s when fusion started at 1.54 s) eph stayed at 14.14 m for good:
-    on the ground flow measures velocity only, nothing shrinks it again, and commander calls the local
-    position invalid (eph > COM_POS_FS_EPH, 5 m), so the pre-arm checks never pass. An origin sent later
-    (1.37-2.33 s) never did this."""
+    Why: an origin that reaches EKF2 while its first fake-position fix is still converging can leave the
+    horizontal accuracy at its initial 14 m for good (on the ground flow measures velocity only), so commander
+    calls the local position invalid (eph > COM_POS_FS_EPH) and the pre-arm checks never pass; the
+    measurements are in docs/px4-findings.md."""
     wall_end = time.monotonic() + (wall_timeout_s if wall_timeout_s is not None else 30.0 + 5 * timeout_s)
     t0: float | None = None
     good_since: float | None = None
