@@ -74,10 +74,13 @@ class HeartbeatListener:
         self.sock.close()
 
 
-@pytest.fixture(scope="module")
-def px4_serial(tmp_path_factory):
-    """Real PX4 (`sitl up --autopilot px4`, real time) with one serial MAVLink instance per baud rate, each on
-    its own throttled line."""
+@pytest.fixture(scope="module", params=BAUDS, ids=lambda b: f"boot{b}")
+def px4_serial(request, tmp_path_factory):
+    """Real PX4 (`sitl up --autopilot px4`, real time) with one serial MAVLink instance on a throttled line at
+    the parameter's baud rate: one boot per baud rate, so that each boot flies once (a second flight in one
+    boot can be refused: after a flow-only landing PX4's EKF2 may reset its position uncertainty above
+    COM_POS_FS_EPH, docs/px4-findings.md)."""
+    baud = request.param
     held = []
     n = take_instance()
     while n > 100:   # `sitl up --autopilot px4` takes instances 0..100
@@ -85,9 +88,9 @@ def px4_serial(tmp_path_factory):
         n = take_instance()
     for k in held:
         release_instance(k)
-    tmp = tmp_path_factory.mktemp("px4serial")
+    tmp = tmp_path_factory.mktemp(f"px4serial{baud}")
     # a small flight log: PX4's logger takes its topics from ./etc/logging/logger_topics.txt instead of
-    # SDLOG_PROFILE (SITL's default profile wrote 9-14 MB for the paper flight: 30 minutes at 57600 baud).
+    # SDLOG_PROFILE (SITL's default profile writes 9-14 MB for the paper flight: 30 minutes at 57600 baud).
     # PX4 links ROOTFS/etc to the build's etc, which is only read: give it an etc of links plus logging/
     etc = tmp / f"px4root{n}" / "etc"
     etc.mkdir(parents=True)
@@ -96,17 +99,15 @@ def px4_serial(tmp_path_factory):
     topics = etc / "logging" / "logger_topics.txt"
     topics.parent.mkdir()
     topics.write_text(LOGGER_TOPICS)
-    lines = {}
+    line = None
     try:
         with Px4Loop(tmp, n) as lp:
-            for baud in BAUDS:
-                line = ThrottledLine(baud)
-                start_px4_serial(lp.rootfs, n, line.px4_dev, baud)
-                lines[baud] = line
-            yield lp, n, lines, tmp
+            line = ThrottledLine(baud)
+            start_px4_serial(lp.rootfs, n, line.px4_dev, baud)
+            yield lp, n, baud, line, tmp
             lp.stop()
     finally:
-        for line in lines.values():
+        if line is not None:
             line.close()
         release_instance(n)
 
@@ -117,10 +118,8 @@ def _cli(*args: str, timeout_s: float = 300.0) -> tuple[int, str, str, float]:
     return p.returncode, p.stdout, p.stderr, time.monotonic() - t0
 
 
-@pytest.mark.parametrize("baud", BAUDS)
-def test_params_pull_and_push_over_one_serial_port(px4_serial, baud):
-    lp, n, lines, tmp = px4_serial
-    line = lines[baud]
+def test_params_pull_and_push_over_one_serial_port(px4_serial):
+    lp, n, baud, line, tmp = px4_serial
     url = f"serial:{line.gcs_dev}:{baud}"
     qgc = HeartbeatListener(n + 1)
     try:
@@ -191,15 +190,13 @@ def _log_rate(url: str, seconds: float) -> tuple[int, float, int, bool]:
     return got, dt, entry.size_bytes, len(have) == n_chunks
 
 
-@pytest.mark.parametrize("baud", (921600, 57600))
-def test_paper_plan_over_one_serial_port(px4_serial, baud):
+def test_paper_plan_over_one_serial_port(px4_serial):
     """hover-test with --url serial:DEV:BAUD (both links through the router) and a --forward listener: every
     gate passes, the parameter gate by a real comparison over the same port, the flight passes, the log comes
     (the flight's log, kept small by a logger topics file, is then downloaded over the same port for up to
     LOG_SECONDS and its rate measured: PX4 SITL cannot see a serial port's free space and sends LOG_DATA
     faster than the line carries, so the harness's transmit buffer drops chunks a Pixhawk would have paced)."""
-    lp, n, lines, tmp = px4_serial
-    line = lines[baud]
+    lp, n, baud, line, tmp = px4_serial
     url = f"serial:{line.gcs_dev}:{baud}"
     out = tmp / f"hover-{baud}"
     qgc = HeartbeatListener(n + 1)

@@ -45,14 +45,11 @@ def _agreement(report_json):
             d["residuals"]["numbers"]["sf_z_mean"], d["ident"]["numbers"]["kt_over_m_scale"])
 
 
-# Known failure. PX4 refuses the second arm of the boot ("Arming denied: Resolve system health failures
-# first" on its console, COMMAND_DENIED, no STATUSTEXT naming the failure), also with the nominal plant and a
-# 15 s wait after the push. The cause is not known: one journey without the PWM_MAIN_FUNC4/6/7/8 = 0 lines
-# flew both flights, but arm - take-off - land - arm again (3 s after the disarm) on real PX4 SITL is refused
-# with the generated file, with those lines removed, with FUNC4 = 104 and with the file from before they were
-# added alike. Not strict, as the refusal has not been shown to happen every time.
-@pytest.mark.xfail(strict=False, reason="PX4 v1.16.0 SITL refuses the second arming of a boot ('Resolve system "
-                                        "health failures first'); cause not found (docs/px4-findings.md)")
+# Known failure, not strict: two flights in one PX4 boot. PX4's arming check can report "No valid position
+# estimate" after the first landing (EKF2's touchdown race, docs/px4-findings.md), and then refuses to arm.
+@pytest.mark.xfail(strict=False, reason="PX4 v1.16.0 may refuse the second arming of a boot: at a flow-only "
+                                        "touchdown EKF2 can reset its position uncertainty above COM_POS_FS_EPH, a race "
+                                        "(docs/px4-findings.md)")
 def test_the_fitted_file_flies_with_the_model_agreeing(tmp_path, loop_instance):
     text = (REPO / "tricopter_gcs" / "vehicles" / "paper.toml").read_text()
     (tmp_path / "nominal.toml").write_text(text)

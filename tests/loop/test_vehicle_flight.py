@@ -136,7 +136,10 @@ def test_lockstep_throughout(flight):
     st = flight["bridge_stats"]
     print(f"flight: {flight['sim_s']:.1f} s simulated in {flight['wall_s']:.1f} s of wall time")
     assert st.timeouts == 0, st.last_warning
-    assert st.freewheel_steps < 0.5 / 0.004  # the boot only
+    # free-wheeling only before the first reply (the vehicle's boot, longer on a loaded machine): every
+    # free-wheel step lies before lockstep began, none after it
+    assert st.lockstep_start_s > 0
+    assert st.freewheel_steps == pytest.approx(st.lockstep_start_s / 0.004, abs=2)
     assert st.steps > flight["sim_s"] / 0.004 - st.freewheel_steps - 2
 
 
