@@ -25,11 +25,16 @@ def _texts(d_out):
 
 def test_paper_plan_on_real_px4(tmp_path, loop_instance):
     with Px4Loop(tmp_path, loop_instance) as lp:
-        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "paper", "--allow-diff")
+        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "paper")
         lp.stop()
         gt = lp.ground_truth()
     d = json.loads(out_s)
     assert rc == 0, (d["status"], d["message"], d["abort"])
+    # the gate compared for real, without --allow-diff: SITL lacks the file's hardware PWM output rows, which
+    # are named apart as params push names them, and every other value is equal
+    gate = {g["gate"]: g for g in d["gates"]}["parameters"]
+    assert gate["passed"] and gate["detail"].startswith("vehicle parameters equal"), gate["detail"]
+    assert "not on this vehicle" in gate["detail"] and "PWM_MAIN_DIS1" in gate["detail"], gate["detail"]
     assert d["vehicle"]["system_id"] == loop_instance + 1  # PX4 SITL instance N is system N+1
     assert d["log"]["ok"] and d["log"]["size_verified"]
     assert landed_and_disarmed_in_truth(gt)
@@ -40,7 +45,7 @@ def test_acceptance_plan_on_real_px4(tmp_path, loop_instance):
     truth as on the reference vehicle. Measured by hand first: all 40 criteria passed. No log download here
     (the paper plan's test checks it; this log took 108 s on the loaded machine)."""
     with Px4Loop(tmp_path, loop_instance) as lp:
-        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "acceptance", "--allow-diff", "--no-plots", "--no-log")
+        rc, out_s, err, out = hover_test(tmp_path, loop_instance, "acceptance", "--no-plots", "--no-log")
         lp.stop()
         gt = lp.ground_truth()
     d = json.loads(out_s)
@@ -54,7 +59,7 @@ def test_acceptance_plan_on_real_px4(tmp_path, loop_instance):
 def test_fault_on_real_px4(tmp_path, fault, loop_instance):
     inst = loop_instance
     with Px4Loop(tmp_path, inst) as lp:
-        proc = hover_test(tmp_path, inst, "paper", "--allow-diff", "--no-plots", wait=False)
+        proc = hover_test(tmp_path, inst, "paper", "--no-plots", wait=False)
         lp.wait_airborne(4.0)
         lp.control(fault)
         out_s, err = proc.communicate(timeout=300)
@@ -92,7 +97,7 @@ def test_fault_on_real_px4(tmp_path, fault, loop_instance):
 
 def test_telemetry_loss_on_real_px4(tmp_path, loop_instance):
     with Px4Loop(tmp_path, loop_instance) as lp:
-        proc = hover_test(tmp_path, loop_instance, "paper", "--allow-diff", "--no-plots", wait=False)
+        proc = hover_test(tmp_path, loop_instance, "paper", "--no-plots", wait=False)
         lp.wait_airborne(4.0)
         lp.proxy.drop(6.0)
         out_s, err = proc.communicate(timeout=300)

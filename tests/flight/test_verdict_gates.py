@@ -233,6 +233,36 @@ def test_parameters_gate_equal_different_and_allowed():
     assert g.passed and g.detail == "1 parameter(s) differ from a.params: MC_PITCH_P 7.0 (file 6.5) (--allow-diff: flying anyway)"
 
 
+def test_names_the_vehicle_lacks_are_listed_apart_as_push_lists_them():
+    """The gate agrees with ``params push``: a hardware PWM output row a SITL build lacks, or a known PX4 name
+    not on the vehicle, is named apart and is no difference; a name PX4 does not know (misspelt) still fails,
+    and so does a real mismatch beside the absent rows."""
+    known = {"MC_ROLL_P", "MC_PITCH_P", "CA_SV_TL0_MAXA", "PWM_MAIN_DIS1", "PWM_MAIN_MIN2"}.__contains__
+    file = {p.name: p for p in [_p("MC_ROLL_P", 6.5), _p("PWM_MAIN_DIS1", 1000, ParamType.INT32),
+                                _p("PWM_AUX_TIM0", 400, ParamType.INT32), _p("CA_SV_TL0_MAXA", 45.0)]}
+    vehicle = {"MC_ROLL_P": _p("MC_ROLL_P", 6.5)}
+    g, rows = G.parameters_verdict(file, vehicle, "f.params", allow=False, known_name=known)
+    assert g.passed and rows == []
+    assert g.detail == ("vehicle parameters equal f.params (1 compared); not on this vehicle, not compared: "
+                        "2 hardware PWM output parameter(s) (a SITL build has no PWM driver): PWM_AUX_TIM0, "
+                        "PWM_MAIN_DIS1; 1 other(s): CA_SV_TL0_MAXA")
+    assert g.extra == {"differences": 0, "not_on_vehicle": ["CA_SV_TL0_MAXA", "PWM_AUX_TIM0", "PWM_MAIN_DIS1"]}
+    # a misspelt name: neither on the vehicle nor a PX4 parameter, as push refuses it
+    typo = dict(file, MC_ROLL_PP=_p("MC_ROLL_PP", 6.5))
+    g, rows = G.parameters_verdict(typo, vehicle, "f.params", allow=False, known_name=known)
+    assert not g.passed and rows == [{"name": "MC_ROLL_PP", "file": 6.5, "vehicle": None}]
+    assert g.detail.startswith("1 parameter(s) differ from f.params: MC_ROLL_PP None (file 6.5); not on this vehicle")
+    # a real mismatch fails beside the absent rows; --allow-diff still flies it
+    wrong = {"MC_ROLL_P": _p("MC_ROLL_P", 7.0)}
+    g, rows = G.parameters_verdict(file, wrong, "f.params", allow=False, known_name=known)
+    assert not g.passed and rows == [{"name": "MC_ROLL_P", "file": 6.5, "vehicle": 7.0}]
+    assert G.parameters_verdict(file, wrong, "f.params", allow=True, known_name=known)[0].passed
+    # hardware rows are apart even where the table does not know them; without a table no name is unknown
+    g, _ = G.parameters_verdict(file, vehicle, "f.params", allow=False, known_name=lambda n: False)
+    assert not g.passed and g.extra["differences"] == 1 and g.extra["not_on_vehicle"] == ["PWM_AUX_TIM0", "PWM_MAIN_DIS1"]
+    assert G.parameters_verdict(typo, vehicle, "f.params", allow=False)[0].passed
+
+
 def test_parameters_gate_lists_at_most_eight():
     rows = [{"name": f"P{k}", "file": k, "vehicle": k + 1} for k in range(9)]
     eight = G.parameters_gate(rows[:8], "f", 0, allow=False).detail

@@ -203,7 +203,7 @@ def test_paper_plan_over_one_serial_port(px4_serial):
     try:
         extra = ["--no-log"]   # the log comes after, measured on its own (below)
         rc, out_s, err, wall = _cli("hover-test", "paper", "--url", url, "--forward", qgc.url, "--params", str(PARAMS),
-                                    "--allow-diff", "--yes", "--out", str(out), "--json", "--no-plots", *extra, timeout_s=800)
+                                    "--yes", "--out", str(out), "--json", "--no-plots", *extra, timeout_s=800)
         d = json.loads(out_s) if out_s.strip() else {}
         failed = [(g["gate"], g["detail"]) for g in d.get("gates", []) if not g["passed"]]
         print(f"hover-test at {baud}: rc {rc}, {d.get('status')}: failed gates {failed}; abort {d.get('abort')}",
@@ -214,9 +214,9 @@ def test_paper_plan_over_one_serial_port(px4_serial):
         assert rc == 0, (rc, d.get("status"), failed, d.get("abort"), d.get("message"), err[-1500:])
         gates = {g["gate"]: g for g in d["gates"]}
         assert all(g["passed"] and not g.get("skipped") for g in gates.values()), gates
-        # compared over the same port: SITL lacks the Pixhawk-only rows of the file (PWM_MAIN_MIN/MAX/DIS*, ...)
+        # compared over the same port, without --allow-diff: SITL lacks the file's hardware PWM rows, named apart
         detail = gates["parameters"]["detail"]
-        assert "vehicle parameters equal" in detail or ("differ from" in detail and "--allow-diff" in detail), detail
+        assert detail.startswith("vehicle parameters equal") and "not on this vehicle" in detail, detail
         assert gates["operator"]["detail"] == "--yes given"   # a serial port is not taken for a simulation
         assert qgc.heartbeats >= 5
         link = d["figures"]["link"]

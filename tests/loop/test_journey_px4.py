@@ -5,8 +5,8 @@ fit (at the weighed mass, `--mass-kg`) gives a vehicle file, and the configurati
 file flies a second time with the model agreeing: hover thrust error under 1 %, hover tilt error and
 specific-force z residual smaller than the first flight's. Skips where ../shared/px4-sitl is absent.
 
-Both hover tests take `--allow-diff`: the parameter gate compares the 13 Pixhawk-only PWM names the SITL
-target lacks until it lists them apart as `params push` does."""
+Neither hover test takes `--allow-diff`: the parameter gate names the Pixhawk-only PWM rows the SITL target
+lacks apart, as `params push` does, and compares the rest."""
 from __future__ import annotations
 
 import json
@@ -67,15 +67,13 @@ def test_the_fitted_file_flies_with_the_model_agreeing(tmp_path, loop_instance):
                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=fh)
     try:
         process.wait_ready_line(up, lambda: err.read_text(errors="replace"), READY_TIMEOUT_S)
-        _cli(tmp_path, "hover-test", "paper", "--instance", n, "--params", f"config/{PARAMS}", "--out", "flight1",
-             "--allow-diff")
+        _cli(tmp_path, "hover-test", "paper", "--instance", n, "--params", f"config/{PARAMS}", "--out", "flight1")
         # the nominal file's checks fail on this plant (exit 1), and the fit is written
         _cli(tmp_path, "report", "flight1/flight.ulg", "--vehicle", "nominal.toml", "--mass-kg", str(PLANT_MASS_KG),
              "--fit-vehicle", "fitted.toml", "--out", "report1", ok=(0, 1))
         _cli(tmp_path, "generate", "--vehicle", "fitted.toml", "--out", "config2", "--no-sim")
         _cli(tmp_path, "params", "push", f"config2/{PARAMS}", "--instance", n)
-        _cli(tmp_path, "hover-test", "paper", "--instance", n, "--params", f"config2/{PARAMS}", "--out", "flight2",
-             "--allow-diff")
+        _cli(tmp_path, "hover-test", "paper", "--instance", n, "--params", f"config2/{PARAMS}", "--out", "flight2")
     finally:
         process.stop(up, signal.SIGINT, 60.0, read=False)
     _cli(tmp_path, "report", "flight2/flight.ulg", "--vehicle", "fitted.toml", "--out", "report2", ok=(0, 1))

@@ -58,6 +58,10 @@ def test_the_quick_start_runs_from_an_empty_folder(tmp_path, loop_instance):
         assert res["status"] == "passed", (flight, res["message"])
         assert (work / flight / "flight.ulg").stat().st_size > 100_000
         assert "\x1b[" not in (work / flight / "mavsdk.log").read_text()
+    # the first flight named no file: its gate compared the vehicle with what generate makes for the vehicle file
+    gate1 = {g["gate"]: g for g in json.loads((work / "flight1" / "results.json").read_text())["gates"]}["parameters"]
+    assert gate1["passed"] and gate1["detail"].startswith("vehicle parameters equal the configuration 'generate "
+                                                          "--vehicle my-tricopter.toml --gains tuned' makes"), gate1
     # the second flight flew the configuration generated from the fitted vehicle
     fitted = (work / "fitted.toml").read_text()
     assert "# fitted (was " in fitted

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tricopter_gcs.cli.main import add_json_option, emit_json
+from tricopter_gcs.cli.main import add_json_option, add_vehicle_option, emit_json
 
 __all__ = ["register", "run"]
 
@@ -40,7 +40,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--link-url", default=None, help="parameter/log link (overrides --instance), e.g. "
                    "udpout:192.168.0.10:14555; 'none' skips the parameter gate and the log download")
     p.add_argument("--params", default=None, metavar="FILE",
-                   help="configuration file the vehicle must carry (overrides the plan's params_file)")
+                   help="configuration file the vehicle must carry (overrides the plan's params_file; without "
+                        "either, the configuration 'generate' makes for --vehicle and --gains)")
+    add_vehicle_option(p)
+    p.add_argument("--gains", default="tuned", metavar="tuned|paper|FILE",
+                   help="gain set of the configuration compared with when no file is named (default: tuned, "
+                        "as 'generate')")
     p.add_argument("--allow-diff", action="store_true", help="fly even if the vehicle's parameters differ")
     p.add_argument("--yes", action="store_true", help="no typed confirmation on a real vehicle")
     p.add_argument("--out", default=None, metavar="DIR",
@@ -58,6 +63,17 @@ def _baud_of(mavsdk_url: str) -> int | None:
         return None
     tail = mavsdk_url.rsplit(":", 1)[-1]
     return int(tail) if tail.isdigit() else None
+
+
+def generated_params(v: Any, g: Any, vehicle: str, gains: str) -> tuple[str, str]:
+    """(label, QGC .params text) of the configuration ``generate`` makes for the vehicle ``v`` and gain set
+    ``g`` (named ``vehicle`` and ``gains`` on the command line), in memory (no simulation, nothing written):
+    what a vehicle configured from them carries."""
+    from tricopter_gcs.px4.generate import generate
+
+    files = generate(v, g).files
+    rel = next(k for k in files if k.startswith("px4_params/") and k.endswith(".params"))
+    return f"the configuration 'generate --vehicle {vehicle} --gains {gains}' makes ({Path(rel).name})", files[rel]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,6 +98,15 @@ def run(args: argparse.Namespace) -> int:
     from tricopter_gcs.io import check_output_dir
 
     check_output_dir(out)  # before the flight, not after it
+    params_text = None
+    if args.params is None and plan.params_file is None:
+        from tricopter_gcs.io import load_gains, load_vehicle
+
+        v, g = load_vehicle(args.vehicle), load_gains(args.gains)   # bad input before the notice
+        sys.stderr.write(f"hover-test: no configuration file named: comparing the vehicle with what 'generate "
+                         f"--vehicle {args.vehicle} --gains {args.gains}' makes\n")
+        sys.stderr.flush()
+        params_text = generated_params(v, g, args.vehicle, args.gains)
     live = sys.stderr.isatty() and not args.json
 
     def progress(d: dict) -> None:
@@ -112,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.forward:
         raise InputError("--forward needs --url (the vehicle's port, opened through the router)")
     opts = RunOptions(mavsdk_url=mavsdk_url, link_url=link_url,
-                      out_dir=out, params_file=args.params, allow_diff=args.allow_diff, yes=args.yes,
+                      out_dir=out, params_file=args.params, params_text=params_text, allow_diff=args.allow_diff, yes=args.yes,
                       confirm=confirm, progress=progress if live else None, download_log=not args.no_log,
                       connect_timeout_s=args.connect_timeout_s, simulation=sim,
                       link_baud=router.baud if router is not None else _baud_of(mavsdk_url),

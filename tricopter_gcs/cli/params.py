@@ -9,7 +9,6 @@ import argparse
 import contextlib
 import datetime as _dt
 import logging
-import re
 import shlex
 import signal
 import sys
@@ -18,6 +17,7 @@ from typing import Any, Callable
 
 from tricopter_gcs.cli.main import add_json_option, emit_json
 from tricopter_gcs.errors import InputError, LinkError, VerificationError
+from tricopter_gcs.px4.params import HARDWARE_ONLY_WHY, is_hardware_only
 
 __all__ = ["register", "run"]
 
@@ -471,10 +471,6 @@ def _catch_signals(signals: list[str]):
             signal.signal(s, h)
 
 
-#: PX4's PWM output driver parameters (pwm_out's module.yaml): a board with PWM outputs has them, a SITL build
-#: does not; known PX4 names, so not "unknown", but never settable there
-_HW_ONLY = re.compile(r"PWM_(MAIN|AUX)_(MIN|MAX|DIS|FAIL|TIM)\d+$")
-_HW_ONLY_WHY = "hardware PWM output parameter this vehicle lacks (a SITL build has no PWM driver)"
 
 
 def _print_push(rep: Any, args: argparse.Namespace) -> None:
@@ -485,7 +481,7 @@ def _print_push(rep: Any, args: argparse.Namespace) -> None:
             flag = "  (reboot)" if c.reboot_required else ""
             out.write(f"set   {c.name:<16} {_fmt(c.current)} -> {_fmt(c.target)}{flag}\n")
         for p in plan.not_on_vehicle:
-            why = _HW_ONLY_WHY if _HW_ONLY.match(p.name) else "not on the vehicle (may appear after other changes)"
+            why = HARDWARE_ONLY_WHY if is_hardware_only(p.name) else "not on the vehicle (may appear after other changes)"
             out.write(f"skip  {p.name:<16} {why}\n")
     if rep.status == "dry_run":
         out.write(f"dry run: {len(plan.changes)} to change, {len(plan.unchanged)} already equal, "
@@ -500,10 +496,10 @@ def _print_push(rep: Any, args: argparse.Namespace) -> None:
                   f"backup: {rep.backup}\n")
         if rep.appeared:
             out.write(f"appeared after earlier changes and pushed: {', '.join(rep.appeared)}\n")
-        hw = [n for n in rep.unknown if _HW_ONLY.match(n)]
-        other = [n for n in rep.unknown if not _HW_ONLY.match(n)]
+        hw = [n for n in rep.unknown if is_hardware_only(n)]
+        other = [n for n in rep.unknown if not is_hardware_only(n)]
         if hw:
-            out.write(f"{_HW_ONLY_WHY}, not set: {', '.join(hw)}\n")
+            out.write(f"{HARDWARE_ONLY_WHY}, not set: {', '.join(hw)}\n")
         if other:
             out.write(f"not on the vehicle, not set: {', '.join(other)}\n")
         if rep.reboot_required:

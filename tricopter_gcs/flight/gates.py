@@ -13,20 +13,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from tricopter_gcs.flight.envelope import Breach, VehicleState, check_envelope
 from tricopter_gcs.flight.metrics import Criterion
 from tricopter_gcs.flight.plan import Envelope
 from tricopter_gcs.flight.telemetry import TelemetryTracker
-from tricopter_gcs.px4.params import PX4Param, diff
+from tricopter_gcs.px4.params import HARDWARE_ONLY_WHY, PX4Param, diff, is_hardware_only
 from tricopter_gcs.px4.modes import (EST_POS_HORIZ_REL, MAV_AUTOPILOT_PX4, MAV_TYPE_TRICOPTER, SENSOR_LASER,
                                      SENSOR_OPTICAL_FLOW, SENSOR_PREARM, MainMode)
 
 __all__ = ["Gate", "SensorInputs", "EXIT_PASS", "EXIT_FAIL", "EXIT_INPUT", "EXIT_NO_VEHICLE", "EXIT_ABORTED",
            "EXIT_UNCONFIRMED", "MAV_TYPE_TRICOPTER", "MAV_AUTOPILOT_PX4", "MAIN_OFFBOARD", "SENSOR_OPTICAL_FLOW",
            "SENSOR_LASER", "SENSOR_PREARM", "EST_POS_HORIZ_REL", "FAILSAFE_CAUSE_AGE_S", "vehicle_gates", "fresh",
-           "arming_failures", "sensor_inputs", "readiness_gates", "gates_passed", "failed_gates_message", "param_diff_rows", "parameters_gate",
+           "arming_failures", "sensor_inputs", "readiness_gates", "gates_passed", "failed_gates_message", "param_diff_rows", "split_absent", "parameters_gate",
            "parameters_gate_without_link", "parameters_verdict", "output_channels", "is_simulation", "operator_gate", "envelope_flags",
            "offboard_expected", "telemetry_breach", "failsafe_breach", "in_flight_breach", "run_verdict"]
 
@@ -176,16 +176,48 @@ def param_diff_rows(d: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def parameters_gate(rows: Sequence[Mapping[str, Any]], path: str, n_equal: int, allow: bool) -> Gate:
+def split_absent(rows: Sequence[Mapping[str, Any]], known_name: Callable[[str], bool] | None = None
+                 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """(differences, not on this vehicle) of :func:`param_diff_rows`: a name the vehicle lacks is listed apart,
+    as ``params push`` skips it, when it is a hardware PWM output parameter (a SITL build has no PWM driver) or
+    a known PX4 parameter (``known_name``; None: every name is known); an unknown name (misspelt?) stays a
+    difference, as push refuses it."""
+    diffs, absent = [], []
+    for x in rows:
+        n = x["name"]
+        if x["vehicle"] is None and (is_hardware_only(n) or known_name is None or known_name(n)):
+            absent.append({"name": n, "file": x["file"],
+                           "why": HARDWARE_ONLY_WHY if is_hardware_only(n) else "not on the vehicle"})
+        else:
+            diffs.append(dict(x))
+    return diffs, absent
+
+
+def parameters_gate(rows: Sequence[Mapping[str, Any]], path: str, n_equal: int, allow: bool,
+                    absent: Sequence[Mapping[str, Any]] = ()) -> Gate:
     """The vehicle's parameters against the file ``path``: passes with no difference, or when differences are
-    allowed (--allow-diff, gates.allow_param_diff), and says so."""
+    allowed (--allow-diff, gates.allow_param_diff), and says so; ``absent`` (names this vehicle lacks, see
+    :func:`split_absent`) are named apart and are no difference."""
     if not rows:
         detail = f"vehicle parameters equal {path} ({n_equal} compared)"
     else:
         detail = (f"{len(rows)} parameter(s) differ from {path}: " +
                   ", ".join(f"{x['name']} {x['vehicle']} (file {x['file']})" for x in rows[:PARAM_DETAIL_MAX]) +
                   (" ..." if len(rows) > PARAM_DETAIL_MAX else "") + (" (--allow-diff: flying anyway)" if allow else ""))
-    return Gate("parameters", not rows or allow, detail, {"differences": len(rows)})
+    if absent:
+        hw = [x["name"] for x in absent if x["why"] == HARDWARE_ONLY_WHY]
+        other = [x["name"] for x in absent if x["why"] != HARDWARE_ONLY_WHY]
+        parts = ([f"{len(hw)} hardware PWM output parameter(s) (a SITL build has no PWM driver): "
+                  + _names(hw)] if hw else []) + ([f"{len(other)} other(s): " + _names(other)] if other else [])
+        detail += f"; not on this vehicle, not compared: {'; '.join(parts)}"
+    extra: dict[str, Any] = {"differences": len(rows)}
+    if absent:
+        extra["not_on_vehicle"] = [x["name"] for x in absent]
+    return Gate("parameters", not rows or allow, detail, extra)
+
+
+def _names(names: Sequence[str]) -> str:
+    return ", ".join(names[:PARAM_DETAIL_MAX]) + (" ..." if len(names) > PARAM_DETAIL_MAX else "")
 
 
 def parameters_gate_without_link(path: str | None) -> Gate:
@@ -197,14 +229,16 @@ def parameters_gate_without_link(path: str | None) -> Gate:
 
 
 def parameters_verdict(expected: Mapping[str, PX4Param] | None, pulled: Mapping[str, PX4Param], path: str | None,
-                       allow: bool) -> tuple[Gate, list[dict[str, Any]]]:
+                       allow: bool, known_name: Callable[[str], bool] | None = None
+                       ) -> tuple[Gate, list[dict[str, Any]]]:
     """(the parameters gate, the differences) of the parameters pulled from the vehicle against those of the
-    file ``path`` (``expected``; None: no file named, the gate passes on the pull alone)."""
+    configuration ``path`` names (``expected``; None: none named, the gate passes on the pull alone). Names the
+    vehicle lacks are sorted as ``params push`` sorts them (:func:`split_absent`)."""
     if expected is None:
         return Gate("parameters", True, f"{len(pulled)} parameters pulled (no configuration file named)"), []
     d = diff(expected, pulled)
-    rows = param_diff_rows(d)
-    return parameters_gate(rows, str(path), d.n_equal, allow), rows
+    rows, absent = split_absent(param_diff_rows(d), known_name)
+    return parameters_gate(rows, str(path), d.n_equal, allow, absent), rows
 
 
 def output_channels(values: Mapping[str, float]) -> tuple[list[int], list[int]] | None:

@@ -68,6 +68,21 @@ def run_gates(plan: Plan, opt: RunOptions, r: RunResult, session: MavsdkSession,
     return out, logs_before
 
 
+def known_param_name(version: str | None) -> Callable[[str], bool] | None:
+    """Whether a name is a parameter of the vehicle's PX4 version (the project's metadata table, the v1.16 one
+    for an unknown version), as ``params push`` asks; None without a table (no name is then called unknown)."""
+    try:
+        from tricopter_gcs.px4.metadata import param_table
+
+        try:
+            table = param_table(version or "1.16")
+        except Exception:
+            table = param_table("1.16")
+    except Exception:
+        return None
+    return lambda n: n in table
+
+
 def _param_gate(plan: Plan, opt: RunOptions, r: RunResult, session: MavsdkSession,
                 event: Callable[..., None]) -> tuple[Gate, set[LogKey]]:
     """The parameters gate (the vehicle's parameters pulled and compared with the file), with the pulled
@@ -86,6 +101,9 @@ def _param_gate(plan: Plan, opt: RunOptions, r: RunResult, session: MavsdkSessio
     expected = None
     if path is not None:
         expected, _ = parse_param_text(read_text(path), source=path)
+    elif opt.params_text is not None:
+        path, text = opt.params_text
+        expected, _ = parse_param_text(text, source=path)
     logs_before: set[LogKey] = set()
     try:
         with open_link(opt.link_url, heartbeat_timeout_s=_LINK_HEARTBEAT_S) as link:
@@ -104,5 +122,6 @@ def _param_gate(plan: Plan, opt: RunOptions, r: RunResult, session: MavsdkSessio
     if channels is not None:
         session.tel.motor_channels, session.tel.servo_channels = channels
     gate, r.param_diff = G.parameters_verdict(expected, rep.params, path,
-                                              opt.allow_diff or plan.gates.allow_param_diff)
+                                              opt.allow_diff or plan.gates.allow_param_diff,
+                                              known_param_name(info.px4_version))
     return gate, logs_before

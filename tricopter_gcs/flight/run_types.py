@@ -22,6 +22,9 @@ class RunOptions:
     link_url: str | None = None           # e.g. udpout:127.0.0.1:18570 (parameters, logs); None: neither
     out_dir: Path = Path("hover-results")
     params_file: str | None = None        # overrides the plan's params_file
+    #: the configuration to compare with when no file is named: (label, QGC .params text), e.g. what
+    #: `generate` makes for the vehicle in memory
+    params_text: tuple[str, str] | None = None
     allow_diff: bool = False
     yes: bool = False
     simulation: bool | None = None        # None: decided from the URLs (loopback = simulation)

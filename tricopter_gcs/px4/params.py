@@ -74,6 +74,17 @@ def float32_bits(x: float) -> int:
     return struct.unpack("<I", _F32.pack(x))[0]
 
 
+#: PX4's PWM output driver parameters (pwm_out's module.yaml): a board with PWM outputs has them, a SITL build
+#: does not. Known PX4 names, so not "unknown", but never settable on a vehicle without the driver.
+HARDWARE_ONLY_RE = re.compile(r"PWM_(MAIN|AUX)_(MIN|MAX|DIS|FAIL|TIM)\d+$")
+HARDWARE_ONLY_WHY = "hardware PWM output parameter this vehicle lacks (a SITL build has no PWM driver)"
+
+
+def is_hardware_only(name: str) -> bool:
+    """Whether ``name`` is a PWM output driver parameter that only a board with PWM outputs has."""
+    return HARDWARE_ONLY_RE.match(name) is not None
+
+
 def is_valid_param_name(name: str) -> bool:
     """PX4 parameter names: 1-16 characters of ``A-Z a-z 0-9 _`` (MAVLink ``param_id`` is char[16])."""
     return isinstance(name, str) and bool(_NAME_RE.match(name))
