@@ -115,3 +115,30 @@ def test_positions_in_the_take_off_frame_and_the_actuators():
     assert (row["x_m"], row["y_m"]) == (0.5, 0.0) and row["height_m"] == pytest.approx(0.5)
     assert row["yaw_rel_rad"] == pytest.approx(wrap_angle(6.0)) and abs(row["yaw_rel_rad"]) < math.pi
     assert takeoff_origin([]) == (0.0, 0.0, 0.0)
+
+
+def test_px4_says_quotes_warnings_since_a_time_and_joins_chunks():
+    """What an abort quotes: PX4's STATUSTEXTs at warning severity or worse since the given time, a 50-character
+    chunk joined to its continuation, each text once; information lines and older warnings are left out."""
+    from tricopter_gcs.flight.telemetry import px4_says
+
+    first = "Arming denied: Resolve system health failures firs"
+    assert len(first) == 50
+    ev = [{"kind": "statustext", "t_s": 1.0, "severity": 2, "text": "Failsafe: old news"},
+          {"kind": "statustext", "t_s": 5.0, "severity": 6, "text": "Armed by external command"},
+          {"kind": "statustext", "t_s": 5.1, "severity": 2, "text": first},
+          {"kind": "statustext", "t_s": 5.1, "severity": 2, "text": "t\t"},
+          {"kind": "mode", "t_s": 5.2, "text": "not a statustext"},
+          {"kind": "statustext", "t_s": 5.3, "severity": 4, "text": "Preflight Fail: height estimate not stable"},
+          {"kind": "statustext", "t_s": 5.4, "severity": 2, "text": first},
+          {"kind": "statustext", "t_s": 5.4, "severity": 2, "text": "t\t"}]
+    assert px4_says(ev, 4.0) == ["Arming denied: Resolve system health failures first",
+                                 "Preflight Fail: height estimate not stable"]
+    assert px4_says(ev, 0.0)[0] == "Failsafe: old news"
+    assert px4_says(ev, 6.0) == []
+    assert px4_says(ev, 4.0, max_severity=3) == ["Arming denied: Resolve system health failures first"]
+    # an information line between a full chunk and the next warning breaks the join
+    ev2 = [{"kind": "statustext", "t_s": 1.0, "severity": 3, "text": "x" * 50},
+           {"kind": "statustext", "t_s": 1.1, "severity": 6, "text": "info"},
+           {"kind": "statustext", "t_s": 1.2, "severity": 3, "text": "second"}]
+    assert px4_says(ev2, 0.0) == ["x" * 50, "second"]

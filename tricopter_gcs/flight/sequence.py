@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Callable
 
 from tricopter_gcs.flight import gates as G
@@ -19,7 +20,7 @@ from tricopter_gcs.flight.mavsdk_session import CommandRefused, MavsdkSession
 from tricopter_gcs.flight.metrics import SegmentRecord
 from tricopter_gcs.flight.plan import Plan, Segment
 from tricopter_gcs.flight.run_types import RunResult
-from tricopter_gcs.flight.telemetry import takeoff_origin, wrap_angle
+from tricopter_gcs.flight.telemetry import px4_says, takeoff_origin, wrap_angle
 from tricopter_gcs.px4.modes import LandedState, MainMode, SubMode
 
 __all__ = ["Flight", "Stop", "segment_target", "SETPOINT_TIMEOUT_S"]
@@ -38,6 +39,9 @@ OFFBOARD_PRESTREAM_S = 0.3
 COMMAND_RETRY_WALL_S = 1.0
 #: autopilot seconds on the ground, still armed, before the vehicle is disarmed (when COM_DISARM_LAND does not)
 DISARM_ON_GROUND_S = 4.0
+#: an abort quotes PX4's warnings of this many seconds before it (autopilot time), read for this long (wall)
+PX4_WORDS_WINDOW_S = 3.0
+PX4_WORDS_WAIT_S = 0.3
 #: pump period of the flight loops, wall seconds
 _PUMP_S = 0.05
 
@@ -128,6 +132,7 @@ class Flight:
             r.exit_code, r.status = EXIT_PASS, "completed"
         except Stop as stop:
             b = stop.args[0]
+            b = self._with_px4_words(b)
             r.abort = {"reason": b.reason, "text": b.text, "value": b.value, "limit": b.limit, "t_s": self.tel.now,
                        "segment": self.segment_label, "action": self.plan.envelope.abort_action}
             self._event("abort", **r.abort)
@@ -136,6 +141,16 @@ class Flight:
                 r.message = b.text
                 return
             self._abort(b)
+
+    def _with_px4_words(self, b: Breach) -> Breach:
+        """The breach with what PX4 said about it: its warnings of the last seconds (a refusal's STATUSTEXT
+        arrives beside the command's ACK, so the queue is read for a moment first)."""
+        self.session.pump(PX4_WORDS_WAIT_S)
+        now = self.tel.now
+        said = px4_says(self.r.events, (now if now is not None else 0.0) - PX4_WORDS_WINDOW_S) if now is not None else []
+        if not said:
+            return b
+        return replace(b, text=b.text + "; PX4: " + "; ".join(f"'{t}'" for t in said))
 
     def _px4_takeoff_first(self) -> bool:
         first = self.plan.segments[0]

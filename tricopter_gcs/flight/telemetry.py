@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -39,6 +39,10 @@ _ORIGIN_POSITIONS, _ORIGIN_ROWS = 10, 400
 def wrap_angle(a: float) -> float:
     """``a`` in [-pi, pi)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+#: MAVLink STATUSTEXT.text holds 50 characters; PX4 sends a longer text in chunks of this length
+STATUSTEXT_CHUNK = 50
 
 
 @dataclass(frozen=True)
@@ -238,3 +242,28 @@ class TelemetryTracker:
         if not all(vals):
             return float("nan")
         return (max(vals) - 1000) / 1000.0
+
+
+#: MAV_SEVERITY_WARNING: PX4's STATUSTEXTs at this severity or worse say why it refused or left something
+WARNING_SEVERITY = 4
+
+
+def px4_says(events: Iterable[Mapping[str, Any]], since_s: float, max_severity: int = WARNING_SEVERITY) -> list[str]:
+    """PX4's own words since ``since_s`` (autopilot time): the STATUSTEXTs of the events at ``max_severity`` or
+    worse, in order, each once. PX4 splits a long text into 50-character chunks (``Arming denied: Resolve system
+    health failures firs`` + ``t``): a chunk that follows a full one is joined to it."""
+    texts: list[str] = []
+    full = False
+    for e in events:
+        if e.get("kind") != "statustext" or e.get("t_s") is None or e["t_s"] < since_s:
+            continue
+        if int(e.get("severity", 6)) > max_severity:
+            full = False
+            continue
+        text = str(e.get("text", "")).strip()
+        if full and texts:
+            texts[-1] += text
+        elif text:
+            texts.append(text)
+        full = len(str(e.get("text", ""))) >= STATUSTEXT_CHUNK
+    return list(dict.fromkeys(texts))
