@@ -158,9 +158,55 @@ def module_instance():
 #   A test that takes an instance without being marked fails (_loop_marker_guard below), so the rule cannot
 #   silently miss one. `python -m pytest -m "not loop"` is the fast tier.
 # px4: needs real PX4 SITL (marked explicitly in the module, pytestmark); every px4 test is a loop test.
-# xdist: the px4 tests share one xdist_group, so that one real PX4 runs at a time (whichever worker has the
-#   group); a module with a module-scoped fixture of its own (a loop or a flight shared by its tests) is
-#   one group too, so that the fixture runs once, not once per worker. `--dist loadgroup` (pyproject).
+# xdist: each px4 module is one xdist_group, so that real PX4 runs in several lanes at once (PX4 SITL at real
+#   time needs little CPU: the wall time is the flights'); a module with a module-scoped fixture of its own
+#   (a loop or a flight shared by its tests) is one group too, so that the fixture runs once, not once per
+#   worker. `--dist loadgroup` (pyproject).
+# long: tests beyond CI's 10-minute budget on 2 cores (docs/testing.md, "Tiers"), deselected by the README's
+#   command (addopts `-m "not long"`) and run with `python -m pytest -m long` (or `-m ""` for everything).
+#   Each covers a case a shorter test of the default tier also covers in part (the same gate, abort, link or
+#   PX4 path): longer plans, more fault kinds, slower links, more repetitions, the cluster.
+#   tests/test_architecture.py fails when an entry names no test, so the list cannot rot.
+LONG = (
+    # real PX4: the longer plan, more faults, the 57600-baud boot, the two-flight journey (a known failure)
+    "tests/flight/test_hover_px4.py::test_acceptance_plan_on_real_px4",
+    "tests/flight/test_hover_px4.py::test_fault_on_real_px4",
+    "tests/flight/test_hover_px4.py::test_telemetry_loss_on_real_px4",
+    "tests/link/test_serial_px4.py::test_params_pull_and_push_over_one_serial_port[boot57600]",
+    "tests/link/test_serial_px4.py::test_paper_plan_over_one_serial_port[boot57600]",
+    "tests/loop/test_journey_px4.py::test_the_fitted_file_flies_with_the_model_agreeing",
+    # the reference vehicle: the longer plan, more abort kinds (flow dropout, telemetry loss, link lost and
+    # SIGTERM stay in the default tier), more gate refusals
+    "tests/flight/test_hover_plans.py::test_acceptance_plan_passes_and_agrees_with_ground_truth",
+    "tests/flight/test_hover_aborts.py::test_disarm_abort_lands_above_its_height",
+    "tests/flight/test_hover_aborts.py::test_disarm_abort_kills_the_motors_below_its_height",
+    "tests/flight/test_hover_aborts.py::test_time_limit_aborts_holds_then_lands",
+    "tests/flight/test_hover_aborts.py::test_low_battery_aborts_and_lands",
+    "tests/flight/test_hover_aborts.py::test_stuck_tilt_servo_trips_the_yaw_rate_limit",
+    "tests/flight/test_hover_aborts.py::test_range_dropout_aborts_and_lands",
+    "tests/flight/test_hover_aborts.py::test_motor_failure_aborts_and_lands",
+    "tests/flight/test_hover_aborts.py::test_wind_pushes_the_vehicle_out_of_the_box",
+    "tests/flight/test_hover_gates.py::test_no_flow_refuses",
+    "tests/flight/test_hover_link_none.py::test_link_url_none_skips_the_parameter_gate_and_says_what_the_gates_wait_for",
+    # repetitions: 1000 fuzzed logs, 20 connects in junk, slow parameter faults
+    "tests/analysis/test_report_robustness.py::test_fuzz_1000_seeded_mutations_no_traceback",
+    "tests/link/test_connect_junk.py::test_20_connects_with_3_s_of_junk_at_the_ground_station_port_none_fails",
+    "tests/link/test_params_protocol.py::test_vehicle_that_stops_taking_new_parameters_is_rolled_back",
+    "tests/link/test_cli_params_verbs.py::test_diff_changed_only_lists_what_a_push_would_change",
+    "tests/link/test_cli_params_verbs.py::test_set_bad_input_sends_nothing",
+    # the Dask cluster (an optional extra), the tuner's reproduction, the kernel cache in a fresh subprocess
+    "tests/model/test_cluster_monte_carlo.py",
+    "tests/model/test_cluster_seams.py::test_local_cluster_of_two_workers_gives_the_local_results",
+    "tests/analysis/test_cluster_report.py::test_batch_report_on_a_local_dask_cluster_equals_the_local_batch",
+    "tests/model/test_control_sim.py::test_committed_tuned_gains_are_what_tune_produces",
+    "tests/bridge/test_kernel_cache.py::test_cli_subprocess_caches_kernels_in_the_user_cache_not_the_package",
+)
+
+
+def _is_long(nodeid: str) -> bool:
+    return any(nodeid == k or nodeid.startswith(k + "[") or nodeid.startswith(k + "::") for k in LONG)
+
+
 LOOP_HARNESSES = ("harness.hover_harness", "harness.px4_harness", "harness.vehicle_loop", "harness.report_flight")
 INSTANCE_FIXTURES = ("loop_instance", "module_instance")
 
@@ -191,6 +237,8 @@ def pytest_collection_modifyitems(config, items):
     loop_dir = Path(__file__).resolve().parent / "loop"
     harness_modules: dict[str, bool] = {}
     for item in items:
+        if _is_long(item.nodeid):
+            item.add_marker(pytest.mark.long)
         mod = getattr(item, "module", None)
         if mod is None:
             continue
@@ -201,7 +249,7 @@ def pytest_collection_modifyitems(config, items):
                 or any(f in item.fixturenames for f in INSTANCE_FIXTURES)):
             item.add_marker(pytest.mark.loop)
         if is_px4:
-            item.add_marker(pytest.mark.xdist_group("px4"))
+            item.add_marker(pytest.mark.xdist_group(f"px4:{item.module.__name__}"))
         elif _has_own_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
 

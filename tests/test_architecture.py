@@ -219,3 +219,23 @@ def test_each_px4_fact_is_defined_once(repo):
     files = [p for d in ("tricopter_gcs", "sitl_bridge", "tests/harness") for p in sorted((repo / d).rglob("*.py"))]
     found = _second_definitions({p.relative_to(repo).as_posix(): p.read_text() for p in files})
     assert not found, "use the owner module (see _FACTS): " + "; ".join(found)
+
+
+def test_every_long_tier_entry_names_a_test():
+    """The long tier (tests/conftest.py LONG) names existing test files and functions: a renamed test would
+    otherwise silently move back into the default tier or out of both."""
+    import re
+
+    from conftest import LONG
+
+    missing = []
+    for entry in LONG:
+        path, _, rest = entry.partition("::")
+        f = REPO / path
+        if not f.is_file():
+            missing.append(entry)
+            continue
+        name = re.split(r"[\[:]", rest, maxsplit=1)[0] if rest else ""
+        if name and not re.search(rf"^def {re.escape(name)}\(", f.read_text(), re.M):
+            missing.append(entry)
+    assert not missing, missing
