@@ -168,15 +168,19 @@ def module_instance():
 #   PX4 path): longer plans, more fault kinds, slower links, more repetitions, the cluster.
 #   tests/test_architecture.py fails when an entry names no test, so the list cannot rot.
 LONG = (
-    # real PX4: the longer plan, more faults, the 57600-baud boot, the two-flight journey (a known failure)
+    # real PX4: the longer plan, more faults, the serial links (the router's serial port is tested on the
+    # reference vehicle in the default tier), the two-flight journey (a known failure)
     "tests/flight/test_hover_px4.py::test_acceptance_plan_on_real_px4",
     "tests/flight/test_hover_px4.py::test_fault_on_real_px4",
     "tests/flight/test_hover_px4.py::test_telemetry_loss_on_real_px4",
-    "tests/link/test_serial_px4.py::test_params_pull_and_push_over_one_serial_port[boot57600]",
-    "tests/link/test_serial_px4.py::test_paper_plan_over_one_serial_port[boot57600]",
+    "tests/link/test_serial_px4.py",
     "tests/loop/test_journey_px4.py::test_the_fitted_file_flies_with_the_model_agreeing",
-    # the reference vehicle: the longer plan, more abort kinds (flow dropout, telemetry loss, link lost and
-    # SIGTERM stay in the default tier), more gate refusals
+    # real PX4 against the reference vehicle, flown on both (the default tier flies each on its own); the
+    # outputs' push on real PX4 (the generated files' PWM_MAIN_FUNCn = 0 rows are checked by default)
+    "tests/loop/test_px4_differential.py",
+    "tests/loop/test_px4_outputs_disabled.py",
+    # the reference vehicle: the longer plan, more abort kinds (flow dropout and SIGTERM stay in the default
+    # tier), more gate refusals
     "tests/flight/test_hover_plans.py::test_acceptance_plan_passes_and_agrees_with_ground_truth",
     "tests/flight/test_hover_aborts.py::test_disarm_abort_lands_above_its_height",
     "tests/flight/test_hover_aborts.py::test_disarm_abort_kills_the_motors_below_its_height",
@@ -186,17 +190,22 @@ LONG = (
     "tests/flight/test_hover_aborts.py::test_range_dropout_aborts_and_lands",
     "tests/flight/test_hover_aborts.py::test_motor_failure_aborts_and_lands",
     "tests/flight/test_hover_aborts.py::test_wind_pushes_the_vehicle_out_of_the_box",
+    "tests/flight/test_hover_aborts.py::test_telemetry_loss_aborts_and_lands_when_the_link_returns",
+    "tests/flight/test_hover_aborts.py::test_link_lost_for_good_exits_5_and_says_so",
     "tests/flight/test_hover_gates.py::test_no_flow_refuses",
     "tests/flight/test_hover_link_none.py::test_link_url_none_skips_the_parameter_gate_and_says_what_the_gates_wait_for",
     # repetitions: 1000 fuzzed logs, 20 connects in junk, slow parameter faults
     "tests/analysis/test_report_robustness.py::test_fuzz_1000_seeded_mutations_no_traceback",
     "tests/link/test_connect_junk.py::test_20_connects_with_3_s_of_junk_at_the_ground_station_port_none_fails",
     "tests/link/test_params_protocol.py::test_vehicle_that_stops_taking_new_parameters_is_rolled_back",
+    "tests/link/test_params_cli.py::test_verification_failure_exit_1_and_rolled_back",
     "tests/link/test_cli_params_verbs.py::test_diff_changed_only_lists_what_a_push_would_change",
     "tests/link/test_cli_params_verbs.py::test_set_bad_input_sends_nothing",
+    "tests/link/test_push_unknown_names.py::test_only_a_misspelt_name_is_not_nothing_to_do",
+    "tests/loop/test_vehicle_up_cli.py::test_generated_px4_configuration_flies_in_the_loop",
     # the Dask cluster (an optional extra), the tuner's reproduction, the kernel cache in a fresh subprocess
     "tests/model/test_cluster_monte_carlo.py",
-    "tests/model/test_cluster_seams.py::test_local_cluster_of_two_workers_gives_the_local_results",
+    "tests/model/test_cluster_seams.py",
     "tests/analysis/test_cluster_report.py::test_batch_report_on_a_local_dask_cluster_equals_the_local_batch",
     "tests/model/test_control_sim.py::test_committed_tuned_gains_are_what_tune_produces",
     "tests/bridge/test_kernel_cache.py::test_cli_subprocess_caches_kernels_in_the_user_cache_not_the_package",
