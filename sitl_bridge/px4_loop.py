@@ -23,6 +23,11 @@ from sitl_bridge.px4_process import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_u
                                      gcs_claim_url, gcs_url, simulator_port, wait_ready, wait_saved)
 from tricopter_gcs.errors import InputError, LinkError
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["Px4LoopConfig", "Px4Loop", "default_configuration"]
 
 BRIDGE_START_TIMEOUT_S = 60.0
@@ -166,7 +171,7 @@ class Px4Loop:
             self.px4.stop()
 
     # -------------------------------------------------------------------- configuration
-    def _push(self, link: Any, desired: Any, what: str) -> Any:
+    def _push(self, link: MavLink, desired: Any, what: str) -> Any:
         from tricopter_gcs.link.param_push import push
         from tricopter_gcs.px4.metadata import param_table
 
@@ -179,7 +184,7 @@ class Px4Loop:
             raise LinkError(f"{what}: parameter push ended '{rep.status}' (failed: {', '.join(rep.failed)})")
         return rep
 
-    def _desired(self, link: Any) -> Any:
+    def _desired(self, link: MavLink) -> Any:
         from tricopter_gcs.io import read_text, write_text_atomic
         from tricopter_gcs.link.vehicle_info import vehicle_info
         from tricopter_gcs.px4.param_file import parse_param_text
@@ -203,7 +208,7 @@ class Px4Loop:
         return desired
 
     # -------------------------------------------------------------------- the whole start
-    def _store(self, link: Any, desired: Any, names: Any, what: str) -> None:
+    def _store(self, link: MavLink, desired: Any, names: Any, what: str) -> None:
         """Ask PX4 to store its parameters and wait until ``parameters.bson`` holds ``names`` at their desired
         values, so that the SIGKILL that stops this boot cannot lose them."""
         from tricopter_gcs.link.commands import store_parameters

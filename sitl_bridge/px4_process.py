@@ -35,6 +35,11 @@ from typing import Any, Callable
 from tricopter_gcs.errors import InputError, LinkError
 from tricopter_gcs.link.commands import DEFAULT_ORIGIN
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["Px4Build", "find_px4_build", "Px4Process", "gcs_port", "api_port", "simulator_port",
            "gcs_claim_url", "gcs_url", "api_url", "claim_api_link", "wait_ready", "ReadyState", "DEFAULT_AIRFRAME",
            "DEFAULT_ORIGIN", "PX4_SITL_ENV", "read_parameters_bson", "unsaved", "wait_saved"]
@@ -329,7 +334,7 @@ class ReadyState:
         return ", ".join(out) or "nothing"
 
 
-def wait_ready(link: Any, timeout_vehicle_s: float = 90.0, wall_timeout_s: float = 300.0,
+def wait_ready(link: MavLink, timeout_vehicle_s: float = 90.0, wall_timeout_s: float = 300.0,
                on_text: Callable[[str], None] | None = None) -> ReadyState:
     """Read SYS_STATUS and ESTIMATOR_STATUS until PX4's pre-arm checks pass and EKF2 has a relative horizontal
     position from flow aiding (not constant-position mode). Timeouts in vehicle time (and a wall guard)."""

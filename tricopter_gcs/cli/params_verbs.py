@@ -16,6 +16,11 @@ from typing import Any, Callable
 from tricopter_gcs.cli.main import emit_json
 from tricopter_gcs.errors import InputError
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["register", "parse_assignments", "typed_value"]
 
 
@@ -133,7 +138,7 @@ def run_set(args: argparse.Namespace) -> int:
     assignments = parse_assignments(args.pairs)  # bad input: exit 2 before connecting
     opts = _opts(args)
 
-    def desired(link: Any) -> ParamSet:
+    def desired(link: MavLink) -> ParamSet:
         names = [n for n, _ in assignments]
         current, absent = read_params(link, names, opts, probe=True, what="types")
         if absent:

@@ -11,6 +11,11 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["LOG_APPEAR_TIMEOUT_S", "log_keys", "fetch_flight_log"]
 
 #: wall seconds to wait after disarm for the flight's log to be listed (and its size to hold still)
@@ -20,7 +25,7 @@ _LIST_PERIOD_S = 0.5
 LogKey = tuple[int, int]   # (time_utc_s, size_bytes)
 
 
-def log_keys(link: Any) -> set[LogKey]:
+def log_keys(link: MavLink) -> set[LogKey]:
     """(time, size) of every log on the vehicle."""
     from tricopter_gcs.link.log_download import list_logs
 

@@ -26,6 +26,11 @@ from tricopter_gcs.px4.modes import MODES as PX4_MODES
 from tricopter_gcs.px4.modes import decode_custom_mode as decode_px4_mode
 from tricopter_gcs.px4.modes import mode_name as px4_mode_name
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = [
     "MAV_RESULT", "CommandResult", "command_long", "set_mode", "arm", "disarm", "set_global_origin",
     "decode_px4_mode", "px4_mode_name", "vehicle_time_s", "PX4_MODES", "DEFAULT_ORIGIN",
@@ -72,7 +77,7 @@ def vehicle_time_s(m: Any) -> float | None:
     return None
 
 
-def command_long(link: Any, command: int, *params: float, timeout_s: float = 3.0, retries: int = 2,
+def command_long(link: MavLink, command: int, *params: float, timeout_s: float = 3.0, retries: int = 2,
                  on_message: Callable[[Any], None] | None = None) -> CommandResult:
     """Send COMMAND_LONG and wait for its COMMAND_ACK (re-sent with ``confirmation`` + 1 up to ``retries``
     times, as MAVLink's command protocol says). Messages seen meanwhile go to ``on_message``."""
@@ -102,7 +107,7 @@ def command_long(link: Any, command: int, *params: float, timeout_s: float = 3.0
     return CommandResult(command, None, last_t)
 
 
-def store_parameters(link: Any, **kw: Any) -> CommandResult:
+def store_parameters(link: MavLink, **kw: Any) -> CommandResult:
     """MAV_CMD_PREFLIGHT_STORAGE, param1 1 (write parameters to storage), as QGroundControl sends it.
 
     PX4 v1.16 acknowledges it before the write: Commander answers ACCEPTED and hands the save to its worker
@@ -111,7 +116,7 @@ def store_parameters(link: Any, **kw: Any) -> CommandResult:
     return command_long(link, MAV_CMD_PREFLIGHT_STORAGE, 1.0, **kw)
 
 
-def reboot_and_wait(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS) -> float:
+def reboot_and_wait(link: MavLink, opts: ProtocolOptions = DEFAULT_OPTIONS) -> float:
     """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN(1); wait for the ACK, the heartbeat to stop and to come back (within
     ``opts.reboot_timeout_s``). Returns the seconds until the vehicle was back. LinkError on timeout or a
     refused reboot."""
@@ -135,7 +140,7 @@ def reboot_and_wait(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS) -> float
     raise LinkError(f"{link.url}: vehicle did not {what} within {opts.reboot_timeout_s:g} s after the reboot command")
 
 
-def set_mode(link: Any, mode: str, **kw: Any) -> CommandResult:
+def set_mode(link: MavLink, mode: str, **kw: Any) -> CommandResult:
     """Switch PX4 to ``mode`` (a key of :data:`PX4_MODES`)."""
     try:
         main, sub = PX4_MODES[mode.upper()]
@@ -144,11 +149,11 @@ def set_mode(link: Any, mode: str, **kw: Any) -> CommandResult:
     return command_long(link, MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub), **kw)
 
 
-def arm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
+def arm(link: MavLink, force: bool = False, **kw: Any) -> CommandResult:
     return command_long(link, MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0 if force else 0.0, **kw)
 
 
-def disarm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
+def disarm(link: MavLink, force: bool = False, **kw: Any) -> CommandResult:
     return command_long(link, MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0, **kw)
 
 
@@ -156,7 +161,7 @@ def disarm(link: Any, force: bool = False, **kw: Any) -> CommandResult:
 SETTLED_EPH_M = 1.0
 
 
-def wait_position_settled(link: Any, max_eph_m: float = SETTLED_EPH_M, hold_s: float = 0.5,
+def wait_position_settled(link: MavLink, max_eph_m: float = SETTLED_EPH_M, hold_s: float = 0.5,
                           timeout_s: float = 30.0, wall_timeout_s: float | None = None) -> float | None:
     """Wait until the vehicle's ESTIMATOR_STATUS reports a horizontal position accuracy below ``max_eph_m``
     for ``hold_s`` of vehicle time; returns that accuracy (m), or None after ``timeout_s`` of vehicle time.
@@ -188,7 +193,7 @@ def wait_position_settled(link: Any, max_eph_m: float = SETTLED_EPH_M, hold_s: f
     return None
 
 
-def set_global_origin(link: Any, lat_deg: float, lon_deg: float, alt_m: float, timeout_s: float = 60.0,
+def set_global_origin(link: MavLink, lat_deg: float, lon_deg: float, alt_m: float, timeout_s: float = 60.0,
                       wall_timeout_s: float | None = None) -> bool:
     """Send SET_GPS_GLOBAL_ORIGIN (every 0.5 s of vehicle time) until the vehicle reports GPS_GLOBAL_ORIGIN
     with it (PX4 answers once EKF2 has taken the origin, which needs an initialised filter); True when it did

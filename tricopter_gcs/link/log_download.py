@@ -26,6 +26,11 @@ from typing import Any, Callable
 from tricopter_gcs.errors import LinkError, VerificationError
 from tricopter_gcs.io import write_bytes_atomic
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["LogEntry", "DownloadResult", "list_logs", "download_log", "erase_logs", "LOG_DATA_CHUNK"]
 
 log = logging.getLogger(__name__)
@@ -61,11 +66,11 @@ class DownloadResult:
         return self.size_bytes / self.duration_s if self.duration_s > 0 else float("inf")
 
 
-def _targets(link: Any) -> dict[str, int]:
+def _targets(link: MavLink) -> dict[str, int]:
     return dict(target_system=link.target_system, target_component=link.target_component)
 
 
-def list_logs(link: Any, timeout_s: float = LIST_TIMEOUT_S, retries: int = 3) -> list[LogEntry]:
+def list_logs(link: MavLink, timeout_s: float = LIST_TIMEOUT_S, retries: int = 3) -> list[LogEntry]:
     """All logs on the vehicle (empty list if it has none). LinkError if it never answers."""
     for attempt in range(retries):
         link.send("LOG_REQUEST_LIST", start=0, end=0xFFFF, **_targets(link))
@@ -88,7 +93,7 @@ def list_logs(link: Any, timeout_s: float = LIST_TIMEOUT_S, retries: int = 3) ->
     raise LinkError(f"{getattr(link, 'url', 'link')}: no complete LOG_ENTRY list within {retries} x {timeout_s:g} s")
 
 
-def erase_logs(link: Any) -> None:
+def erase_logs(link: MavLink) -> None:
     link.send("LOG_ERASE", **_targets(link))
 
 
@@ -131,7 +136,7 @@ def remove_partial(partial_path: str | Path) -> None:
             pass
 
 
-def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: float | None = None,
+def download_log(link: MavLink, entry: LogEntry, path: str | Path, *, timeout_s: float | None = None,
                  stall_timeout_s: float = STALL_TIMEOUT_S, chunk_timeout_s: float = CHUNK_TIMEOUT_S,
                  progress: Callable[[int, int], None] | None = None,
                  partial_path: str | Path | None = None) -> DownloadResult:
@@ -159,7 +164,7 @@ def download_log(link: Any, entry: LogEntry, path: str | Path, *, timeout_s: flo
         raise
 
 
-def _download(link: Any, entry: LogEntry, path: str | Path, size: int, n_chunks: int, buf: bytearray,
+def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chunks: int, buf: bytearray,
               have: bytearray, missing: int, n_have_bytes: list, timeout_s: float | None, stall_timeout_s: float,
               chunk_timeout_s: float, progress: Callable[[int, int], None] | None,
               partial_path: str | Path | None) -> DownloadResult:

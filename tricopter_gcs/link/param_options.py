@@ -9,6 +9,11 @@ from typing import Any, Callable
 
 from tricopter_gcs.errors import LinkError
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["ProtocolOptions", "DEFAULT_OPTIONS", "Interrupted", "Progress", "check_cancel", "check_link"]
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
@@ -78,7 +83,7 @@ def check_cancel(opts: ProtocolOptions) -> None:
             raise Interrupted(why[0] if isinstance(why, (tuple, list)) else why)
 
 
-def check_link(link: Any, opts: ProtocolOptions, what: str) -> None:
+def check_link(link: MavLink, opts: ProtocolOptions, what: str) -> None:
     """:func:`check_cancel`, then LinkError when nothing came from the vehicle for ``opts.link_timeout_s``."""
     check_cancel(opts)
     idle = time.monotonic() - link.last_rx_s

@@ -18,6 +18,11 @@ from tricopter_gcs.link.param_wire import param_from_msg, param_id_str, param_va
 from tricopter_gcs.link.request_window import RequestWindow
 from tricopter_gcs.px4.params import PX4Param, ParamSet
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["PullReport", "pull", "read_params", "HASH_CHECK_NAME"]
 
 HASH_CHECK_NAME = "_HASH_CHECK"
@@ -39,7 +44,7 @@ class PullReport:
                 "n_rerequested": self.n_rerequested, "duration_s": round(self.duration_s, 3)}
 
 
-def pull(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS, progress: Progress | None = None) -> PullReport:
+def pull(link: MavLink, opts: ProtocolOptions = DEFAULT_OPTIONS, progress: Progress | None = None) -> PullReport:
     """Every parameter: PARAM_REQUEST_LIST, then PARAM_REQUEST_READ by index for each one missing, until the
     set is complete (LinkError when it cannot be completed or the vehicle never answers)."""
     t0 = time.monotonic()
@@ -122,7 +127,7 @@ def pull(link: Any, opts: ProtocolOptions = DEFAULT_OPTIONS, progress: Progress 
                       n_requests, time.monotonic() - t0)
 
 
-def read_params(link: Any, names: Iterable[str], opts: ProtocolOptions = DEFAULT_OPTIONS,
+def read_params(link: MavLink, names: Iterable[str], opts: ProtocolOptions = DEFAULT_OPTIONS,
                 attempts: int | None = None, progress: Progress | None = None,
                 what: str = "read", probe: bool = False, known_clean: bool = False,
                 stats: dict | None = None) -> tuple[ParamSet, tuple[str, ...]]:

@@ -22,6 +22,11 @@ from tricopter_gcs.link.param_rollback import RollbackReport, rollback_transacti
 from tricopter_gcs.link.param_set import SetResult, set_and_verify, settled_mismatches
 from tricopter_gcs.px4.params import PX4Param, ParamSet, UploadPlan, plan_upload
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["push", "PushReport", "VehicleArmedError", "UnknownNamesError"]
 
 
@@ -100,7 +105,7 @@ class PushReport:
 
 
 def push(
-    link: Any,
+    link: MavLink,
     desired: Mapping[str, PX4Param],
     *,
     backup: Callable[[ParamSet], Any] | None = None,
@@ -157,7 +162,7 @@ def push(
     return tx.rolled_back(cause)
 
 
-def _plan(link: Any, want: ParamSet, opts: ProtocolOptions, progress: Progress | None,
+def _plan(link: MavLink, want: ParamSet, opts: ProtocolOptions, progress: Progress | None,
           reboot_required: Callable[[str], bool] | Iterable[str], known_name: Callable[[str], bool] | None,
           skip_unknown: bool, warnings: list[str]) -> tuple[UploadPlan, bool]:
     """Read the vehicle's values of ``want`` and plan the upload: (the plan, whether the link lost nothing while
@@ -201,7 +206,7 @@ class _Push:
     """The state of one push after its plan: what was touched (``order``, before each PARAM_SET goes out, so
     that an interruption anywhere rolls back all of it), the backup values, the stages, and the report."""
 
-    def __init__(self, link: Any, plan: UploadPlan, opts: ProtocolOptions, progress: Progress | None,
+    def __init__(self, link: MavLink, plan: UploadPlan, opts: ProtocolOptions, progress: Progress | None,
                  backup: Callable[[ParamSet], Any] | None, reboot_required: Callable[[str], bool] | Iterable[str],
                  warnings: list[str], t0: float) -> None:
         self.link, self.plan, self.opts, self.progress = link, plan, opts, progress

@@ -18,6 +18,11 @@ from tricopter_gcs.link.param_pull import read_params
 from tricopter_gcs.link.param_set import set_and_verify, settled_read_back
 from tricopter_gcs.px4.params import PX4Param
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["RollbackReport", "rollback", "rollback_transaction", "ROLLBACK_SILENT_S"]
 
 #: a rollback round that failed with nothing from the vehicle for this long is repeated (the link is down)
@@ -40,7 +45,7 @@ class RollbackReport:
         return {"ok": self.ok, "restored": list(self.restored), "gone": list(self.gone), "failed": list(self.failed)}
 
 
-def rollback(link: Any, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
+def rollback(link: MavLink, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
              opts: ProtocolOptions, progress: Progress | None) -> RollbackReport:
     """Set every touched parameter back (latest stage first), verify the echoes, then settle and read back."""
     targets = [backup[n] for n in order if n in backup]
@@ -77,7 +82,7 @@ def rollback(link: Any, backup: Mapping[str, PX4Param], order: list[str], appear
     return RollbackReport(tuple(n for n in order if n in restored), tuple(gone), tuple(failed))
 
 
-def rollback_transaction(link: Any, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
+def rollback_transaction(link: MavLink, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
                          opts: ProtocolOptions,
                          progress: Progress | None) -> tuple[RollbackReport, str | None, bool]:
     """:func:`rollback` until every name is back, or until the vehicle has said nothing at all for

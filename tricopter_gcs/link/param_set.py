@@ -19,6 +19,11 @@ from tricopter_gcs.link.request_window import RequestWindow, link_timing
 from tricopter_gcs.px4.param_codec import encode_bits
 from tricopter_gcs.px4.params import PX4Param
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["SetResult", "set_and_verify", "settle", "settled_read_back", "settled_mismatches"]
 
 
@@ -36,7 +41,7 @@ class SetResult:
     n_retries: int = 0
 
 
-def set_and_verify(link: Any, targets: list[PX4Param], opts: ProtocolOptions, attempts: int, what: str,
+def set_and_verify(link: MavLink, targets: list[PX4Param], opts: ProtocolOptions, attempts: int, what: str,
                    progress: Progress | None, stop_on_failure: bool) -> SetResult:
     """PARAM_SET every target (in a :class:`~tricopter_gcs.link.request_window.RequestWindow`) until its echo
     carries the target's type and bytes; ``stop_on_failure``: send no further sets once one has failed."""
@@ -81,7 +86,7 @@ def set_and_verify(link: Any, targets: list[PX4Param], opts: ProtocolOptions, at
     return res
 
 
-def settle(link: Any, opts: ProtocolOptions) -> None:
+def settle(link: MavLink, opts: ProtocolOptions) -> None:
     """Let late frames arrive (and be discarded) for ``opts.settle_s``, longer on a link whose measured round
     trip says resends may still be queued (:meth:`LinkTiming.settle_s`)."""
     deadline = time.monotonic() + link_timing(link).settle_s(opts)
@@ -90,7 +95,7 @@ def settle(link: Any, opts: ProtocolOptions) -> None:
         link.recv(timeout_s=min(left, 0.05))
 
 
-def settled_read_back(link: Any, expected: Mapping[str, PX4Param], opts: ProtocolOptions,
+def settled_read_back(link: MavLink, expected: Mapping[str, PX4Param], opts: ProtocolOptions,
                       what: str) -> tuple[list[str], list[str]]:
     """Wait ``opts.settle_s`` for delayed sets, then read every name of ``expected`` once more: (the names whose
     value on the vehicle now differs, the names that did not answer)."""
@@ -102,7 +107,7 @@ def settled_read_back(link: Any, expected: Mapping[str, PX4Param], opts: Protoco
             [n for n in expected if n not in found])
 
 
-def settled_mismatches(link: Any, expected: Mapping[str, PX4Param], opts: ProtocolOptions = DEFAULT_OPTIONS,
+def settled_mismatches(link: MavLink, expected: Mapping[str, PX4Param], opts: ProtocolOptions = DEFAULT_OPTIONS,
                        what: str = "final read-back") -> list[str]:
     """Wait ``opts.settle_s`` for delayed sets, then read every name of ``expected`` once more: the names whose
     value on the vehicle now differs (a name that does not answer is not counted: its echo was verified)."""

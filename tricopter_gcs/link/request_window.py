@@ -36,6 +36,11 @@ from typing import Any, Callable, Hashable, Iterable
 
 from tricopter_gcs.link.param_options import Progress, ProtocolOptions, check_cancel, check_link
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["LinkTiming", "link_timing", "RequestWindow", "MAX_LINK_BACKOFF", "MAX_FIRST_BACKOFF"]
 
 #: the largest factor timeouts on a link grow by without a clean sample
@@ -128,7 +133,7 @@ class LinkTiming:
                 "samples": self.samples, "timeouts": self.timeouts}
 
 
-def link_timing(link: Any) -> LinkTiming:
+def link_timing(link: MavLink) -> LinkTiming:
     """The :class:`LinkTiming` of ``link`` (created on first use)."""
     t = getattr(link, "timing", None)
     if not isinstance(t, LinkTiming):
@@ -157,7 +162,7 @@ class RequestWindow:
     names (through ``unknown_key``) fail at once. After :meth:`run`: ``done``, ``failed``, ``unknown``, ``sent``,
     ``n_sent``, ``n_retries`` and :attr:`clean`."""
 
-    def __init__(self, link: Any, keys: Iterable[Hashable], send: Callable[[Hashable, int], None],
+    def __init__(self, link: MavLink, keys: Iterable[Hashable], send: Callable[[Hashable, int], None],
                  match: Callable[[Any], Hashable | None], attempts: int, opts: ProtocolOptions, what: str,
                  progress: Progress | None = None, stop_on_failure: bool = False,
                  unknown_key: Callable[[str], Hashable | None] | None = None, quick_absent: bool = False,

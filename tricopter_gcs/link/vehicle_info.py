@@ -5,6 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tricopter_gcs.link.protocol import MavLink
+
 __all__ = ["VehicleInfo", "vehicle_info", "vehicle_type_name"]
 
 
@@ -49,7 +54,7 @@ def vehicle_type_name(t: int) -> str:
     return _VEHICLE_TYPE_NAMES.get(int(t), "Generic")
 
 
-def vehicle_info(link: Any, timeout_s: float = 1.5) -> VehicleInfo:
+def vehicle_info(link: MavLink, timeout_s: float = 1.5) -> VehicleInfo:
     """Ids from the heartbeat and version/capabilities from AUTOPILOT_VERSION (None fields if silent)."""
     av = link.request_autopilot_version(timeout_s=timeout_s)
     return VehicleInfo(link.target_system, link.target_component, link.autopilot, link.vehicle_type,
