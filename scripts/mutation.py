@@ -159,7 +159,9 @@ def run_inner(name: str, sample: int = 1, survivors: bool = False) -> int:
         base,
         only_mutate=[path],
         pytest_add_cli_args_test_selection=selection,
-        pytest_add_cli_args=list(base.pytest_add_cli_args) + ["-o", f"timeout={int(mod.get('timeout_s', 30))}"],
+        # -n 0: in this process, whatever pyproject's addopts say (mutmut traces which tests reach a mutant in
+        # its stats run, which it cannot see in xdist workers)
+        pytest_add_cli_args=list(base.pytest_add_cli_args) + ["-n", "0", "-o", f"timeout={int(mod.get('timeout_s', 30))}"],
         mutants_dir=mdir,
         resolved_mutated_source_paths=[(REPO / mdir / p).resolve() for p in base.source_paths],
         log_file_path=str(mdir / "mutmut-debug.log"),
@@ -343,7 +345,7 @@ def run_decorated(name: str, mod: dict, selection: list[str]) -> list[dict]:
 
     def pytest_rc() -> int | None:
         try:
-            return subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+            return subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-n", "0",
                                    "-o", f"timeout={timeout}", *selection], cwd=work, env=env,
                                   capture_output=True, text=True, timeout=20 * timeout).returncode
         except subprocess.TimeoutExpired:

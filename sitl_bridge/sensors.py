@@ -27,6 +27,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from tricopter_gcs.px4.indoor import PX4FLOW_MIN_DISTANCE_M
+
 __all__ = [
     "SensorConfig",
     "EarthField",
@@ -93,7 +95,7 @@ class SensorConfig:
     home_alt_msl_m: float = 50.0
 
     #: PX4Flow-like flow sensor: usable distance range (m); quality 0 outside it
-    flow_min_distance_m: float = 0.3
+    flow_min_distance_m: float = PX4FLOW_MIN_DISTANCE_M
     flow_max_distance_m: float = 5.0
     #: Lidar-Lite-like range finder (PX4's ll40ls driver uses 0.05..25 m)
     range_min_m: float = 0.05

@@ -264,6 +264,23 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    """The whole suite (no paths given, as the README's command): compile the kernels once in the controller
+    before xdist starts its workers (harness/warm.py says why)."""
+    config = session.config
+    if hasattr(config, "workerinput") or config.args != [] and config.args != config.getini("testpaths"):
+        return
+    if config.option.collectonly:
+        return
+    from harness.warm import warm_kernels
+
+    line = warm_kernels()
+    tr = config.pluginmanager.get_plugin("terminalreporter")
+    if tr is not None:
+        tr.write_line(line)
+
+
+@pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item):  # before the fixtures are set up
     from harness import instances
 

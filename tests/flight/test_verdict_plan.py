@@ -532,3 +532,24 @@ def test_a_plan_text_without_a_source_is_named_plan_in_brackets():
         parse_plan(toml(envelope="box_half_m = 0.04"))
     assert str(ei.value) == "<plan>: envelope.box_half_m = 0.04: expected >= 0.05"
     assert parse_plan(toml()).source == "<plan>"
+
+
+@pytest.mark.parametrize("climb, warned", [(0.3, True), (0.6, True), (0.61, False), (1.0, False)])
+def test_a_take_off_that_keeps_the_flow_sensor_blind_is_warned_with_the_numbers(tmp_path, climb, warned):
+    """Issue 24: an offboard take-off that climbs through the PX4Flow's 0.3 m minimum distance for half PX4's
+    position-loss delay (COM_POS_FS_DELAY, 1 s) or longer is warned of, with the numbers; a faster one is not."""
+    p = load(tmp_path, toml(takeoff=f"height_m = 0.5\nclimb_m_s = {climb}"))
+    if not warned:
+        assert p.warnings == ()
+        return
+    (w,) = p.warnings
+    assert w.startswith(f"segment[1] takeoff: climb_m_s = {climb:g} keeps the flow sensor below its 0.3 m minimum "
+                        f"distance for {0.3 / climb:.2f} s, not under 0.5 s"), w
+    assert "COM_POS_FS_DELAY" in w and "more than 0.6 m/s" in w
+
+
+def test_px4_take_off_and_the_built_in_plans_are_not_warned(tmp_path):
+    assert load(tmp_path, toml(takeoff='height_m = 0.5\nclimb_m_s = 0.3\nmethod = "px4"')).warnings == ()
+    from tricopter_gcs.flight.plan import load_plan
+
+    assert load_plan("paper").warnings == () and load_plan("acceptance").warnings == ()

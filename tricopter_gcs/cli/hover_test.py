@@ -81,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     from tricopter_gcs.flight import HoverTest, RunOptions, load_plan, write_results
 
     plan = load_plan(args.plan)
+    for w in plan.warnings:
+        sys.stderr.write(f"hover-test: warning: {w}\n")
     if args.params is not None:
         from tricopter_gcs.io import read_text
 

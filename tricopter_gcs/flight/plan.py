@@ -25,6 +25,7 @@ from typing import Any, Mapping
 
 from tricopter_gcs.errors import InputError, cut
 from tricopter_gcs.model.schema import parse_toml
+from tricopter_gcs.px4.indoor import PX4_POS_FS_DELAY_S, PX4FLOW_MIN_DISTANCE_M
 
 __all__ = ["Plan", "Segment", "Envelope", "Gates", "Criteria", "parse_plan", "load_plan", "builtin_plan",
            "BUILTIN_PLANS", "SEGMENT_TYPES", "ABORT_ACTIONS", "SETPOINT_MODES"]
@@ -120,6 +121,7 @@ class Plan:
     params_file: str | None = None      # resolved path, or None (no parameter gate)
     setpoints: str = "offboard"
     setpoint_rate_hz: float = 10.0
+    warnings: tuple[str, ...] = ()      # what the plan may trip (flow_blind_warnings), said before the flight
 
     def setpoint_track(self) -> list[tuple[float, float, float, float]]:
         """(x, y, height, yaw_rad) target at the end of each segment, in the take-off frame."""
@@ -342,7 +344,28 @@ def parse_plan(text: str, source: str = "<plan>", base_dir: str | Path | None = 
     if plan.nominal_duration_s() > env.max_time_s:
         raise v.err("envelope.max_time_s", env.max_time_s,
                     f"shorter than the plan's nominal duration ({plan.nominal_duration_s():.1f} s)")
-    return plan
+    return replace(plan, warnings=flow_blind_warnings(plan))
+
+
+#: a take-off may keep the flow sensor blind for at most this fraction of PX4's position-loss delay
+FLOW_BLIND_FRACTION = 0.5
+
+
+def flow_blind_warnings(plan: Plan) -> tuple[str, ...]:
+    """Why an offboard take-off may trip PX4's estimator: climbing through the flow sensor's minimum distance
+    (no flow fused) for longer than half PX4's position-loss delay, with the numbers; empty when it cannot."""
+    first = plan.segments[0]
+    if first.type != "takeoff" or first.method != "offboard":
+        return ()
+    blind_s = min(PX4FLOW_MIN_DISTANCE_M, float(first.height_m)) / first.climb_m_s
+    limit_s = FLOW_BLIND_FRACTION * PX4_POS_FS_DELAY_S
+    if blind_s < limit_s:
+        return ()
+    return (f"segment[1] takeoff: climb_m_s = {first.climb_m_s:g} keeps the flow sensor below its "
+            f"{PX4FLOW_MIN_DISTANCE_M:g} m minimum distance for {blind_s:.2f} s, not under {limit_s:g} s (half PX4's "
+            f"position-loss delay COM_POS_FS_DELAY, {PX4_POS_FS_DELAY_S:g} s by default): PX4 may call the position "
+            f"lost and leave offboard; climb at more than {PX4FLOW_MIN_DISTANCE_M / limit_s:g} m/s (the built-in plans "
+            "climb at 1.0)",)
 
 
 def load_plan(spec: str | Path) -> Plan:

@@ -36,7 +36,13 @@ from dataclasses import dataclass
 
 from tricopter_gcs.px4.metadata import normalise_version
 
-__all__ = ["IndoorSetting", "indoor_flow_settings", "indoor_flow_params"]
+__all__ = ["IndoorSetting", "indoor_flow_settings", "indoor_flow_params", "PX4FLOW_MIN_DISTANCE_M",
+           "PX4_POS_FS_DELAY_S"]
+
+#: a PX4Flow's minimum distance (its lens focus): below it the flow quality is 0 and PX4 fuses no flow in the air
+PX4FLOW_MIN_DISTANCE_M = 0.3
+#: PX4 v1.16's COM_POS_FS_DELAY default: the position-loss failsafe acts this long after the estimate is lost
+PX4_POS_FS_DELAY_S = 1.0
 
 
 @dataclass(frozen=True)
