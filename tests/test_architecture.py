@@ -163,6 +163,8 @@ _FACTS = [
     ("MAV type / autopilot id", ("tricopter_gcs/px4/modes.py",),
      r"^[ \t]*(MAV_TYPE_TRICOPTER|MAV_AUTOPILOT_PX4|(MAV_)?MODE_FLAG_\w+|ARMED_FLAG)\s*=\s*\d"),
     ("output functions", ("tricopter_gcs/px4/output_map.py",), r"\(101,\s*102,\s*103|\b101\s*\+\s*i\b"),
+    ("MAVLink parameter and reboot facts", ("tricopter_gcs/px4/modes.py",),
+     r"^[ \t]*(HASH_CHECK_NAME|MAV_PARAM_TYPE_UINT32|(MAV_)?CMD_PREFLIGHT_REBOOT_SHUTDOWN)\s*=\s*[\"'\d]"),
     ("PX4 software version word", ("sitl_bridge/vehicle/telemetry.py",), r"\b0x011000FF\b"),
     ("CA_* values typed by hand", ("tricopter_gcs/px4/airframe.py", "tricopter_gcs/px4/output_map.py"),
      r"[\"']CA_SV_TL0_(MINA|MAXA|TD)[\"']\s*:\s*-?\d"),

@@ -24,12 +24,12 @@ from sitl_bridge.vehicle.estimator import Estimate
 from tricopter_gcs.px4.modes import (
     MAV_MODE_FLAG_AUTO_ENABLED, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_GUIDED_ENABLED,
     MAV_MODE_FLAG_MANUAL_INPUT_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, MAV_MODE_FLAG_STABILIZE_ENABLED, LandedState,
-    MainMode, SubMode, decode_custom_mode,
+    MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, MainMode, SubMode,
 )
 from tricopter_gcs.px4.modes import encode_custom_mode as custom_mode_of
 
 __all__ = [
-    "MainMode", "SubMode", "Commander", "Setpoint", "custom_mode_of", "decode_custom_mode",
+    "MainMode", "SubMode", "Commander", "Setpoint", "custom_mode_of",
     "MAV_RESULT_ACCEPTED", "MAV_RESULT_TEMPORARILY_REJECTED", "MAV_RESULT_DENIED", "MAV_RESULT_UNSUPPORTED",
     "MAV_RESULT_FAILED", "LandedState", "FORCE_MAGIC",
 ]
@@ -55,7 +55,7 @@ def _i(v: float) -> int:
 CMD_NAV_LAND = 21
 CMD_NAV_TAKEOFF = 22
 CMD_DO_SET_MODE = 176
-CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
+CMD_PREFLIGHT_REBOOT_SHUTDOWN = MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 CMD_COMPONENT_ARM_DISARM = 400
 CMD_INJECT_FAILURE = 420
 FAILURE_UNIT_SENSOR_OPTICAL_FLOW = 5

@@ -42,8 +42,7 @@ from tricopter_gcs.px4.params import PX4Param, ParamSet, ParamType
 
 __all__ = ["Outgoing", "PX4ParamServer", "DEPENDENT_GROUPS", "HASH_CHECK_NAME", "MAV_PARAM_TYPE_UINT32"]
 
-HASH_CHECK_NAME = "_HASH_CHECK"
-MAV_PARAM_TYPE_UINT32 = 5
+from tricopter_gcs.px4.modes import HASH_CHECK_NAME, MAV_PARAM_TYPE_UINT32  # noqa: E402 - re-exported
 MAV_SEVERITY_INFO = 6
 MAV_SEVERITY_ERROR = 3
 

@@ -56,7 +56,7 @@ from tricopter_gcs.errors import InputError
 from tricopter_gcs.io import write_text_atomic
 from tricopter_gcs.link.param_wire import ParamCodec, param_id_str, param_value_raw
 from tricopter_gcs.px4.param_file import QgcHeader, format_qgc_params, parse_qgc_params
-from tricopter_gcs.px4.modes import MAV_AUTOPILOT_PX4
+from tricopter_gcs.px4.modes import MAV_AUTOPILOT_PX4, MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 from tricopter_gcs.px4.params import PX4Param
 
 __all__ = ["ParamResponder", "LossyUdpProxy", "PX4_V1_16_0_SW_VERSION", "PX4_V1_16_0_CAPABILITIES",
@@ -66,7 +66,6 @@ log = logging.getLogger(__name__)
 
 PX4_V1_16_0_CAPABILITIES = 0xE8FF  # measured; includes PARAM_ENCODE_BYTEWISE (0x10)
 MAV_TYPE_QUADROTOR = 2
-MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MAV_CMD_REQUEST_MESSAGE = 512
 MSG_ID_AUTOPILOT_VERSION = 148

@@ -45,7 +45,7 @@ DEFAULT_ORIGIN = (53.4669, -2.2339, 50.0)
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_PREFLIGHT_STORAGE = 245  # param1 1: write the parameters to persistent storage
-MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246  # param1 1: reboot the autopilot
+from tricopter_gcs.px4.modes import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN  # noqa: E402 - re-exported
 REBOOT_SILENCE_S = 0.3  # no message at all for this long after the ACK: the vehicle is rebooting
 MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}

@@ -25,8 +25,7 @@ if TYPE_CHECKING:
 
 __all__ = ["PullReport", "pull", "read_params", "HASH_CHECK_NAME"]
 
-HASH_CHECK_NAME = "_HASH_CHECK"
-MAV_PARAM_TYPE_UINT32 = 5
+from tricopter_gcs.px4.modes import HASH_CHECK_NAME, MAV_PARAM_TYPE_UINT32  # noqa: E402 - re-exported
 
 
 @dataclass(frozen=True)

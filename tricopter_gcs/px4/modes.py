@@ -17,7 +17,8 @@ from enum import IntEnum
 __all__ = [
     "MainMode", "SubMode", "MODES", "encode_custom_mode", "decode_custom_mode", "mode_name",
     "MAV_TYPE_TRICOPTER", "MAV_AUTOPILOT_PX4", "MAV_AUTOPILOT_INVALID", "MAV_TYPE_NAMES",
-    "MAV_SENSOR_ROTATION_PITCH_270", "MAV_CMD_SET_MESSAGE_INTERVAL",
+    "MAV_SENSOR_ROTATION_PITCH_270", "MAV_CMD_SET_MESSAGE_INTERVAL", "MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN",
+    "HASH_CHECK_NAME", "MAV_PARAM_TYPE_UINT32",
     "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED", "MAV_MODE_FLAG_AUTO_ENABLED", "MAV_MODE_FLAG_GUIDED_ENABLED",
     "MAV_MODE_FLAG_STABILIZE_ENABLED", "MAV_MODE_FLAG_HIL_ENABLED", "MAV_MODE_FLAG_MANUAL_INPUT_ENABLED",
     "MAV_MODE_FLAG_SAFETY_ARMED", "LandedState",
@@ -108,6 +109,12 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_SENSOR_ROTATION_PITCH_270 = 25
 #: COMMAND_LONG: param1 a message id, param2 its interval in us (-1: stop it)
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+#: COMMAND_LONG: param1 1 reboots the autopilot
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
+#: PX4's parameter-list pseudo-parameter: its value (a UINT32) hashes the whole set, so that a ground station
+#: with the same hash cached can stop the stream
+HASH_CHECK_NAME = "_HASH_CHECK"
+MAV_PARAM_TYPE_UINT32 = 5
 
 
 class LandedState(IntEnum):
