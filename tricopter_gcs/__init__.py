@@ -11,7 +11,7 @@ Pipeline stages, one package each:
 
 Importing the package points numba's on-disk kernel cache at the user's cache folder (unless the user
 set ``NUMBA_CACHE_DIR``): compiled kernels never go into the installed package, so a read-only install
-works and an upgrade or an editable install over it leaves nothing behind (issue 14).
+works and an upgrade or an editable install over it leaves nothing behind.
 """
 from __future__ import annotations
 

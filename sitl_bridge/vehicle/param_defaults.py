@@ -273,7 +273,7 @@ def _indexed() -> list[tuple[str, ParamType, float | int]]:
 @functools.lru_cache(maxsize=4)
 def _table_overlay(version: str) -> dict:
     try:
-        from tricopter_gcs.px4.metadata import param_table  # written in parallel (issue 6); optional here
+        from tricopter_gcs.px4.metadata import param_table  # optional: without it the overlay is empty
     except ImportError:
         return {}
     try:

@@ -48,7 +48,7 @@ def _clean(o: Any) -> Any:
 
 def to_json(rep: dict) -> str:
     """Compact JSON (one line): the indented form needs Python's pure-Python encoder, 4x slower, and on a small
-    log that alone took a third of the parse time (issue 11's 3x target). ``jq .`` indents it."""
+    log that alone would take a third of the parse time. ``jq .`` indents it."""
     return json.dumps(_clean(rep), default=_default, separators=(",", ":"), allow_nan=False) + "\n"
 
 

@@ -3,8 +3,7 @@ the x axis, a line (or steps) per series, dashed styles, shaded spans (flight mo
 a legend. Pure string work on numpy arrays, no I/O.
 
 Why not matplotlib here: the page embeds every figure, and matplotlib's artist machinery costs about 0.1 s a
-figure however few points it draws (six figures took ~0.7 s on a 0.04 s log, issue 11's speed target is 3x
-the parse). These figures are plain line plots of at most 800 points a series; SVG draws them exactly, stays
+figure however few points it draws, many times the parse of a short log. These figures are plain line plots of at most 800 points a series; SVG draws them exactly, stays
 sharp when zoomed and costs milliseconds. The simulation and hover-test plots (``tricopter_gcs.plots``,
 ``flight.results``) stay matplotlib PNGs."""
 from __future__ import annotations
