@@ -30,7 +30,7 @@ def test_paper_plan_on_real_px4(tmp_path, loop_instance):
         gt = lp.ground_truth()
     d = json.loads(out_s)
     assert rc == 0, (d["status"], d["message"], d["abort"])
-    # the gate compared for real, without --allow-diff: SITL lacks the file's hardware PWM output rows, which
+    # the gate compared for real (no override flag): SITL lacks the file's hardware PWM output rows, which
     # are named apart as params push names them, and every other value is equal
     gate = {g["gate"]: g for g in d["gates"]}["parameters"]
     assert gate["passed"] and gate["detail"].startswith("vehicle parameters equal"), gate["detail"]

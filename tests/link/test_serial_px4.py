@@ -214,7 +214,7 @@ def test_paper_plan_over_one_serial_port(px4_serial):
         assert rc == 0, (rc, d.get("status"), failed, d.get("abort"), d.get("message"), err[-1500:])
         gates = {g["gate"]: g for g in d["gates"]}
         assert all(g["passed"] and not g.get("skipped") for g in gates.values()), gates
-        # compared over the same port, without --allow-diff: SITL lacks the file's hardware PWM rows, named apart
+        # compared over the same port (no override flag): SITL lacks the file's hardware PWM rows, named apart
         detail = gates["parameters"]["detail"]
         assert detail.startswith("vehicle parameters equal") and "not on this vehicle" in detail, detail
         assert gates["operator"]["detail"] == "--yes given"   # a serial port is not taken for a simulation

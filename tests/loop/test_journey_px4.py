@@ -5,7 +5,7 @@ fit (at the weighed mass, `--mass-kg`) gives a vehicle file, and the configurati
 file flies a second time with the model agreeing: hover thrust error under 1 %, hover tilt error and
 specific-force z residual smaller than the first flight's. Skips where ../shared/px4-sitl is absent.
 
-Neither hover test takes `--allow-diff`: the parameter gate names the Pixhawk-only PWM rows the SITL target
+Neither hover test overrides the parameter gate: the parameter gate names the Pixhawk-only PWM rows the SITL target
 lacks apart, as `params push` does, and compares the rest."""
 from __future__ import annotations
 

@@ -161,16 +161,11 @@ def _reboot_predicate(version: str | None) -> tuple[Callable[[str], bool], str |
     """Which parameters need a reboot, and which names PX4 knows, from the project's PX4 metadata table
     (lazy import; without it no name is called unknown)."""
     try:
-        from tricopter_gcs.px4.metadata import param_table
+        from tricopter_gcs.px4.metadata import param_table_for
     except ImportError:
         return ((lambda _n: False), "PX4 metadata table unavailable: cannot tell which parameters need a reboot",
                 None)
-    try:
-        table = param_table(version or "1.16")
-        note = None
-    except Exception:
-        table = param_table("1.16")
-        note = f"no PX4 metadata for version {version}; reboot flags from the v1.16 table"
+    table, note = param_table_for(version)
     return (lambda n: bool(n in table and table[n].reboot_required)), note, (lambda n: n in table)
 
 

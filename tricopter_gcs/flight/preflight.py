@@ -72,12 +72,9 @@ def known_param_name(version: str | None) -> Callable[[str], bool] | None:
     """Whether a name is a parameter of the vehicle's PX4 version (the project's metadata table, the v1.16 one
     for an unknown version), as ``params push`` asks; None without a table (no name is then called unknown)."""
     try:
-        from tricopter_gcs.px4.metadata import param_table
+        from tricopter_gcs.px4.metadata import param_table_for
 
-        try:
-            table = param_table(version or "1.16")
-        except Exception:
-            table = param_table("1.16")
+        table, _ = param_table_for(version)
     except Exception:
         return None
     return lambda n: n in table

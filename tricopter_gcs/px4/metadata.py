@@ -139,6 +139,15 @@ def param_table(version: str) -> dict[str, ParamMeta]:
     return dict(_load_table(normalise_version(version))[0])
 
 
+def param_table_for(version: str | None) -> tuple[dict[str, ParamMeta], str | None]:
+    """(the parameter table of a vehicle's PX4 version, a note): v1.16's table, with a note saying so, when the
+    project has none for the version the vehicle reports."""
+    try:
+        return param_table(version or "1.16"), None
+    except Exception:
+        return param_table("1.16"), f"no PX4 metadata for version {version}; reboot flags from the v1.16 table"
+
+
 def table_source(version: str) -> str:
     """Where the table of ``version`` was written from (one line)."""
     return _load_table(normalise_version(version))[1]
