@@ -7,6 +7,9 @@ store it (MAV_CMD_PREFLIGHT_STORAGE) and wait until ``parameters.bson`` holds it
 set again means PX4 booted without it (boot-time parameters such as EKF2_HGT_REF would then be PX4's), so
 it is stored and PX4 restarted once more, up to :data:`MAX_FLIGHT_BOOTS`, and failing that the start fails
 -> set the EKF origin -> wait for PX4's pre-arm checks. Returns data; the CLI prints.
+
+:meth:`Px4Loop.reboot` power-cycles PX4 later (``sitl reboot``, through :mod:`sitl_bridge.supervisor`): read
+and store every parameter -> stop PX4 and the bridge -> the same flight boot, checked against what was read.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from sitl_bridge.px4_process import (DEFAULT_ORIGIN, Px4Build, Px4Process, api_url, claim_api_link,
-                                     gcs_claim_url, gcs_url, simulator_port, wait_ready, wait_saved)
+                                     gcs_claim_url, gcs_port, gcs_url, simulator_port, wait_ready, wait_saved)
 from tricopter_gcs.errors import InputError, LinkError
 
 from typing import TYPE_CHECKING
@@ -34,6 +37,7 @@ BRIDGE_START_TIMEOUT_S = 60.0
 HEARTBEAT_TIMEOUT_S = 120.0  # wall: PX4's boot on a loaded 2-core machine
 #: flight boots tried before the start fails when PX4 comes up without its stored configuration
 MAX_FLIGHT_BOOTS = 3
+STORE_QUIET_S = 1.0  # wall: parameters.bson unchanged this long after the store command
 SAVE_TIMEOUT_S = 10.0  # wall: PX4 writes parameters.bson within ~2 s of the last change (autosave) or the command
 
 
@@ -223,6 +227,28 @@ class Px4Loop:
                 f"after {SAVE_TIMEOUT_S:g} s {self.rootfs / 'parameters.bson'} still lacked {len(missing)} value(s) "
                 f"({', '.join(missing[:8])}; MAV_CMD_PREFLIGHT_STORAGE result {res.result})")
 
+    def _store_settled(self, link: MavLink) -> None:
+        """Store PX4's parameters and wait until ``parameters.bson`` has not changed for STORE_QUIET_S (at
+        most SAVE_TIMEOUT_S): the values the airframe script sets at each boot are in no file, so there is no
+        list of names to wait for; the boot after checks every value instead."""
+        from tricopter_gcs.link.commands import store_parameters
+
+        res = store_parameters(link, timeout_s=6.0)
+        bson = self.rootfs / "parameters.bson"
+        end, last, quiet_since = time.monotonic() + SAVE_TIMEOUT_S, None, time.monotonic()
+        while time.monotonic() < end:
+            try:
+                st = bson.stat()
+                sig = (st.st_mtime_ns, st.st_size)
+            except OSError:
+                sig = None
+            if sig != last:
+                last, quiet_since = sig, time.monotonic()
+            elif time.monotonic() - quiet_since >= STORE_QUIET_S:
+                break
+            time.sleep(0.1)
+        self.report.setdefault("stores", []).append({"after": "reboot", "ack": res.result})
+
     def start(self) -> dict[str, Any]:
         """Boot, configure, store, reboot, verify (reboot again if PX4 lost it), set the origin, wait until PX4
         may arm. Returns the report. A link lost because PX4 or the bridge exited says so first."""
@@ -235,8 +261,6 @@ class Px4Loop:
             raise LinkError(f"{why} during start-up: {exc}") from None
 
     def _start(self) -> dict[str, Any]:
-        from tricopter_gcs.link.commands import set_global_origin, wait_position_settled
-
         self.rootfs.mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
         logs_before = set(self._logs())
@@ -251,22 +275,28 @@ class Px4Loop:
             link.close()
             self._halt_px4()
             self._stop_bridge()
-        # boot 2 (and more if PX4 came up without its stored configuration): fly
+        # the configuration boot's own log (PX4 SITL logs from boot until SDLOG_MODE 0 applies) is no flight
+        link = self._flight_boot(desired, logs_before, "restarting PX4 with its saved configuration")
+        return self._make_ready(link, t0)
+
+    def _flight_boot(self, desired: Any, logs_before: set[Path], first_words: str) -> Any:
+        """Boot PX4 (and again, up to MAX_FLIGHT_BOOTS, while it comes up without a stored value of
+        ``desired``: set it, store it, restart) and return the link of the boot that had everything. Logs
+        that appeared since ``logs_before`` (the boots that had to be redone) are removed."""
         redone: list[list[str]] = []
         for flight_boot in range(1, MAX_FLIGHT_BOOTS + 1):
-            # the configuration boots' own logs (PX4 SITL logs from boot until SDLOG_MODE 0 applies) are no flight
             for p in self._new_logs(logs_before):
                 p.unlink()
             stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-            self.ground_truth = self.rootfs / "groundtruth" / f"{stamp}-{flight_boot}.csv"
-            self.say("restarting PX4 with its saved configuration" if flight_boot == 1 else
+            self.ground_truth = self.rootfs / "groundtruth" / f"{stamp}-{self.report['boots'] + 1}.csv"
+            self.say(first_words if flight_boot == 1 else
                      f"PX4 booted without {len(redone[-1])} stored value(s) ({', '.join(redone[-1][:4])}); "
                      f"stored again, restarting it (flight boot {flight_boot} of {MAX_FLIGHT_BOOTS})")
             link = self._boot(self.ground_truth)
             try:
                 rep = self._push(link, desired, "verify_push")
                 if rep.status == "nothing_to_do":
-                    break
+                    return link
                 redone.append(sorted(rep.verified))
                 self.report["reboots_for_lost_configuration"] = redone
                 if flight_boot == MAX_FLIGHT_BOOTS:
@@ -285,6 +315,13 @@ class Px4Loop:
             self._stop_bridge()
             if self.ground_truth.exists():
                 self.ground_truth.unlink()
+        raise AssertionError("unreachable")  # pragma: no cover - the last boot returns or raises
+
+    def _make_ready(self, link: Any, t0: float) -> dict[str, Any]:
+        """EKF origin, then PX4's pre-arm checks (unless the loop was started with ``wait_ready`` False);
+        closes ``link``."""
+        from tricopter_gcs.link.commands import set_global_origin, wait_position_settled
+
         try:
             if not self.cfg.wait_ready:
                 self.report["origin"] = None
@@ -305,6 +342,52 @@ class Px4Loop:
         finally:
             link.close()
         return self._finish(t0)
+
+    # -------------------------------------------------------------------- power cycle
+    def reboot(self) -> dict[str, Any]:
+        """Power-cycle PX4 as unplugging a Pixhawk would (PX4 SITL refuses MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+        its reboot branch needs CONFIG_BOARDCTL_RESET, which the POSIX build lacks). Refused, with nothing
+        changed, while the vehicle is armed or while a ground tool holds UDP 14550+N (the new boot's ground
+        link is claimed from there). Otherwise: read every parameter, store them (acknowledged
+        MAV_CMD_PREFLIGHT_STORAGE, then ``parameters.bson`` unchanged for a second), stop PX4 and the bridge, boot
+        both again (the plant at rest on the ground), check that PX4 came up with the stored values (set,
+        store and restart again if not, as at the start), set the EKF origin and wait for the pre-arm checks.
+        Flight logs of the boot before are kept. Returns the report (``reboots`` counts these)."""
+        import socket
+
+        from tricopter_gcs.link.param_pull import pull
+        from tricopter_gcs.px4.modes import MAV_MODE_FLAG_SAFETY_ARMED
+
+        t0 = time.monotonic()
+        port = gcs_port(self.cfg.instance)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                raise InputError(f"reboot refused: UDP port {port} is in use (a ground tool listening on "
+                                 f"{gcs_url(self.cfg.instance)}); close it for the reboot, nothing was changed") from None
+        link = self._open(gcs_claim_url(self.cfg.instance))
+        try:
+            hb = link.recv(types=("HEARTBEAT",), timeout_s=5.0)
+            if hb is not None and int(hb.base_mode) & MAV_MODE_FLAG_SAFETY_ARMED:
+                raise InputError("reboot refused: the vehicle is armed (land and disarm first); nothing was changed")
+            self.say("reading PX4's parameters to check them after the reboot")
+            pulled = pull(link).params
+            self._store_settled(link)
+        finally:
+            link.close()
+        logs_before = set(self._logs())
+        self.say("stopping PX4 (power off)")
+        self._halt_px4()
+        self.bridge_summary = self._stop_bridge()
+        link = self._flight_boot(pulled, logs_before, "booting PX4 again on its stored parameters")
+        self.report["reboots"] = self.report.get("reboots", 0) + 1
+        return self._make_ready(link, t0)
+
+    def _open(self, url: str) -> Any:
+        from tricopter_gcs.link.connection import open_link
+
+        return open_link(url, heartbeat_timeout_s=10.0, give_up=self._exited)
 
     def _finish(self, t0: float) -> dict[str, Any]:
         self.report["start_wall_s"] = round(time.monotonic() - t0, 2)

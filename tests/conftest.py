@@ -169,12 +169,11 @@ def module_instance():
 #   tests/test_architecture.py fails when an entry names no test, so the list cannot rot.
 LONG = (
     # real PX4: the longer plan, more faults, the serial links (the router's serial port is tested on the
-    # reference vehicle in the default tier), the two-flight journey (a known failure)
+    # reference vehicle in the default tier)
     "tests/flight/test_hover_px4.py::test_acceptance_plan_on_real_px4",
     "tests/flight/test_hover_px4.py::test_fault_on_real_px4",
     "tests/flight/test_hover_px4.py::test_telemetry_loss_on_real_px4",
     "tests/link/test_serial_px4.py",
-    "tests/loop/test_journey_px4.py::test_the_fitted_file_flies_with_the_model_agreeing",
     # real PX4 against the reference vehicle, flown on both (the default tier flies each on its own); the
     # outputs' push on real PX4 (the generated files' PWM_MAIN_FUNCn = 0 rows are checked by default)
     "tests/loop/test_px4_differential.py",

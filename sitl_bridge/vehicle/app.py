@@ -79,7 +79,7 @@ class VehicleConfig:
     gcs_remote_port: int | None = None
     api_bind_port: int | None = None
     api_remote_port: int | None = None
-    #: values set at every boot on top of the saved ones (like PX4's PX4_PARAM_<NAME> overrides), e.g. the
+    #: values set when the vehicle starts, on top of the saved ones (a reboot keeps what is stored), e.g. the
     #: generated px4_params/*.params, so the vehicle and a bridge started with the same file agree
     initial_params: Mapping[str, PX4Param] | None = None
     #: called once, when the pre-arm checks first pass (``sitl up`` prints its ready line)
@@ -127,10 +127,12 @@ class ReferenceVehicle:
         return self.recorder.completed
 
     # ------------------------------------------------------------------ boot / reboot
-    def _boot(self) -> None:
+    def _boot(self, first: bool = True) -> None:
+        # the start-up values go in at the first boot only: a reboot comes up on what was stored, as PX4 does
+        # in `sitl up --autopilot px4` (configured once, then its parameters.bson) and on a Pixhawk
         self.param_server = boot_param_server(vehicle_params(self.vehicle, self.gains), self.params_path,
-                                              self.cfg.initial_params, self.cfg.system_id, self.cfg.component_id,
-                                              on_change=self._param_changed)
+                                              self.cfg.initial_params if first else None, self.cfg.system_id,
+                                              self.cfg.component_id, on_change=self._param_changed)
         self._params_dirty = False
         self._t_params_save = 0.0
         self.param = self.param_server.value
@@ -192,7 +194,7 @@ class ReferenceVehicle:
         self.end_flight_log()
         if self._params_dirty:
             self.save_params()
-        self._boot()
+        self._boot(first=False)
 
     # ------------------------------------------------------------------ flight logs
     def start_flight_log(self) -> None:

@@ -86,7 +86,7 @@ def boot_param_server(table: list[PX4Param], saved_path: Path, initial: Mapping[
                       system_id: int, component_id: int,
                       on_change: Callable[[PX4Param], None]) -> PX4ParamServer:
     """The parameter server at boot: ``table``, then the values saved in ``saved_path`` (when it exists and
-    reads), then ``initial`` (set at every boot). Values of unknown names or another type are skipped with a
+    reads), then ``initial`` (the start-up values; None at a reboot). Values of unknown names or another type are skipped with a
     warning, like an unreadable file."""
     server = PX4ParamServer(table, system_id=system_id, component_id=component_id, on_change=on_change)
     if saved_path.exists():

@@ -2,7 +2,7 @@
 
 A loop instance N fixes a set of loopback ports (PX4 SITL's scheme, kept by the reference vehicle too): the
 simulator's TCP 4560+N, the ground link UDP 14550+N (claimed from PX4's 18570+N), the API link UDP 14540+N
-(PX4 binds 14580+N), the bridge's control channel UDP 24600+N. The ranges overlap between instances
+(PX4 binds 14580+N), the bridge's control channel UDP 24600+N, the PX4 loop's reboot channel UDP 25700+N. The ranges overlap between instances
 (14540+N of instance 64 is 14550+N of instance 54), so instances are not taken by number but port by port:
 :func:`take_instance` locks one file per port (``flock``, released by the kernel when the process ends, so
 a crashed worker frees its ports) and checks that each port can be bound now. PX4 also keeps
@@ -33,7 +33,8 @@ taken = 0
 def instance_ports(n: int) -> dict[str, tuple[str, int]]:
     """(protocol, port) of every loopback port that loop instance ``n`` uses."""
     return {"simulator": ("tcp", 4560 + n), "api": ("udp", 14540 + n), "gcs": ("udp", 14550 + n),
-            "px4_gcs": ("udp", 18570 + n), "px4_api": ("udp", 14580 + n), "control": ("udp", 24600 + n)}
+            "px4_gcs": ("udp", 18570 + n), "px4_api": ("udp", 14580 + n), "control": ("udp", 24600 + n),
+            "supervisor": ("udp", 25700 + n)}
 
 
 def _bindable(proto: str, port: int) -> bool:

@@ -3,7 +3,8 @@ bridge simulates a vehicle 5 % heavier with a 3 % weaker thrust coefficient (kt/
 flies the configuration generated from the nominal file. The first report shows the disagreement, its
 fit (at the weighed mass, `--mass-kg`) gives a vehicle file, and the configuration generated from that
 file flies a second time with the model agreeing: hover thrust error under 1 %, hover tilt error and
-specific-force z residual smaller than the first flight's. Skips where ../shared/px4-sitl is absent.
+specific-force z residual smaller than the first flight's. Between the flights PX4 is power-cycled
+(`sitl reboot`), as on the bench. Skips where ../shared/px4-sitl is absent.
 
 Neither hover test overrides the parameter gate: the parameter gate names the Pixhawk-only PWM rows the SITL target
 lacks apart, as `params push` does, and compares the rest."""
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import json
 import signal
+import socket
 import subprocess
 
 import pytest
@@ -45,11 +47,6 @@ def _agreement(report_json):
             d["residuals"]["numbers"]["sf_z_mean"], d["ident"]["numbers"]["kt_over_m_scale"])
 
 
-# Known failure, not strict: two flights in one PX4 boot. PX4's arming check can report "No valid position
-# estimate" after the first landing (EKF2's touchdown race, docs/px4-findings.md), and then refuses to arm.
-@pytest.mark.xfail(strict=False, reason="PX4 v1.16.0 may refuse the second arming of a boot: at a flow-only "
-                                        "touchdown EKF2 can reset its position uncertainty above COM_POS_FS_EPH, a race "
-                                        "(docs/px4-findings.md)")
 def test_the_fitted_file_flies_with_the_model_agreeing(tmp_path, loop_instance):
     text = (REPO / "tricopter_gcs" / "vehicles" / "paper.toml").read_text()
     (tmp_path / "nominal.toml").write_text(text)
@@ -73,6 +70,15 @@ def test_the_fitted_file_flies_with_the_model_agreeing(tmp_path, loop_instance):
              "--fit-vehicle", "fitted.toml", "--out", "report1", ok=(0, 1))
         _cli(tmp_path, "generate", "--vehicle", "fitted.toml", "--out", "config2", "--no-sim")
         _cli(tmp_path, "params", "push", f"config2/{PARAMS}", "--instance", n)
+        # power-cycle between the flights, as a Pixhawk user unplugs the battery: PX4 v1.16.0 may refuse a
+        # second arming in one boot after a flow-only touchdown (EKF2's race, docs/px4-findings.md)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ground_tool:  # a ground tool on 14550+N
+            ground_tool.bind(("127.0.0.1", 14550 + loop_instance))
+            refused = _cli(tmp_path, "sitl", "reboot", "--instance", n, ok=(2,))
+        assert "UDP port" in refused.stderr and "nothing was changed" in refused.stderr
+        rb = _cli(tmp_path, "sitl", "reboot", "--instance", n, "--json")
+        assert json.loads(rb.stdout)["boots"] == 3  # configuration boot, flight boot, the power cycle
+        assert json.loads(rb.stdout)["verify_push"]["status"] == "nothing_to_do"  # it came up on what was stored
         _cli(tmp_path, "hover-test", "paper", "--instance", n, "--params", f"config2/{PARAMS}", "--out", "flight2")
     finally:
         process.stop(up, signal.SIGINT, 60.0, read=False)

@@ -27,7 +27,7 @@ def quick_start_block() -> str:
 def test_the_quick_start_block_is_short_and_uses_instance_0():
     block = quick_start_block()
     assert len(block.splitlines()) <= 30
-    assert block.count("--instance 0") == 5  # no loop: the README's text (sitl up, two pushes, two hover tests)
+    assert block.count("--instance 0") == 6  # no loop: the README's text (sitl up, two pushes, the reboot, two hover tests)
     assert "cd " not in block  # from whatever folder the user is in
 
 

@@ -30,6 +30,7 @@ def register(subparsers: Any) -> None:
     sitl_sub = p.add_subparsers(dest="sitl_command", metavar="SITL_COMMAND", required=True)
     _register_bridge(sitl_sub)
     _register_fault(sitl_sub)
+    _register_reboot(sitl_sub)
     sitl_up.register_vehicle(sitl_sub)
     sitl_up.register_up(sitl_sub)
 
@@ -104,6 +105,77 @@ def _register_fault(sitl_sub: Any) -> None:
     f.add_argument("--timeout-s", type=float, default=2.0, help="wait this long for the reply (default 2)")
     add_json_option(f)
     f.set_defaults(func=run_fault)
+
+
+def _register_reboot(sitl_sub: Any) -> None:
+    r = sitl_sub.add_parser(
+        "reboot",
+        help="power-cycle the PX4 of a running 'sitl up --autopilot px4' (as unplugging a Pixhawk)",
+        description="Ask the 'sitl up --autopilot px4' loop of --instance to restart PX4 and the bridge, keeping "
+                    "PX4's stored parameters, and wait until PX4 is ready to arm again. PX4 SITL refuses a reboot "
+                    "over MAVLink (its POSIX build has no board reset), so 'params push --reboot' cannot do it. "
+                    "Where no PX4 loop runs on the instance (the reference vehicle), the autopilot is rebooted over "
+                    "MAVLink on udpin:127.0.0.1:14550+N. "
+                    "Refused, with nothing changed, while the vehicle is armed or while a ground tool listens on "
+                    "the instance's UDP 14550+N. Flight logs of the boot before are kept.",
+    )
+    r.add_argument("--instance", type=int, default=0, help="the loop's instance N (default 0)")
+    r.add_argument("--timeout-s", type=float, default=300.0,
+                   help="wait this long for PX4 to be ready again (default 300)")
+    add_json_option(r)
+    r.set_defaults(func=run_reboot)
+
+
+def run_reboot(args: argparse.Namespace) -> int:
+    import time
+
+    from sitl_bridge.supervisor import NoLoopError, request
+
+    if not 0 <= args.instance <= 100:
+        raise InputError(f"--instance {args.instance}: expected 0..100 for PX4")
+    t0 = time.monotonic()
+
+    def _progress(text: str) -> None:
+        sys.stderr.write(f"sitl reboot: {text}\n")
+        sys.stderr.flush()
+
+    _progress(f"asking the loop of instance {args.instance} to power-cycle PX4")
+    try:
+        reply = request(args.instance, "reboot", args.timeout_s, _progress)
+    except NoLoopError:
+        return _reboot_over_mavlink(args, _progress, t0)
+    rep = reply.get("report") or {}
+    if getattr(args, "json", False):
+        emit_json(rep)
+    else:
+        sys.stdout.write(f"sitl reboot: PX4 ready again (boot {rep.get('boots')}, pid {rep.get('px4_pid')}) after "
+                         f"{time.monotonic() - t0:.1f} s; stored parameters checked "
+                         f"({(rep.get('verify_push') or {}).get('status', '?')})\n")
+    return 0
+
+
+def _reboot_over_mavlink(args: argparse.Namespace, progress: Any, t0: float) -> int:
+    """No PX4 loop on the instance: reboot its autopilot (the reference vehicle) with
+    MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN on the ground link and wait for it to come back."""
+    import time
+
+    from sitl_bridge.px4_process import gcs_url
+    from tricopter_gcs.link.commands import reboot_and_wait
+    from tricopter_gcs.link.connection import open_link
+
+    url = gcs_url(args.instance)
+    progress(f"no PX4 loop there: rebooting the autopilot on {url} over MAVLink")
+    link = open_link(url, heartbeat_timeout_s=min(10.0, args.timeout_s))
+    try:
+        back_s = reboot_and_wait(link)
+    finally:
+        link.close()
+    if getattr(args, "json", False):
+        emit_json({"instance": args.instance, "over": "mavlink", "url": url, "back_after_s": round(back_s, 2)})
+    else:
+        sys.stdout.write(f"sitl reboot: the autopilot on {url} rebooted over MAVLink and is back after "
+                         f"{time.monotonic() - t0:.1f} s\n")
+    return 0
 
 
 def run_fault(args: argparse.Namespace) -> int:

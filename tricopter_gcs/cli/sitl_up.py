@@ -39,7 +39,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ground-truth", action="store_true",
                    help="debugging: fly on the simulator's HIL_STATE_QUATERNION instead of the estimator")
     p.add_argument("--px4-params", metavar="FILE",
-                   help="PX4 parameters (.params or NSH) applied at every boot over the saved ones, e.g. the generated "
+                   help="PX4 parameters (.params or NSH) applied at the start over the saved ones (a reboot keeps what is "
+                        "stored), e.g. the generated "
                         "px4_params/*.params; sitl up also starts the bridge with the same output mapping")
     p.add_argument("--json", action="store_true",
                    help="at the end, print one JSON object (steps, simulated time, flight logs) on stdout")
@@ -246,10 +247,49 @@ def _say_ready(instance: int, autopilot: str, extra: str = "") -> None:
     sys.stderr.flush()
 
 
+def _ready_words(rep: dict[str, Any]) -> str:
+    return (f"; PX4 pid {rep.get('px4_pid')}, ready at {rep.get('ready_vehicle_time_s')} s vehicle time, "
+            f"{rep.get('start_wall_s')} s wall")
+
+
+def _serve_request(loop: Any, supervisor: Any, instance: int, command: str, addr: Any) -> None:
+    """One request on the loop's reboot channel (sitl_bridge.supervisor): ``status`` or ``reboot``."""
+    if command == "status":
+        supervisor.send(addr, {"ok": True, "report": loop.report})
+        return
+    if command != "reboot":
+        supervisor.send(addr, {"ok": False, "refused": True, "error": f"unknown request {command[:40]!r}: "
+                                                                       "expected reboot or status"})
+        return
+    said = loop.say
+
+    def _say(text: str) -> None:
+        said(text)
+        supervisor.send(addr, {"progress": text})
+
+    loop.say = _say
+    try:
+        rep = loop.reboot()
+    except InputError as exc:  # refused before anything was stopped
+        _say(str(exc))
+        supervisor.send(addr, {"ok": False, "refused": True, "error": str(exc)})
+        return
+    except LinkError as exc:
+        supervisor.send(addr, {"ok": False, "error": str(exc)})
+        raise
+    finally:
+        loop.say = said
+    _say_ready(instance, f"PX4 {rep.get('px4_version', '')}".strip(),
+               f" (reboot {rep.get('reboots')})" + _ready_words(rep))
+    supervisor.send(addr, {"ok": True, "report": rep})
+
+
 def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
-    """The real-PX4 loop (sitl_bridge.px4_loop): start, say ready, serve until SIGINT/SIGTERM or a death."""
+    """The real-PX4 loop (sitl_bridge.px4_loop): start, say ready, serve until SIGINT/SIGTERM or a death;
+    between, power-cycle PX4 when ``sitl reboot`` asks (sitl_bridge.supervisor)."""
     from sitl_bridge.px4_process import find_px4_build
     from sitl_bridge.px4_loop import Px4Loop, Px4LoopConfig
+    from sitl_bridge.supervisor import Supervisor
 
     if not 0 <= args.instance <= 100:
         raise InputError(f"--instance {args.instance}: expected 0..100 for PX4")
@@ -272,15 +312,16 @@ def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
         stop["now"] = True
         raise KeyboardInterrupt
 
+    supervisor = Supervisor(args.instance)  # before PX4 boots: a second loop on this instance stops here
     old_int, old_term = signal.signal(signal.SIGINT, _term), signal.signal(signal.SIGTERM, _term)
     try:
         try:
             rep = loop.start()
-            _say_ready(args.instance, f"PX4 {rep.get('px4_version', '')}".strip(),
-                       f"; PX4 pid {rep.get('px4_pid')}, ready at {rep.get('ready_vehicle_time_s')} s vehicle time, "
-                       f"{rep.get('start_wall_s')} s wall")
+            _say_ready(args.instance, f"PX4 {rep.get('px4_version', '')}".strip(), _ready_words(rep))
             while loop.alive():
-                time.sleep(0.2)
+                req = supervisor.poll(0.2)
+                if req is not None:
+                    _serve_request(loop, supervisor, args.instance, *req)
             if not stop["now"]:
                 raise LinkError("PX4 or the bridge exited unexpectedly; PX4's console: "
                                 f"{loop.px4.console_log if loop.px4 else '?'}")
@@ -289,6 +330,7 @@ def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
     finally:
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
+        supervisor.close()
         rep = loop.stop()
     if args.json:
         emit_json(rep)

@@ -125,7 +125,10 @@ def reboot_and_wait(link: MavLink, opts: ProtocolOptions = DEFAULT_OPTIONS) -> f
     if ack.result is None:
         raise LinkError(f"{link.url}: no answer to the reboot command")
     if not ack.accepted:
-        raise LinkError(f"{link.url}: vehicle refused to reboot (MAV_RESULT {ack.result})")
+        hint = ("; PX4 SITL refuses every reboot over MAVLink (no board reset in its POSIX build): "
+                "'tricopter-gcs sitl reboot --instance N' power-cycles a 'sitl up --autopilot px4' loop"
+                if MAV_RESULT.get(ack.result) == "DENIED" else "")
+        raise LinkError(f"{link.url}: vehicle refused to reboot (MAV_RESULT {ack.result}){hint}")
     # the vehicle goes silent (nothing at all for REBOOT_SILENCE_S), then heartbeats come back
     went_down = False
     deadline = t0 + opts.reboot_timeout_s
