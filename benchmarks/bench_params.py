@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sitl_bridge.vehicle.param_defaults import default_px4_params  # noqa: E402
 from sitl_bridge.vehicle.param_server import PX4ParamServer  # noqa: E402
-from sitl_bridge.vehicle.param_udp import LossyUdpProxy, ParamResponder  # noqa: E402
+from sitl_bridge.param_vehicle import LossyUdpProxy, ParamResponder  # noqa: E402
 from tricopter_gcs.link.connection import open_link  # noqa: E402
 from tricopter_gcs.link.param_pull import pull  # noqa: E402
 from tricopter_gcs.link.param_push import push  # noqa: E402

@@ -1,1 +1,2 @@
-"""SITL/HITL bridge: the tricopter plant behind PX4's simulator protocol, and the reference vehicle."""
+"""SITL/HITL bridge: the tricopter plant behind PX4's simulator protocol, the reference vehicle, and a PX4
+parameter vehicle for the parameter tools (``param_vehicle``)."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 import contextlib
 from typing import Iterator
 
-from sitl_bridge.vehicle.param_udp import LossyUdpProxy, ParamResponder
+from sitl_bridge.param_vehicle import LossyUdpProxy, ParamResponder
 from tricopter_gcs.link.connection import open_link
 from tricopter_gcs.link.param_options import ProtocolOptions
 

@@ -1,4 +1,4 @@
-"""The test parameter vehicle's faults on the wire (sitl_bridge/vehicle/param_udp.py): a refused set, a
+"""The test parameter vehicle's faults on the wire (sitl_bridge/param_vehicle.py): a refused set, a
 parameter that goes silent (at once, after n value-changing sets, after a reboot), a value rewritten after its
 echo, parameters silent after a reboot, parameters that appear or vanish at a reboot. Default: none of them."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import time
 import pytest
 
 from harness.param_vehicle import link_to, snapshot_raw, vehicle
-from sitl_bridge.vehicle.param_udp import PX4_REJECT_TEXT
+from sitl_bridge.param_vehicle import PX4_REJECT_TEXT
 from tricopter_gcs.link.commands import reboot_and_wait
 from tricopter_gcs.link.param_options import ProtocolOptions
 from tricopter_gcs.link.param_pull import read_params

@@ -13,7 +13,7 @@ import pytest
 from harness.vehicle_loop import (
     MAIN_AUTO, MAIN_OFFBOARD, MAV_RESULT_ACCEPTED, SUB_LOITER, Loop,
 )
-from sitl_bridge.vehicle.param_udp import LossyUdpProxy
+from sitl_bridge.param_vehicle import LossyUdpProxy
 from tricopter_gcs.analysis.ulog_loader import load_ulog
 from tricopter_gcs.link.connection import open_link
 from tricopter_gcs.link.log_download import download_log, list_logs

@@ -1,4 +1,6 @@
-"""A runnable PX4 parameter vehicle on loopback UDP, and a lossy UDP proxy, for tests and benchmarks.
+"""A PX4 parameter vehicle for trying and testing ``params pull`` / ``push`` without PX4: PX4's parameter
+protocol on loopback UDP with switchable faults, runnable (``python -m sitl_bridge.param_vehicle``), and a
+lossy UDP proxy, for tests and benchmarks.
 
 :class:`ParamResponder` puts a :class:`~sitl_bridge.vehicle.param_server.PX4ParamServer` behind a UDP socket
 bound to 127.0.0.1 (port 0 = OS-assigned) in a thread. It replies to whoever sent to it last (PX4's
@@ -465,11 +467,11 @@ class LossyUdpProxy(UdpProxy):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m sitl_bridge.vehicle.param_udp``: a stand-alone PX4 parameter vehicle on loopback, bound
+    """``python -m sitl_bridge.param_vehicle``: a stand-alone PX4 parameter vehicle on loopback, bound
     to 127.0.0.1:18570 and sending to 127.0.0.1:14550 like PX4 SITL (try ``tricopter-gcs params pull``)."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m sitl_bridge.vehicle.param_udp", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m sitl_bridge.param_vehicle", description=main.__doc__)
     ap.add_argument("--port", type=int, default=18570, help="UDP port to bind on 127.0.0.1 (default 18570)")
     ap.add_argument("--gcs-port", type=int, default=14550, help="send to 127.0.0.1:PORT from the start (14550)")
     ap.add_argument("--persist", default=None, metavar="FILE", help="keep changed values in this .params file")
