@@ -52,7 +52,7 @@ from typing import Any, Iterable, Mapping
 
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from sitl_bridge.vehicle.param_server import PX4ParamServer
-from sitl_bridge.vehicle.relay import UdpProxy
+from sitl_bridge.vehicle.relay import UdpProxy, run_for
 from sitl_bridge.vehicle.telemetry import PX4_SW_VERSION as PX4_V1_16_0_SW_VERSION
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.io import write_text_atomic
@@ -482,12 +482,7 @@ def main(argv: list[str] | None = None) -> int:
         r.server.armed = a.armed
         print(f"PX4 parameter vehicle: {r.server.param_count} parameters on 127.0.0.1:{r.port}, "
               f"sending to 127.0.0.1:{a.gcs_port}", flush=True)
-        try:
-            t_end = time.monotonic() + a.duration_s if a.duration_s > 0 else None
-            while t_end is None or time.monotonic() < t_end:
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
+        run_for(a.duration_s)
     return 0
 
 

@@ -167,6 +167,16 @@ class Relay(UdpProxy):
                             pass
 
 
+def run_for(duration_s: float) -> None:
+    """Block for ``duration_s`` seconds (0 or less: until Ctrl-C) while a stand-alone proxy's thread works."""
+    try:
+        t_end = time.monotonic() + duration_s if duration_s > 0 else None
+        while t_end is None or time.monotonic() < t_end:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m sitl_bridge.vehicle.relay SERVER_PORT``: a relay on 127.0.0.1 in front of a UDP vehicle."""
     import argparse
@@ -183,12 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     with Relay(a.server_port, delay_s=a.delay_ms / 1000, rate_up=a.rate_up, rate_down=a.rate_down,
                loss=a.loss, port=a.port) as r:
         print(f"relay {r.url} -> 127.0.0.1:{a.server_port}", flush=True)
-        try:
-            t_end = time.monotonic() + a.duration_s if a.duration_s > 0 else None
-            while t_end is None or time.monotonic() < t_end:
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
+        run_for(a.duration_s)
     return 0
 
 
