@@ -30,6 +30,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from sitl_bridge.hil_codec import BARO_BITS, MAG_BITS, MAV_SENSOR_ROTATION_PITCH_270
+from sitl_bridge.rootfs import default_rootfs
 from sitl_bridge.vehicle.battery import SimBattery
 from sitl_bridge.vehicle.commander import Commander, LandedState
 from sitl_bridge.vehicle.controller import IDLE_MOTOR_COMMAND, FlightController
@@ -70,7 +71,7 @@ class VehicleConfig:
     bridge_port: int | None = None       # default 4560 + instance
     gains: str | None = None             # "tuned" (default), "paper" or a file
     vehicle: str | None = None           # vehicle TOML (default: the paper's)
-    rootfs: Path | None = None           # parameters + logs (default ./vehicle_rootfs/<instance>)
+    rootfs: Path | None = None           # parameters + logs (default: sitl_bridge.rootfs.default_rootfs)
     ground_truth: bool = False           # fly on HIL_STATE_QUATERNION instead of the estimator
     connect_timeout_s: float | None = None  # None: retry forever (PX4 does)
     system_id: int = 1
@@ -86,7 +87,8 @@ class VehicleConfig:
     on_ready: Callable[[], None] | None = None
 
     def resolved_rootfs(self) -> Path:
-        return Path(self.rootfs) if self.rootfs is not None else Path.cwd() / "vehicle_rootfs" / str(self.instance)
+        """``rootfs``, or the reference vehicle's per-user default for this instance."""
+        return Path(self.rootfs) if self.rootfs is not None else default_rootfs("reference", self.instance)
 
 
 class ReferenceVehicle:

@@ -35,7 +35,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="gain set whose values are the TRI_* parameter defaults (default tuned)")
     p.add_argument("--vehicle", default="paper", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--rootfs", metavar="DIR",
-                   help="working directory for parameters.params and log/ (default ./vehicle_rootfs/<instance>)")
+                   help="working directory for the saved parameters, log/ and groundtruth/ (default: per user, "
+                        "$XDG_STATE_HOME/tricopter-gcs/reference-rootfs/<instance>, px4-rootfs with --autopilot px4; "
+                        "XDG_STATE_HOME defaults to ~/.local/state)")
     p.add_argument("--ground-truth", action="store_true",
                    help="debugging: fly on the simulator's HIL_STATE_QUATERNION instead of the estimator")
     p.add_argument("--px4-params", metavar="FILE",
@@ -261,7 +263,10 @@ def _run_up_px4(args: argparse.Namespace, speed: str) -> int:
     if args.ground_truth:
         raise InputError("--ground-truth is a reference-vehicle option (PX4 flies on its own estimator)")
     build = find_px4_build(args.px4_dir)
-    rootfs = Path(args.rootfs) if args.rootfs else Path.cwd() / "px4_rootfs" / str(args.instance)
+    from sitl_bridge.rootfs import default_rootfs
+
+    rootfs = Path(args.rootfs) if args.rootfs else default_rootfs("px4", args.instance)
+    sys.stderr.write(f"sitl up: PX4 rootfs {rootfs}\n")
     loop = Px4Loop(Px4LoopConfig(build=build, rootfs=rootfs, instance=args.instance, speed=speed,
                                  vehicle=args.vehicle, gains=args.gains, px4_params=args.px4_params, seed=args.seed,
                                  faults=args.faults, control_port=args.control_port, wait_ready=not args.no_wait),
