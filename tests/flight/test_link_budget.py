@@ -58,3 +58,51 @@ def test_the_streams_turned_off_on_a_slow_link_are_none_the_test_or_mavsdk_reads
     read = {s[0] for s in STREAMS.values()} | {0, 4, 111, 242, 253}   # + HEARTBEAT, PING, TIMESYNC, HOME, STATUSTEXT
     assert not read & set(QUIET_ON_SLOW_LINKS)
     assert len(set(QUIET_ON_SLOW_LINKS)) == len(QUIET_ON_SLOW_LINKS)
+
+
+@pytest.mark.parametrize("baud", [None, 921600, 115200, 57600])
+def test_the_plans_sensor_timeout_stands_where_the_link_carries_the_sensors_often_enough(baud):
+    from tricopter_gcs.flight.link_budget import SENSOR_STREAMS, link_sensor_timeout_s
+
+    r = stream_rates(baud)
+    assert 3.0 / min(r[n] for n in SENSOR_STREAMS) < 0.5  # 57600: flow and range at 6.84 Hz, 0.44 s
+    assert link_sensor_timeout_s(0.5, baud) == 0.5
+
+
+@pytest.mark.parametrize("baud", [38400, 19200, 9600])
+def test_a_slower_link_waits_three_periods_of_its_slowest_sensor_stream(baud):
+    from tricopter_gcs.flight.link_budget import link_sensor_timeout_s
+
+    r = stream_rates(baud)
+    slowest = min(r["OPTICAL_FLOW_RAD"], r["DISTANCE_SENSOR"], r["LOCAL_POSITION_NED"])
+    assert slowest == r["OPTICAL_FLOW_RAD"] < 6.0
+    assert link_sensor_timeout_s(0.5, baud) == pytest.approx(3.0 / slowest, rel=1e-12)
+    assert link_sensor_timeout_s(0.5, baud) > 0.5
+    assert link_sensor_timeout_s(10.0, baud) == 10.0  # a plan's longer timeout is kept
+
+
+def test_at_the_boundary_the_longer_of_the_two_is_taken():
+    from tricopter_gcs.flight.link_budget import link_sensor_timeout_s
+
+    # the baud at which flow comes at exactly 6 Hz, 3 periods = 0.5 s: just above it the plan's 0.5 s stands
+    lo, hi = 38400, 57600
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if stream_rates(mid)["OPTICAL_FLOW_RAD"] < 6.0 else (lo, mid)
+    assert link_sensor_timeout_s(0.5, hi * 1.001) == 0.5
+    assert link_sensor_timeout_s(0.5, lo * 0.999) > 0.5
+
+
+def test_the_hover_test_flies_a_slow_link_with_the_links_timeout_and_a_fast_one_with_the_plans():
+    from tricopter_gcs.flight.link_budget import link_sensor_timeout_s
+    from tricopter_gcs.flight.plan import load_plan
+    from tricopter_gcs.flight.run_types import RunOptions
+    from tricopter_gcs.flight.runner import HoverTest
+
+    plan = load_plan("paper")
+    assert plan.envelope.sensor_timeout_s == 0.5
+    slow = HoverTest(plan, RunOptions(mavsdk_url="udpin://127.0.0.1:1", link_baud=19200))
+    assert slow.plan.envelope.sensor_timeout_s == link_sensor_timeout_s(0.5, 19200) > 1.0
+    assert slow.flight.plan is slow.plan  # the flight's checks use the same envelope
+    fast = HoverTest(plan, RunOptions(mavsdk_url="udpin://127.0.0.1:1", link_baud=None))
+    assert fast.plan is plan

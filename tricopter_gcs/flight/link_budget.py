@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["QUIET_ON_SLOW_LINKS", "STREAMS", "TELEMETRY_SHARE", "stream_rates", "stream_bytes_per_s", "Arrivals", "GATE_MESSAGES"]
+__all__ = ["QUIET_ON_SLOW_LINKS", "STREAMS", "TELEMETRY_SHARE", "stream_rates", "stream_bytes_per_s", "Arrivals",
+           "GATE_MESSAGES", "SENSOR_TIMEOUT_PERIODS", "link_sensor_timeout_s"]
 
 #: name -> (message id, full rate Hz, lowest useful rate Hz, bytes on the wire: MAVLink 2 header + CRC 12
 #: + the payload with its extensions, the most a frame of it takes)
@@ -43,6 +44,21 @@ TELEMETRY_SHARE = 0.4
 
 #: the messages the gates judge, each needed at least twice (a period measured) before they are judged
 GATE_MESSAGES = ("HEARTBEAT", "SYS_STATUS", "OPTICAL_FLOW_RAD", "DISTANCE_SENSOR", "LOCAL_POSITION_NED")
+
+
+#: periods of the slowest sensor stream the envelope waits before it calls flow, range or position lost
+SENSOR_TIMEOUT_PERIODS = 3.0
+#: the streams whose silence the envelope judges (flight/envelope.py: flow_lost, range_lost, position_invalid)
+SENSOR_STREAMS = ("OPTICAL_FLOW_RAD", "DISTANCE_SENSOR", "LOCAL_POSITION_NED")
+
+
+def link_sensor_timeout_s(plan_timeout_s: float, baud: int | None) -> float:
+    """The envelope's sensor timeout on a link of ``baud``: the plan's, or :data:`SENSOR_TIMEOUT_PERIODS`
+    periods of the slowest sensor stream :func:`stream_rates` asks for there when that is longer (so that a
+    stream thinned to fit a radio is not called lost between two of its messages: at 19200 baud flow comes
+    every 0.41 s, and a 0.5 s timeout would abort on one late message)."""
+    rates = stream_rates(baud)
+    return max(plan_timeout_s, SENSOR_TIMEOUT_PERIODS / min(rates[n] for n in SENSOR_STREAMS))
 
 
 def stream_bytes_per_s(rates: dict[str, float]) -> float:

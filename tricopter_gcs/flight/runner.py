@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from tricopter_gcs.flight import gates as G
 from tricopter_gcs.flight.evaluate import evaluate, series
+from tricopter_gcs.flight.link_budget import SENSOR_TIMEOUT_PERIODS, link_sensor_timeout_s
 from tricopter_gcs.flight.gates import (EXIT_ABORTED, EXIT_FAIL, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_PASS,
                                         EXIT_UNCONFIRMED, Gate)
 from tricopter_gcs.flight.log_fetch import LogKey, fetch_flight_log
@@ -39,6 +41,11 @@ class HoverTest:
     signal handler) aborts the flight like an envelope breach."""
 
     def __init__(self, plan: Plan, options: RunOptions) -> None:
+        # on a slow link the envelope's sensor timeout follows the rates the link carries (link_budget.py)
+        self._plan_sensor_timeout_s = plan.envelope.sensor_timeout_s
+        timeout_s = link_sensor_timeout_s(plan.envelope.sensor_timeout_s, options.link_baud)
+        if timeout_s > plan.envelope.sensor_timeout_s:
+            plan = replace(plan, envelope=replace(plan.envelope, sensor_timeout_s=timeout_s))
         self.plan = plan
         self.opt = options
         self.r = RunResult(plan=plan, setpoint_mode=plan.setpoints)
@@ -59,6 +66,15 @@ class HoverTest:
                 r.exit_code, r.status, r.message = EXIT_NO_VEHICLE, "no_vehicle", why_not
                 return r
             r.wall_s["connect"] = time.monotonic() - t0
+            if self.plan.envelope.sensor_timeout_s != self._plan_sensor_timeout_s:
+                t = self.plan.envelope.sensor_timeout_s
+                self._event("sensor_timeout", plan_s=self._plan_sensor_timeout_s, link_s=round(t, 3),
+                            baud=opt.link_baud)
+                if opt.say is not None:
+                    opt.say(f"at {opt.link_baud} baud the sensor streams are thinned to fit the link: the envelope "
+                            f"calls flow, range or position lost after {t:.2f} s of silence (the plan's "
+                            f"{self._plan_sensor_timeout_s:g} s would be under {SENSOR_TIMEOUT_PERIODS:g} of their "
+                            "periods)")
             gates = self._gates()
             if not G.gates_passed(gates):
                 r.exit_code, r.status = EXIT_FAIL, "gate_failed"
