@@ -170,6 +170,7 @@ def module_instance():
 LONG = (
     # real PX4: the longer plan, more faults, the serial links (the router's serial port is tested on the
     # reference vehicle in the default tier)
+    "tests/flight/test_hover_px4.py::test_paper_plan_on_real_px4",  # its assertions are the journey's, twice
     "tests/flight/test_hover_px4.py::test_acceptance_plan_on_real_px4",
     "tests/flight/test_hover_px4.py::test_fault_on_real_px4",
     "tests/flight/test_hover_px4.py::test_telemetry_loss_on_real_px4",

@@ -10,6 +10,7 @@ Neither hover test overrides the parameter gate: the parameter gate names the Pi
 lacks apart, as `params push` does, and compares the rest."""
 from __future__ import annotations
 
+import csv
 import json
 import signal
 import socket
@@ -97,4 +98,20 @@ def test_the_fitted_file_flies_with_the_model_agreeing(tmp_path, loop_instance):
     fitted = (tmp_path / "fitted.toml").read_text()
     assert f"mass_kg = {PLANT_MASS_KG}  # fitted" in fitted
     for flight in ("flight1", "flight2"):
-        assert json.loads((tmp_path / flight / "results.json").read_text())["status"] == "passed"
+        d = json.loads((tmp_path / flight / "results.json").read_text())
+        assert d["status"] == "passed", (flight, d["message"])
+        # the gate compared for real (no override flag): SITL lacks the file's hardware PWM output rows, which
+        # are named apart as params push names them, and every other value is equal
+        gate = {g["gate"]: g for g in d["gates"]}["parameters"]
+        assert gate["passed"] and gate["detail"].startswith("vehicle parameters equal"), gate["detail"]
+        assert "not on this vehicle" in gate["detail"] and "PWM_MAIN_DIS1" in gate["detail"], gate["detail"]
+        assert d["vehicle"]["system_id"] == loop_instance + 1  # PX4 SITL instance N is system N+1
+        assert d["log"]["ok"] and d["log"]["size_verified"]
+    # the bridge's ground truth of each flight boot (renamed into place when its session ended): landed, disarmed
+    truths = sorted((tmp_path / "rootfs" / "groundtruth").glob("*.csv"))
+    assert len(truths) == 2, truths  # the flight boot and the one after the power cycle
+    for path in truths:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert float(rows[-1]["armed"]) == 0 and float(rows[-1]["landed"]) == 1, (path, rows[-1])
+        assert max(float(r["armed"]) for r in rows) == 1  # each boot flew
