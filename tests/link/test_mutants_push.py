@@ -10,6 +10,8 @@ of the mutation run (docs/mutation-testing.md), against the parameter vehicle on
 """
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from harness.param_vehicle import link_to, lossy, vehicle
@@ -23,6 +25,10 @@ I, F = ParamType.INT32, ParamType.REAL32
 DEFAULTS = default_px4_params()
 FAST = ProtocolOptions(min_total_s=0.2, settle_s=0.2, set_attempts=5, read_attempts=5, rollback_attempts=6,
                        name_probe_attempts=5)
+#: the lossy-link test's budget: with 30 % lost each way a set or read fails an attempt about half the time,
+#: so 5 attempts fail a name in about 3 % of pushes (seen on a loaded machine, where retries reorder the
+#: proxy's draws); 12 make it 0.03 %, and a request is given the default 1.5 s however starved the host is
+LOSSY = dataclasses.replace(FAST, set_attempts=12, read_attempts=12, rollback_attempts=12, min_total_s=1.5)
 #: a request waits 0.5 s for its answer: no retry of a present name on a loaded machine, so reads can be counted
 COUNTED = ProtocolOptions(timeout_s=0.5, min_timeout_s=0.5, max_timeout_s=0.5, min_total_s=0.0, settle_s=0.1,
                           read_attempts=6, name_probe_attempts=6, quick_absent_attempts=2, quick_absent_s=0.0)
@@ -77,7 +83,7 @@ def test_an_absent_name_on_a_lossy_link_is_read_again_and_the_push_completes():
     # a small vehicle: the push re-lists it for the absent name (a lossy link), 30 % of datagrams lost each way
     small = ParamSet([DEFAULTS[n] for n in (*names, "CA_ROTOR_COUNT", "SYS_AUTOSTART", "MPC_XY_P", "MPC_Z_P")])
     with vehicle(params=small) as r, lossy(r.port, drop=0.3, seed=3) as px, link_to(px.url) as link:
-        rep = push(link, desired, opts=FAST)
+        rep = push(link, desired, opts=LOSSY)
         assert rep.status == "done" and sorted(rep.verified) == sorted(names) and rep.unknown == ("NO_SUCH_PARAM",)
         assert "NO_SUCH_PARAM" not in r.sets_of
         assert all(r.server.value(n) == DEFAULTS[n].value + 1.0 for n in names)
