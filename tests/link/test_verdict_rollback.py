@@ -3,6 +3,8 @@
 vehicle on loopback UDP. The push fails on purpose (a refused set) to make it roll back."""
 from __future__ import annotations
 
+import pytest
+
 from harness.param_vehicle import link_to, snapshot_raw, vehicle
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.link.param_options import ProtocolOptions
@@ -126,6 +128,22 @@ def test_appeared_parameters_gone_again_when_the_rollback_restores_their_count()
         assert sorted(rep.rollback.gone) == ["CA_ROTOR4_PX", "CA_ROTOR5_PY"]
         assert rep.rollback.restored == ("CA_ROTOR_COUNT",) and rep.rollback.failed == ()
         assert snapshot_raw(r) == before and "CA_ROTOR4_PX" not in r.server.used_names()
+
+
+def test_an_appeared_parameter_not_set_back_is_not_hidden_and_not_called_gone():
+    """The fault matrix's MIXED cell, made exact: CA_ROTOR5_PY is refused (a rollback), and the vehicle goes
+    silent on CA_ROTOR4_PX after the push's set (its rollback set changes nothing). Restoring CA_ROTOR_COUNT
+    would hide CA_ROTOR4_PX with the pushed -0.3 kept: a rollback that did so and called it "gone" claimed an
+    unchanged vehicle (measured: CA_SV_TL0_TD left at 270 behind "vehicle verified unchanged"). The count is
+    left, and both are reported not restored."""
+    with vehicle(reject_sets=["CA_ROTOR5_PY"]) as r, link_to(r.url) as link:
+        r.silence("CA_ROTOR4_PX", after_sets=1)
+        rep = push(link, _rotors(), opts=FAST)
+        assert rep.status == "rollback_failed" and rep.failed == ("CA_ROTOR5_PY",)
+        assert rep.rollback.gone == ()
+        assert "CA_ROTOR4_PX" in rep.rollback.failed and "CA_ROTOR_COUNT" in rep.rollback.failed
+        assert r.server.value("CA_ROTOR4_PX") == pytest.approx(-0.3, abs=1e-7)  # float32: not set back
+        assert "CA_ROTOR4_PX" in r.server.used_names()  # and still listed, not hidden
 
 
 def test_appeared_parameters_gone_after_a_reboot_that_forgot_everything():

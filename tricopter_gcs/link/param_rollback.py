@@ -45,15 +45,17 @@ class RollbackReport:
         return {"ok": self.ok, "restored": list(self.restored), "gone": list(self.gone), "failed": list(self.failed)}
 
 
-def rollback(link: MavLink, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
-             opts: ProtocolOptions, progress: Progress | None) -> RollbackReport:
-    """Set every touched parameter back (latest stage first), verify the echoes, then settle and read back."""
-    targets = [backup[n] for n in order if n in backup]
-    res = set_and_verify(link, targets, opts, opts.rollback_attempts, "rollback", progress, stop_on_failure=False)
+def _restore(link: MavLink, backup: Mapping[str, PX4Param], names: list[str], opts: ProtocolOptions,
+             progress: Progress | None) -> tuple[set[str], set[str]]:
+    """Set ``names`` back, verify the echoes, then settle and read back: (the names verified back, the names
+    the vehicle said it does not have)."""
+    if not names:
+        return set(), set()
+    res = set_and_verify(link, [backup[n] for n in names], opts, opts.rollback_attempts, "rollback", progress,
+                         stop_on_failure=False)
     restored = set(res.verified)
     # a delayed set of the push may land after its rollback was echoed: read back, set again what moved. A name
-    # that does not answer the read-back is not confirmed: it is checked below with the others not restored
-    # (an appeared parameter that vanished when its count was set back is gone, not restored)
+    # that does not answer the read-back is not confirmed
     for _ in range(3):
         moved, silent = settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back")
         restored.difference_update(silent)
@@ -65,19 +67,41 @@ def rollback(link: MavLink, backup: Mapping[str, PX4Param], order: list[str], ap
     else:
         moved, silent = settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back")
         restored.difference_update(moved + silent)
-    # parameters that appeared during the push vanish again when their count is restored: that is "as before"
-    missing = [n for n in order if n in backup and n not in restored]
+    return restored, set(res.unknown)
+
+
+def rollback(link: MavLink, backup: Mapping[str, PX4Param], order: list[str], appeared: set[str],
+             opts: ProtocolOptions, progress: Progress | None) -> RollbackReport:
+    """Set every touched parameter back (latest stage first), verify the echoes, then settle and read back.
+
+    Parameters that appeared during the push go first, each verified back before the rest: restoring their
+    count (``CA_SV_TL_COUNT``) hides them, and a hidden parameter keeps its value, so one hidden before it was
+    set back would stay changed unseen (found by the fault matrix: a lost set of CA_SV_TL0_TD, its count
+    restored in the same window, reported "gone" with 270 kept). If one of them is not back, the rest are left
+    as they are and the round fails (a later round, once the link answers, tries again)."""
+    touched = [n for n in order if n in backup]
+    first = [n for n in touched if n in appeared]
+    restored, vanished = _restore(link, backup, first, opts, progress)  # vanished: hidden already (a reboot)
+    if any(n not in restored and n not in vanished for n in first):
+        return RollbackReport(tuple(n for n in order if n in restored), (),
+                              tuple(n for n in touched if n not in restored))
+    restored |= _restore(link, backup, [n for n in touched if n not in appeared], opts, progress)[0]
+    # parameters that appeared during the push vanish again when their count is restored: set back first (or
+    # hidden already), that is "as before" (gone); one still listed is checked at its backup value
+    check = [n for n in touched if n not in restored or n in appeared]
     gone: list[str] = []
     failed: list[str] = []
-    if missing:
-        found, _ = read_params(link, missing, opts, attempts=opts.name_probe_attempts, what="rollback check")
-        for n in missing:
+    if check:
+        found, _ = read_params(link, check, opts, attempts=opts.name_probe_attempts, what="rollback check")
+        for n in check:
             p = found.get(n)
-            if p is None and n in appeared:
+            if p is None and n in appeared and (n in restored or n in vanished):
+                restored.discard(n)
                 gone.append(n)
             elif p is not None and p.same_value(backup[n]) and p.type is backup[n].type:
                 restored.add(n)
             else:
+                restored.discard(n)
                 failed.append(n)
     return RollbackReport(tuple(n for n in order if n in restored), tuple(gone), tuple(failed))
 
