@@ -25,6 +25,7 @@ guarded by ``responder.lock`` and survive reboots):
   count), e.g. after the push's set and the rollback's, so that a re-set fails (``immediately``: right after the
   n-th one's echo, so that a read-back gets nothing); ``after_reboot``: from the next
   reboot on (``silent_after_reboot=``).
+* :meth:`ParamResponder.lose_echoes`: a set is applied but its answers are lost until the name is read.
 * :meth:`ParamResponder.rewrite_after_sets`: a module of the vehicle changes the parameter to another value
   right after the n-th set that changed it was echoed (what a read-back after the settle time catches), once or
   after every n-th (``repeat``).
@@ -130,6 +131,8 @@ class ParamResponder:
         self._silence_now: set[str] = set()  # names of _silence_left silent right after their last taken set
         self._silence_at_reboot: set[str] = set(silent_after_reboot)
         self._rewrites: dict[str, list] = {}  # name -> [changing sets left, value]
+        self._echoes_armed: set[str] = set()  # lose_echoes: from the next set of these on
+        self._echoes_lost: set[str] = set()  # PARAM_VALUE of these not sent until a read asks for them by name
         self.params_after_boot_s = float(params_after_boot_s)
         self._params_until = 0.0
         self.appear_at_reboot: dict[str, PX4Param] = {p.name: p for p in appear_at_reboot}
@@ -229,6 +232,14 @@ class ParamResponder:
         """The parameters the vehicle is silent on now."""
         return frozenset(self._silenced)
 
+    def lose_echoes(self, *names: str) -> None:
+        """From the next PARAM_SET of each of ``names`` on, the sets are applied but every PARAM_VALUE of the
+        name is lost on the way back (each set's echo and duplicate, a list stream's) until a PARAM_REQUEST_READ
+        asks for it: what a link that drops the answers does to a push, which must then read the value before
+        it calls the set failed."""
+        with self.lock:
+            self._echoes_armed.update(names)
+
     def _set_fault(self, m: Any, now_s: float) -> bool:
         """Apply the set faults to a received PARAM_SET; True when it was consumed (not for the server)."""
         s = self.server
@@ -307,6 +318,8 @@ class ParamResponder:
             return
         if name == "PARAM_VALUE" and self._silenced and fields.get("param_id") in self._silenced:
             return
+        if name == "PARAM_VALUE" and self._echoes_lost and fields.get("param_id") in self._echoes_lost:
+            return
         try:
             self.sock.sendto(self.codec.encode(name, **fields), self.peer)
         except OSError:
@@ -384,8 +397,13 @@ class ParamResponder:
                                 continue
                             if kind.startswith("PARAM_") and now < self._params_until:
                                 continue  # rebooted, but not booted far enough to serve parameters
+                            if kind == "PARAM_SET" and param_id_str(m) in self._echoes_armed:
+                                self._echoes_armed.discard(param_id_str(m))
+                                self._echoes_lost.add(param_id_str(m))
                             if kind == "PARAM_SET" and self._set_fault(m, now - t0):
                                 continue
+                            if kind == "PARAM_REQUEST_READ" and self._echoes_lost:
+                                self._echoes_lost.discard(param_id_str(m))
                             raw = param_value_raw(m) if kind == "PARAM_SET" else None
                             name = param_id_str(m) if kind == "PARAM_SET" else None
                             old = self._raw_or_none(name)

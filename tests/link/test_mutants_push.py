@@ -113,3 +113,17 @@ def test_a_reboot_only_when_asked_and_only_when_a_parameter_needs_it(tmp_path, r
         assert (rep.rebooted, rep.verified_after_reboot) == (False, None)
         assert rep.reboot_required == (() if reboot else ("SYS_AUTOSTART",))
         assert sorted(rep.verified) == sorted(desired.keys())
+
+
+def test_a_set_whose_answers_are_all_lost_is_verified_by_reading_it():
+    """MC_PITCH_P's sets arrive but every answer to them is lost (the vehicle's fault lose_echoes, until a
+    read asks for it by name): the push's set window gives up on it after its attempts, and the re-read then
+    finds the value set, so it is verified, not failed (a push that called it failed would roll back a value
+    the vehicle holds)."""
+    desired = ParamSet(DEFAULTS[n].with_value(DEFAULTS[n].value + 1.0) for n in ("MC_ROLL_P", "MC_PITCH_P"))
+    with vehicle() as r, link_to(r.url) as link:
+        r.lose_echoes("MC_PITCH_P")
+        rep = push(link, desired, opts=FAST)
+        assert rep.status == "done" and sorted(rep.verified) == ["MC_PITCH_P", "MC_ROLL_P"], rep.status
+        assert r.sets_of["MC_PITCH_P"] == FAST.set_attempts  # every attempt went out: none was answered
+        assert r.server.value("MC_PITCH_P") == DEFAULTS["MC_PITCH_P"].value + 1.0

@@ -64,7 +64,27 @@ def test_progress_names_each_phase_with_one_tick_per_parameter():
         assert rep.status == "rolled_back"
     n = len(desired)
     assert ticks == ([("plan", k, n) for k in range(1, n + 1)] + [("push", k, n) for k in range(1, n + 1)]
-                     + [("rollback", k, n) for k in range(1, n + 1)])
+                     + [("rollback", k, n) for k in range(1, n + 1)]
+                     + [("rollback read-back", k, n) for k in range(1, n + 1)])  # every one restored: no check
+
+
+def test_appeared_parameters_are_set_back_before_their_count_and_then_checked_gone():
+    """CA_ROTOR5_PY refused (stage 2): the rollback sets the two appeared parameters back first, reads them
+    back, then CA_ROTOR_COUNT, and checks by name that the two are gone: each phase heard by progress, in that
+    order, with its own count."""
+    from tricopter_gcs.px4.params import PX4Param
+
+    I = ParamType.INT32
+    desired = ParamSet([PX4Param("CA_ROTOR_COUNT", 6, I), PX4Param("CA_ROTOR4_PX", -0.3, F),
+                        PX4Param("CA_ROTOR5_PY", 0.4, F)])
+    ticks: list[tuple[str, int, int]] = []
+    with vehicle(reject_sets=["CA_ROTOR5_PY"]) as r, link_to(r.url) as link:
+        rep = push(link, desired, opts=ONE_AT_A_TIME, progress=lambda what, done, total: ticks.append((what, done, total)))
+        assert rep.status == "rolled_back" and sorted(rep.rollback.gone) == ["CA_ROTOR4_PX", "CA_ROTOR5_PY"]
+    rb = [t for t in ticks if t[0].startswith("rollback")]
+    assert rb == [("rollback", 1, 2), ("rollback", 2, 2), ("rollback read-back", 1, 2), ("rollback read-back", 2, 2),
+                  ("rollback", 1, 1), ("rollback read-back", 1, 1),
+                  ("rollback check", 1, 2), ("rollback check", 2, 2)], rb
 
 
 def test_a_value_moved_after_every_re_set_gets_three_read_back_rounds():

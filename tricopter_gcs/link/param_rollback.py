@@ -57,7 +57,8 @@ def _restore(link: MavLink, backup: Mapping[str, PX4Param], names: list[str], op
     # a delayed set of the push may land after its rollback was echoed: read back, set again what moved. A name
     # that does not answer the read-back is not confirmed
     for _ in range(3):
-        moved, silent = settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back")
+        moved, silent = settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back",
+                                          progress)
         restored.difference_update(silent)
         if not moved:
             break
@@ -65,7 +66,8 @@ def _restore(link: MavLink, backup: Mapping[str, PX4Param], names: list[str], op
                                progress, stop_on_failure=False)
         restored.difference_update(set(moved) - set(again.verified))
     else:
-        moved, silent = settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back")
+        moved, silent = settled_read_back(link, {n: backup[n] for n in restored}, opts, "rollback read-back",
+                                          progress)
         restored.difference_update(moved + silent)
     return restored, set(res.unknown)
 
@@ -92,7 +94,8 @@ def rollback(link: MavLink, backup: Mapping[str, PX4Param], order: list[str], ap
     gone: list[str] = []
     failed: list[str] = []
     if check:
-        found, _ = read_params(link, check, opts, attempts=opts.name_probe_attempts, what="rollback check")
+        found, _ = read_params(link, check, opts, attempts=opts.name_probe_attempts, what="rollback check",
+                               progress=progress)
         for n in check:
             p = found.get(n)
             if p is None and n in appeared and (n in restored or n in vanished):

@@ -96,13 +96,13 @@ def settle(link: MavLink, opts: ProtocolOptions) -> None:
 
 
 def settled_read_back(link: MavLink, expected: Mapping[str, PX4Param], opts: ProtocolOptions,
-                      what: str) -> tuple[list[str], list[str]]:
+                      what: str, progress: Progress | None = None) -> tuple[list[str], list[str]]:
     """Wait ``opts.settle_s`` for delayed sets, then read every name of ``expected`` once more: (the names whose
-    value on the vehicle now differs, the names that did not answer)."""
+    value on the vehicle now differs, the names that did not answer). ``progress`` sees the reads as ``what``."""
     if not expected:
         return [], []
     settle(link, opts)
-    found, _ = read_params(link, expected.keys(), opts, what=what)
+    found, _ = read_params(link, expected.keys(), opts, what=what, progress=progress)
     return ([n for n, p in expected.items() if n in found and not found[n].same_value(p)],
             [n for n in expected if n not in found])
 
