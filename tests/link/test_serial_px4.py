@@ -162,40 +162,33 @@ def test_params_pull_and_push_over_one_serial_port(px4_serial):
 LOG_SECONDS = 60.0
 
 
-def _log_rate(url: str, seconds: float) -> tuple[int, float, int, bool]:
-    """(bytes of the newest log received, seconds, its size, whether it came whole) downloading it over
-    ``url`` for at most ``seconds`` with the project's downloader's requests (all, then the gaps)."""
-    from tricopter_gcs.link.log_download import LOG_DATA_CHUNK, list_logs
+def _log_rate(url: str, seconds: float, out) -> tuple[int, float, int, bool]:
+    """(bytes of the newest log received, seconds, its size, whether it came whole) downloading it to ``out``
+    over ``url`` with the project's downloader (``download_log``, as ``logs download`` runs it) for at most
+    ``seconds``."""
+    from tricopter_gcs.errors import LinkError
+    from tricopter_gcs.link.log_download import download_log, list_logs
     from tricopter_gcs.link.router import open_routed_link
 
+    got = [0]
     with open_routed_link(url, heartbeat_timeout_s=10.0) as link:
         entry = max(list_logs(link), key=lambda e: (e.time_utc_s, e.id))
-        tg = dict(target_system=link.target_system, target_component=link.target_component)
-        n_chunks = (entry.size_bytes + LOG_DATA_CHUNK - 1) // LOG_DATA_CHUNK
-        have: set[int] = set()
-        got, t0, t_req = 0, time.monotonic(), 0.0
-        while time.monotonic() - t0 < seconds and len(have) < n_chunks:
-            if time.monotonic() - t_req > 1.0:   # silent for a second: (re)ask from the first missing chunk on
-                first = min(set(range(n_chunks)) - have)
-                link.send("LOG_REQUEST_DATA", id=entry.id, ofs=first * LOG_DATA_CHUNK, count=0xFFFFFFFF, **tg)
-                t_req = time.monotonic()
-            m = link.recv(types={"LOG_DATA"}, timeout_s=0.2)
-            if m is not None and m.id == entry.id and m.ofs // LOG_DATA_CHUNK not in have:
-                have.add(m.ofs // LOG_DATA_CHUNK)
-                got += int(m.count)
-                # a new chunk: the stream flows; past the end: ask for the gaps at once
-                t_req = 0.0 if m.ofs // LOG_DATA_CHUNK == n_chunks - 1 else time.monotonic()
+        t0 = time.monotonic()
+        try:
+            download_log(link, entry, out, timeout_s=seconds, progress=lambda n, size: got.__setitem__(0, n))
+            done = True
+        except LinkError:
+            done = False
         dt = time.monotonic() - t0
-        link.send("LOG_REQUEST_END", **tg)
-    return got, dt, entry.size_bytes, len(have) == n_chunks
+    return got[0], dt, entry.size_bytes, done
 
 
 def test_paper_plan_over_one_serial_port(px4_serial):
     """hover-test with --url serial:DEV:BAUD (both links through the router) and a --forward listener: every
     gate passes, the parameter gate by a real comparison over the same port, the flight passes, the log comes
     (the flight's log, kept small by a logger topics file, is then downloaded over the same port for up to
-    LOG_SECONDS and its rate measured: PX4 SITL cannot see a serial port's free space and sends LOG_DATA
-    faster than the line carries, so the harness's transmit buffer drops chunks a Pixhawk would have paced)."""
+    LOG_SECONDS and its rate measured: PX4 SITL cannot see a serial port's free space and sends each request's
+    LOG_DATA faster than the line carries; the downloader's windows keep that within the line's buffer)."""
     lp, n, baud, line, tmp = px4_serial
     url = f"serial:{line.gcs_dev}:{baud}"
     out = tmp / f"hover-{baud}"
@@ -231,7 +224,7 @@ def test_paper_plan_over_one_serial_port(px4_serial):
                    link_rx_B_s=link["rx_B_s"], bytes_from_vehicle=link["bytes_from_vehicle"],
                    forward_heartbeats=qgc.heartbeats, n_criteria=d["n_criteria"],
                    load=open("/proc/loadavg").read().split()[:3])
-        got, dt, size, done = _log_rate(url, LOG_SECONDS)
+        got, dt, size, done = _log_rate(url, LOG_SECONDS, tmp / f"flight-{baud}.ulg")
         assert got > 0
         assert got / dt <= line.rate_B_s * 1.02
         fig.update(log_size=size, log_bytes=got, log_s=round(dt, 1), log_B_s=round(got / dt), log_whole=done)

@@ -2,9 +2,17 @@
 LOG_DATA / LOG_REQUEST_END), as QGroundControl and MAVSDK do with PX4.
 
 - :func:`list_logs` asks for the whole list and returns :class:`LogEntry` records (id, size, UTC time);
-- :func:`download_log` requests the whole file, places every 90-byte LOG_DATA chunk at its offset, and
-  re-requests each missing range (a gap, or silence for ``chunk_timeout_s``) until every byte is there; it
-  verifies the size against LOG_ENTRY and writes the file atomically (temp file + rename);
+- :func:`download_log` asks for the file in windows of chunks, one LOG_REQUEST_DATA at a time (PX4 serves one
+  request and a new one replaces it), each from the first missing chunk to the last missing one within the
+  window, so the holes of a window are asked first. The next window goes out when the current one's last
+  chunk arrives, or on silence: no chunk for ``chunk_timeout_s`` after the request, or once chunks flow for
+  a few of their usual gaps (``chunk_timeout_s`` at most). The window grows
+  while windows come whole (doubling until the first loss, then by an eighth) and halves on one with holes,
+  as TCP's congestion window does: PX4 SITL writes a request's chunks as fast as its loop runs, since on
+  Linux it cannot see a serial port's free space, and a radio's buffer drops what overflows; the window
+  keeps that within the buffer, and on a fast link grows to :data:`MAX_WINDOW` chunks. Every 90-byte
+  LOG_DATA chunk goes to its offset until every byte is there; the size is verified against LOG_ENTRY and
+  the file written atomically (temp file + rename);
 - with ``partial_path``, a download that fails (link lost, stalled, interrupted) leaves the chunks it has in
   that file and a later call for the same log (same id, size and time) asks only for the rest.
 
@@ -40,8 +48,14 @@ LIST_TIMEOUT_S = 3.0
 CHUNK_TIMEOUT_S = 0.3
 #: give up when no new chunk has arrived for this long (re-requests included)
 STALL_TIMEOUT_S = 20.0
-#: chunks one re-request spans at most
-REREQUEST_WINDOW = 128
+#: chunks the first LOG_REQUEST_DATA asks for (1.4 kB: fits a telemetry radio's buffer), and the most one asks
+#: for once windows have grown (92 kB: a fast link's round trip costs under a few per cent of a window)
+INITIAL_WINDOW = 16
+MAX_WINDOW = 1024
+#: a window is over when no chunk has come for this long plus this many times the usual gap between two
+#: chunks (chunk_timeout_s at most)
+MIN_SILENCE_S = 0.05
+SILENCE_GAPS = 4.0
 
 
 @dataclass(frozen=True)
@@ -164,6 +178,26 @@ def download_log(link: MavLink, entry: LogEntry, path: str | Path, *, timeout_s:
         raise
 
 
+class _Window:
+    """The request window, in chunks, adapted like TCP's congestion window: doubled after each window that
+    came whole until the first loss, then grown by an eighth (at least one chunk); halved after a window
+    with holes or silence. It bounds how many chunks one LOG_REQUEST_DATA asks for, so that a vehicle that
+    sends blindly (PX4 SITL cannot see a serial port's free space) never overruns the line's buffer by more
+    than one window's worth, while a fast link soon asks for :data:`MAX_WINDOW` chunks at a time."""
+
+    def __init__(self) -> None:
+        self.size = INITIAL_WINDOW
+        self.lost_once = False
+
+    def whole(self) -> None:
+        grow = max(1, self.size // 8) if self.lost_once else self.size
+        self.size = min(MAX_WINDOW, self.size + grow)
+
+    def holes(self) -> None:
+        self.lost_once = True
+        self.size = max(1, self.size // 2)
+
+
 def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chunks: int, buf: bytearray,
               have: bytearray, missing: int, n_have_bytes: list, timeout_s: float | None, stall_timeout_s: float,
               chunk_timeout_s: float, progress: Callable[[int, int], None] | None,
@@ -174,36 +208,40 @@ def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chu
     t0 = time.monotonic()
     deadline = t0 + timeout_s if timeout_s is not None else float("inf")
     last_new = t0
+    win = _Window()
+    cur = [0, 0]   # the request in progress: its first and last chunk
+    gap_s = [0.0]   # smoothed time between two chunks of one request
 
-    req_end = [size]
-
-    def request(ofs: int, count: int) -> None:
+    def next_window() -> None:
+        """Ask for the window from the first missing chunk: up to ``win.size`` chunks, ending at the last
+        missing one among them (the holes of a window come first; chunks already there in between come as
+        duplicates, fewer than a request per hole would cost)."""
         nonlocal requests
-        requests += 1
-        req_end[0] = min(size, ofs + count)
-        link.send("LOG_REQUEST_DATA", id=entry.id, ofs=ofs, count=count, **_targets(link))
-
-    def first_gap() -> tuple[int, int] | None:
-        """(ofs, count) from the first missing chunk to the last missing one within REREQUEST_WINDOW
-        chunks: one request recovers every hole of the window (chunks already there are dropped as
-        duplicates), as MAVSDK's 128-bin tables do."""
-        try:
-            i = have.index(0)
-        except ValueError:
-            return None
-        end = min(n_chunks, i + REREQUEST_WINDOW)
-        j = end - 1
+        i = have.index(0)
+        j = min(n_chunks, i + win.size) - 1
         while j > i and have[j]:
             j -= 1
-        return i * LOG_DATA_CHUNK, min(size, (j + 1) * LOG_DATA_CHUNK) - i * LOG_DATA_CHUNK
+        cur[0], cur[1] = i, j
+        requests += 1
+        ofs = i * LOG_DATA_CHUNK
+        link.send("LOG_REQUEST_DATA", id=entry.id, ofs=ofs, count=min(size, (j + 1) * LOG_DATA_CHUNK) - ofs,
+                  **_targets(link))
+
+    def window_done() -> None:
+        """The window's last chunk came (or silence ended it): adapt the window, ask for the next one."""
+        if any(have[k] == 0 for k in range(cur[0], cur[1] + 1)):
+            win.holes()
+        else:
+            win.whole()
+        if missing > 0:
+            next_window()
 
     if progress is not None:
         progress(n_have_bytes[0], size)
-    if missing == n_chunks and size > 0:
-        request(0, 0xFFFFFFFF)
-    elif missing > 0:  # resumed: everything from the first missing chunk on (chunks there come as duplicates)
-        request(have.index(0) * LOG_DATA_CHUNK, 0xFFFFFFFF)
+    if missing > 0:
+        next_window()
     last_rx = time.monotonic()
+    first_of_request = True
     while missing > 0:
         now = time.monotonic()
         if now > deadline or now - last_new > stall_timeout_s:
@@ -211,15 +249,21 @@ def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chu
             why = (f"after {timeout_s:g} s" if now > deadline else
                    f"and no new chunk for {stall_timeout_s:g} s ({now - t0:.0f} s in all)")
             raise LinkError(f"log {entry.id}: {missing} of {n_chunks} chunks still missing {why}")
-        m = link.recv(types={"LOG_DATA"}, timeout_s=chunk_timeout_s)
+        # silence: the first chunk of a request may take chunk_timeout_s; between chunks a few of their gaps
+        silence_s = chunk_timeout_s if first_of_request else \
+            min(chunk_timeout_s, MIN_SILENCE_S + SILENCE_GAPS * gap_s[0])
+        m = link.recv(types={"LOG_DATA"}, timeout_s=max(0.0, silence_s - (time.monotonic() - last_rx)))
         if m is None or int(m.id) != entry.id:
-            if m is None or time.monotonic() - last_rx > chunk_timeout_s:
-                gap = first_gap()
-                if gap is not None:
-                    request(*gap)
-                    last_rx = time.monotonic()
+            if time.monotonic() - last_rx > silence_s:
+                window_done()
+                last_rx = time.monotonic()
+                first_of_request = True
             continue
-        last_rx = time.monotonic()
+        now = time.monotonic()
+        if not first_of_request:
+            gap_s[0] += (now - last_rx - gap_s[0]) / 8.0
+        first_of_request = False
+        last_rx = now
         ofs, count = int(m.ofs), int(m.count)
         if ofs % LOG_DATA_CHUNK or ofs + count > size or (count < LOG_DATA_CHUNK and ofs + count != size):
             if count == 0 and ofs >= size:
@@ -229,20 +273,19 @@ def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chu
         k = ofs // LOG_DATA_CHUNK
         if have[k]:
             dups += 1
-            continue
-        buf[ofs:ofs + count] = bytes(m.data[:count])
-        have[k] = 1
-        missing -= 1
-        received += 1
-        if progress is not None:
-            n_have_bytes[0] += count
-            progress(n_have_bytes[0], size)
-        last_new = last_rx
-        # the end of the current request (or of the file) with holes left: ask for the first gap
-        if ofs + count >= req_end[0] or count < LOG_DATA_CHUNK:
-            gap = first_gap()
-            if gap is not None:
-                request(*gap)
+        else:
+            buf[ofs:ofs + count] = bytes(m.data[:count])
+            have[k] = 1
+            missing -= 1
+            received += 1
+            if progress is not None:
+                n_have_bytes[0] += count
+                progress(n_have_bytes[0], size)
+            last_new = last_rx
+        if k == cur[1]:   # the window's last chunk
+            window_done()
+            last_rx = time.monotonic()
+            first_of_request = True
     link.send("LOG_REQUEST_END", **_targets(link))
     if len(buf) != size:
         raise VerificationError(f"log {entry.id}: got {len(buf)} bytes, the vehicle announced {size}")
