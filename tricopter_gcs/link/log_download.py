@@ -3,11 +3,12 @@ LOG_DATA / LOG_REQUEST_END), as QGroundControl and MAVSDK do with PX4.
 
 - :func:`list_logs` asks for the whole list and returns :class:`LogEntry` records (id, size, UTC time);
 - :func:`download_log` asks for the file in windows of chunks, one LOG_REQUEST_DATA at a time (PX4 serves one
-  request and a new one replaces it), each from the first missing chunk to the last missing one within the
-  window, so the holes of a window are asked first. The next window goes out when the current one's last
-  chunk arrives, or on silence: no chunk for ``chunk_timeout_s`` after the request, or once chunks flow for
-  a few of their usual gaps (``chunk_timeout_s`` at most). The window grows
-  while windows come whole (doubling until the first loss, then by an eighth) and halves on one with holes,
+  request and a new one replaces it), each from the first missing chunk to a missing one at most a window
+  further, so the holes come first (a run of chunks already there inside is asked again when shorter than
+  a round trip's worth). The next window goes out when the current one's last chunk arrives, or on
+  silence: nothing for ``chunk_timeout_s`` after the request, or, once chunks flow, for a few of their
+  usual gaps (``chunk_timeout_s`` at most). The window grows while windows come whole (doubling until the
+  first overrun, then by an eighth) and shrinks to what came when a window's tail is lost (:class:`_Window`),
   as TCP's congestion window does: PX4 SITL writes a request's chunks as fast as its loop runs, since on
   Linux it cannot see a serial port's free space, and a radio's buffer drops what overflows; the window
   keeps that within the buffer, and on a fast link grows to :data:`MAX_WINDOW` chunks. Every 90-byte
@@ -179,89 +180,133 @@ def download_log(link: MavLink, entry: LogEntry, path: str | Path, *, timeout_s:
 
 
 class _Window:
-    """The request window, in chunks, adapted like TCP's congestion window: doubled after each window that
-    came whole until the first loss, then grown by an eighth (at least one chunk); halved after a window
-    with holes or silence. It bounds how many chunks one LOG_REQUEST_DATA asks for, so that a vehicle that
-    sends blindly (PX4 SITL cannot see a serial port's free space) never overruns the line's buffer by more
-    than one window's worth, while a fast link soon asks for :data:`MAX_WINDOW` chunks at a time."""
+    """How many chunks one LOG_REQUEST_DATA asks for, adapted like TCP's congestion window: doubled after each
+    window whose last chunk came, until the first overrun, then grown by an eighth (at least one chunk).
+
+    An overrun: the chunks stopped before the window's last one (a vehicle that writes blindly into a full
+    buffer loses the end of its burst; what came before it is what the line held), or its last chunk came
+    with a quarter of the window missing (a buffer that drops as it drains). The window then becomes 7/8
+    of what came, halving at most (a machine that stalls for the silence costs half a window, not all of
+    it). A window of which nothing came (the request lost) is asked again at the same size, and holes
+    before a last chunk that came are the link's random losses: they are asked again but do not shrink the
+    window, which would hold a link that drops 10 % of its datagrams to a few chunks a round trip."""
 
     def __init__(self) -> None:
         self.size = INITIAL_WINDOW
-        self.lost_once = False
+        self.overrun_once = False
 
     def whole(self) -> None:
-        grow = max(1, self.size // 8) if self.lost_once else self.size
-        self.size = min(MAX_WINDOW, self.size + grow)
+        self.size = min(MAX_WINDOW, self.size + (max(1, self.size // 8) if self.overrun_once else self.size))
 
-    def holes(self) -> None:
-        self.lost_once = True
-        self.size = max(1, self.size // 2)
+    def overrun(self, came: int) -> None:
+        """The window ended with only ``came`` of its chunks there (0: nothing came, the request lost)."""
+        if came > 0:
+            self.overrun_once = True
+            self.size = max(1, came - came // 8, self.size // 2)
+
+
+class _Transfer:
+    """One download's state: the bytes so far, the request in progress and what came of it, the timing
+    estimates that set the silence that ends a window and which already-received runs a request spans."""
+
+    def __init__(self, link: MavLink, entry: LogEntry, size: int, buf: bytearray, have: bytearray,
+                 missing: int) -> None:
+        self.link, self.entry, self.size, self.buf, self.have = link, entry, size, buf, have
+        self.n_chunks, self.missing = len(have), missing
+        self.requests = self.received = self.dups = 0
+        self.win = _Window()
+        self.first = self.last = 0   # the request in progress: its first and last chunk
+        self.came = 0                # chunks of it that came (new or not)
+        self.top = -1                # the furthest of them
+        self.t_request = 0.0
+        self.gap_s = 0.0             # smoothed time between two chunks of a request
+        self.rtt_s = 0.0             # smoothed time from a request to its first chunk
+
+    def request(self) -> None:
+        """The next window from the first missing chunk: up to ``win.size`` chunks ending at a missing one.
+        A run of chunks already there inside it is asked again (duplicates) when it is shorter than a round
+        trip's worth of chunks, which a separate request would cost; a longer one ends the window there."""
+        have = self.have
+        i = have.index(0)
+        end = min(self.n_chunks, i + self.win.size)
+        bridge = int(self.rtt_s / self.gap_s) if self.rtt_s > 0 and self.gap_s > 0 else self.win.size
+        j, run = i, 0
+        for k in range(i + 1, end):
+            if not have[k]:
+                j, run = k, 0
+            else:
+                run += 1
+                if run > bridge:
+                    break
+        self.first, self.last, self.came, self.top = i, j, 0, i - 1
+        self.requests += 1
+        log.debug("log %d: chunks %d-%d (window %d, bridge %d)", self.entry.id, i, j, self.win.size, bridge)
+        self.t_request = time.monotonic()
+        ofs = i * LOG_DATA_CHUNK
+        self.link.send("LOG_REQUEST_DATA", id=self.entry.id, ofs=ofs,
+                       count=min(self.size, (j + 1) * LOG_DATA_CHUNK) - ofs, **_targets(self.link))
+
+    def window_done(self, silent: bool) -> None:
+        """The window's last chunk came (``silent`` False) or the chunks stopped: adapt, ask for the next."""
+        if silent:
+            self.win.overrun(self.top - self.first + 1)
+        elif 4 * self.have[self.first:self.last + 1].count(0) > self.last - self.first + 1:
+            self.win.overrun(self.came)
+        else:
+            self.win.whole()
+        if self.missing > 0:
+            self.request()
+
+    def chunk(self, k: int, data: bytes, now: float) -> None:
+        if self.first <= k <= self.last:
+            if self.came == 0:
+                self.rtt_s += (now - self.t_request - self.rtt_s) / 4.0
+            self.came += 1
+            self.top = max(self.top, k)
+        if self.have[k]:
+            self.dups += 1
+            return
+        ofs = k * LOG_DATA_CHUNK
+        self.buf[ofs:ofs + len(data)] = data
+        self.have[k] = 1
+        self.missing -= 1
+        self.received += 1
 
 
 def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chunks: int, buf: bytearray,
               have: bytearray, missing: int, n_have_bytes: list, timeout_s: float | None, stall_timeout_s: float,
               chunk_timeout_s: float, progress: Callable[[int, int], None] | None,
               partial_path: str | Path | None) -> DownloadResult:
-    requests = 0
-    received = 0
-    dups = 0
     t0 = time.monotonic()
     deadline = t0 + timeout_s if timeout_s is not None else float("inf")
     last_new = t0
-    win = _Window()
-    cur = [0, 0]   # the request in progress: its first and last chunk
-    gap_s = [0.0]   # smoothed time between two chunks of one request
-
-    def next_window() -> None:
-        """Ask for the window from the first missing chunk: up to ``win.size`` chunks, ending at the last
-        missing one among them (the holes of a window come first; chunks already there in between come as
-        duplicates, fewer than a request per hole would cost)."""
-        nonlocal requests
-        i = have.index(0)
-        j = min(n_chunks, i + win.size) - 1
-        while j > i and have[j]:
-            j -= 1
-        cur[0], cur[1] = i, j
-        requests += 1
-        ofs = i * LOG_DATA_CHUNK
-        link.send("LOG_REQUEST_DATA", id=entry.id, ofs=ofs, count=min(size, (j + 1) * LOG_DATA_CHUNK) - ofs,
-                  **_targets(link))
-
-    def window_done() -> None:
-        """The window's last chunk came (or silence ended it): adapt the window, ask for the next one."""
-        if any(have[k] == 0 for k in range(cur[0], cur[1] + 1)):
-            win.holes()
-        else:
-            win.whole()
-        if missing > 0:
-            next_window()
-
+    x = _Transfer(link, entry, size, buf, have, missing)
     if progress is not None:
         progress(n_have_bytes[0], size)
-    if missing > 0:
-        next_window()
+    if x.missing > 0:
+        x.request()
     last_rx = time.monotonic()
     first_of_request = True
-    while missing > 0:
+    while x.missing > 0:
         now = time.monotonic()
         if now > deadline or now - last_new > stall_timeout_s:
             link.send("LOG_REQUEST_END", **_targets(link))
             why = (f"after {timeout_s:g} s" if now > deadline else
                    f"and no new chunk for {stall_timeout_s:g} s ({now - t0:.0f} s in all)")
-            raise LinkError(f"log {entry.id}: {missing} of {n_chunks} chunks still missing {why}")
+            raise LinkError(f"log {entry.id}: {x.missing} of {n_chunks} chunks still missing {why}")
         # silence: the first chunk of a request may take chunk_timeout_s; between chunks a few of their gaps
         silence_s = chunk_timeout_s if first_of_request else \
-            min(chunk_timeout_s, MIN_SILENCE_S + SILENCE_GAPS * gap_s[0])
+            min(chunk_timeout_s, MIN_SILENCE_S + SILENCE_GAPS * x.gap_s)
         m = link.recv(types={"LOG_DATA"}, timeout_s=max(0.0, silence_s - (time.monotonic() - last_rx)))
         if m is None or int(m.id) != entry.id:
             if time.monotonic() - last_rx > silence_s:
-                window_done()
+                x.window_done(silent=True)
                 last_rx = time.monotonic()
                 first_of_request = True
             continue
         now = time.monotonic()
         if not first_of_request:
-            gap_s[0] += (now - last_rx - gap_s[0]) / 8.0
+            x.gap_s += (now - last_rx - x.gap_s) / 8.0
         first_of_request = False
         last_rx = now
         ofs, count = int(m.ofs), int(m.count)
@@ -271,19 +316,17 @@ def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chu
             raise VerificationError(f"log {entry.id}: LOG_DATA at offset {ofs} with {count} bytes does not fit a "
                                     f"{size}-byte log")
         k = ofs // LOG_DATA_CHUNK
-        if have[k]:
-            dups += 1
-        else:
-            buf[ofs:ofs + count] = bytes(m.data[:count])
-            have[k] = 1
-            missing -= 1
-            received += 1
+        new = not have[k]
+        x.chunk(k, bytes(m.data[:count]), now)
+        if new:
             if progress is not None:
                 n_have_bytes[0] += count
                 progress(n_have_bytes[0], size)
             last_new = last_rx
-        if k == cur[1]:   # the window's last chunk
-            window_done()
+        # the window's last chunk, once half the window has come: a late copy of it, answering an earlier
+        # request, must not end a window whose chunks are still on their way
+        if k == x.last and 2 * x.came >= x.last - x.first + 1:
+            x.window_done(silent=False)
             last_rx = time.monotonic()
             first_of_request = True
     link.send("LOG_REQUEST_END", **_targets(link))
@@ -292,4 +335,4 @@ def _download(link: MavLink, entry: LogEntry, path: str | Path, size: int, n_chu
     out = write_bytes_atomic(path, bytes(buf))
     if partial_path is not None:
         remove_partial(partial_path)
-    return DownloadResult(Path(out), size, requests, received, dups, time.monotonic() - t0)
+    return DownloadResult(Path(out), size, x.requests, x.received, x.dups, time.monotonic() - t0)
