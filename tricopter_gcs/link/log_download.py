@@ -50,9 +50,9 @@ CHUNK_TIMEOUT_S = 0.3
 #: give up when no new chunk has arrived for this long (re-requests included)
 STALL_TIMEOUT_S = 20.0
 #: chunks the first LOG_REQUEST_DATA asks for (1.4 kB: fits a telemetry radio's buffer), and the most one asks
-#: for once windows have grown (92 kB: a fast link's round trip costs under a few per cent of a window)
+#: for once windows have grown (369 kB: on loopback UDP a window takes about 0.25 s, its round trip 2-3 ms)
 INITIAL_WINDOW = 16
-MAX_WINDOW = 1024
+MAX_WINDOW = 4096
 #: a window is over when no chunk has come for this long plus this many times the usual gap between two
 #: chunks (chunk_timeout_s at most)
 MIN_SILENCE_S = 0.05
