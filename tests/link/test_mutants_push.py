@@ -63,16 +63,34 @@ def test_a_value_that_does_not_fit_the_vehicle_type_is_refused_before_any_set():
 
 
 def test_an_absent_name_on_a_clean_link_is_not_read_again():
-    """One present name, one absent: the plan reads each (the absent one twice, quick_absent_attempts: every
-    other name answered at once), the push sets the present one, asks once more for the absent one (two
-    quick reads), and the final read-back reads the present one: 1 + 2 + 2 + 1 reads. A re-read of the absent
-    name after the plan (what a lossy link gets) would add name_probe_attempts = 6."""
+    """Ten present names, one absent: each present name answers its first read (a clean link, with enough
+    answers to tell: MIN_CLEAN_ANSWERS), so the absent one gets only its quick reads (quick_absent_attempts = 2)
+    in the plan, two more after the push (the stage probe), and the final read-back reads the ten:
+    10 + 2 + 2 + 10 reads and no list. A re-read of the absent name after the plan (what a lossy link gets)
+    would add name_probe_attempts = 6."""
+    from tricopter_gcs.link.request_window import MIN_CLEAN_ANSWERS
+
+    present = [n for n in DEFAULTS if n.startswith("MC_")][:10]
+    assert len(present) == MIN_CLEAN_ANSWERS
+    desired = ParamSet([*(DEFAULTS[n].with_value(DEFAULTS[n].value + 1.0) for n in present),
+                        PX4Param("NO_SUCH_PARAM", 1, I)])
+    with vehicle() as r, link_to(r.url) as link:
+        rep = push(link, desired, opts=COUNTED)
+        assert rep.status == "done" and sorted(rep.verified) == sorted(present) and rep.unknown == ("NO_SUCH_PARAM",)
+        assert r.received.get("PARAM_REQUEST_READ", 0) == 10 + 2 + 2 + 10
+        assert r.received.get("PARAM_REQUEST_LIST", 0) == 0  # a clean link's quick answer: no re-list
+        assert all(r.sets_of[n] == 1 for n in present) and "NO_SUCH_PARAM" not in r.sets_of
+
+
+def test_an_absent_name_beside_too_few_answers_is_confirmed_by_the_list():
+    """One present name answering is no evidence that the link is clean: the absent name is read again with the
+    full attempts and then looked for in the whole list before it is called not on the vehicle (on a lossy
+    link a real name whose answers were all lost was skipped this way, the push still saying done)."""
     desired = ParamSet([DEFAULTS["MC_ROLL_P"].with_value(7.0), PX4Param("NO_SUCH_PARAM", 1, I)])
     with vehicle() as r, link_to(r.url) as link:
         rep = push(link, desired, opts=COUNTED)
         assert rep.status == "done" and rep.verified == ("MC_ROLL_P",) and rep.unknown == ("NO_SUCH_PARAM",)
-        assert r.received.get("PARAM_REQUEST_READ", 0) == 1 + 2 + 2 + 1
-        assert r.received.get("PARAM_REQUEST_LIST", 0) == 0  # a clean link's quick answer: no re-list
+        assert r.received.get("PARAM_REQUEST_LIST", 0) == 1
         assert r.sets_of == {"MC_ROLL_P": 1}
 
 

@@ -43,6 +43,12 @@ if TYPE_CHECKING:
 
 __all__ = ["LinkTiming", "link_timing", "RequestWindow", "MAX_LINK_BACKOFF", "MAX_FIRST_BACKOFF"]
 
+#: first-request answers a window needs before silence may be taken for absence (the quick verdict on names a
+#: vehicle lacks): a link that loses 30 % each way answers a first request about half the time, so a couple of
+#: lucky answers beside a real name whose answers were all lost made it "not on the vehicle" (1 push in about
+#: 25 in tests/link/test_mutants_push.py under load); ten in a row on such a link: 1 in 1300, and then the
+#: quick attempts must all be lost too
+MIN_CLEAN_ANSWERS = 10
 #: the largest factor timeouts on a link grow by without a clean sample
 MAX_LINK_BACKOFF = 4.0
 #: the same before the first round trip was measured (a first timeout of 0.1 s grows to 6.4 s)
@@ -187,8 +193,9 @@ class RequestWindow:
 
     @property
     def clean(self) -> bool:
-        """Every answered key answered its first request (and something was answered)."""
-        return (bool(self.done) or self.known_clean) and self.late_answers == 0
+        """Every answered key answered its first request, and enough of them did to tell a clean link from a
+        lossy one (:data:`MIN_CLEAN_ANSWERS`), or the caller knows the link lost nothing just before."""
+        return (len(self.done) >= MIN_CLEAN_ANSWERS or self.known_clean) and self.late_answers == 0
 
     def run(self) -> "RequestWindow":
         inflight: dict[Hashable, _Req] = {}
