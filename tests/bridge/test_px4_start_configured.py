@@ -91,23 +91,29 @@ def test_px4_flight_boot_starts_from_the_stored_configuration(tmp_path, loop_ins
 @PX4_TIMEOUT
 @pytest.mark.px4
 def test_px4_boot_that_lost_its_configuration_is_restarted_not_ready(tmp_path, loop_instance):
-    """The configuration boot's store is undone (parameters.bson removed before PX4 is stopped, as a SIGKILL
-    before PX4's save would leave it): the flight boot finds PX4 on its defaults, sets them again, stores
-    them, and restarts PX4 once more, whose verify push then finds nothing to do."""
+    """The configuration boot's store is undone (parameters.bson removed once PX4 is stopped, as a SIGKILL
+    before PX4's save would leave it; removed before the stop, PX4's own autosave may write it again): the
+    flight boot finds PX4 on its defaults, sets them again, stores them, and restarts PX4 once more, whose
+    verify push then finds nothing to do."""
     import sitl_bridge.px4_loop as L
 
     loop = _loop(tmp_path, loop_instance)
-    real_store = L.Px4Loop._store
+    real_store, real_halt = L.Px4Loop._store, L.Px4Loop._halt_px4
     calls = []
 
-    def lose_first(self, link, desired, names, what):
+    def record(self, link, desired, names, what):
         calls.append(what)
         real_store(self, link, desired, names, what)
-        if len(calls) == 1:
+
+    def lose_first(self):
+        real_halt(self)
+        if calls == ["configure_push"] and not getattr(self, "_lost_once", False):
+            self._lost_once = True
             for f in ("parameters.bson", "parameters_backup.bson"):
                 (self.rootfs / f).unlink(missing_ok=True)
 
-    loop._store = lose_first.__get__(loop)
+    loop._store = record.__get__(loop)
+    loop._halt_px4 = lose_first.__get__(loop)
     try:
         rep = loop.start()
         assert calls == ["configure_push", "verify_push 1"]

@@ -7,6 +7,7 @@ import time
 import pytest
 
 from harness.param_vehicle import link_to, lossy, snapshot_raw, vehicle
+from sitl_bridge.param_vehicle import LossyUdpProxy
 from sitl_bridge.vehicle.param_defaults import default_px4_params
 from tricopter_gcs.errors import InputError
 from tricopter_gcs.link.param_options import ProtocolOptions
@@ -299,6 +300,44 @@ def test_value_changed_after_its_echo_is_caught_and_rolled_back():
         assert rep.rollback.ok and snapshot_raw(r) == before
 
 
+class _DropFirstRequests(LossyUdpProxy):
+    """Loses, on the way to the vehicle, the first ``n`` datagrams that name each of ``drops`` (name -> n), and
+    nothing else: a loss pattern chosen, not drawn."""
+
+    def __init__(self, server_port: int, drops: dict[str, int]) -> None:
+        super().__init__(server_port, drop=0.0, duplicate=0.0, reorder=0.0)
+        self.left = {n.encode("ascii"): k for n, k in drops.items()}
+
+    def _forward(self, sock, dest, data) -> None:
+        if sock is self.back:
+            for name, k in self.left.items():
+                if k and name in data:
+                    self.left[name] = k - 1
+                    return
+        super()._forward(sock, dest, data)
+
+
+def test_answers_that_needed_a_resend_mark_the_link_lossy_even_before_its_round_trip_is_known():
+    """CI found a present name taken as absent at 30 % loss: resends sent before the first round trip was
+    measured did not count as losses, so the window still looked clean when a name whose three quick reads were
+    all lost was left. Two names lose their first request (answered after one resend, overtaken by later
+    names' answers) and a third loses three: the link is lossy, and the third gets its full reads."""
+    present = [p.name for p in list(DEFAULTS.values())[:14]]
+    late, unlucky = present[2:4], present[6]
+    drops = {late[0]: 1, late[1]: 1, unlucky: ProtocolOptions().quick_absent_attempts}
+    with vehicle() as r:
+        px = _DropFirstRequests(r.port, drops).start()
+        try:
+            with link_to(px.url) as link:
+                st: dict = {}
+                found, missing = read_params(link, present + ["NO_SUCH_P0"], probe=True, stats=st)
+        finally:
+            px.close()
+    assert not any(px.left.values())  # every planned loss happened
+    assert not st["clean"]
+    assert set(found) == set(present) and missing == ("NO_SUCH_P0",)
+
+
 def test_absent_names_cost_three_reads_on_a_clean_link_and_full_retries_on_a_lossy_one():
     """Issue 9 (push speed): PX4 SITL lacks 13 names of the generated file. On a link that lost nothing, a name
     is taken as absent after ProtocolOptions.quick_absent_attempts reads spanning quick_absent_s; on a lossy link every absent name gets
@@ -321,9 +360,12 @@ def test_absent_names_cost_three_reads_on_a_clean_link_and_full_retries_on_a_los
         n0 = link.frames_sent
         found, missing = read_params(link, present + absent)  # not a probe: full retries
         assert link.frames_sent - n0 >= 20 + 5 * opts.read_attempts
+    # 30 % loss each way leaves 51 % of round trips unanswered: 10 reads miss a present name with p = 0.12 %
+    # (2.4 % a run over 20 names, seen in CI); 24 reads miss one with p < 1e-7, so the budget is the test's
+    many = 24
     with vehicle() as r, lossy(r.port, drop=0.3, seed=5) as px, link_to(px.url) as link:
         n0 = link.frames_sent
         st = {}
-        found, missing = read_params(link, present + absent, probe=True, stats=st)
+        found, missing = read_params(link, present + absent, attempts=many, probe=True, stats=st)
         assert set(found) == set(present) and set(missing) == set(absent) and not st["clean"]
-        assert link.frames_sent - n0 >= 20 + 5 * opts.name_probe_attempts
+        assert link.frames_sent - n0 >= 20 + 5 * many

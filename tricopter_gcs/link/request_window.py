@@ -160,6 +160,7 @@ class _Req:
     first_s: float = 0.0
     seq: int = -1  # order of its latest send among all sends of the window
     unmeasured: bool = False  # first sent while the link's round trip was still unknown
+    overtaken: bool = False  # resent because a request sent after it was answered first: it was lost
 
 
 class RequestWindow:
@@ -251,7 +252,9 @@ class RequestWindow:
                         elif timing.srtt is None:  # the first measurement: since the first send (upper bound)
                             timing.sample(time.monotonic() - r.first_s)
                             self.link.rtt_s = timing.srtt
-                        elif not r.unmeasured:  # resent before any round trip was known: not a loss
+                        elif not r.unmeasured or r.overtaken:
+                            # a resend on a guessed timeout (no round trip known yet) is no loss; one after
+                            # a later request was answered first is, measured or not
                             self.late_answers += 1
                         timing.on_answer(limit)
                         self.done.append(k)
@@ -278,6 +281,7 @@ class RequestWindow:
                             aborted = True
                     else:
                         self.n_retries += 1
+                        r.overtaken = r.overtaken or self._answered_seq > r.seq
                         timing.on_timeout(now, self.opts, limit, silent=self._answered_seq <= r.seq,
                                           first=r.attempts == 1)
                         self._send(r, now)
