@@ -258,7 +258,11 @@ def pytest_collection_modifyitems(config, items):
                 or any(f in item.fixturenames for f in INSTANCE_FIXTURES)):
             item.add_marker(pytest.mark.loop)
         if is_px4:
-            item.add_marker(pytest.mark.xdist_group(f"px4:{item.module.__name__}"))
+            # a module may name a parametrized module-scoped fixture (XDIST_GROUP_BY) whose instances are
+            # independent boots: one group each, so that they run in parallel lanes
+            by = getattr(item.module, "XDIST_GROUP_BY", None)
+            param = item.callspec.params[by] if by and hasattr(item, "callspec") and by in item.callspec.params else ""
+            item.add_marker(pytest.mark.xdist_group(f"px4:{item.module.__name__}" + (f"[{param}]" if param else "")))
         elif _has_own_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
 

@@ -27,6 +27,8 @@ _reason = px4_skip_reason()
 pytestmark = [PX4_TIMEOUT, pytest.mark.px4, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
 
 BAUDS = (57600, 921600)
+#: each baud rate's boot is its own xdist group (tests/conftest.py): the two boots run in parallel lanes
+XDIST_GROUP_BY = "px4_serial"
 #: topic, interval in ms: what a hover test's review needs, at rates a radio can download afterwards
 LOGGER_TOPICS = """vehicle_status 500
 vehicle_land_detected 500

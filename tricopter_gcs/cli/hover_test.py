@@ -144,7 +144,9 @@ def run(args: argparse.Namespace) -> int:
                       connect_timeout_s=args.connect_timeout_s, simulation=sim,
                       link_baud=router.baud if router is not None else _baud_of(mavsdk_url),
                       link_stats=router.stats if router is not None else None,
-                      say=lambda line: (sys.stderr.write(f"hover-test: {line}\n"), sys.stderr.flush()))
+                      say=lambda line: (sys.stderr.write(f"\nhover-test: {line}\n" if live else f"hover-test: {line}\n"),
+                                        sys.stderr.flush()),
+                      log_progress=_LogBar() if live else None)
     from tricopter_gcs.flight.mavsdk_log import capture
 
     test = HoverTest(plan, opts)
@@ -191,3 +193,20 @@ def run(args: argparse.Namespace) -> int:
     if r.exit_code == 5:
         sys.stderr.write(f"tricopter-gcs: WARNING: {r.message}\n")
     return r.exit_code
+
+
+class _LogBar:
+    """The flight log's download as a tqdm bar on stderr (bytes, rate, time left), made at its first chunk."""
+
+    def __init__(self) -> None:
+        self.tq = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.tq is None:
+            from tqdm import tqdm
+
+            self.tq = tqdm(total=total, unit="B", unit_scale=True, unit_divisor=1000, desc="flight log",
+                           file=sys.stderr, leave=True)
+        self.tq.update(done - self.tq.n)
+        if done >= total:
+            self.tq.close()

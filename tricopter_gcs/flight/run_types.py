@@ -35,6 +35,7 @@ class RunOptions:
     link_baud: int | None = None          # the vehicle's serial baud rate (None: a network link)
     link_stats: Callable[[], dict] | None = None   # the router's figures (link/router.py), when there is one
     say: Callable[[str], None] | None = None       # one line for the operator (what the test waits for)
+    log_progress: Callable[[int, int], None] | None = None   # (bytes, size) of the flight log's download
 
 
 @dataclass

@@ -88,7 +88,8 @@ class HoverTest:
             self.session.close()
         if r.t_armed_s is not None and opt.download_log and opt.link_url and r.landed_confirmed:
             t_log = time.monotonic()
-            r.log = fetch_flight_log(opt.link_url, self._logs_before, Path(opt.out_dir), self._event)
+            r.log = fetch_flight_log(opt.link_url, self._logs_before, Path(opt.out_dir), self._event, say=opt.say,
+                                     progress=opt.log_progress)
             r.wall_s["log_download"] = time.monotonic() - t_log
         evaluate(r)
         r.wall_s["total_before_results"] = time.monotonic() - t0
