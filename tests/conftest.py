@@ -168,13 +168,14 @@ def module_instance():
 #   PX4 path): longer plans, more fault kinds, slower links, more repetitions, the cluster.
 #   tests/test_architecture.py fails when an entry names no test, so the list cannot rot.
 LONG = (
-    # real PX4: the longer plan, more faults, the serial links (the router's serial port is tested on the
-    # reference vehicle in the default tier)
+    # real PX4: the longer plan, more faults
     "tests/flight/test_hover_px4.py::test_paper_plan_on_real_px4",  # its assertions are the journey's, twice
     "tests/flight/test_hover_px4.py::test_acceptance_plan_on_real_px4",
     "tests/flight/test_hover_px4.py::test_fault_on_real_px4",
     "tests/flight/test_hover_px4.py::test_telemetry_loss_on_real_px4",
-    "tests/link/test_serial_px4.py",
+    # the USB link's flight (the 921600-baud line costs about a core in the harness's forwarder for a minute);
+    # both links' parameters and the 57600-baud radio's flight and log are in the default tier
+    "tests/link/test_serial_px4.py::test_paper_plan_over_one_serial_port[boot921600]",
     # real PX4 against the reference vehicle, flown on both (the default tier flies each on its own); the
     # outputs' push on real PX4 (the generated files' PWM_MAIN_FUNCn = 0 rows are checked by default)
     "tests/loop/test_px4_differential.py",
