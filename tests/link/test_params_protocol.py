@@ -166,7 +166,7 @@ def test_lossy_link_pull_and_push_100_all_verified():
 
 def test_failure_half_way_rolls_back_exactly_to_the_backup(tmp_path):
     desired = _hundred(3.0)
-    opts = ProtocolOptions(window=8, set_attempts=4, min_total_s=0.0)  # attempts alone decide (deterministic)
+    opts = ProtocolOptions(window=8, set_attempts=4, min_total_s=0.0)
     backup_file = tmp_path / "backup.params"
 
     def write_backup(s):
@@ -177,8 +177,11 @@ def test_failure_half_way_rolls_back_exactly_to_the_backup(tmp_path):
         before = snapshot_raw(r)
         with r.lock:
             # 50 sets are accepted, then the vehicle ignores sets long enough that at least one parameter
-            # exhausts its attempts (pigeonhole over the window), then accepts again (for the rollback)
-            r.server.stop_accepting_sets_after(50, resume_after_ignored=opts.window * (opts.set_attempts - 1) + 1)
+            # fails, then accepts again (for the rollback). A set fails after set_attempts AND 10 first-attempt
+            # timeouts; a retry's timeout is at most twice the first (or max_timeout_s), so 12 attempts span
+            # more than 10 of them: 12 ignored sets for each of the window's requests (pigeonhole) make one fail
+            # whatever the load does to the measured round trip (window x (attempts - 1) did not, at load 19)
+            r.server.stop_accepting_sets_after(50, resume_after_ignored=opts.window * 12 + 1)
         rep = push(link, desired, backup=write_backup, opts=opts)
         assert rep.status == "rolled_back" and rep.failed
         # the vehicle had changed before the failure: at least the first 50 sets were accepted and read
