@@ -33,7 +33,10 @@ def fly(tmp: Path, instance: int, *args, attempts: int = 2, **kw) -> Path:
 
 
 def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int = 1, autopilot: str | None = None,
-        steps: bool = True, hold_s: float = 4.0, wall_timeout_s: float = 600.0) -> Path:
+        steps: bool = True, hold_s: float = 4.0, wall_timeout_s: float = 600.0,
+        seq: list[tuple[float, float, float, float, float]] | None = None) -> Path:
+    """One flight; ``seq``: (dx, dy, dz, dyaw, hold_s) offsets from the hover point (NED, rad) flown instead
+    of the x, y, z and yaw steps (harness.plan_flight makes one from a plan)."""
     from tricopter_gcs.link.commands import command_long
     from tricopter_gcs.link.connection import open_link
 
@@ -102,12 +105,13 @@ def fly_once(tmp: Path, instance: int, vehicle: Path | None = None, repeat: int 
                 hold = [x0, y0, z0, yaw0]
                 wait(0.5, each=lambda: sp(*hold))
                 assert command(176, 1, 6, 0) == 0  # offboard
-                seq = [(0.5, 0, 0, 0), (0, 0, 0, 0), (0, 0.5, 0, 0), (0, 0, 0, 0), (0, 0, -0.4, 0), (0, 0, 0, 0),
-                       (0, 0, 0, 0.6), (0, 0, 0, 0)]
+                if seq is None:
+                    seq = [(0.5, 0, 0, 0, hold_s), (0, 0, 0, 0, hold_s), (0, 0.5, 0, 0, hold_s), (0, 0, 0, 0, hold_s),
+                           (0, 0, -0.4, 0, hold_s), (0, 0, 0, 0, hold_s), (0, 0, 0, 0.6, hold_s), (0, 0, 0, 0, hold_s)]
                 for _ in range(repeat):
-                    for dx, dy, dz, dyaw in seq:
+                    for dx, dy, dz, dyaw, seg_s in seq:
                         target = (x0 + dx, y0 + dy, z0 + dz, yaw0 + dyaw)
-                        wait(hold_s, each=lambda target=target: sp(*target))
+                        wait(seg_s, each=lambda target=target: sp(*target))
             else:
                 wait(hold_s * repeat)
             command(21)  # land

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -22,7 +22,23 @@ from tricopter_gcs.analysis.flight_data import (
 from tricopter_gcs.analysis.prediction import gyroscopic_torque
 from tricopter_gcs.model.vehicle import TricopterParams
 
-__all__ = ["Fit", "fit_parameters", "fitted_vehicle", "ols"]
+__all__ = ["Fit", "fit_parameters", "fitted_vehicle", "ols", "jackknife_sigma",
+           "MODEL_ERROR_FLOOR_REL", "JACKKNIFE_BLOCKS",
+           "BlockLS", "identifiability", "Verdict", "EXCITATION"]
+
+#: contiguous stretches of the in-air rows for the delete-one-block jackknife (jackknife_sigma)
+JACKKNIFE_BLOCKS = 10
+#: the tilt-servo lag grid (s) searched by the yaw fit
+TAU_STEP_S = 0.005
+TAU_GRID_S = np.arange(0.0, 0.155, TAU_STEP_S)
+#: the estimator's model-error floor, relative, added in quadrature to the statistical sigma. The statistical
+#: sigma (jackknife) measures the scatter along one flight, not an error the model makes the same way all
+#: flight (the reference vehicle flies dynamics the fit leaves out: the servo's rate limit, products of
+#: inertia, the logged commands' interval mean). Each floor is |bias| + spread of the fit's error on the
+#: development plants of benchmarks/bench_identification.py (3 plants, seed 7, not the 20 of the coverage
+#: table), rounded up to 0.5 % (kt: 0.05 %); the lag's in seconds, rounded up to 0.5 ms. docs/identification.md
+MODEL_ERROR_FLOOR_REL = {"kt_n_per_rad2_s2": 0.002, "jxx_kg_m2": 0.03, "jyy_kg_m2": 0.03, "jzz_kg_m2": 0.035}
+MODEL_ERROR_FLOOR_S = {"servo_lag_s": 0.003}
 
 #: the fitted values that come from angular accelerations (not used when the actuators are logged too slowly)
 ANGULAR = ("jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2", "servo_effectiveness", "servo_lag_s", "yaw_torque_bias_nm")
@@ -52,6 +68,66 @@ class Fit:
     rows: list[list[Any]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     reason: str = ""
+    #: name -> the statistical 1-sigma alone (before the model-error floor)
+    sigma_statistical: dict[str, float] = field(default_factory=dict)
+    #: name -> the excitation measure of its axis (see EXCITATION)
+    excitation: dict[str, float] = field(default_factory=dict)
+
+
+class BlockLS:
+    """Least squares y = x b on rows cut into ``blocks`` contiguous stretches (time order), kept as each
+    stretch's sums (x'x, x'y): the fit on any set of stretches is a sum and a small solve, so the
+    delete-one-block jackknife costs no pass over the rows."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, blocks: int = JACKKNIFE_BLOCKS) -> None:
+        x = np.asarray(x, dtype=float).reshape(len(y), -1)
+        idx = np.array_split(np.arange(len(y)), blocks)
+        self.xtx = np.array([x[i].T @ x[i] for i in idx])
+        self.xty = np.array([x[i].T @ y[i] for i in idx])
+        self.yty = np.array([float(y[i] @ y[i]) for i in idx])
+
+    def fit(self, keep: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """(coefficients, residual sum of squares) over the kept stretches (all when None)."""
+        w = np.ones(len(self.yty)) if keep is None else np.asarray(keep, dtype=float)
+        xtx = np.tensordot(w, self.xtx, 1)
+        xty = w @ self.xty
+        b = np.linalg.lstsq(xtx, xty, rcond=None)[0]
+        return b, float(w @ self.yty - b @ xty)
+
+
+def jackknife_sigma(est: Callable[[np.ndarray], np.ndarray], blocks: int = JACKKNIFE_BLOCKS) -> np.ndarray:
+    """Delete-one-block jackknife standard error of ``est`` (a function of a mask over the ``blocks``
+    contiguous stretches of the in-air rows, see :class:`BlockLS`), each stretch left out once. Each stretch
+    is seconds long, far longer than the residuals' correlation, and holds its own part of the excitation,
+    so the scatter between the leave-one-out fits measures what the white-noise formula cannot: correlated
+    residuals, a model error that changes along the flight, an estimate that rests on a few manoeuvres."""
+    vals = []
+    for i in range(blocks):
+        keep = np.ones(blocks, dtype=bool)
+        keep[i] = False
+        vals.append(np.asarray(est(keep), dtype=float))
+    v = np.array(vals)
+    return np.sqrt((blocks - 1) / blocks * np.sum((v - v.mean(axis=0)) ** 2, axis=0))
+
+
+def _stated(value: float, sigma_stat: float, floor_rel: float) -> float:
+    """The stated 1-sigma: the statistical one and the estimator's model-error floor, in quadrature."""
+    return float(math.hypot(sigma_stat, floor_rel * abs(value)))
+
+
+def _yaw_best(res2: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray]:
+    """Lag with the least residual over TAU_GRID_S, refined by the parabola through the best grid point and its
+    two neighbours; the regression coefficients interpolated at it the same way."""
+    i = int(np.argmin(res2))
+    if 0 < i < len(TAU_GRID_S) - 1:
+        y0, y1, y2 = res2[i - 1], res2[i], res2[i + 1]
+        den = y0 - 2 * y1 + y2
+        u = 0.5 * (y0 - y2) / den if den > 0 else 0.0
+        u = min(max(u, -0.5), 0.5)
+        # quadratic (Lagrange) interpolation of b at i + u
+        bb = b[i] + u * (b[i + 1] - b[i - 1]) / 2 + u * u * (b[i + 1] - 2 * b[i] + b[i - 1]) / 2
+        return float(TAU_GRID_S[i] + u * TAU_STEP_S), bb
+    return float(TAU_GRID_S[i]), b[i]
 
 
 def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = None) -> Fit:
@@ -65,19 +141,28 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     if m.sum() < max(100, int(2 * rate)) and not (rate < ANGULAR_MIN_RATE_HZ and m.sum() >= 20):
         out.reason = f"only {int(m.sum())} in-air samples; at least 100 (2 s at 50 Hz) are needed"
         return out
+    n = int(m.sum())
     kt, kd = v.kt_n_per_rad2_s2, v.kd_nm_per_rad2_s2
     l1, l2, l = v.l1_m, v.l2_m, v.arm_length_m
     o_all = fd.w ** 2
     ia = lambda x_all: interval_mean(x_all)[m]  # noqa: E731 - a regressor averaged over each interval, in-air rows
-    fitted, rows = out.fitted, out.rows
+    fitted, rows, sst, exc = out.fitted, out.rows, out.sigma_statistical, out.excitation
+    dt_air = np.diff(fd.t, prepend=fd.t[0])[m]
+    exc["air_time_s"] = float(np.sum(np.clip(dt_air, 0.0, 0.1)))
     # 1. thrust: accelerometer z = theta * model specific force z (theta = (kt/m) / (kt0/m0))
     fz_model = ia(-(kt * (o_all[:, 0] + o_all[:, 1] + o_all[:, 2] * np.cos(fd.alpha_cmd))) / v.mass_kg)
-    b, se, res, neff = ols(fz_model[:, None], fd.acc[m, 2])
-    theta, sth = float(b[0]), float(se[0])
+    az = fd.acc[m, 2]
+    b, se, res, neff = ols(fz_model[:, None], az)
+    theta = float(b[0])
+    bl = BlockLS(fz_model, az)
+    jk = jackknife_sigma(lambda k: bl.fit(k)[0])
+    sth_stat = max(float(se[0]), float(jk[0]))
+    sth = _stated(theta, sth_stat, MODEL_ERROR_FLOOR_REL["kt_n_per_rad2_s2"])
     m_ref = mass_kg if mass_kg is not None else v.mass_kg
     kt_fit = theta * kt * m_ref / v.mass_kg
     fitted["kt_over_m_scale"] = (theta, sth)
     fitted["kt_n_per_rad2_s2"] = (kt_fit, sth * kt * m_ref / v.mass_kg)
+    sst["kt_n_per_rad2_s2"] = sth_stat * kt * m_ref / v.mass_kg
     fitted["mass_kg_at_file_kt"] = (v.mass_kg / theta, v.mass_kg * sth / theta ** 2)
     rows.append(["kt/m scale (accelerometer z)", theta, 1.0, sth, "-", "kt and m are not separable from a log"])
     rows.append([f"kt at mass {m_ref:.4g} kg" + (" (given)" if mass_kg is not None else " (vehicle file)"),
@@ -85,44 +170,80 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     rows.append(["mass at the vehicle file's kt", v.mass_kg / theta, v.mass_kg, fitted["mass_kg_at_file_kt"][1], "kg", ""])
     kt_use = kt_fit
     gyro_t = ia(gyroscopic_torque(fd.gyro, v))
-    # 2. roll and pitch inertia: dw = tau / J + gyroscopic / J + c
-    ca_all = np.cos(fd.alpha_cmd)
-    tx = ia(l1 * kt_use * (o_all[:, 1] - o_all[:, 0]))
-    ty = ia(l2 * kt_use * (o_all[:, 0] + o_all[:, 1]) - l * kt_use * o_all[:, 2] * ca_all - kd * o_all[:, 2] * np.sin(fd.alpha_cmd))
-    for name, tau, ax, j0 in (("jxx_kg_m2", tx, 0, v.jxx_kg_m2), ("jyy_kg_m2", ty, 1, v.jyy_kg_m2)):
-        y = fd.dgyro[m, ax] - gyro_t[:, ax] / j0
-        x = np.column_stack([tau, np.ones(len(tau))])
-        b, se, res, _ = ols(x, y)
-        if abs(b[0]) < 1e-12 or np.std(tau) < 1e-6:
-            rows.append([name, None, j0, None, "kg m^2", "no excitation on this axis"])
-            continue
-        j, sj = 1.0 / b[0], se[0] / b[0] ** 2
-        fitted[name] = (float(j), float(sj))
-        rows.append([name, j, j0, sj, "kg m^2", f"torque bias {b[1] * j:+.2e} N m"])
-    # 3. yaw: servo effectiveness (sign) and lag (the best of a 5 ms grid), reaction-torque bias, Jzz
-    best = None
-    for tau_s in np.arange(0.0, 0.155, 0.005):
+    # 2. yaw: servo effectiveness (sign) and lag (a 5 ms grid refined by a parabola), reaction-torque bias, Jzz
+    y = fd.dgyro[m, 2] - gyro_t[:, 2] / v.jzz_kg_m2
+    xs, ys, bls = [], [], []
+    for tau_s in TAU_GRID_S:
         alf = first_order_lag(fd.alpha_cmd, fd.t, tau_s)
         servo_term = ia(l * kt_use * o_all[:, 2] * np.sin(alf))
         drag_term = ia(-kd * (o_all[:, 0] + o_all[:, 1] + o_all[:, 2] * np.cos(alf)))
-        y = fd.dgyro[m, 2] - gyro_t[:, 2] / v.jzz_kg_m2
-        x = np.column_stack([servo_term, np.ones(len(y))])
-        b, se, res, _ = ols(x, y - drag_term / v.jzz_kg_m2)
-        if best is None or res < best[0] - 1e-12:
-            best = (res, tau_s, b, se, servo_term)
-    res, tau_s, b, se, servo_term = best
+        x_t = np.column_stack([servo_term, np.ones(n)])
+        xs.append(x_t)
+        ys.append(y - drag_term / v.jzz_kg_m2)
+        bls.append(BlockLS(x_t, ys[-1]))
+
+    def yaw_fit(keep: np.ndarray | None) -> tuple[float, np.ndarray]:
+        fits = [bl.fit(keep) for bl in bls]
+        return _yaw_best(np.array([f[1] for f in fits]), np.array([f[0] for f in fits]))
+
+    def yaw_vec(keep: np.ndarray) -> np.ndarray:
+        tau_hat, b_hat = yaw_fit(keep)
+        return np.array([tau_hat, b_hat[0] * v.jzz_kg_m2, 1.0 / b_hat[0] if b_hat[0] > 0 else math.nan,
+                         b_hat[1] * v.jzz_kg_m2])
+
+    tau_s, b = yaw_fit(None)
+    i_best = int(np.argmin(np.abs(TAU_GRID_S - tau_s)))
+    servo_term = xs[i_best][:, 0]
+    se = ols(xs[i_best], ys[i_best])[1]  # the white-noise formula's sigma (n_eff-corrected), at the nearest grid lag
+    exc["jzz_kg_m2"] = float(np.std(servo_term) / v.jzz_kg_m2)
+    exc["servo_lag_s"] = float(np.sqrt(np.mean(np.square(np.diff(fd.alpha_cmd)[m[1:]] / np.maximum(np.diff(fd.t)[m[1:]], 1e-6)))))
     if np.std(servo_term) < 1e-6:
         rows.append(["tilt servo", None, None, None, "", "no yaw excitation"])
     else:
+        jk = jackknife_sigma(yaw_vec)
         eff = float(b[0] * v.jzz_kg_m2)  # 1 = as the model says (with the file's Jzz)
-        fitted["servo_effectiveness"] = (eff, float(se[0] * v.jzz_kg_m2))
-        fitted["jzz_kg_m2"] = (float(1.0 / b[0]), float(se[0] / b[0] ** 2)) if b[0] > 0 else (math.nan, math.nan)
-        fitted["servo_lag_s"] = (float(tau_s), 0.005)
-        fitted["yaw_torque_bias_nm"] = (float(b[1] * v.jzz_kg_m2), float(se[1] * v.jzz_kg_m2))
+        s_eff = max(float(se[0] * v.jzz_kg_m2), float(jk[1]))
+        fitted["servo_effectiveness"] = (eff, s_eff)
+        if b[0] > 0:
+            jzz = float(1.0 / b[0])
+            sz_stat = max(float(se[0] / b[0] ** 2), float(jk[2]))
+            fitted["jzz_kg_m2"] = (jzz, _stated(jzz, sz_stat, MODEL_ERROR_FLOOR_REL["jzz_kg_m2"]))
+            sst["jzz_kg_m2"] = sz_stat
+        else:
+            fitted["jzz_kg_m2"] = (math.nan, math.nan)
+        # the lag's own statistical sigma: the jackknife's, and never below the grid's resolution after the
+        # parabola (a quarter step)
+        sl_stat = max(float(jk[0]), TAU_STEP_S / 4)
+        fitted["servo_lag_s"] = (float(tau_s), float(math.hypot(sl_stat, MODEL_ERROR_FLOOR_S["servo_lag_s"])))
+        sst["servo_lag_s"] = sl_stat
+        fitted["yaw_torque_bias_nm"] = (float(b[1] * v.jzz_kg_m2), max(float(se[1] * v.jzz_kg_m2), float(jk[3])))
         rows.append(["tilt-servo yaw effectiveness (1 = model, < 0 = reversed)", eff, 1.0, fitted["servo_effectiveness"][1], "-", ""])
         rows.append(["jzz_kg_m2 (servo angle map assumed right)", fitted["jzz_kg_m2"][0], v.jzz_kg_m2, fitted["jzz_kg_m2"][1], "kg m^2", ""])
-        rows.append(["tilt-servo lag (first order, grid 5 ms)", tau_s, v.servo_time_constant_s, 0.005, "s", ""])
+        rows.append(["tilt-servo lag (first order; 5 ms grid and parabola)", tau_s, v.servo_time_constant_s,
+                     fitted["servo_lag_s"][1], "s", ""])
         rows.append(["yaw torque bias (rear motor reaction / trim)", fitted["yaw_torque_bias_nm"][0], 0.0, fitted["yaw_torque_bias_nm"][1], "N m", ""])
+    # 3. roll and pitch inertia: dw = tau / J + gyroscopic / J + c, the rear rotor tilted by the servo
+    # through the lag just fitted (the commanded tilt would lead the pitch torque by the lag)
+    alf_all = first_order_lag(fd.alpha_cmd, fd.t, fitted["servo_lag_s"][0]) if "servo_lag_s" in fitted else fd.alpha_cmd
+    ca_all = np.cos(alf_all)
+    tx = ia(l1 * kt_use * (o_all[:, 1] - o_all[:, 0]))
+    ty = ia(l2 * kt_use * (o_all[:, 0] + o_all[:, 1]) - l * kt_use * o_all[:, 2] * ca_all - kd * o_all[:, 2] * np.sin(alf_all))
+    for name, tau, ax, j0, what in (("jxx_kg_m2", tx, 0, v.jxx_kg_m2, "roll"), ("jyy_kg_m2", ty, 1, v.jyy_kg_m2, "pitch")):
+        y = fd.dgyro[m, ax] - gyro_t[:, ax] / j0
+        x = np.column_stack([tau, np.ones(len(tau))])
+        exc[name] = float(np.std(tau) / j0)
+        b, se, res, _ = ols(x, y)
+        if abs(b[0]) < 1e-12 or np.std(tau) < 1e-6:
+            rows.insert(3 + ax, [name, None, j0, None, "kg m^2", f"no excitation on this axis ({what})"])
+            continue
+        j = 1.0 / b[0]
+        bl = BlockLS(x, y)
+        jk = jackknife_sigma(lambda k, bl=bl: 1.0 / bl.fit(k)[0][:1])
+        sj_stat = max(float(se[0] / b[0] ** 2), float(jk[0]))
+        sj = _stated(j, sj_stat, MODEL_ERROR_FLOOR_REL[name])
+        fitted[name] = (float(j), sj)
+        sst[name] = sj_stat
+        rows.insert(3 + ax, [name, j, j0, sj, "kg m^2", f"torque bias {b[1] * j:+.2e} N m"])
     if rate < ANGULAR_MIN_RATE_HZ:
         # an actuator sample this sparse is the average over many control-loop steps: the angular fits from it
         # are biased, so they are shown and never used
@@ -138,15 +259,75 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     return out
 
 
-def fitted_vehicle(v: TricopterParams, fitted: dict[str, tuple[float, float]], mass_kg: float | None) -> TricopterParams:
+#: per written parameter: (excitation key in Fit.excitation, threshold key in [identifiability], unit, what the
+#: measure is, the sigma threshold key, the flight that excites it)
+EXCITATION = {
+    "kt_n_per_rad2_s2": ("air_time_s", "air_time_s", "s", "in-air time", "sigma_max_rel",
+                         "a hover of at least 10 s (any plan)"),
+    "jxx_kg_m2": ("jxx_kg_m2", "roll_excitation_rad_s2", "rad/s^2", "roll excitation (RMS roll torque / Jxx)",
+                  "sigma_max_rel", "roll: y position steps there and back (plans/identify.toml: +-0.4 m, twice)"),
+    "jyy_kg_m2": ("jyy_kg_m2", "pitch_excitation_rad_s2", "rad/s^2", "pitch excitation (RMS pitch torque / Jyy)",
+                  "sigma_max_rel", "pitch: x position steps there and back (plans/identify.toml: +-0.4 m, twice)"),
+    "jzz_kg_m2": ("jzz_kg_m2", "yaw_excitation_rad_s2", "rad/s^2", "yaw excitation (RMS tilt-servo yaw torque / Jzz)",
+                  "sigma_max_rel", "yaw: yaw steps there and back (plans/identify.toml: +-30 deg, twice)"),
+    "servo_lag_s": ("servo_lag_s", "tilt_rate_rad_s", "rad/s", "RMS commanded tilt rate", "servo_lag_sigma_max_rel",
+                    "fast tilt-servo swings: yaw steps (plans/identify.toml: +-30 deg, twice)"),
+}
+
+
+@dataclass
+class Verdict:
+    """Whether --fit-vehicle writes one parameter: the excitation measure against its limit, the stated
+    sigma against its fraction, and (withheld) the reason and the flight that would identify it."""
+
+    name: str
+    written: bool
+    excitation: float | None
+    excitation_min: float
+    unit: str
+    sigma_rel: float | None
+    sigma_max_rel: float
+    reason: str = ""
+    hint: str = ""
+
+
+def identifiability(fit: Fit, limits: dict[str, float]) -> list[Verdict]:
+    """The identifiability test of each parameter --fit-vehicle can write (EXCITATION), in that order.
+    ``limits``: the [identifiability] table of the thresholds."""
+    out = []
+    for name, (ek, lk, unit, what, sk, hint) in EXCITATION.items():
+        e = fit.excitation.get(ek)
+        emin, smax = float(limits[lk]), float(limits[sk])
+        val = fit.fitted.get(name)
+        srel = (val[1] / abs(val[0]) if val is not None and math.isfinite(val[0]) and val[0] != 0
+                and math.isfinite(val[1]) else None)
+        why = []
+        if val is None or not math.isfinite(val[0]):
+            why.append(fit.reason or "not fitted (see the identification table)")
+        if e is None or not e >= emin:
+            why.append(f"{what} {e if e is not None else 0:.3g} {unit} < {emin:g} {unit} needed")
+        if srel is not None and not srel <= smax:
+            why.append(f"1-sigma {100 * srel:.1f} % of the value > {100 * smax:g} %")
+        if val is not None and math.isfinite(val[0]) and val[0] <= 0:
+            why.append("not positive")
+        out.append(Verdict(name, not why, e, emin, unit, srel, smax, "; ".join(why), "" if not why else hint))
+    return out
+
+
+def fitted_vehicle(v: TricopterParams, fitted: dict[str, tuple[float, float]], mass_kg: float | None,
+                   write: set[str] | None = None) -> TricopterParams:
+    """The vehicle with the fitted values of ``write`` (default: every fitted one) and the given mass."""
+    def ok(k: str) -> bool:
+        return k in fitted and (write is None or k in write) and math.isfinite(fitted[k][0]) and fitted[k][0] > 0
+
     changes: dict[str, Any] = {}
-    if "kt_n_per_rad2_s2" in fitted:
+    if ok("kt_n_per_rad2_s2"):
         changes["kt_n_per_rad2_s2"] = fitted["kt_n_per_rad2_s2"][0]
     if mass_kg is not None:
         changes["mass_kg"] = mass_kg
     for k in ("jxx_kg_m2", "jyy_kg_m2", "jzz_kg_m2"):
-        if k in fitted and math.isfinite(fitted[k][0]) and fitted[k][0] > 0:
+        if ok(k):
             changes[k] = fitted[k][0]
-    if "servo_lag_s" in fitted:
+    if ok("servo_lag_s"):
         changes["servo_time_constant_s"] = max(fitted["servo_lag_s"][0], 1e-3)
     return replace(v, **changes)

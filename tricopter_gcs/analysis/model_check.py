@@ -11,14 +11,14 @@ vehicle's gain set that ``steps`` loads for its model.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from tricopter_gcs.analysis import steps
 from tricopter_gcs.analysis.base import figure, finite, has, resample, rms, section, series, table
 from tricopter_gcs.analysis.flight_data import ANGULAR_MIN_RATE_HZ, FlightData, actuator_rate_hz
-from tricopter_gcs.analysis.identify import fit_parameters
+from tricopter_gcs.analysis.identify import Verdict, fit_parameters, identifiability
 from tricopter_gcs.analysis.prediction import predict
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.model.allocation import hover_trim
@@ -129,9 +129,12 @@ class Identification:
 
     section: dict
     fitted: dict[str, tuple[float, float]]  # name -> (value, 1-sigma)
+    verdicts: list[Verdict] = field(default_factory=list)  # what --fit-vehicle writes (identify.identifiability)
 
 
-def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = None) -> Identification:
+def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = None,
+                   limits: dict[str, float] | None = None) -> Identification:
+    """The fit and (with ``limits``, the thresholds' [identifiability] table) what --fit-vehicle may write."""
     s = section("ident", "Identification: least-squares fit of the parameters that matter for control")
     fit = fit_parameters(fd, v, mass_kg)
     s["numbers"]["actuator_rate_hz"] = finite(fit.rate_hz)
@@ -143,12 +146,28 @@ def identification(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     for k, (val, sd) in fit.fitted.items():
         s["numbers"][k] = finite(val)
         s["numbers"][k + "_sigma"] = finite(sd)
+    for k, sd in fit.sigma_statistical.items():
+        s["numbers"][k + "_sigma_statistical"] = finite(sd)
+    for k, e in fit.excitation.items():
+        s["numbers"]["excitation_" + k] = finite(e)
     s["numbers"]["samples"] = fit.samples
-    s["tables"].append(table(f"Fitted values (1-sigma, corrected for correlated residuals) over {fit.samples} in-air samples",
+    s["tables"].append(table(f"Fitted values over {fit.samples} in-air samples (1-sigma: block jackknife, or the "
+                             "white-noise formula corrected for correlated residuals where larger, with the "
+                             "estimator's model-error floor in quadrature)",
                              ["parameter", "fitted", "vehicle file", "1-sigma", "unit", "note"], fit.rows))
     s["notes"].append("An accelerometer sees force / mass: the log gives kt/m. kt is stated at the vehicle file's mass "
                       "(or the mass given with --mass-kg); the mass at the file's kt is the other reading of the same number.")
-    return Identification(s, fit.fitted)
+    verdicts = identifiability(fit, limits) if limits is not None else []
+    if verdicts:
+        s["tables"].append(table("Identifiability: what --fit-vehicle writes (excitation of the axis and 1-sigma / value "
+                                 "against the thresholds' [identifiability] limits)",
+                                 ["parameter", "written", "excitation", "needed", "unit", "1-sigma / value", "limit",
+                                  "reason withheld", "flight that would identify it"],
+                                 [[x.name, "yes" if x.written else "no", x.excitation, x.excitation_min, x.unit,
+                                   x.sigma_rel, x.sigma_max_rel, x.reason, x.hint] for x in verdicts]))
+        s["numbers"]["fit_vehicle_writes"] = [x.name for x in verdicts if x.written]
+        s["numbers"]["fit_vehicle_withholds"] = [x.name for x in verdicts if not x.written]
+    return Identification(s, fit.fitted, verdicts)
 
 
 def servo_sanity(ident: Identification, hover: dict, v: TricopterParams, max_alpha_err_rad: float) -> dict:

@@ -109,6 +109,7 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
         model["parameters_changed_in_flight"] = [f"{c['name']} {c['old']} -> {c['new']} at {c['t_s'] - d.start_s:.2f} s"
                                                  for c in in_flight]
     fitted: dict = {}
+    identifiable: dict = {"written": [], "withheld": []}
     if ok:
         try:
             fd = flight_data.prepare(d, v)
@@ -120,7 +121,9 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
                                    "defaulted": list(fd.omap.defaulted)}
             secs["hover"] = model_check.hover_section(fd, d, v)
             secs["residuals"], _ = model_check.residual_section(fd, v)
-            ident = model_check.identification(fd, v, options.mass_kg)
+            ident = model_check.identification(fd, v, options.mass_kg, thr.get("identifiability"))
+            identifiable = {"written": [x.name for x in ident.verdicts if x.written], "withheld": [
+                {"name": x.name, "reason": x.reason, "hint": x.hint} for x in ident.verdicts if not x.written]}
             secs["ident"] = ident.section
             fitted = ident.fitted
             secs["servo"] = model_check.servo_sanity(ident, secs["hover"], v, thr.get("hover", {}).get("tilt_error_rad", 0.05))
@@ -139,6 +142,7 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     return {
         "log": str(d.path), "name": d.path.name, "model": model, "sections": secs, "checks": checks,
         "failed": [c["name"] for c in checks if not c["passed"]], "fitted": {k: list(x) for k, x in fitted.items()},
+        "identifiable": identifiable,
         "verdict": verdict(checks), "analysis_s": time.perf_counter() - t0,
     }
 
@@ -255,18 +259,23 @@ _KEYS = {  # vehicle field -> TOML key (section.key)
 
 
 def fit_vehicle_toml(vehicle_spec: str | None, fitted: dict[str, tuple[float, float]], mass_kg: float | None,
-                     log_name: str) -> str:
-    """The vehicle file's text with the fitted values substituted (comments kept), checked by parsing it."""
+                     log_name: str, identifiable: dict | None = None) -> str:
+    """The vehicle file's text with the fitted values substituted (comments kept), checked by parsing it.
+    With ``identifiable`` (the report's: written names, withheld with reason and hint) only the written ones
+    are substituted and the withheld are listed in the header."""
     import tomllib
 
     from tricopter_gcs.io import _resolve, load_vehicle, read_text
     from tricopter_gcs.model.vehicle import TricopterParams
 
     v = load_vehicle(vehicle_spec)
-    newv = identify.fitted_vehicle(v, fitted, mass_kg)
+    write = None if identifiable is None else set(identifiable["written"])
+    newv = identify.fitted_vehicle(v, fitted, mass_kg, write)
     text = read_text(_resolve("vehicles", vehicle_spec, "paper"))
     section = ""
     out = [f"# Fitted from flight log {log_name} by `tricopter-gcs report --fit-vehicle` (kt at mass {newv.mass_kg:.4g} kg)"]
+    for w in (identifiable or {}).get("withheld", []):
+        out.append(f"# not fitted, the file's value kept: {w['name']}: {w['reason']}" + (f"; to identify it: {w['hint']}" if w["hint"] else ""))
     targets = {sk: f for f, sk in _KEYS.items()}
     for line in text.splitlines():
         m = re.match(r"^\s*\[([^\]]+)\]", line)
@@ -309,6 +318,7 @@ def _summary(rep: dict) -> dict:
         "tricopter": rep["model"]["applies"], "failed": rep["failed"], "verdict": rep.get("verdict", ""),
         "sf_z_rms": r.get("sf_z_rms"), "kt_over_m": (rep["fitted"].get("kt_over_m_scale") or [None])[0],
         "not_applicable": [s["id"] for s in rep["sections"].values() if not s.get("available")],
+        "identifiable": rep.get("identifiable"),
     }
 
 
@@ -370,9 +380,10 @@ def report_one(path: str, options: ReportOptions = ReportOptions(), keep_report:
                 files["html"] = str(write_text_atomic(out / f"{stem}.html", render.html(rep)))
             if options.csv:
                 files["csv"] = str(write_text_atomic(out / f"{stem}.csv", merged_frame(d).to_csv(index=False, float_format="%.6g")))
-            if options.fit_vehicle and rep["fitted"]:
+            if options.fit_vehicle and rep["fitted"] and (rep["identifiable"]["written"] or options.mass_kg is not None):
                 files["vehicle"] = str(write_text_atomic(options.fit_vehicle, fit_vehicle_toml(
-                    options.vehicle, {k: tuple(v) for k, v in rep["fitted"].items()}, options.mass_kg, Path(path).name)))
+                    options.vehicle, {k: tuple(v) for k, v in rep["fitted"].items()}, options.mass_kg, Path(path).name,
+                    rep["identifiable"])))
         code = 1 if rep["failed"] else 0
         summ = _summary(rep)
         summ["label"] = label or Path(path).name

@@ -84,9 +84,16 @@ def run(args: argparse.Namespace) -> int:
         r = report_one(args.logs[0], opts, keep_report=args.json)
         if not r.ok:
             raise InputError(r.error)
-        if args.fit_vehicle and "vehicle" not in r.files:
-            sys.stderr.write(f"tricopter-gcs: no vehicle file written: nothing was identified from {r.path} "
-                             "(see the Identification section)\n")
+        if args.fit_vehicle:
+            ident = r.summary.get("identifiable") or {}
+            if "vehicle" not in r.files:
+                sys.stderr.write(f"tricopter-gcs: no vehicle file written: nothing identifiable from {r.path} "
+                                 "(see the Identification section)\n")
+            elif ident.get("written"):
+                sys.stderr.write(f"tricopter-gcs: {args.fit_vehicle}: fitted {', '.join(ident['written'])}\n")
+            for w in ident.get("withheld", []):
+                sys.stderr.write(f"tricopter-gcs: not written, the vehicle file's value kept: {w['name']}: {w['reason']}"
+                                 + (f"; to identify it: {w['hint']}" if w["hint"] else "") + "\n")
         if args.json:
             emit_json(r.report)
         else:
