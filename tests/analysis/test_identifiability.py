@@ -8,6 +8,8 @@ reference vehicle writes:
 - a hover without steps on the nominal vehicle: kt is written; Jxx, Jyy, Jzz and the servo lag are withheld
   (the file keeps its values), each with the excitation it had, the limit, and the flight that would
   identify it, in the vehicle file's header, on stderr and in report.json;
+- the paper's plan (plans/paper.toml: one 0.25 m x step, no y or yaw step), the flight of the issue whose
+  fit wrote Jxx 15 % low and a servo lag of 0.01 s for 0.02 s: Jxx and the lag are withheld;
 - the limits are the thresholds file's: lowered with --thresholds, the hover's Jxx is written.
 """
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from harness.paths import REPO
 from harness.plan_flight import IDENTIFY_PLAN, fly_plan
 from harness.report_flight import fly
 from tricopter_gcs.analysis.identify import EXCITATION
@@ -51,7 +54,8 @@ def logs(tmp_path_factory, module_instance):
     tmp = tmp_path_factory.mktemp("identifiability")
     plant = _plant(tmp)
     return {"plant": plant, "identify": fly_plan(tmp / "ident", module_instance, plant, IDENTIFY_PLAN),
-            "hover": fly(tmp / "hover", module_instance, steps=False, hold_s=12.0)}
+            "hover": fly(tmp / "hover", module_instance, steps=False, hold_s=12.0),
+            "paper": fly_plan(tmp / "paper", module_instance, None, REPO / "tricopter_gcs" / "plans" / "paper.toml")}
 
 
 def _report(log: Path, out: Path, *extra: str) -> tuple[subprocess.CompletedProcess, dict, Path]:
@@ -97,6 +101,16 @@ def test_hover_writes_kt_and_withholds_the_unexcited_axes(logs, tmp_path):
     ident = rep["sections"]["ident"]
     assert ident["numbers"]["fit_vehicle_withholds"] == sorted(withheld, key=list(EXCITATION).index)
     assert ident["numbers"]["excitation_jxx_kg_m2"] < limits["roll_excitation_rad_s2"]
+
+
+def test_paper_plan_withholds_roll_inertia_and_servo_lag(logs, tmp_path):
+    _, rep, vfile = _report(logs["paper"], tmp_path)
+    nominal, written = load_vehicle(), load_vehicle(vfile)
+    withheld = {w["name"]: w for w in rep["identifiable"]["withheld"]}
+    assert "kt_n_per_rad2_s2" in rep["identifiable"]["written"]
+    for name, what in (("jxx_kg_m2", "roll excitation"), ("servo_lag_s", "RMS commanded tilt rate")):
+        assert name in withheld and withheld[name]["reason"].startswith(what), withheld.get(name)
+        assert getattr(written, ATTR[name]) == getattr(nominal, ATTR[name])
 
 
 def test_the_limits_come_from_the_thresholds_file(logs, tmp_path):

@@ -1,7 +1,10 @@
 """Least-squares identification from a flight log: kt/m from the accelerometer, Jxx and Jyy from the roll and
 pitch accelerations, the tilt servo's yaw effectiveness, lag and Jzz from the yaw acceleration
-(:func:`fit_parameters`), each with a 1-sigma corrected for correlated residuals; and the vehicle with the
-fitted values (:func:`fitted_vehicle`). Pure (no I/O).
+(:func:`fit_parameters`), each with a stated 1-sigma: the block jackknife (:func:`jackknife_sigma`) or the
+white-noise formula corrected for correlated residuals, the larger, with the estimator's model-error floor in
+quadrature; which parameters a flight identified (:func:`identifiability`: excitation of the axis, sigma under
+a fraction of the value); and the vehicle with the fitted values (:func:`fitted_vehicle`). Pure (no I/O).
+Figures and the reasons: docs/identification.md.
 
 Identifiability: an accelerometer sees force / mass, so a flight log gives the ratio kt / m, not kt and m
 apart. kt is stated at the vehicle file's mass (or at ``mass_kg`` when the user weighed the vehicle), beside
