@@ -20,7 +20,7 @@ def _slope_and_sigmas(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float
     b, rss = bl.fit()
     n = len(y)
     se_white = float(np.sqrt(rss / (n - 2) / np.sum((x - x.mean()) ** 2)))
-    jk = float(jackknife_sigma(lambda k: bl.fit(k)[0][:1])[0])
+    jk = float(jackknife_sigma(bl.fit_all()[0][1:, 0]))
     return float(b[0]), se_white, jk
 
 
@@ -47,6 +47,8 @@ def test_block_sums_give_the_full_least_squares_fit():
     rows = np.concatenate([blk for i, blk in enumerate(np.array_split(np.arange(997), 10)) if i != 3])
     ref3 = np.linalg.lstsq(x[rows], y[rows], rcond=None)[0]
     assert BlockLS(x, y).fit(keep)[0] == pytest.approx(ref3, rel=1e-10)
+    assert BlockLS(x, y).fit_all()[0][1 + 3] == pytest.approx(ref3, rel=1e-10)
+    assert BlockLS(x, y).fit_all()[0][0] == pytest.approx(ref, rel=1e-10)
 
 
 def test_jackknife_matches_the_textbook_sigma_for_independent_noise():

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -79,38 +79,46 @@ class Fit:
 
 class BlockLS:
     """Least squares y = x b on rows cut into ``blocks`` contiguous stretches (time order), kept as each
-    stretch's sums (x'x, x'y): the fit on any set of stretches is a sum and a small solve, so the
-    delete-one-block jackknife costs no pass over the rows."""
+    stretch's sums (x'x, x'y, y'y): the fit on any set of stretches is a sum and a small solve, so the
+    delete-one-block jackknife (:meth:`fit_all`) costs no pass over the rows."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray, blocks: int = JACKKNIFE_BLOCKS) -> None:
         x = np.asarray(x, dtype=float).reshape(len(y), -1)
-        idx = np.array_split(np.arange(len(y)), blocks)
-        self.xtx = np.array([x[i].T @ x[i] for i in idx])
-        self.xty = np.array([x[i].T @ y[i] for i in idx])
-        self.yty = np.array([float(y[i] @ y[i]) for i in idx])
+        y = np.asarray(y, dtype=float)
+        sizes = [len(i) for i in np.array_split(np.arange(len(y)), min(blocks, len(y)))]
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+        self.xtx = np.add.reduceat(x[:, :, None] * x[:, None, :], starts, axis=0)
+        self.xty = np.add.reduceat(x * y[:, None], starts, axis=0)
+        self.yty = np.add.reduceat(y * y, starts)
 
     def fit(self, keep: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """(coefficients, residual sum of squares) over the kept stretches (all when None)."""
         w = np.ones(len(self.yty)) if keep is None else np.asarray(keep, dtype=float)
-        xtx = np.tensordot(w, self.xtx, 1)
+        b, rss = self._solve(w[None, :])
+        return b[0], float(rss[0])
+
+    def fit_all(self) -> tuple[np.ndarray, np.ndarray]:
+        """The fit on every stretch (row 0) and with each stretch left out (rows 1..blocks): coefficients
+        (blocks + 1, k) and residual sums of squares (blocks + 1)."""
+        nb = len(self.yty)
+        return self._solve(np.vstack([np.ones(nb), 1.0 - np.eye(nb)]))
+
+    def _solve(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        xtx = np.einsum("fb,bij->fij", w, self.xtx)
         xty = w @ self.xty
-        b = np.linalg.lstsq(xtx, xty, rcond=None)[0]
-        return b, float(w @ self.yty - b @ xty)
+        b = (np.linalg.pinv(xtx) @ xty[:, :, None])[:, :, 0]
+        return b, w @ self.yty - np.sum(b * xty, axis=1)
 
 
-def jackknife_sigma(est: Callable[[np.ndarray], np.ndarray], blocks: int = JACKKNIFE_BLOCKS) -> np.ndarray:
-    """Delete-one-block jackknife standard error of ``est`` (a function of a mask over the ``blocks``
-    contiguous stretches of the in-air rows, see :class:`BlockLS`), each stretch left out once. Each stretch
-    is seconds long, far longer than the residuals' correlation, and holds its own part of the excitation,
-    so the scatter between the leave-one-out fits measures what the white-noise formula cannot: correlated
+def jackknife_sigma(leave_one_out: np.ndarray) -> np.ndarray:
+    """Delete-one-block jackknife standard error from the estimates with each of k contiguous stretches of
+    the in-air rows left out in turn (rows of ``leave_one_out``; :meth:`BlockLS.fit_all`). Each stretch is
+    seconds long, far longer than the residuals' correlation, and holds its own part of the excitation, so
+    the scatter between the leave-one-out fits measures what the white-noise formula cannot: correlated
     residuals, a model error that changes along the flight, an estimate that rests on a few manoeuvres."""
-    vals = []
-    for i in range(blocks):
-        keep = np.ones(blocks, dtype=bool)
-        keep[i] = False
-        vals.append(np.asarray(est(keep), dtype=float))
-    v = np.array(vals)
-    return np.sqrt((blocks - 1) / blocks * np.sum((v - v.mean(axis=0)) ** 2, axis=0))
+    v = np.asarray(leave_one_out, dtype=float)
+    k = len(v)
+    return np.sqrt((k - 1) / k * np.sum((v - v.mean(axis=0)) ** 2, axis=0))
 
 
 def _stated(value: float, sigma_stat: float, floor_rel: float) -> float:
@@ -157,8 +165,7 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     az = fd.acc[m, 2]
     b, se, res, neff = ols(fz_model[:, None], az)
     theta = float(b[0])
-    bl = BlockLS(fz_model, az)
-    jk = jackknife_sigma(lambda k: bl.fit(k)[0])
+    jk = jackknife_sigma(BlockLS(fz_model, az).fit_all()[0][1:])
     sth_stat = max(float(se[0]), float(jk[0]))
     sth = _stated(theta, sth_stat, MODEL_ERROR_FLOOR_REL["kt_n_per_rad2_s2"])
     m_ref = mass_kg if mass_kg is not None else v.mass_kg
@@ -185,16 +192,13 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
         ys.append(y - drag_term / v.jzz_kg_m2)
         bls.append(BlockLS(x_t, ys[-1]))
 
-    def yaw_fit(keep: np.ndarray | None) -> tuple[float, np.ndarray]:
-        fits = [bl.fit(keep) for bl in bls]
-        return _yaw_best(np.array([f[1] for f in fits]), np.array([f[0] for f in fits]))
-
-    def yaw_vec(keep: np.ndarray) -> np.ndarray:
-        tau_hat, b_hat = yaw_fit(keep)
-        return np.array([tau_hat, b_hat[0] * v.jzz_kg_m2, 1.0 / b_hat[0] if b_hat[0] > 0 else math.nan,
-                         b_hat[1] * v.jzz_kg_m2])
-
-    tau_s, b = yaw_fit(None)
+    fits = [bl.fit_all() for bl in bls]  # per lag: the fit on all stretches and with each left out
+    res2_all = np.array([f[1] for f in fits])  # (lags, 1 + blocks)
+    b_all = np.array([f[0] for f in fits])  # (lags, 1 + blocks, 2)
+    yaw = [_yaw_best(res2_all[:, j], b_all[:, j]) for j in range(res2_all.shape[1])]
+    tau_s, b = yaw[0]
+    yaw_loo = np.array([[t, bb[0] * v.jzz_kg_m2, 1.0 / bb[0] if bb[0] > 0 else math.nan, bb[1] * v.jzz_kg_m2]
+                        for t, bb in yaw[1:]])
     i_best = int(np.argmin(np.abs(TAU_GRID_S - tau_s)))
     servo_term = xs[i_best][:, 0]
     se = ols(xs[i_best], ys[i_best])[1]  # the white-noise formula's sigma (n_eff-corrected), at the nearest grid lag
@@ -203,7 +207,7 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     if np.std(servo_term) < 1e-6:
         rows.append(["tilt servo", None, None, None, "", "no yaw excitation"])
     else:
-        jk = jackknife_sigma(yaw_vec)
+        jk = jackknife_sigma(yaw_loo)
         eff = float(b[0] * v.jzz_kg_m2)  # 1 = as the model says (with the file's Jzz)
         s_eff = max(float(se[0] * v.jzz_kg_m2), float(jk[1]))
         fitted["servo_effectiveness"] = (eff, s_eff)
@@ -240,8 +244,7 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
             rows.insert(3 + ax, [name, None, j0, None, "kg m^2", f"no excitation on this axis ({what})"])
             continue
         j = 1.0 / b[0]
-        bl = BlockLS(x, y)
-        jk = jackknife_sigma(lambda k, bl=bl: 1.0 / bl.fit(k)[0][:1])
+        jk = jackknife_sigma(1.0 / BlockLS(x, y).fit_all()[0][1:, :1])
         sj_stat = max(float(se[0] / b[0] ** 2), float(jk[0]))
         sj = _stated(j, sj_stat, MODEL_ERROR_FLOOR_REL[name])
         fitted[name] = (float(j), sj)
