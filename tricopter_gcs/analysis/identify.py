@@ -203,7 +203,8 @@ def fit_parameters(fd: FlightData, v: TricopterParams, mass_kg: float | None = N
     servo_term = xs[i_best][:, 0]
     se = ols(xs[i_best], ys[i_best])[1]  # the white-noise formula's sigma (n_eff-corrected), at the nearest grid lag
     exc["jzz_kg_m2"] = float(np.std(servo_term) / v.jzz_kg_m2)
-    exc["servo_lag_s"] = float(np.sqrt(np.mean(np.square(np.diff(fd.alpha_cmd)[m[1:]] / np.maximum(np.diff(fd.t)[m[1:]], 1e-6)))))
+    tilt_rate = np.diff(fd.alpha_cmd) / np.maximum(np.diff(fd.t), 1e-6)  # commanded, rad/s, per interval
+    exc["servo_lag_s"] = float(np.sqrt(np.mean(np.square(tilt_rate[m[1:]]))))
     if np.std(servo_term) < 1e-6:
         rows.append(["tilt servo", None, None, None, "", "no yaw excitation"])
     else:
