@@ -136,6 +136,13 @@ def table(res: dict) -> None:
     missing = [r for r in res["rows"] if r.get("missing")]
     w = sys.stdout.write
     w(f"{res['plants']} plants, {len(rows)} (plant, parameter) pairs fitted, {len(missing)} not fitted\n")
+    w("per plant: error (relative; the lag in ms), error / stated sigma, * = outside 2 sigma\n")
+    for plant in sorted({r["plant"] for r in rows}):
+        cells = []
+        for r in (r for r in rows if r["plant"] == plant):
+            e = f"{(r['fit'] - r['true']) * 1e3:+.2f} ms" if r["param"] == "servo_lag_s" else f"{r['err_rel'] * 100:+.2f} %"
+            cells.append(f"{r['param'].split('_')[0]} {e} ({r['z']:+.1f}){'*' if abs(r['z']) > 2 else ''}")
+        w(f"  {plant}: " + ", ".join(cells) + "\n")
     w("| parameter | pairs | bias (mean error) | spread (sd of error) | max abs error | median stated 1-sigma "
       "| coverage 2-sigma, statistical sigma | coverage 2-sigma, stated sigma | written by --fit-vehicle |\n")
     w("| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
