@@ -21,7 +21,7 @@ def _printable(text: str) -> str:
     return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
 
 
-ORDER = ("facts", "incidents", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
+ORDER = ("facts", "incidents", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps", "rate_response")
 
 
 def _default(o: Any) -> Any:

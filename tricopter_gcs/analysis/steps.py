@@ -6,24 +6,33 @@ structure with the log's MC_*/MPC_* parameters. Rise, overshoot and settling are
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from tricopter_gcs.analysis.base import euler_from_q, has, quat_array, resample
+from tricopter_gcs.analysis.base import airborne_at, euler_from_q, has, quat_array, resample
 from tricopter_gcs.analysis.flight_data import REFERENCE_VEHICLE_SW
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.model.allocation import hover_trim
 from tricopter_gcs.model.vehicle import TricopterParams
 
-__all__ = ["HOLD_S", "MIN_POSITION_STEP_M", "MIN_YAW_STEP_RAD", "MeasuredStep", "find_steps", "flight_metrics",
+__all__ = ["HOLD_S", "BEFORE_S", "RAMP_MAX_S", "MIN_POSITION_STEP_M", "MIN_YAW_STEP_RAD", "MeasuredStep", "detect_steps",
+           "find_steps", "flight_metrics",
            "StepModel", "step_model"]
 
 #: a step counts when its set-point then holds this long (s); the response is measured over it
 HOLD_S = 4.0
+#: and was steady this long before it (s)
+BEFORE_S = 1.0
+#: the set-point may take this long to move to its new value (s): PX4 ramps a commanded step (the yaw
+#: set-point's slew limit MPC_YAWRAUTO_MAX, the position smoothing), the reference vehicle jumps in one sample
+RAMP_MAX_S = 3.0
 MIN_POSITION_STEP_M = 0.1
 MIN_YAW_STEP_RAD = 0.2
+#: "steady": within this fraction of the smallest step counted (5 mm, 0.01 rad)
+STEADY_FRACTION = 0.05
 
 _STEP_SETPOINT = {"x": 0, "y": 1, "z": 2, "yaw": 3}  # index in the (x, y, z, yaw) set-point
 _STEP_STATE = {"x": 0, "y": 1, "z": 2, "yaw": 8}  # index in the 12-state vector
@@ -32,62 +41,142 @@ _STEP_COLUMN = {"x": "x_m", "y": "y_m", "z": "z_m", "yaw": "yaw_rad"}  # column 
 
 @dataclass
 class MeasuredStep:
-    """One set-point step of the flight and the response to it over :data:`HOLD_S`."""
+    """One set-point step of the flight and the response to it over :data:`HOLD_S` after the set-point arrived."""
 
     name: str  # "x +0.50 m", "yaw -0.30 rad"
     axis: str  # x, y, z or yaw
     step: float
-    t0: float  # the step's log time (s)
+    t0: float  # the step's log time (s): the set-point's first move
     t: np.ndarray  # time from the step (s)
     y: np.ndarray  # the measured value (m or rad)
     y0: float  # the value at the step
+    ramp_s: float = 0.0  # how long the set-point took to reach its new value (0: in one sample)
+    source: str = ""  # the set-point's topic and field
 
 
-def detect_steps(t: np.ndarray, sp: np.ndarray, min_step: float, hold_s: float) -> list[tuple[int, float]]:
-    """(index, size) of every jump of at least ``min_step`` in the set-point ``sp`` that is steady (within 2 %
-    of the step) for 1 s before and ``hold_s`` after."""
+def _runs(sp: np.ndarray, tol: float) -> list[tuple[int, int]]:
+    """[i, j) index runs over which the set-point stays within ``tol`` of the run's first value (NaN ends a run
+    and belongs to none). A ramp gives many short runs, a held set-point one long run."""
+    n = len(sp)
+    fin = np.isfinite(sp)
     out = []
-    dsp = np.diff(sp)
-    for i in np.flatnonzero(np.abs(np.nan_to_num(dsp)) >= min_step):
-        k = i + 1
-        after = (t > t[k]) & (t <= t[k] + hold_s)
-        if after.sum() < 5 or t[-1] < t[k] + hold_s:
+    i = 0
+    while i < n:
+        if not fin[i]:
+            nxt = np.flatnonzero(fin[i:])
+            if not len(nxt):
+                break
+            i += int(nxt[0])
+        j, w = i + 1, 32
+        while j < n:
+            bad = ~(np.abs(sp[j:j + w] - sp[i]) <= tol)  # NaN counts as a departure
+            if bad.any():
+                j += int(np.argmax(bad))
+                break
+            j += w
+            w *= 2
+        j = min(j, n)
+        out.append((i, j))
+        i = j
+    return out
+
+
+def detect_steps(t: np.ndarray, sp: np.ndarray, min_step: float, hold_s: float = HOLD_S,
+                 before_s: float = BEFORE_S, ramp_max_s: float = RAMP_MAX_S) -> list[tuple[int, float, float]]:
+    """(index of the set-point's first move, size, ramp duration [s]) of every step of at least ``min_step``:
+    the set-point steady (within :data:`STEADY_FRACTION` of ``min_step``) for ``before_s``, then moving to a
+    new value within ``ramp_max_s`` without leaving the span between the two values (no overshoot of the
+    set-point, no gap), then steady there for ``hold_s``. A set-point that wanders slowly or oscillates is no
+    step."""
+    t = np.asarray(t, dtype=float)
+    sp = np.asarray(sp, dtype=float)
+    if len(t) < 5:
+        return []
+    tol = STEADY_FRACTION * min_step
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    runs = _runs(sp, tol)
+    longs = [(i, j) for i, j in runs if t[j - 1] - t[i] >= before_s - 0.5 * dt]
+    out = []
+    for (a0, a1), (b0, b1) in zip(longs, longs[1:]):
+        if t[b1 - 1] - t[b0] < hold_s - 0.5 * dt:
             continue
-        if np.nanmax(np.abs(sp[after] - sp[k])) > 0.02 * abs(dsp[i]) + 1e-6:
+        va, vb = float(np.median(sp[a0:a1])), float(np.median(sp[b0:b1]))
+        step = vb - va
+        if abs(step) < min_step:
             continue
-        before = (t >= t[k] - 1.0) & (t < t[k])
-        if before.sum() < 3 or np.nanmax(np.abs(sp[before] - sp[i])) > 0.02 * abs(dsp[i]) + 1e-6:
+        # the move's ends, to a tenth of the tolerance: a ramp's first and last samples lie within the
+        # tolerance of the plateaus and were counted in them
+        fine = 0.1 * tol
+        while a1 - 1 > a0 and abs(sp[a1 - 1] - va) > fine:
+            a1 -= 1
+        while b0 + 1 < b1 and abs(sp[b0] - vb) > fine:
+            b0 += 1
+        ramp = t[b0] - t[a1]
+        mid = sp[a1:b0]
+        if ramp > ramp_max_s + 0.5 * dt or not np.all(np.isfinite(mid)):
             continue
-        out.append((k, float(dsp[i])))
+        if len(mid) and (mid.min() < min(va, vb) - tol or mid.max() > max(va, vb) + tol):
+            continue
+        out.append((a1, step, float(ramp)))
+    return out
+
+
+def _yaw_setpoint(d: ULogData) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """(t, unwrapped yaw set-point, source): the position controller's yaw set-point
+    (vehicle_local_position_setpoint.yaw, the field PX4 v1.16 and the reference vehicle log), else the
+    attitude set-point's yaw_body (PX4 before v1.14), else the yaw of its q_d."""
+    if has(d, "vehicle_local_position_setpoint", "yaw"):
+        sp = d.topics["vehicle_local_position_setpoint"]
+        y = np.asarray(sp["yaw"], dtype=float)
+        if np.isfinite(y).sum() > 5:
+            return sp["t_s"], _unwrap_finite(y), "vehicle_local_position_setpoint.yaw"
+    if has(d, "vehicle_attitude_setpoint", "yaw_body"):
+        sp = d.topics["vehicle_attitude_setpoint"]
+        return sp["t_s"], _unwrap_finite(np.asarray(sp["yaw_body"], dtype=float)), "vehicle_attitude_setpoint.yaw_body"
+    if has(d, "vehicle_attitude_setpoint", "q_d[0]"):
+        sp = d.topics["vehicle_attitude_setpoint"]
+        yaw = euler_from_q(quat_array(d, "vehicle_attitude_setpoint", "q_d"))[:, 2]
+        return sp["t_s"], _unwrap_finite(yaw), "vehicle_attitude_setpoint.q_d"
+    return None
+
+
+def _unwrap_finite(y: np.ndarray) -> np.ndarray:
+    """np.unwrap over the finite samples (NaN kept in place: a NaN would otherwise spoil all that follow)."""
+    out = y.copy()
+    ok = np.isfinite(y)
+    out[ok] = np.unwrap(y[ok])
     return out
 
 
 def find_steps(d: ULogData) -> list[MeasuredStep]:
-    """The position steps (x, y, z of vehicle_local_position_setpoint), then the yaw steps (yaw_body of
-    vehicle_attitude_setpoint), in log order per axis."""
+    """The position steps (x, y, z of vehicle_local_position_setpoint), then the yaw steps (:func:`_yaw_setpoint`),
+    in log order per axis; only those made in the air (armed and, where the log has a land detector, not
+    landed when the set-point moves: a take-off is no step from hover)."""
     found = []
     if has(d, "vehicle_local_position_setpoint", "x", "y", "z") and has(d, "vehicle_local_position", "x", "y", "z"):
         sp = d.topics["vehicle_local_position_setpoint"]
         lp = d.topics["vehicle_local_position"]
         for ax in ("x", "y", "z"):
             spa = np.asarray(sp[ax], dtype=float)
-            for k, step in detect_steps(sp["t_s"], spa, MIN_POSITION_STEP_M, HOLD_S):
-                t0 = sp["t_s"][k]
-                mm = (lp["t_s"] >= t0) & (lp["t_s"] <= t0 + HOLD_S)
-                y = np.asarray(lp[ax], dtype=float)[mm]
-                y0 = float(resample(lp["t_s"], lp[ax], np.array([t0]))[0])
-                found.append(MeasuredStep(f"{ax} {step:+.2f} m", ax, step, t0, lp["t_s"][mm] - t0, y, y0))
-    if has(d, "vehicle_attitude_setpoint", "yaw_body") and has(d, "vehicle_attitude", "q[0]"):
-        spt = d.topics["vehicle_attitude_setpoint"]
-        ys = np.unwrap(np.asarray(spt["yaw_body"], dtype=float))
+            for k, step, ramp in detect_steps(sp["t_s"], spa, MIN_POSITION_STEP_M):
+                found.append(_measured(d, f"{ax} {step:+.2f} m", ax, step, float(sp["t_s"][k]), ramp,
+                                       lp["t_s"], np.asarray(lp[ax], dtype=float), f"vehicle_local_position_setpoint.{ax}"))
+    ys = _yaw_setpoint(d)
+    if ys is not None and has(d, "vehicle_attitude", "q[0]"):
+        ts, yaw_sp, src = ys
         ta = d.topics["vehicle_attitude"]["t_s"]
         yaw = np.unwrap(euler_from_q(quat_array(d, "vehicle_attitude"))[:, 2])
-        for k, step in detect_steps(spt["t_s"], ys, MIN_YAW_STEP_RAD, HOLD_S):
-            t0 = spt["t_s"][k]
-            mm = (ta >= t0) & (ta <= t0 + HOLD_S)
-            y0 = float(resample(ta, yaw, np.array([t0]))[0])
-            found.append(MeasuredStep(f"yaw {step:+.2f} rad", "yaw", step, t0, ta[mm] - t0, yaw[mm], y0))
-    return found
+        for k, step, ramp in detect_steps(ts, yaw_sp, MIN_YAW_STEP_RAD):
+            found.append(_measured(d, f"yaw {step:+.2f} rad ({math.degrees(step):+.0f} deg)", "yaw", step,
+                                   float(ts[k]), ramp, ta, yaw, src))
+    return [st for st in found if st is not None and airborne_at(d, np.array([st.t0]))[0]]
+
+
+def _measured(d: ULogData, name: str, ax: str, step: float, t0: float, ramp: float, tm: np.ndarray,
+              y: np.ndarray, source: str) -> MeasuredStep:
+    mm = (tm >= t0) & (tm <= t0 + ramp + HOLD_S)
+    y0 = float(resample(tm, y, np.array([t0]))[0])
+    return MeasuredStep(name, ax, step, t0, tm[mm] - t0, y[mm], y0, ramp, source)
 
 
 def flight_metrics(st: MeasuredStep):

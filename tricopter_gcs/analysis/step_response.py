@@ -1,0 +1,236 @@
+"""The rate loop's step response estimated from the flight, by the method of PX4 Flight Review's PID analysis
+(``app/plot_app/pid_analysis.py`` there, after Plasmatree's PID-Analyzer): per axis, the rate set-point
+(``vehicle_rates_setpoint``) and the measured rate (``vehicle_angular_velocity``) on one uniform time grid,
+cut into overlapping 1 s frames (16 per frame length), each Hann-windowed; in each frame the impulse
+response is the Wiener deconvolution of the measured rate by the set-point (signal-to-noise 10 up to
+25 Hz, falling off above as a Gaussian-smoothed edge), its running sum the frame's step response (0.5 s);
+the frames whose set-point peaks between 20 and 500 deg/s are averaged by the mode of their histogram
+(Flight Review's ``weighted_mode_avr``: a 2-D histogram of response against time, smoothed along the
+response, the squared density as weights). Units as Flight Review (deg/s), so that its regularisation means
+the same; the response itself is dimensionless (1 = the set-point).
+
+Written here from the method (no code of Flight Review's). Pure numpy; no I/O.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["FRAME_S", "RESPONSE_S", "CUTOFF_HZ", "SUPERPOSITION", "MIN_INPUT_DEG_S", "MAX_INPUT_DEG_S",
+           "MAX_FRAMES", "RateStepResponse", "estimate", "step_metrics"]
+
+FRAME_S = 1.0  # length of a frame (s)
+RESPONSE_S = 0.5  # length of the step response (s)
+CUTOFF_HZ = 25.0  # what counts as input; above it the deconvolution is regularised away
+SUPERPOSITION = 16  # frames per frame length (their overlap)
+MIN_INPUT_DEG_S = 20.0  # a frame whose set-point never reaches this is noise (Flight Review's "too low")
+MAX_INPUT_DEG_S = 500.0  # Flight Review's "high input" threshold: such frames are averaged apart (not shown)
+SNR = 10.0  # the Wiener filter's signal-to-noise ratio below the cut-off
+#: at most this many frames are deconvolved (evenly spread): keeps a long log's cost bounded; a shorter
+#: shift than Flight Review's only adds nearly identical frames
+MAX_FRAMES = 3000
+_VRANGE = (-1.5, 3.5)  # histogram range of the response (Flight Review's)
+_VBINS = 1000
+_SMOOTH_BINS = 7  # Gaussian smoothing of the histogram along the response (bins)
+
+
+@dataclass
+class RateStepResponse:
+    """One axis' estimate: ``t`` (s from the step), ``step`` (the mode average), ``mean`` and ``std`` over the
+    frames used, ``frames`` used of ``frames_total``."""
+
+    axis: str
+    t: np.ndarray
+    step: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    frames: int
+    frames_total: int
+    rate_hz: float
+
+
+def step_metrics(t: np.ndarray, y: np.ndarray) -> dict[str, float]:
+    """Rise time (10-90 % of the final value), delay (to 50 %), overshoot (% of the final value), the final
+    value (mean over the last 40 %) and the peak: Flight Review's metrics of a step response. NaN where the
+    response never gets to the level (a final value under 0.1: no response)."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    final = float(np.mean(y[t >= 0.6 * t[-1]]))
+    out = {"final": final, "peak": float(np.max(y)), "rise_s": math.nan, "delay_s": math.nan,
+           "overshoot_pct": math.nan}
+    if final > 0.1:
+        def cross(level: float) -> float:
+            k = np.flatnonzero(y >= level * final)
+            if not len(k):
+                return math.nan
+            i = int(k[0])
+            if i == 0:
+                return float(t[0])
+            # linear interpolation between the samples either side of the crossing
+            y0, y1 = y[i - 1], y[i]
+            return float(t[i - 1] + (level * final - y0) / (y1 - y0) * (t[i] - t[i - 1]))
+
+        out["rise_s"] = cross(0.9) - cross(0.1)
+        out["delay_s"] = cross(0.5)
+        out["overshoot_pct"] = max(0.0, (float(np.max(y)) - final) / final * 100.0)
+    return out
+
+
+def _snr(freq: np.ndarray, cutoff_hz: float) -> np.ndarray:
+    """Signal-to-noise of the Wiener filter: SNR below the cut-off, ~0 above, the edge a step smoothed by a
+    Gaussian of a sixth of the pass band's two-sided width (cutoff/3 in Hz), as Flight Review smooths it."""
+    sigma = cutoff_hz / 3.0
+    edge = np.array([0.5 * (1.0 + math.erf((f - cutoff_hz) / (sigma * math.sqrt(2.0)))) for f in freq])
+    edge = (edge - edge.min()) / max(edge.max() - edge.min(), 1e-12)
+    return SNR * (1.0 - edge + 1e-9)
+
+
+def _frames(x: np.ndarray, starts: np.ndarray, n: int) -> np.ndarray:
+    idx = starts[:, None] + np.arange(n)[None, :]
+    return x[idx]
+
+
+def _mode_average(resp: np.ndarray) -> np.ndarray:
+    """The most common response at each time: Flight Review's histogram mode (see the module text)."""
+    lo, hi = _VRANGE
+    nf, nt = resp.shape
+    b = np.clip(((resp - lo) / (hi - lo) * _VBINS).astype(np.int64), 0, _VBINS - 1)
+    inside = (resp >= lo) & (resp <= hi)
+    hist = np.zeros((nt, _VBINS))
+    cols = np.broadcast_to(np.arange(nt)[None, :], resp.shape)
+    np.add.at(hist, (cols[inside], b[inside]), 1.0)
+    k = np.arange(-4 * _SMOOTH_BINS, 4 * _SMOOTH_BINS + 1)
+    kern = np.exp(-0.5 * (k / _SMOOTH_BINS) ** 2)
+    kern /= kern.sum()
+    sm = np.array([np.convolve(h, kern, mode="same") for h in hist])
+    peak = sm.max(axis=1, keepdims=True)
+    sm = np.divide(sm, peak, out=np.zeros_like(sm), where=peak > 0)
+    centres = lo + (np.arange(_VBINS) + 0.5) * (hi - lo) / _VBINS
+    w = sm * sm
+    tot = w.sum(axis=1)
+    return np.divide(w @ centres, tot, out=np.zeros(nt), where=tot > 0)
+
+
+def estimate(axis: str, t_sp: np.ndarray, sp_rad_s: np.ndarray, t_meas: np.ndarray, meas_rad_s: np.ndarray,
+             use: np.ndarray | None = None) -> RateStepResponse | None:
+    """The step response of one axis from the rate set-point (held between its samples) and the measured rate
+    (interpolated), on the measured rate's median sample interval; ``use`` (on ``t_meas``) marks the samples a
+    frame may contain (e.g. airborne). None when no frame has enough input."""
+    t_meas = np.asarray(t_meas, dtype=float)
+    meas = np.asarray(meas_rad_s, dtype=float)
+    t_sp = np.asarray(t_sp, dtype=float)
+    sp = np.asarray(sp_rad_s, dtype=float)
+    if len(t_meas) < 10 or len(t_sp) < 10:
+        return None
+    dt = float(np.median(np.diff(t_meas)))
+    if not dt > 0:
+        return None
+    n_frame = int(round(FRAME_S / dt))
+    n_resp = int(round(RESPONSE_S / dt))
+    grid = np.arange(t_meas[0], t_meas[-1], dt)
+    if len(grid) < n_frame + 1:
+        return None
+    y = np.interp(grid, t_meas, meas)
+    y[~np.isfinite(np.interp(grid, t_meas, np.where(np.isfinite(meas), 0.0, np.nan)))] = np.nan
+    k = np.searchsorted(t_sp, grid, side="right") - 1
+    u = np.where(k >= 0, sp[np.clip(k, 0, None)], np.nan)
+    ok = np.isfinite(u) & np.isfinite(y)
+    # a logging gap (no measured sample for 3 intervals) ends a frame like a missing value
+    gap = np.diff(t_meas) > 3 * dt
+    if gap.any():
+        for g in np.flatnonzero(gap):
+            ok &= ~((grid > t_meas[g]) & (grid < t_meas[g + 1]))
+    if use is not None:
+        uk = np.searchsorted(t_meas, grid, side="right") - 1
+        ok &= np.asarray(use, dtype=bool)[np.clip(uk, 0, len(t_meas) - 1)]
+    u = np.degrees(np.where(ok, u, 0.0))
+    y = np.degrees(np.where(ok, y, 0.0))
+    shift = max(1, n_frame // SUPERPOSITION)
+    starts = np.arange(0, len(grid) - n_frame, shift)
+    total = len(starts)
+    if not total:
+        return None
+    bad = np.concatenate([[0], np.cumsum(~ok)])
+    starts = starts[bad[starts + n_frame] - bad[starts] == 0]  # frames wholly inside the usable data
+    peak_in = np.lib.stride_tricks.sliding_window_view(np.abs(u), n_frame)[starts].max(axis=1) if len(starts) \
+        else np.zeros(0)
+    starts = starts[(peak_in > MIN_INPUT_DEG_S) & (peak_in <= MAX_INPUT_DEG_S)]
+    if not len(starts):
+        return None
+    if len(starts) > MAX_FRAMES:
+        starts = starts[np.linspace(0, len(starts) - 1, MAX_FRAMES).astype(int)]
+    win = np.hanning(n_frame)
+    n_fft = 1 << int(math.ceil(math.log2(2 * n_frame)))  # zero padding: no wrap-around of the response
+    fu = np.fft.rfft(_frames(u, starts, n_frame) * win, n_fft, axis=1)
+    fy = np.fft.rfft(_frames(y, starts, n_frame) * win, n_fft, axis=1)
+    freq = np.fft.rfftfreq(n_fft, dt)
+    sn = _snr(freq, min(CUTOFF_HZ, 0.8 / (2 * dt)))
+    h = np.fft.irfft(fy * np.conj(fu) / (fu * np.conj(fu) + 1.0 / sn), n_fft, axis=1)[:, :n_resp]
+    resp = np.cumsum(h, axis=1)
+    return RateStepResponse(axis, np.arange(n_resp) * dt, _mode_average(resp), resp.mean(axis=0), resp.std(axis=0),
+                            len(starts), total, 1.0 / dt)
+
+
+_AXES = (("roll", "roll", "xyz[0]"), ("pitch", "pitch", "xyz[1]"), ("yaw", "yaw", "xyz[2]"))
+
+
+def rate_response_section(d) -> dict:
+    """The report section: per axis the estimate (Flight Review's mode average, and the plain mean with its
+    spread), its rise time, delay, overshoot and final value; while airborne (armed and not landed)."""
+    from tricopter_gcs.analysis.base import airborne_at, finite, has, missing, section, series, table
+
+    title = "Rate-loop step response (Flight Review's estimate)"
+    if has(d, "vehicle_angular_velocity", "xyz[0]"):
+        av, keys = d.topics["vehicle_angular_velocity"], ("xyz[0]", "xyz[1]", "xyz[2]")
+    elif has(d, "sensor_combined", "gyro_rad[0]"):  # logs before vehicle_angular_velocity (PX4 < v1.11)
+        av, keys = d.topics["sensor_combined"], ("gyro_rad[0]", "gyro_rad[1]", "gyro_rad[2]")
+    else:
+        av, keys = None, ()
+    if av is None or not has(d, "vehicle_rates_setpoint", "roll", "pitch", "yaw"):
+        return missing("rate_response", title, ["vehicle_rates_setpoint", "vehicle_angular_velocity"])
+    s = section("rate_response", title)
+    rs = d.topics["vehicle_rates_setpoint"]
+    tm = np.asarray(av["timestamp_sample"], dtype=float) * 1e-6 if "timestamp_sample" in av else av["t_s"]
+    order = np.argsort(tm, kind="stable")
+    tm = tm[order]
+    air = airborne_at(d, tm)
+    rows, panels = [], []
+    for (name, sp_key, _), m_key in zip(_AXES, keys):
+        r = estimate(name, rs["t_s"], np.asarray(rs[sp_key], dtype=float), tm,
+                     np.asarray(av[m_key], dtype=float)[order], air)
+        if r is None:
+            rows.append([name, 0, None, None, None, None])
+            continue
+        m = step_metrics(r.t, r.step)
+        for k in ("rise_s", "delay_s", "overshoot_pct", "final"):
+            s["numbers"][f"{name}_{k}"] = finite(m[k])
+        s["numbers"][f"{name}_frames"] = r.frames
+        rows.append([name, r.frames, m["rise_s"] * 1e3, m["delay_s"] * 1e3, m["overshoot_pct"], m["final"]])
+        panels.append({"ylabel": f"{name} rate response", "series": [
+            series("estimate (mode of the frames)", r.t * 1e3, r.step),
+            series("mean of the frames", r.t * 1e3, r.mean, style="--"),
+            series("mean + std", r.t * 1e3, r.mean + r.std, style=":"),
+            series("mean - std", r.t * 1e3, r.mean - r.std, style=":"),
+        ]})
+    s["tables"].append(table("Rate-loop step response per axis (rise 10-90 %, delay to 50 %, overshoot and "
+                             "final value of the estimate)",
+                             ["axis", "frames", "rise [ms]", "delay [ms]", "overshoot [%]", "final"], rows))
+    if not panels:
+        s["available"] = False
+        s["reason"] = (f"no {FRAME_S:g} s stretch in the air whose rate set-point reaches {MIN_INPUT_DEG_S:g} deg/s "
+                       f"(and stays under {MAX_INPUT_DEG_S:g}): the flight has too little rate excitation to "
+                       "estimate a response (stick inputs or steps on each axis)")
+        return s
+    from tricopter_gcs.analysis.base import figure
+
+    s["figures"].append(figure("rate_response", "Rate-loop step response estimated from the flight (1 = the set-point)",
+                               "t from the step [ms]", panels))
+    s["notes"].append(f"PX4 Flight Review's method: Wiener deconvolution of the measured rate (vehicle_angular_velocity; "
+                      f"sensor_combined's gyro in older logs) by the rate set-point (vehicle_rates_setpoint) over {FRAME_S:g} s Hann-windowed frames "
+                      f"({SUPERPOSITION} per frame length), input up to {CUTOFF_HZ:g} Hz, frames whose set-point "
+                      f"peaks between {MIN_INPUT_DEG_S:g} and {MAX_INPUT_DEG_S:g} deg/s averaged by their histogram's "
+                      "mode. On a known first-order lag it reads the rise time about 18 % short and the final value "
+                      "about 7 % low (docs/report-parity.md): compare logs with each other, not with a model's "
+                      "exact step.")
+    return s
