@@ -10,11 +10,11 @@ long or high. The bounds below are those with a margin of a few per cent."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from harness.paths import ULOG
 from harness.synth_setpoints import write_rate_flight
 from tricopter_gcs.analysis import step_response as sr
 from tricopter_gcs.analysis.report import ReportOptions, build_report
@@ -24,7 +24,6 @@ TAU_S = (0.03, 0.045, 0.06)  # roll, pitch, yaw
 #: the lowest rise time the method reads, as a fraction of the lag's true rise time (see above)
 RISE_LOW = {0.03: 0.78, 0.045: 0.70, 0.06: 0.64}
 RATE_HZ = 250.0
-ULOG = Path(__file__).resolve().parents[3] / "shared" / "data" / "ulog"
 
 
 @pytest.fixture(scope="module")

@@ -80,3 +80,18 @@ def test_report_lists_every_step(log):
     assert s["numbers"]["steps"] == len(EVENTS)
     ramp_col = s["tables"][0]["columns"].index("set-point ramp [s]")
     assert [r[ramp_col] for r in rows] == pytest.approx([ramp for *_, ramp in EVENTS], abs=1.0 / RATE_HZ + 1e-6)
+
+
+def test_model_response_to_a_ramp_is_the_step_response_averaged_over_it():
+    """steps.ramped on a first-order lag's step response 1 - exp(-t/tau) against the lag's exact response to a
+    ramp of length T: t - tau (1 - exp(-t/tau)) over T while ramping, 1 - (tau/T)(exp(T/tau) - 1) exp(-t/tau)
+    after."""
+    import numpy as np
+
+    tau, T = 0.4, 1.3
+    t = np.arange(0.0, 6.0, 0.001)
+    got = steps.ramped(t, 1.0 - np.exp(-t / tau), T)
+    exact = np.where(t <= T, (t - tau * (1.0 - np.exp(-t / tau))) / T,
+                     1.0 - tau / T * (np.exp(T / tau) - 1.0) * np.exp(-t / tau))
+    assert np.max(np.abs(got - exact)) < 1e-5
+    assert steps.ramped(t, 1.0 - np.exp(-t / tau), 0.0) == pytest.approx(1.0 - np.exp(-t / tau))

@@ -103,3 +103,29 @@ def write_rate_flight(path: Path, duration_s: float, tau_s: tuple[float, float, 
         out.append(enc.data("vehicle_angular_velocity", us, us, tuple(float(v) for v in meas[k]), (0.0,) * 3))
     path.write_bytes(b"".join(out))
     return path
+
+
+def write_actuator_flight(path: Path, duration_s: float, modes: list[tuple[float, int]],
+                          messages: list[tuple[float, int, str]], rate_hz: float = 50.0) -> Path:
+    """Armed throughout; nav_state from ``modes`` [(from t, nav_state)]; three motors (actuator_motors, thrust
+    0.5-0.7) and the tilt servo (actuator_servos, +-0.3) as sines; logged messages [(t, level, text)]."""
+    enc = ULogEncoder()
+    out = [enc.header(START_US, {"sys_name": "PX4", "ver_sw_release": 0x01100000 | 0xFF}, [])]
+    for tp in ("vehicle_status", "actuator_motors", "actuator_servos", "vehicle_land_detected"):
+        out.append(enc.subscribe(tp))
+    pending = sorted(messages)
+    dt = 1.0 / rate_hz
+    for k in range(int(round(duration_s * rate_hz)) + 1):
+        t = k * dt
+        us = START_US + int(round(t * 1e6))
+        while pending and pending[0][0] <= t:
+            _, level, text = pending.pop(0)
+            out.append(enc.logging(level, us, text))
+        nav = [n for t0, n in modes if t0 <= t + 1e-9][-1]
+        out.append(enc.data("vehicle_status", us, 0, 0, 2, 0, 0, nav, nav, 1, False, 2, 1, 1, False, False, True))
+        m = [0.6 + 0.1 * math.sin(t + i) for i in range(3)] + [math.nan] * 9
+        out.append(enc.data("actuator_motors", us, us, 0, m))
+        out.append(enc.data("actuator_servos", us, us, [0.3 * math.sin(0.5 * t)] + [math.nan] * 7))
+        out.append(enc.data("vehicle_land_detected", us, False, False, False, False, False, False))
+    path.write_bytes(b"".join(out))
+    return path

@@ -16,7 +16,7 @@ from tricopter_gcs.analysis.base import (
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.px4.modes import MAV_TYPE_NAMES as MAV_TYPES
 
-__all__ = ["facts", "parameters", "tracking", "actuators", "intervals", "MAV_TYPES"]
+__all__ = ["facts", "parameters", "tracking", "actuators", "intervals", "mode_spans", "event_markers", "MAV_TYPES"]
 
 LEVELS = {0: "EMERGENCY", 1: "ALERT", 2: "CRITICAL", 3: "ERROR", 4: "WARNING", 5: "NOTICE", 6: "INFO", 7: "DEBUG"}
 
@@ -46,6 +46,39 @@ def intervals(t: np.ndarray, flag: np.ndarray, t_end: float) -> list[tuple[float
     return out
 
 
+#: at most this many logged messages are marked on the time plots (the most severe first)
+MAX_MARKERS = 60
+
+
+def mode_spans(d: ULogData) -> list[tuple[float, float, str]]:
+    """[(from, to, mode name)] of the flight modes (vehicle_status.nav_state), times from the log start: the
+    shaded spans of the time plots."""
+    if not has(d, "vehicle_status", "nav_state"):
+        return []
+    vs = d.topics["vehicle_status"]
+    t = vs["t_s"]
+    nav = np.asarray(vs["nav_state"]).astype(int)
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(nav)) + 1])
+    ends = [t[i] for i in starts[1:]] + [d.end_s]
+    return [(float(t[i] - d.start_s), float(e - d.start_s), mode_name(nav[i])) for i, e in zip(starts, ends)]
+
+
+def event_markers(d: ULogData) -> list[tuple[float, str]]:
+    """[(t, text)] marked on the time plots: each mode change and the logged messages (STATUSTEXT), the
+    most severe first when there are more than :data:`MAX_MARKERS`."""
+    out = [(a, f"mode {name}") for a, _, name in mode_spans(d)[1:]]
+    msgs = sorted(d.messages, key=lambda m: (m.level, m.t_s))[:MAX_MARKERS]
+    out += [(m.t_s - d.start_s, f"{LEVELS.get(m.level, str(m.level))}: {m.text}") for m in msgs]
+    return sorted(out)
+
+
+def _time_figure(d: ULogData, fig: dict) -> dict:
+    """A time plot with the flight modes shaded and the events marked."""
+    fig["spans"] = fig.get("spans") or mode_spans(d)
+    fig["markers"] = event_markers(d)
+    return fig
+
+
 def facts(d: ULogData) -> dict:
     s = section("facts", "Flight facts")
     ver, sw = _version(d)
@@ -68,7 +101,6 @@ def facts(d: ULogData) -> dict:
         "topics": len(d.topics), "appended_data": d.appended,
     })
     # arming, modes, failsafes
-    spans = []
     if has(d, "vehicle_status", "nav_state"):
         vs = d.topics["vehicle_status"]
         t = vs["t_s"]
@@ -78,26 +110,23 @@ def facts(d: ULogData) -> dict:
             s["tables"].append(table("Armed", ["from [s]", "to [s]", "duration [s]"],
                                      [[a - d.start_s, b - d.start_s, b - a] for a, b in arm]))
         nav = np.asarray(vs["nav_state"]).astype(int)
-        change = np.flatnonzero(np.diff(nav)) + 1
-        starts = np.concatenate([[0], change])
-        rows = []
-        for k, i in enumerate(starts):
-            t0 = t[i]
-            t1 = t[starts[k + 1]] if k + 1 < len(starts) else d.end_s
-            rows.append([mode_name(nav[i]), t0 - d.start_s, t1 - t0])
-            spans.append((float(t0 - d.start_s), float(t1 - d.start_s), mode_name(nav[i])))
-        s["tables"].append(table("Flight modes", ["mode", "from [s]", "duration [s]"], rows))
+        spans = mode_spans(d)
+        s["tables"].append(table("Flight modes", ["mode", "from [s]", "duration [s]"],
+                                 [[name, a, b - a] for a, b, name in spans]))
         if "failsafe" in vs:
             fs = intervals(t, np.asarray(vs["failsafe"]).astype(bool), d.end_s)
             n["failsafes"] = len(fs)
             if fs:
                 s["tables"].append(table("Failsafes", ["from [s]", "to [s]"], [[a - d.start_s, b - d.start_s] for a, b in fs]))
-        s["figures"].append(figure("modes", "Flight modes and arming", "t [s]", [
-            {"ylabel": "nav_state", "series": [series("nav_state", t - d.start_s, nav, style="steps")]},
-            {"ylabel": "armed", "series": [series("armed", t - d.start_s,
-                                                  (np.asarray(vs.get("arming_state", np.zeros(len(t)))) == 2) * 1.0,
-                                                  style="steps")]},
-        ], spans=spans))
+        states = sorted(set(nav.tolist()))
+        s["figures"].append(_time_figure(d, figure("modes", "Flight modes and arming", "t [s]", [
+            {"ylabel": "nav_state", "yticks": [(v, mode_name(v)) for v in states],
+             "ylim": (min(states) - 0.5, max(states) + 0.5),
+             "series": [series("nav_state", t - d.start_s, nav, style="steps")]},
+            {"ylabel": "armed", "yticks": [(0, "disarmed"), (1, "armed")], "ylim": (-0.25, 1.25),
+             "series": [series("armed", t - d.start_s,
+                               (np.asarray(vs.get("arming_state", np.zeros(len(t)))) == 2) * 1.0, style="steps")]},
+        ], spans=spans)))
     else:
         s["notes"].append("no vehicle_status: arming, modes and failsafes are unknown")
     # messages, errors and warnings first
@@ -274,11 +303,11 @@ def tracking(d: ULogData) -> dict:
         for r in per_mode_stats(df, modes):
             rows_all.append([kind, r[0], r[1], r[2], r[3], r[4], unit])
         tt = t - d.start_s
-        s["figures"].append(figure(f"track_{kind}", f"{kind.capitalize()} and set-point", "t [s]", [
+        s["figures"].append(_time_figure(d, figure(f"track_{kind}", f"{kind.capitalize()} and set-point", "t [s]", [
             {"ylabel": f"{ax} [{unit}]", "series": [series("measured", tt, meas[:, i] * k),
                                                     series("set-point", tt, spv[:, i] * k, style="--")]}
             for i, ax in enumerate(axes)
-        ]))
+        ])))
     s["tables"].append(table("Tracking error per flight mode (armed; the numbers above in rad, rad/s, m, m/s)",
                              ["quantity", "mode", "axis", "samples", "RMS", "max |e|", "unit"], rows_all))
     if not any_ok:
@@ -363,5 +392,5 @@ def actuators(d: ULogData) -> dict:
     s["numbers"]["source"] = src
     s["tables"].append(table(f"Outputs while armed ({src}); saturation = within 1 % of a limit",
                              ["output", "mean", "min", "max", "at upper limit [s]", "at lower limit [s]", "headroom (fraction of range)"], rows))
-    s["figures"].append(figure("actuators", "Actuator outputs", "t [s]", panels))
+    s["figures"].append(_time_figure(d, figure("actuators", "Actuator outputs: motors and tilt servo", "t [s]", panels)))
     return s

@@ -195,19 +195,20 @@ def steps_section(d: ULogData, v: TricopterParams) -> dict:
     panels = []
     for st in found:
         meas = steps.flight_metrics(st)
-        mod = sim(st.axis, st.step, hold) if sim is not None else None
+        mod = sim(st.axis, st.step, hold, st.ramp_s) if sim is not None else None
         rows.append([st.name, st.t0 - d.start_s, st.ramp_s, meas.rise_s, meas.overshoot_pct, meas.settling_s,
                      mod.rise_s if mod else None, mod.overshoot_pct if mod else None, mod.settling_s if mod else None])
         if len(panels) >= 6:
             continue
         panels.append({"ylabel": f"{st.name} (normalised)", "series": [series("flight", st.t, (st.y - st.y0) / st.step)]
-                       + ([series("model", *sim.curve(st.axis, st.step, hold), style="--")] if sim else [])})
+                       + ([series("model", *sim.curve(st.axis, st.step, hold, st.ramp_s), style="--")] if sim else [])})
     s["tables"].append(table("Step responses (rise 10-90 %, overshoot % of the step, 5 % settling)",
                              ["step", "at [s]", "set-point ramp [s]", "rise [s]", "overshoot [%]", "settling [s]", "model rise [s]", "model overshoot [%]", "model settling [s]"], rows))
     s["numbers"]["steps"] = len(found)
     if any(st.ramp_s > 0 for st in found):
         s["notes"].append("a set-point ramp > 0: the set-point moved to its new value over that time (PX4's slew "
-                          "limits); rise and settling are timed from its first move, the model's from an ideal step")
+                          "limits); rise and settling are timed from its first move, the model's response to the "
+                          "same ramp (its step response averaged over the ramp) likewise")
     s["figures"].append(figure("steps", "Step responses, normalised (0 = start, 1 = set-point)", "t from the step [s]", panels[:6]))
     if sim is None:
         s["notes"].append("model prediction not available for this controller (needs the reference vehicle's gain set or PX4's MC_*/MPC_* parameters)")

@@ -89,14 +89,8 @@ def _md_table(t: dict, max_rows: int = 60) -> str:
 
 
 def _headline(rep: dict) -> list[str]:
-    f = rep["sections"]["facts"]["numbers"]
-    lines = [
-        f"- PX4 {f.get('px4_version') or '?'} ({f.get('git_hash') or '?'}), hardware {f.get('hardware') or '?'}",
-        f"- airframe {f.get('airframe')}, {f.get('mav_type_name') or '?'} ({f.get('vehicle_type') or '?'}), "
-        f"{_fmt(f.get('duration_s'))} s, ULog format v{f.get('ulog_format_version')}",
-        f"- model sections: " + ("apply (vehicle " + rep["model"]["vehicle"] + ")" if rep["model"]["applies"]
-                                 else "do not apply: " + rep["model"]["reason"]),
-    ]
+    """The one-line flight summary (``- flight: modes ...; max tilt ...; touchdown ...; PX4 failsafe events
+    ...``) under the verdict, or nothing when the log tells none of it."""
     inc = rep["sections"].get("incidents", {}).get("numbers", {})
     modes_t = next((t for t in rep["sections"]["facts"].get("tables", []) if t["title"] == "Flight modes"), None)
     summary = []
@@ -109,14 +103,48 @@ def _headline(rep: dict) -> list[str]:
         summary.append(f"touchdown {inc['touchdown_speed_m_s']:.2f} m/s")
     if inc.get("px4_failsafes") is not None:
         summary.append(f"PX4 failsafe events {inc['px4_failsafes']}")
-    if summary:
-        lines.insert(0, "- flight: " + "; ".join(summary))
-    dmg = rep["sections"]["facts"].get("damage") or []
-    lines.append("- log completeness: " + ("complete" if not dmg else "; ".join(dmg)))
+    return ["- flight: " + "; ".join(summary)] if summary else []
+
+
+def summary_rows(rep: dict) -> list[list[str]]:
+    """The one-screen summary (Flight Review's first screen): [item, value] rows, verdict first, then duration,
+    modes, max tilt, failsafes, crash and checks, then vehicle, PX4, completeness and the model."""
+    f = rep["sections"]["facts"]["numbers"]
+    inc_sec = rep["sections"].get("incidents", {})
+    inc = inc_sec.get("numbers", {})
+    events = inc_sec.get("events") or []
+    modes_t = next((t for t in rep["sections"]["facts"].get("tables", []) if t["title"] == "Flight modes"), None)
+    rows = [["verdict", rep.get("verdict") or "no verdict"]]
+    dur = f"{_fmt(f.get('duration_s'))} s"
+    if f.get("armed_s") is not None:
+        dur += f" (armed {_fmt(f.get('armed_s'))} s)"
+    rows.append(["duration", dur])
+    if modes_t and modes_t["rows"]:
+        names = [str(r[0]) for r in modes_t["rows"]]
+        rows.append(["flight modes", " -> ".join(names[:10]) + (f" ... ({len(names)} changes)" if len(names) > 10 else "")])
+    if inc.get("max_tilt_deg") is not None:
+        rows.append(["max tilt", f"{inc['max_tilt_deg']:.0f} deg (armed)"])
+
+    def listed(kinds: tuple[str, ...]) -> str:
+        ev = [e for e in events if e[1] in kinds]
+        if not ev:
+            return "none"
+        return "; ".join(f"{e[2]} at {_fmt(e[0])} s" for e in ev[:3]) + (f" (+{len(ev) - 3} more)" if len(ev) > 3 else "")
+
+    if inc_sec.get("available", False):
+        rows.append(["failsafes", listed(("PX4 failsafe",))])
+        rows.append(["crash", listed(("crash", "attitude failure"))])
     if rep["checks"]:
-        lines.append(f"- checks: {len(rep['checks']) - len(rep['failed'])} of {len(rep['checks'])} passed"
-                     + (" (failed: " + ", ".join(rep["failed"]) + ")" if rep["failed"] else ""))
-    return lines
+        rows.append(["checks", f"{len(rep['checks']) - len(rep['failed'])} of {len(rep['checks'])} passed"
+                     + (" (failed: " + ", ".join(rep["failed"]) + ")" if rep["failed"] else "")])
+    rows.append(["vehicle", f"airframe {f.get('airframe')}, {f.get('mav_type_name') or '?'} ({f.get('vehicle_type') or '?'}), "
+                 f"ULog format v{f.get('ulog_format_version')}"])
+    rows.append(["PX4", f"{f.get('px4_version') or '?'} ({f.get('git_hash') or '?'}), hardware {f.get('hardware') or '?'}"])
+    dmg = rep["sections"]["facts"].get("damage") or []
+    rows.append(["log", "complete" if not dmg else "; ".join(dmg)])
+    rows.append(["model sections", "apply (vehicle " + rep["model"]["vehicle"] + ")" if rep["model"]["applies"]
+                 else "do not apply: " + rep["model"]["reason"]])
+    return rows
 
 
 def title(rep: dict) -> str:
@@ -129,7 +157,9 @@ def markdown(rep: dict) -> str:
 
 
 def _markdown(rep: dict) -> str:
+    # the one-line flight summary under the verdict, then the summary table (which holds the other lines)
     out = [f"# {title(rep)}", ""] + _headline(rep) + [""]
+    out.append(_md_table({"title": "Summary", "columns": ["item", "value"], "rows": summary_rows(rep)}))
     for s in _sections(rep):
         out.append(f"## {s['title']}")
         out.append("")
@@ -171,7 +201,8 @@ def _check_rows(rep: dict) -> list[list[Any]]:
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:.5em 0;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:left}
 th{background:#f0f0f0}.na{color:#777;font-style:italic}.fail{color:#b00;font-weight:bold}.ok{color:#070}
-img{max-width:100%;display:block;margin:.5em 0}code{background:#f5f5f5}section{border-top:1px solid #ddd;margin-top:1em}"""
+img{max-width:100%;display:block;margin:.5em 0}img.figure{width:100%;height:auto}
+table.summary{font-size:14px}table.summary th{width:9em}code{background:#f5f5f5}section{border-top:1px solid #ddd;margin-top:1em}"""
 
 
 def _html_table(t: dict, max_rows: int = 80) -> str:
@@ -194,9 +225,10 @@ def _html(rep: dict) -> str:
     e = _h.escape
     ok = not rep.get("failed")
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{e(title(rep))}</title>"
-             f"<style>{CSS}</style></head><body><h1 class='{'ok' if ok else 'fail'}'>{e(title(rep))}</h1><ul>"]
-    parts += [f"<li>{e(x[2:])}</li>" for x in _headline(rep)]
-    parts.append("</ul>")
+             f"<style>{CSS}</style></head><body><h1 class='{'ok' if ok else 'fail'}'>{e(title(rep))}</h1>",
+             "<table class='summary'>"]
+    parts += [f"<tr><th>{e(k)}</th><td>{e(v)}</td></tr>" for k, v in summary_rows(rep)]
+    parts.append("</table>")
     for s in _sections(rep):
         parts.append(f"<section id='{e(s['id'])}'><h2>{e(s['title'])}</h2>")
         if not s.get("available", True):

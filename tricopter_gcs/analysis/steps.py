@@ -188,24 +188,40 @@ def flight_metrics(st: MeasuredStep):
 
 class StepModel:
     """The model's response to a step on one axis: :meth:`curve` (time, response / step), and calling it
-    gives the response's metrics. Each (axis, step) is simulated once."""
+    gives the response's metrics. Each (axis, step) is simulated once. With ``ramp_s`` the set-point moves
+    to its new value over that time, as the flight's did: the step response averaged over the ramp (the
+    response of a linear loop to a ramp, by superposition)."""
 
     def __init__(self, label: str, run: Callable[[str, float, float], tuple[np.ndarray, np.ndarray]]):
         self.label = label
         self._run = run
         self._cache: dict = {}
 
-    def curve(self, ax: str, step: float, hold: float) -> tuple[np.ndarray, np.ndarray]:
-        key = (ax, round(step, 4))
+    def curve(self, ax: str, step: float, hold: float, ramp_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        length = hold + math.ceil(ramp_s * 2.0) / 2.0  # ramps of a flight share a few simulations
+        key = (ax, round(step, 4), length)
         if key not in self._cache:
-            self._cache[key] = self._run(ax, step, hold)
-        return self._cache[key]
+            self._cache[key] = self._run(ax, step, length)
+        t, y = self._cache[key]
+        return (t, ramped(t, y, ramp_s)) if ramp_s > 0 else (t, y)
 
-    def __call__(self, ax: str, step: float, hold: float):
+    def __call__(self, ax: str, step: float, hold: float, ramp_s: float = 0.0):
         from tricopter_gcs.sim.gain_check import step_metrics
 
-        t, y = self.curve(ax, step, hold)
+        t, y = self.curve(ax, step, hold, ramp_s)
         return step_metrics("model", ax, t, y * step, 0.0, step, not np.all(np.isfinite(y)))
+
+
+def ramped(t: np.ndarray, y: np.ndarray, ramp_s: float) -> np.ndarray:
+    """The response to a set-point ramped over ``ramp_s`` from the step response ``y(t)`` (0 before t = 0):
+    the mean of y(t - u) over u in [0, ramp_s], from the running integral of y."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if ramp_s <= 0 or len(t) < 2:
+        return y
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))])
+    before = np.interp(t - ramp_s, t, integral, left=0.0)
+    return (integral - before) / ramp_s
 
 
 def _step_start(ht, ax: str, step: float) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,7 @@ __all__ = ["figure_svg", "nice_ticks", "tick_labels"]
 WIDTH = 800
 PANEL_H = 140
 LEFT, RIGHT, TOP, BOTTOM, GAP = 70, 12, 34, 38, 10
+LEGEND_H = 14  # the strip above a panel of several series that holds its legend (off the data)
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f")
 DASH = {"--": "6 3", ":": "1.5 2.5", "-.": "6 2 1.5 2"}
 
@@ -95,7 +96,9 @@ def figure_svg(spec: dict) -> str:
     """The SVG document (a string) of one figure record."""
     panels = spec.get("panels") or []
     n = max(1, len(panels))
-    height = TOP + n * PANEL_H + (n - 1) * GAP + BOTTOM
+    strips = [LEGEND_H if len(p.get("series", [])) > 1 else 0 for p in panels] or [0]
+    tops = [TOP + sum(strips[:k + 1]) + k * (PANEL_H + GAP) for k in range(n)]
+    height = tops[-1] + PANEL_H + BOTTOM
     pw = WIDTH - LEFT - RIGHT
     e = escape
     parts = [f"<svg xmlns='http://www.w3.org/2000/svg' width='{WIDTH}' height='{height}' "
@@ -111,10 +114,11 @@ def figure_svg(spec: dict) -> str:
     def sx(x: np.ndarray | float):
         return LEFT + (np.asarray(x, dtype=float) - xlo) / (xhi - xlo) * pw
 
+    markers = [(float(t), str(lab)) for t, lab in (spec.get("markers") or []) if xlo <= float(t) <= xhi]
     for k, panel in enumerate(panels):
-        top = TOP + k * (PANEL_H + GAP)
+        top = tops[k]
         parts.append("<g class='panel'>")
-        yr = _range([y for _, y in series_xy[k]])
+        yr = tuple(panel["ylim"]) if panel.get("ylim") else _range([y for _, y in series_xy[k]])
         for j, (a, b, label) in enumerate(spans):
             x0, x1 = float(sx(a)), float(sx(b))
             parts.append(f"<rect x='{x0:.1f}' y='{top}' width='{max(x1 - x0, 0.0):.1f}' height='{PANEL_H}' "
@@ -133,11 +137,18 @@ def figure_svg(spec: dict) -> str:
             def sy(y: np.ndarray | float, ylo=ylo, yhi=yhi, top=top):
                 return top + PANEL_H - (np.asarray(y, dtype=float) - ylo) / (yhi - ylo) * PANEL_H
 
-            yticks = nice_ticks(ylo, yhi, 4)
-            for t, lab in zip(yticks, tick_labels(yticks)):
+            named = panel.get("yticks")  # [(value, label)]: a state's names (flight modes, armed) at its values
+            yticks = [float(v) for v, _ in named] if named else nice_ticks(ylo, yhi, 4)
+            ylabels = [e(str(lab)) for _, lab in named] if named else tick_labels(yticks)
+            last_y = math.inf
+            for t, lab in zip(yticks, ylabels):
                 y = float(sy(t))
+                if named and abs(y - last_y) < 10:  # names too close to read apart: the span labels carry them
+                    continue
+                last_y = y
+                size = "8" if named else "10"
                 parts.append(f"<line x1='{LEFT}' y1='{y:.1f}' x2='{LEFT + pw}' y2='{y:.1f}' stroke='#ddd'/>"
-                             f"<text class='ytick' x='{LEFT - 4}' y='{y + 4:.1f}' text-anchor='end' font-size='10'>{lab}</text>")
+                             f"<text class='ytick' x='{LEFT - 4}' y='{y + 4:.1f}' text-anchor='end' font-size='{size}'>{lab}</text>")
             for i, (s, (x, y)) in enumerate(zip(panel.get("series", []), series_xy[k])):
                 style = s.get("style", "-")
                 d = _path(sx(x), sy(y), style == "steps")
@@ -145,25 +156,30 @@ def figure_svg(spec: dict) -> str:
                 if d:
                     parts.append(f"<path class='series' d='{d}' fill='none' stroke='{COLOURS[i % len(COLOURS)]}' "
                                  f"stroke-width='1.2'{dash}><title>{e(s['label'])}</title></path>")
+        for t, lab in markers:  # events (mode changes, logged messages): a thin line with the text as tooltip
+            x = float(sx(t))
+            parts.append(f"<line class='marker' x1='{x:.1f}' y1='{top}' x2='{x:.1f}' y2='{top + PANEL_H}' stroke='#b35900' "
+                         f"stroke-width='0.8' stroke-dasharray='2 2'><title>{e(lab)}</title></line>")
         parts.append(f"<rect x='{LEFT}' y='{top}' width='{pw}' height='{PANEL_H}' fill='none' stroke='#444'/>")
         ylab = e(panel.get("ylabel", ""))
         cy = top + PANEL_H / 2
         parts.append(f"<text x='14' y='{cy:.0f}' text-anchor='middle' font-size='10' "
                      f"transform='rotate(-90 14 {cy:.0f})'>{ylab}</text>")
         labels = [s["label"] for s in panel.get("series", [])]
-        if len(labels) > 1:
-            lx = LEFT + pw - 8
-            parts.append(f"<rect x='{lx - 134}' y='{top + 3}' width='136' height='{13 * len(labels) + 4}' "
-                         f"fill='#fff' fill-opacity='0.85'/>")
+        if len(labels) > 1:  # in the strip above the panel, left to right, off the data
+            lx, ly = float(LEFT), top - 4
             for i, lab in enumerate(labels):
-                ly = top + 14 + 13 * i
                 style = panel["series"][i].get("style", "-")
                 dash = f" stroke-dasharray='{DASH[style]}'" if style in DASH else ""
-                parts.append(f"<line x1='{lx - 130}' y1='{ly - 4}' x2='{lx - 108}' y2='{ly - 4}' "
+                w = 26 + 5.6 * len(lab)
+                if lx + w > LEFT + pw:
+                    break
+                parts.append(f"<line x1='{lx:.1f}' y1='{ly - 3}' x2='{lx + 20:.1f}' y2='{ly - 3}' "
                              f"stroke='{COLOURS[i % len(COLOURS)]}' stroke-width='1.5'{dash}/>"
-                             f"<text x='{lx - 104}' y='{ly}' font-size='10'>{e(lab)}</text>")
+                             f"<text class='legend' x='{lx + 23:.1f}' y='{ly}' font-size='10'>{e(lab)}</text>")
+                lx += w + 8
         parts.append("</g>")
-    bottom = TOP + n * PANEL_H + (n - 1) * GAP
+    bottom = tops[-1] + PANEL_H
     for t, lab in zip(xticks, tick_labels(xticks)):
         x = float(sx(t))
         parts.append(f"<text class='xtick' x='{x:.1f}' y='{bottom + 14}' text-anchor='middle' font-size='10'>{lab}</text>")
