@@ -93,3 +93,59 @@ def test_every_shared_log_gives_the_section_without_error():
                 assert f is None or (math.isfinite(f) and -0.5 < f < 2.5), (p.name, ax, f)
     # the real multicopter flights with logged rate set-points (auterion, brownout, ekf failure, gps, octo)
     assert with_rates >= 5
+
+
+def _tricopter_params(**override: float) -> list[tuple[str, float, bool]]:
+    """The project's generated PX4 parameters for the paper's tricopter, as a log's header holds them."""
+    from harness.paths import GENERATED_PARAMS
+    from tricopter_gcs.px4.param_file import parse_param_text
+    from tricopter_gcs.px4.params import ParamType
+
+    ps, _ = parse_param_text(GENERATED_PARAMS.read_text())
+    vals = {k: (p.value, p.type == ParamType.INT32) for k, p in ps.items()}
+    vals.update({k: (v, False) for k, v in override.items()})
+    return [(k, v, i) for k, (v, i) in vals.items()]
+
+
+def _model_rise(tmp_path, name: str, **override: float) -> dict[str, float]:
+    log = write_rate_flight(tmp_path / name, 4.0, TAU_S, RATE_HZ, params=_tricopter_params(**override))
+    s = build_report(log, ReportOptions())["sections"]["rate_response"]
+    assert s["available"] and s["notes"][0].startswith("model: PX4's rate controller"), s["notes"]
+    return {ax: s["numbers"][f"{ax}_model_rise_s"] for ax in ("roll", "pitch", "yaw")}
+
+
+def test_model_rate_step_beside_the_estimate_follows_the_gains(tmp_path):
+    """The model's rate step (PX4's rate controller with the log's MC_* gains on the vehicle file's plant) is in
+    the section beside the estimate, and it follows the log's gains: MC_ROLLRATE_K 2 (twice P, I and D on
+    roll) makes roll faster and leaves pitch and yaw as they were."""
+    base = _model_rise(tmp_path, "base.ulg")
+    assert all(0.01 < x < 0.3 for x in base.values()), base
+    fast = _model_rise(tmp_path, "fast.ulg", MC_ROLLRATE_K=2.0)
+    assert fast["roll"] < 0.8 * base["roll"], (fast, base)
+    assert fast["pitch"] == pytest.approx(base["pitch"], rel=1e-6) and fast["yaw"] == pytest.approx(base["yaw"], rel=1e-6)
+
+
+def test_no_model_rate_step_for_a_log_without_px4_tricopter_parameters(rep):
+    s = rep["sections"]["rate_response"]
+    assert "roll_model_rise_s" not in s["numbers"] and s["notes"][0].startswith("no model rate step")
+
+
+def test_model_rate_step_follows_the_actuator_lags(tmp_path):
+    """Slower motors slow the roll and pitch steps; a slower tilt servo slows yaw's (a little: PX4's yaw torque
+    low-pass, MC_YAW_TQ_CUTOFF, is slower than the servo) and leaves roll's."""
+    import dataclasses
+
+    from tricopter_gcs.io import load_vehicle
+
+    d = load_ulog(write_rate_flight(tmp_path / "p.ulg", 2.0, TAU_S, RATE_HZ, params=_tricopter_params()))
+    v = load_vehicle(None)
+
+    def rise(vv):
+        _, curves = sr.model_rate_steps(d, vv)
+        return {ax: sr.step_metrics(*curves[ax])["rise_s"] for ax in curves}
+
+    base = rise(v)
+    slow_m = rise(dataclasses.replace(v, motor_time_constant_s=3 * v.motor_time_constant_s))
+    slow_s = rise(dataclasses.replace(v, servo_time_constant_s=3 * v.servo_time_constant_s))
+    assert slow_m["roll"] > 1.1 * base["roll"] and slow_m["pitch"] > 1.1 * base["pitch"], (base, slow_m)
+    assert slow_s["yaw"] > 1.02 * base["yaw"] and slow_s["roll"] == pytest.approx(base["roll"], rel=1e-9), (base, slow_s)

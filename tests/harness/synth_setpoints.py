@@ -82,11 +82,12 @@ def random_rate_setpoint(n: int, rate_hz: float, seed: int, amplitude_rad_s: flo
 
 
 def write_rate_flight(path: Path, duration_s: float, tau_s: tuple[float, float, float], rate_hz: float = 250.0,
-                      seed: int = 7, noise_rad_s: float = 0.02) -> Path:
+                      seed: int = 7, noise_rad_s: float = 0.02, params: list[tuple[str, float, bool]] = ()) -> Path:
     """Each axis' rate set-point :func:`random_rate_setpoint` (its own seed), its measured rate
-    :func:`lag` by that axis' ``tau_s`` plus Gaussian noise of ``noise_rad_s``; armed and airborne."""
+    :func:`lag` by that axis' ``tau_s`` plus Gaussian noise of ``noise_rad_s``; armed and airborne; ``params``
+    [(name, value, is_int)] in the header."""
     enc = ULogEncoder()
-    out = [enc.header(START_US, {"sys_name": "PX4", "ver_sw_release": 0x01100000 | 0xFF}, [])]
+    out = [enc.header(START_US, {"sys_name": "PX4", "ver_sw_release": 0x01100000 | 0xFF}, list(params))]
     for tp in ("vehicle_status", "vehicle_rates_setpoint", "vehicle_angular_velocity", "vehicle_land_detected"):
         out.append(enc.subscribe(tp))
     dt = 1.0 / rate_hz

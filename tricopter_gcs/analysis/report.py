@@ -102,7 +102,7 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", sensing.indoor),
                      ("vibration", sensing.vibration)):
         secs[name] = _guard(name, fn, d)
-    secs["rate_response"] = _guard("rate_response", step_response.rate_response_section, d)
+    secs["rate_response"] = _guard("rate_response", step_response.rate_response_section, d, v)
     ok, why = flight_data.tricopter_applies(d)
     model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
     in_flight = [c for c in parameter_changes(d) if c["when"] == "in flight"]

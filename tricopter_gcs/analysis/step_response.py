@@ -175,9 +175,10 @@ def estimate(axis: str, t_sp: np.ndarray, sp_rad_s: np.ndarray, t_meas: np.ndarr
 _AXES = (("roll", "roll", "xyz[0]"), ("pitch", "pitch", "xyz[1]"), ("yaw", "yaw", "xyz[2]"))
 
 
-def rate_response_section(d) -> dict:
+def rate_response_section(d, v=None) -> dict:
     """The report section: per axis the estimate (Flight Review's mode average, and the plain mean with its
-    spread), its rise time, delay, overshoot and final value; while airborne (armed and not landed)."""
+    spread), its rise time, delay, overshoot and final value, while airborne (armed and not landed); beside it
+    the model's rate step (:func:`model_rate_steps`) where the log is a PX4 tricopter and ``v`` is given."""
     from tricopter_gcs.analysis.base import airborne_at, finite, has, missing, section, series, table
 
     title = "Rate-loop step response (Flight Review's estimate)"
@@ -195,27 +196,36 @@ def rate_response_section(d) -> dict:
     order = np.argsort(tm, kind="stable")
     tm = tm[order]
     air = airborne_at(d, tm)
+    model = model_rate_steps(d, v) if v is not None else None
     rows, panels = [], []
     for (name, sp_key, _), m_key in zip(_AXES, keys):
         r = estimate(name, rs["t_s"], np.asarray(rs[sp_key], dtype=float), tm,
                      np.asarray(av[m_key], dtype=float)[order], air)
+        mm = step_metrics(*model[1][name]) if model else {}
+        if mm:
+            for k in ("rise_s", "delay_s", "overshoot_pct"):
+                s["numbers"][f"{name}_model_{k}"] = finite(mm[k])
+        model_cols = [mm.get("rise_s", math.nan) * 1e3, mm.get("overshoot_pct")] if mm else [None, None]
         if r is None:
-            rows.append([name, 0, None, None, None, None])
+            rows.append([name, 0, None, None, None, None] + model_cols)
             continue
         m = step_metrics(r.t, r.step)
         for k in ("rise_s", "delay_s", "overshoot_pct", "final"):
             s["numbers"][f"{name}_{k}"] = finite(m[k])
         s["numbers"][f"{name}_frames"] = r.frames
-        rows.append([name, r.frames, m["rise_s"] * 1e3, m["delay_s"] * 1e3, m["overshoot_pct"], m["final"]])
+        rows.append([name, r.frames, m["rise_s"] * 1e3, m["delay_s"] * 1e3, m["overshoot_pct"], m["final"]] + model_cols)
         panels.append({"ylabel": f"{name} rate response", "series": [
             series("estimate (mode of the frames)", r.t * 1e3, r.step),
             series("mean of the frames", r.t * 1e3, r.mean, style="--"),
-            series("mean + std", r.t * 1e3, r.mean + r.std, style=":"),
-            series("mean - std", r.t * 1e3, r.mean - r.std, style=":"),
-        ]})
+            series("mean +- std", np.concatenate([r.t, r.t[::-1]]) * 1e3,
+                   np.concatenate([r.mean + r.std, (r.mean - r.std)[::-1]]), style=":"),
+        ] + ([series("model", model[1][name][0] * 1e3, model[1][name][1], style="-.")] if model else [])})
     s["tables"].append(table("Rate-loop step response per axis (rise 10-90 %, delay to 50 %, overshoot and "
                              "final value of the estimate)",
-                             ["axis", "frames", "rise [ms]", "delay [ms]", "overshoot [%]", "final"], rows))
+                             ["axis", "frames", "rise [ms]", "delay [ms]", "overshoot [%]", "final", "model rise [ms]",
+                              "model overshoot [%]"], rows))
+    s["notes"].append(model[0] if model else "no model rate step for this log (needs a PX4 single-tilt tricopter's "
+                      "MC_* and CA_* parameters; the reference vehicle flies the paper's cascade)")
     if not panels:
         s["available"] = False
         s["reason"] = (f"no {FRAME_S:g} s stretch in the air whose rate set-point reaches {MIN_INPUT_DEG_S:g} deg/s "
@@ -234,3 +244,81 @@ def rate_response_section(d) -> dict:
                       "about 7 % low (docs/report-parity.md): compare logs with each other, not with a model's "
                       "exact step.")
     return s
+
+
+def model_rate_steps(d, v, dt: float = 0.001, ctrl_every: int = 4) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]] | None:
+    """The model's rate-loop step per axis: PX4's rate controller (sim.px4_structure's: P on the error, I, D on
+    the filtered gyro derivative, the yaw torque low-pass; gains K x P/I/D) with the log's MC_* parameters,
+    every ``ctrl_every`` physics steps, on the vehicle file's plant linearised at hover (PX4's allocation of
+    the log's CA_* geometry, each actuator behind its lag: the motors' time constant, the tilt servo's).
+    None for a log without PX4's parameters or geometry (the reference vehicle's paper cascade has no PX4
+    rate loop)."""
+    from tricopter_gcs.analysis.flight_data import REFERENCE_VEHICLE_SW
+
+    params = d.initial_parameters
+    if REFERENCE_VEHICLE_SW in str(d.info.get("ver_sw", "")) or not all(
+            k in params for k in ("MC_ROLLRATE_P", "CA_ROTOR_COUNT", "CA_SV_TL_COUNT")):
+        return None
+    try:
+        from tricopter_gcs.model.dynamics import wrench
+        from tricopter_gcs.model.vehicle import P
+        from tricopter_gcs.px4.allocation import build_mix, geometry_from_params, thrust_to_motor_command
+        from tricopter_gcs.px4.metadata import param_table
+        from tricopter_gcs.sim import px4_structure as ps
+
+        mix = build_mix(geometry_from_params(params))
+        fp = ps.flight_params(dict(params), mix, {k: m.default for k, m in param_table("1.16").items()})
+    except Exception:  # noqa: BLE001 - a geometry the PX4 model does not cover
+        return None
+    if fp.mix.shape[0] != 4:  # three motors and one tilt servo
+        return None
+    p = v.to_array()
+    k = fp.k
+
+    def torques(act: np.ndarray) -> np.ndarray:
+        w = [thrust_to_motor_command(float(np.clip(act[j], 0.0, 1.0)), k[ps.K_THR_MDL]) * p[P.OMEGA_MAX] for j in range(3)]
+        alpha = fp.tilt_min_rad + (fp.tilt_max_rad - fp.tilt_min_rad) * (float(np.clip(act[3], -1.0, 1.0)) + 1.0) / 2.0
+        return np.asarray(wrench(w[0], w[1], w[2], alpha, p))
+
+    # hover: the collective thrust set-point whose thrust carries the weight
+    lo, hi = -1.0, 0.0
+    for _ in range(50):
+        c5 = 0.5 * (lo + hi)
+        if -torques(fp.offsets + fp.mix[:, 5] * c5)[2] > v.mass_kg * p[P.G]:
+            lo = c5
+        else:
+            hi = c5
+    act0 = fp.offsets + fp.mix[:, 5] * c5
+    eps = 1e-4
+    dw = np.column_stack([(torques(act0 + eps * e) - torques(act0 - eps * e))[3:6] / (2 * eps) for e in np.eye(4)])
+    lags = np.array([p[P.MOTOR_TAU]] * 3 + [p[P.SERVO_TAU]])
+    inertia = (p[P.JXX], p[P.JYY], p[P.JZZ])
+    dtc = dt * ctrl_every
+    a_g = dtc / (dtc + 1.0 / (2.0 * math.pi * k[ps.K_DGYRO_HZ])) if k[ps.K_DGYRO_HZ] > 0 else 1.0
+    a_y = dtc / (dtc + 1.0 / (2.0 * math.pi * k[ps.K_YAW_TQ_HZ])) if k[ps.K_YAW_TQ_HZ] > 0 else 1.0
+    gains = ((k[ps.K_RP], k[ps.K_RI], k[ps.K_RD]), (k[ps.K_PP], k[ps.K_PI], k[ps.K_PD]), (k[ps.K_YP], k[ps.K_YI], k[ps.K_YD]))
+    n = int(round(RESPONSE_S / dt))
+    out = {}
+    for j, name in enumerate(("roll", "pitch", "yaw")):
+        kp, ki, kd = gains[j]
+        gain_i = dw[j] * fp.mix[:, j]  # physical torque per normalised torque, through each actuator
+        act = np.zeros(4)  # each actuator's lagged share
+        rate = prev = acc = integ = tau_f = tau = 0.0
+        ys = np.empty(n)
+        for i in range(n):
+            if i % ctrl_every == 0:
+                if i:
+                    acc += a_g * ((rate - prev) / dtc - acc)
+                prev = rate
+                err = 1.0 - rate
+                tau = kp * err + integ - kd * acc
+                if j == 2:
+                    tau_f += a_y * (tau - tau_f)
+                    tau = tau_f
+                integ += ki * err * dtc
+            act += dt / lags * (tau - act)
+            rate += dt * float(gain_i @ act) / inertia[j]
+            ys[i] = rate
+        out[name] = (np.arange(1, n + 1) * dt, ys)
+    return ("model: PX4's rate controller (MC_* parameters of the log) on the vehicle file's plant linearised at "
+            "hover, motor and tilt-servo lags, PX4's allocation of the log's geometry", out)
