@@ -97,9 +97,8 @@ def _mode_average(resp: np.ndarray) -> np.ndarray:
     nf, nt = resp.shape
     b = np.clip(((resp - lo) / (hi - lo) * _VBINS).astype(np.int64), 0, _VBINS - 1)
     inside = (resp >= lo) & (resp <= hi)
-    hist = np.zeros((nt, _VBINS))
     cols = np.broadcast_to(np.arange(nt)[None, :], resp.shape)
-    np.add.at(hist, (cols[inside], b[inside]), 1.0)
+    hist = np.bincount((cols[inside] * _VBINS + b[inside]).ravel(), minlength=nt * _VBINS).reshape(nt, _VBINS).astype(float)
     k = np.arange(-4 * _SMOOTH_BINS, 4 * _SMOOTH_BINS + 1)
     kern = np.exp(-0.5 * (k / _SMOOTH_BINS) ** 2)
     kern /= kern.sum()
@@ -112,38 +111,46 @@ def _mode_average(resp: np.ndarray) -> np.ndarray:
     return np.divide(w @ centres, tot, out=np.zeros(nt), where=tot > 0)
 
 
-def estimate(axis: str, t_sp: np.ndarray, sp_rad_s: np.ndarray, t_meas: np.ndarray, meas_rad_s: np.ndarray,
-             use: np.ndarray | None = None) -> RateStepResponse | None:
-    """The step response of one axis from the rate set-point (held between its samples) and the measured rate
-    (interpolated), on the measured rate's median sample interval; ``use`` (on ``t_meas``) marks the samples a
-    frame may contain (e.g. airborne). None when no frame has enough input."""
+def _prepare(t_sp: np.ndarray, t_meas: np.ndarray, use: np.ndarray | None) -> dict | None:
+    """What the axes share: the uniform grid (the measured rate's median interval), the set-point's and the
+    measurement's sample index at each grid point, and the grid points a frame may hold (``use``, and no
+    logging gap of more than 3 intervals)."""
     t_meas = np.asarray(t_meas, dtype=float)
-    meas = np.asarray(meas_rad_s, dtype=float)
     t_sp = np.asarray(t_sp, dtype=float)
-    sp = np.asarray(sp_rad_s, dtype=float)
     if len(t_meas) < 10 or len(t_sp) < 10:
         return None
     dt = float(np.median(np.diff(t_meas)))
     if not dt > 0:
         return None
+    grid = np.arange(t_meas[0], t_meas[-1], dt)
+    if len(grid) < int(round(FRAME_S / dt)) + 1:
+        return None
+    ks = np.searchsorted(t_sp, grid, side="right") - 1
+    km = np.clip(np.searchsorted(t_meas, grid, side="right") - 1, 0, len(t_meas) - 1)
+    gap = np.append(np.diff(t_meas) > 3 * dt, False)
+    ok = (ks >= 0) & ~(gap[km] & (grid > t_meas[km]))
+    if use is not None:
+        ok &= np.asarray(use, dtype=bool)[km]
+    return {"dt": dt, "grid": grid, "ks": np.clip(ks, 0, None), "ok": ok, "t_meas": t_meas}
+
+
+def estimate(axis: str, t_sp: np.ndarray, sp_rad_s: np.ndarray, t_meas: np.ndarray, meas_rad_s: np.ndarray,
+             use: np.ndarray | None = None, prep: dict | None = None) -> RateStepResponse | None:
+    """The step response of one axis from the rate set-point (held between its samples) and the measured rate
+    (interpolated), on the measured rate's median sample interval; ``use`` (on ``t_meas``) marks the samples a
+    frame may contain (e.g. airborne); ``prep``: :func:`_prepare`'s result for these times, shared by the axes.
+    None when no frame has enough input."""
+    prep = prep or _prepare(t_sp, t_meas, use)
+    if prep is None:
+        return None
+    dt, grid = prep["dt"], prep["grid"]
+    meas = np.asarray(meas_rad_s, dtype=float)
+    sp = np.asarray(sp_rad_s, dtype=float)
     n_frame = int(round(FRAME_S / dt))
     n_resp = int(round(RESPONSE_S / dt))
-    grid = np.arange(t_meas[0], t_meas[-1], dt)
-    if len(grid) < n_frame + 1:
-        return None
-    y = np.interp(grid, t_meas, meas)
-    y[~np.isfinite(np.interp(grid, t_meas, np.where(np.isfinite(meas), 0.0, np.nan)))] = np.nan
-    k = np.searchsorted(t_sp, grid, side="right") - 1
-    u = np.where(k >= 0, sp[np.clip(k, 0, None)], np.nan)
-    ok = np.isfinite(u) & np.isfinite(y)
-    # a logging gap (no measured sample for 3 intervals) ends a frame like a missing value
-    gap = np.diff(t_meas) > 3 * dt
-    if gap.any():
-        for g in np.flatnonzero(gap):
-            ok &= ~((grid > t_meas[g]) & (grid < t_meas[g + 1]))
-    if use is not None:
-        uk = np.searchsorted(t_meas, grid, side="right") - 1
-        ok &= np.asarray(use, dtype=bool)[np.clip(uk, 0, len(t_meas) - 1)]
+    y = np.interp(grid, prep["t_meas"], meas)
+    u = sp[prep["ks"]]
+    ok = prep["ok"] & np.isfinite(u) & np.isfinite(y)
     u = np.degrees(np.where(ok, u, 0.0))
     y = np.degrees(np.where(ok, y, 0.0))
     shift = max(1, n_frame // SUPERPOSITION)
@@ -196,11 +203,12 @@ def rate_response_section(d, v=None) -> dict:
     order = np.argsort(tm, kind="stable")
     tm = tm[order]
     air = airborne_at(d, tm)
+    prep = _prepare(rs["t_s"], tm, air)
     model = model_rate_steps(d, v) if v is not None else None
     rows, panels = [], []
     for (name, sp_key, _), m_key in zip(_AXES, keys):
         r = estimate(name, rs["t_s"], np.asarray(rs[sp_key], dtype=float), tm,
-                     np.asarray(av[m_key], dtype=float)[order], air)
+                     np.asarray(av[m_key], dtype=float)[order], air, prep)
         mm = step_metrics(*model[1][name]) if model else {}
         if mm:
             for k in ("rise_s", "delay_s", "overshoot_pct"):

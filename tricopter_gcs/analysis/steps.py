@@ -33,6 +33,7 @@ MIN_POSITION_STEP_M = 0.1
 MIN_YAW_STEP_RAD = 0.2
 #: "steady": within this fraction of the smallest step counted (5 mm, 0.01 rad)
 STEADY_FRACTION = 0.05
+PLATEAU_SAMPLES = 200
 
 _STEP_SETPOINT = {"x": 0, "y": 1, "z": 2, "yaw": 3}  # index in the (x, y, z, yaw) set-point
 _STEP_STATE = {"x": 0, "y": 1, "z": 2, "yaw": 8}  # index in the 12-state vector
@@ -100,7 +101,9 @@ def detect_steps(t: np.ndarray, sp: np.ndarray, min_step: float, hold_s: float =
     for (a0, a1), (b0, b1) in zip(longs, longs[1:]):
         if t[b1 - 1] - t[b0] < hold_s - 0.5 * dt:
             continue
-        va, vb = float(np.median(sp[a0:a1])), float(np.median(sp[b0:b1]))
+        # each plateau's value: the median of its samples nearest the move (at most PLATEAU_SAMPLES)
+        va = float(np.median(sp[max(a0, a1 - PLATEAU_SAMPLES):a1]))
+        vb = float(np.median(sp[b0:min(b1, b0 + PLATEAU_SAMPLES)]))
         step = vb - va
         if abs(step) < min_step:
             continue
@@ -169,14 +172,19 @@ def find_steps(d: ULogData) -> list[MeasuredStep]:
         for k, step, ramp in detect_steps(ts, yaw_sp, MIN_YAW_STEP_RAD):
             found.append(_measured(d, f"yaw {step:+.2f} rad ({math.degrees(step):+.0f} deg)", "yaw", step,
                                    float(ts[k]), ramp, ta, yaw, src))
-    return [st for st in found if st is not None and airborne_at(d, np.array([st.t0]))[0]]
+    if not found:
+        return []
+    air = airborne_at(d, np.array([st.t0 for st in found]))
+    return [st for st, a in zip(found, air) if a]
 
 
 def _measured(d: ULogData, name: str, ax: str, step: float, t0: float, ramp: float, tm: np.ndarray,
               y: np.ndarray, source: str) -> MeasuredStep:
-    mm = (tm >= t0) & (tm <= t0 + ramp + HOLD_S)
-    y0 = float(resample(tm, y, np.array([t0]))[0])
-    return MeasuredStep(name, ax, step, t0, tm[mm] - t0, y[mm], y0, ramp, source)
+    i0 = int(np.searchsorted(tm, t0, side="left"))
+    i1 = min(int(np.searchsorted(tm, t0 + ramp + HOLD_S, side="right")), len(tm))
+    lo = max(int(i0) - 2, 0)  # the value at the step: interpolated between the samples around it
+    y0 = float(resample(tm[lo:i0 + 2], y[lo:i0 + 2], np.array([t0]))[0])
+    return MeasuredStep(name, ax, step, t0, tm[i0:i1] - t0, y[i0:i1], y0, ramp, source)
 
 
 def flight_metrics(st: MeasuredStep):
@@ -199,7 +207,7 @@ class StepModel:
 
     def curve(self, ax: str, step: float, hold: float, ramp_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         length = hold + math.ceil(ramp_s * 2.0) / 2.0  # ramps of a flight share a few simulations
-        key = (ax, round(step, 4), length)
+        key = (ax, round(step, 2), length)  # the normalised response of steps a centimetre apart is the same
         if key not in self._cache:
             self._cache[key] = self._run(ax, step, length)
         t, y = self._cache[key]
@@ -208,8 +216,11 @@ class StepModel:
     def __call__(self, ax: str, step: float, hold: float, ramp_s: float = 0.0):
         from tricopter_gcs.sim.gain_check import step_metrics
 
-        t, y = self.curve(ax, step, hold, ramp_s)
-        return step_metrics("model", ax, t, y * step, 0.0, step, not np.all(np.isfinite(y)))
+        key = ("metrics", ax, round(step, 2), hold, round(ramp_s, 2))
+        if key not in self._cache:
+            t, y = self.curve(ax, step, hold, ramp_s)
+            self._cache[key] = step_metrics("model", ax, t, y * step, 0.0, step, not np.all(np.isfinite(y)))
+        return self._cache[key]
 
 
 def ramped(t: np.ndarray, y: np.ndarray, ramp_s: float) -> np.ndarray:
