@@ -95,3 +95,16 @@ def test_model_response_to_a_ramp_is_the_step_response_averaged_over_it():
                      1.0 - tau / T * (np.exp(T / tau) - 1.0) * np.exp(-t / tau))
     assert np.max(np.abs(got - exact)) < 1e-5
     assert steps.ramped(t, 1.0 - np.exp(-t / tau), 0.0) == pytest.approx(1.0 - np.exp(-t / tau))
+
+
+def test_a_step_held_exactly_the_hold_time_counts_and_one_held_less_does_not():
+    """The reference vehicle holds each step exactly HOLD_S (4 s) before the next: a value holds until the next
+    sample, so that step counts; one held 0.1 s less does not."""
+    import numpy as np
+
+    t = np.arange(0.0, 12.0, 0.004)
+    for hold, expect in ((steps.HOLD_S, 2), (steps.HOLD_S - 0.1, 1)):
+        sp = np.where((t >= 2.0) & (t < 2.0 + hold), 0.4, 0.0)
+        got = steps.detect_steps(t, sp, steps.MIN_POSITION_STEP_M)
+        # the first step needs its hold; the step back is held to the end of the log
+        assert len(got) == expect, (hold, got)

@@ -26,8 +26,8 @@ __all__ = ["HOLD_S", "BEFORE_S", "RAMP_MAX_S", "MIN_POSITION_STEP_M", "MIN_YAW_S
 HOLD_S = 4.0
 #: and was steady this long before it (s)
 BEFORE_S = 1.0
-#: the set-point may take this long to move to its new value (s): PX4 ramps a commanded step (the yaw
-#: set-point's slew limit MPC_YAWRAUTO_MAX, the position smoothing), the reference vehicle jumps in one sample
+#: the set-point may take this long to move to its new value (s): PX4's yaw set-point moves over 1.2-1.4 s
+#: in its SITL logs (docs/report-parity.md), the reference vehicle's jumps in one sample
 RAMP_MAX_S = 3.0
 MIN_POSITION_STEP_M = 0.1
 MIN_YAW_STEP_RAD = 0.2
@@ -96,10 +96,14 @@ def detect_steps(t: np.ndarray, sp: np.ndarray, min_step: float, hold_s: float =
     tol = STEADY_FRACTION * min_step
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     runs = _runs(sp, tol)
-    longs = [(i, j) for i, j in runs if t[j - 1] - t[i] >= before_s - 0.5 * dt]
+
+    def held(i: int, j: int) -> float:  # a value holds until the next sample (the last: to its own time)
+        return (t[j] if j < len(t) else t[-1]) - t[i]
+
+    longs = [(i, j) for i, j in runs if held(i, j) >= before_s - 0.5 * dt]
     out = []
     for (a0, a1), (b0, b1) in zip(longs, longs[1:]):
-        if t[b1 - 1] - t[b0] < hold_s - 0.5 * dt:
+        if held(b0, b1) < hold_s - 0.5 * dt:
             continue
         # each plateau's value: the median of its samples nearest the move (at most PLATEAU_SAMPLES)
         va = float(np.median(sp[max(a0, a1 - PLATEAU_SAMPLES):a1]))
