@@ -135,3 +135,16 @@ def test_figures_are_as_wide_as_the_page_in_a_browser(rep, tmp_path):
     widths = [int(x) for x in m.group(2).split(",")]
     assert content > 1000 and len(widths) >= 2
     assert all(abs(w - content) <= 2 for w in widths), (content, widths)  # the SVG's 800 px scaled to the page
+
+
+def test_a_table_that_must_be_read_whole_is_shown_whole():
+    """The step table carries max_rows (every step of a long flight on the page, 144 on the 10-minute reference
+    log); other tables keep the page short (60 rows in Markdown, 80 in HTML, the rest in report.json)."""
+    from tricopter_gcs.analysis.render import _html_table, _md_table
+
+    rows = [[f"x +0.{i:03d} m", float(i)] for i in range(150)]
+    whole = {"title": "Step responses", "columns": ["step", "at [s]"], "rows": rows, "max_rows": 2000}
+    short = {"title": "other", "columns": ["a", "b"], "rows": rows}
+    assert _html_table(whole).count("<tr>") == 151 and _md_table(whole).count("\n| x +0.") == 150
+    assert _html_table(short).count("<tr>") == 81 and "70 more rows in report.json" in _html_table(short)
+    assert _md_table(short).count("\n| x +0.") == 60

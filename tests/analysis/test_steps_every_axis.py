@@ -78,6 +78,7 @@ def test_report_lists_every_step(log):
     assert [r[0] for r in rows] == ["x +0.30 m", "x -0.30 m", "y +0.30 m", "y -0.30 m", "z -0.30 m", "z +0.30 m",
                                     "yaw +0.26 rad (+15 deg)", "yaw -0.26 rad (-15 deg)"]
     assert s["numbers"]["steps"] == len(EVENTS)
+    assert s["tables"][0]["max_rows"] >= 1000  # a long flight's every step on the page (render's default: 60/80)
     ramp_col = s["tables"][0]["columns"].index("set-point ramp [s]")
     assert [r[ramp_col] for r in rows] == pytest.approx([ramp for *_, ramp in EVENTS], abs=1.0 / RATE_HZ + 1e-6)
 

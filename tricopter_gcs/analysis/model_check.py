@@ -204,6 +204,7 @@ def steps_section(d: ULogData, v: TricopterParams) -> dict:
                        + ([series("model", *sim.curve(st.axis, st.step, hold, st.ramp_s), style="--")] if sim else [])})
     s["tables"].append(table("Step responses (rise 10-90 %, overshoot % of the step, 5 % settling)",
                              ["step", "at [s]", "set-point ramp [s]", "rise [s]", "overshoot [%]", "settling [s]", "model rise [s]", "model overshoot [%]", "model settling [s]"], rows))
+    s["tables"][-1]["max_rows"] = 2000  # every step on the page, not the first 60/80
     s["numbers"]["steps"] = len(found)
     if any(st.ramp_s > 0 for st in found):
         s["notes"].append("a set-point ramp > 0: the set-point moved to its new value over that time (PX4's slew "

@@ -77,6 +77,7 @@ def md_cell(v: Any) -> str:
 
 
 def _md_table(t: dict, max_rows: int = 60) -> str:
+    max_rows = t.get("max_rows", max_rows)  # a table that must be read whole (every step) says so
     if not t["rows"]:
         return f"*{t['title']}: none*\n"
     out = [f"**{t['title']}**", "", "| " + " | ".join(md_cell(c) for c in t["columns"]) + " |",
@@ -207,6 +208,7 @@ table.summary{font-size:14px}table.summary th{width:9em}code{background:#f5f5f5}
 
 def _html_table(t: dict, max_rows: int = 80) -> str:
     e = _h.escape
+    max_rows = t.get("max_rows", max_rows)
     rows = "".join("<tr>" + "".join(f"<td>{e(_fmt(v))}</td>" for v in r) + "</tr>" for r in t["rows"][:max_rows])
     more = f"<p class='na'>{len(t['rows']) - max_rows} more rows in report.json</p>" if len(t["rows"]) > max_rows else ""
     if not t["rows"]:
