@@ -435,7 +435,7 @@ def test_params_file_absolute_or_without_a_base_dir_is_kept(tmp_path):
 def test_builtin_plans_and_criteria_fields(tmp_path, monkeypatch):
     from tricopter_gcs.flight.plan import BUILTIN_PLANS, builtin_plan, criteria_fields
 
-    assert BUILTIN_PLANS == ("paper", "acceptance")
+    assert BUILTIN_PLANS == ("paper", "acceptance", "identify")
     for name in BUILTIN_PLANS:
         path = builtin_plan(name)
         assert path.name == f"{name}.toml" and path.parent.name == "plans" and path.is_file()

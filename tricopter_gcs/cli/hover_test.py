@@ -21,10 +21,10 @@ __all__ = ["register", "run"]
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "hover-test", help="fly a scripted hover test (gates, safety envelope, results folder)",
-        description="Fly PLAN (a TOML file, or the built-in 'paper' / 'acceptance') through MAVSDK: check the "
+        description="Fly PLAN (a TOML file, or the built-in 'paper' / 'acceptance' / 'identify') through MAVSDK: check the "
                     "gates, arm, fly its segments under the safety envelope, land, download the flight log and "
                     "write the results folder.")
-    p.add_argument("plan", metavar="PLAN", help="plan file, or 'paper' / 'acceptance' (built in)")
+    p.add_argument("plan", metavar="PLAN", help="plan file, or 'paper' / 'acceptance' / 'identify' (built in)")
     p.add_argument("--instance", type=int, default=0,
                    help="SITL instance N: MAVSDK on udpin://127.0.0.1:14540+N, parameters and logs on "
                         "udpin:127.0.0.1:14550+N, as 'sitl up' says when ready (default 0)")

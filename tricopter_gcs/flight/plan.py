@@ -34,7 +34,7 @@ SEGMENT_TYPES = ("takeoff", "hold", "step", "goto", "land")
 ABORT_ACTIONS = ("land", "hold_then_land", "disarm")
 SETPOINT_MODES = ("offboard", "hold")
 TAKEOFF_METHODS = ("px4", "offboard")
-BUILTIN_PLANS = ("paper", "acceptance")
+BUILTIN_PLANS = ("paper", "acceptance", "identify")
 
 
 @dataclass(frozen=True)
@@ -369,7 +369,7 @@ def flow_blind_warnings(plan: Plan) -> tuple[str, ...]:
 
 
 def load_plan(spec: str | Path) -> Plan:
-    """A plan file, or a built-in plan by name (``paper``, ``acceptance``)."""
+    """A plan file, or a built-in plan by name (``paper``, ``acceptance``, ``identify``)."""
     from tricopter_gcs.io import read_text
 
     p = Path(spec)
