@@ -201,7 +201,9 @@ def test_ekf_failure_log_is_an_attitude_failure_and_a_failsafe():
     assert "failure detector: roll" in fs["detail"] and "Failsafe activated" in fs["detail"]
     assert c["ends upright"]["passed"] and c["touchdown speed"]["passed"]
     rep = build_report(p, ReportOptions())
-    assert rep["verdict"] == "INCIDENT: PX4 failsafe at 68.14 s; attitude failure (roll) at 68.15 s"
+    # and its IMU 0 vibrates in Flight Review's red band (analysis.vibration; 471 accelerometer clippings)
+    assert rep["verdict"] == ("INCIDENT: PX4 failsafe at 68.14 s; attitude failure (roll) at 68.15 s; high vibration: "
+                              "accel vibration metric (95 % in the air) 19 m/s^2 > 9.81")
     from tricopter_gcs.analysis.render import markdown
 
     # the one-line summary under the verdict: modes, max tilt, touchdown, failsafe evidence

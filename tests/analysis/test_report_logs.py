@@ -165,7 +165,8 @@ def test_batch_index_and_parallel_results_equal_serial(tmp_path):
     opts = ReportOptions(out=str(tmp_path), formats=("json", "md"))
     par = run_batch(few, opts, workers=2)
     ser = [report_one(p, ReportOptions(formats=("json",))) for p in few]
-    assert [r.exit_code for r in par] == [1, 0, 0]  # roboto: battery EMERGENCY while armed (test above)
+    # roboto: battery EMERGENCY while armed (test above); whipsaw: accel vibration in Flight Review's red band
+    assert [r.exit_code for r in par] == [1, 0, 1]
     assert [r.summary for r in par] == [r.summary for r in ser]
     idx = (tmp_path / "index.md").read_text()
     assert all(Path(p).name in idx for p in few)

@@ -21,7 +21,7 @@ def _printable(text: str) -> str:
     return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
 
 
-ORDER = ("facts", "incidents", "params", "tracking", "actuators", "indoor", "vibration", "hover", "residuals", "ident", "servo", "steps")
+ORDER = ("facts", "incidents", "params", "tracking", "actuators", "indoor", "vibration", "vibration_metrics", "hover", "residuals", "ident", "servo", "steps")
 
 
 def _default(o: Any) -> Any:
@@ -218,7 +218,7 @@ def _html(rep: dict) -> str:
     if rep["checks"]:
         rows = "".join(f"<tr><td>{e(c['name'])}</td><td>{e(_fmt(c['value']))}</td><td>{e(_fmt(c['limit']))}</td>"
                        f"<td>{e(c.get('what', ''))}</td>"
-                       f"<td class='{'ok' if c['passed'] else 'fail'}'>{'pass' if c['passed'] else 'FAIL'}</td>"
+                       f"<td class='{'ok' if c['passed'] else 'fail'}'>{'FAIL' if not c['passed'] else 'warn' if c.get('warning') else 'pass'}</td>"
                        f"<td>{e(_fmt(c.get('t_s')))}</td><td>{e(c.get('detail', ''))}</td></tr>"
                        for c in rep["checks"])
         parts.append("<section id='checks'><h2>Checks</h2><table><tr><th>check</th><th>value</th><th>limit</th>"

@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from tricopter_gcs.analysis import flight, flight_data, identify, incidents, model_check, sensing
+from tricopter_gcs.analysis import flight, flight_data, identify, incidents, model_check, sensing, vibration
 from tricopter_gcs.analysis.ulog_loader import ULogData, load_ulog
 from tricopter_gcs.errors import InputError, cut
 
@@ -99,9 +99,11 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
     except Exception as exc:  # noqa: BLE001 - damaged data: say so, go on
         secs["incidents"], incident_checks = _failed("incidents", "Crash and failsafe", exc), []
     secs["params"] = _guard("params", flight.parameters, d, meant, options.params or "")
-    for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", sensing.indoor),
-                     ("vibration", sensing.vibration)):
+    for name, fn in (("tracking", flight.tracking), ("actuators", flight.actuators), ("indoor", sensing.indoor)):
         secs[name] = _guard(name, fn, d)
+    secs["vibration"] = _guard("vibration", vibration.spectra, d, v, thr["vibration"])
+    secs["vibration_metrics"], vibration_checks = _guard_checks("vibration_metrics", "PX4 vibration metrics",
+                                                                vibration.metrics, d, thr["vibration"])
     ok, why = flight_data.tricopter_applies(d)
     model: dict[str, Any] = {"applies": ok, "reason": why, "vehicle": v.name, "vehicle_source": v.source}
     in_flight = [c for c in parameter_changes(d) if c["when"] == "in flight"]
@@ -135,7 +137,7 @@ def analyse(d: ULogData, options: ReportOptions = ReportOptions()) -> dict:
             secs[sid] = {"id": sid, "title": title, "available": False, "reason": why, "numbers": {}, "tables": [],
                          "figures": [], "notes": []}
         secs["steps"] = _guard("steps", model_check.steps_section, d, v)
-    checks = incident_checks + _checks(secs, thr, v, fitted)
+    checks = incident_checks + _checks(secs, thr, v, fitted) + vibration_checks
     return {
         "log": str(d.path), "name": d.path.name, "model": model, "sections": secs, "checks": checks,
         "failed": [c["name"] for c in checks if not c["passed"]], "fitted": {k: list(x) for k, x in fitted.items()},
@@ -150,10 +152,13 @@ def verdict(checks: list[dict]) -> str:
     if not checks:
         return "no checks applied"
     if not failed:
-        return f"ok: all {len(checks)} checks passed"
+        warned = [c["name"] for c in checks if c.get("warning")]
+        return f"ok: all {len(checks)} checks passed" + (f" (warning: {', '.join(warned)})" if warned else "")
     inc = sorted((c for c in failed if c.get("incident")), key=lambda c: (c.get("t_s") is None, c.get("t_s") or 0.0))
     parts = [c["incident"] + (f" at {c['t_s']:.2f} s" if c.get("t_s") is not None else "") for c in inc]
-    rest = [c["name"] for c in failed if not c.get("incident")]
+    vib = [c for c in failed if not c.get("incident") and c.get("kind") == "vibration"]
+    parts += [f"high vibration: {c['name']} {c['value']:.3g} {c['what']} > {c['limit']:g}" for c in vib]
+    rest = [c["name"] for c in failed if not c.get("incident") and c.get("kind") != "vibration"]
     if rest:
         parts.append(f"{len(rest)} model check{'s' if len(rest) > 1 else ''} failed ({', '.join(rest)})")
     return ("INCIDENT: " if inc else "FAILED: ") + "; ".join(parts)
@@ -172,6 +177,16 @@ def _guard(sid: str, fn: Callable, *args: Any) -> dict:
         raise
     except Exception as exc:  # noqa: BLE001 - damaged or unusual data: say so in the section, go on
         return _failed(sid, sid.capitalize(), exc)
+
+
+def _guard_checks(sid: str, title: str, fn: Callable, *args: Any) -> tuple[dict, list[dict]]:
+    """``fn(*args)`` -> (section, checks), as :func:`_guard`: a failure gives a section saying why, no checks."""
+    try:
+        return fn(*args)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - damaged data: say so, go on
+        return _failed(sid, title, exc), []
 
 
 def _checks(secs: dict, thr: dict, v, fitted: dict) -> list[dict]:

@@ -1,6 +1,6 @@
-"""The sensing sections of every PX4 multicopter log: indoor sensing (optical flow, range finder, the
-estimator's test ratios, drift in hold) and vibration (accelerometer and gyro spectra). Each function takes a
-:class:`ULogData` and returns a section dict (see ``base``)."""
+"""The indoor-sensing section of every PX4 multicopter log: optical flow, range finder, the estimator's test
+ratios, drift in hold. Takes a :class:`ULogData` and returns a section dict (see ``base``). Vibration is in
+``analysis.vibration``."""
 from __future__ import annotations
 
 import math
@@ -11,7 +11,7 @@ from tricopter_gcs.analysis.base import armed_at, field, figure, finite, has, mi
 from tricopter_gcs.analysis.flight import intervals
 from tricopter_gcs.analysis.ulog_loader import ULogData
 
-__all__ = ["indoor", "vibration"]
+__all__ = ["indoor"]
 
 
 def indoor(d: ULogData) -> dict:
@@ -95,61 +95,4 @@ def indoor(d: ULogData) -> dict:
         s["available"] = False
         s["reason"] = ("no optical-flow and no distance_sensor topic in the log; logged with an optical-flow sensor "
                        "(SENS_FLOW_*) and a range finder (downward distance sensor), default logger profile")
-    return s
-
-
-def _welch(x: np.ndarray, fs: float, nper: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
-    nper = min(nper, len(x))
-    if nper < 16:
-        return np.array([]), np.array([])
-    step = nper // 2
-    win = np.hanning(nper)
-    segs = [x[i:i + nper] for i in range(0, len(x) - nper + 1, step)]
-    p = np.zeros(nper // 2 + 1)
-    for sg in segs:
-        sg = sg - sg.mean()
-        p += np.abs(np.fft.rfft(sg * win)) ** 2
-    p /= len(segs) * fs * (win ** 2).sum()
-    p[1:-1] *= 2
-    return np.fft.rfftfreq(nper, 1.0 / fs), p
-
-
-def vibration(d: ULogData) -> dict:
-    src = next((k for k in ("sensor_combined",) if has(d, k, "accelerometer_m_s2[0]", "gyro_rad[0]")), None)
-    if src is None:
-        return missing("vibration", "Vibration spectra", ["sensor_combined"])
-    s = section("vibration", "Vibration: acceleration and gyro spectra (armed, Welch PSD)")
-    sc = d.topics[src]
-    t = sc["t_s"]
-    arm = armed_at(d, t)
-    if arm.sum() < 64:
-        arm = np.ones(len(t), dtype=bool)
-        s["notes"].append("fewer than 64 armed samples: the spectra use the whole log")
-    dts = np.diff(t[arm])
-    dts = dts[dts > 0]
-    if len(dts) == 0:
-        return section("vibration", "Vibration spectra", False, "sensor_combined has no increasing timestamps")
-    fs = 1.0 / float(np.median(dts))
-    s["numbers"]["sample_rate_hz"] = finite(fs)
-    rows = []
-    panels = []
-    for kind, base, unit in (("accel", "accelerometer_m_s2", "(m/s^2)^2/Hz"), ("gyro", "gyro_rad", "(rad/s)^2/Hz")):
-        ser = []
-        for i, ax in enumerate("xyz"):
-            f, p = _welch(np.asarray(sc[f"{base}[{i}]"], dtype=float)[arm], fs)
-            if len(f) < 3:
-                continue
-            k = 1 + int(np.argmax(p[1:]))
-            rows.append([kind, ax, float(f[k]), float(p[k]), float(np.sqrt(np.trapezoid(p, f)))])
-            s["numbers"][f"{kind}_{ax}_peak_hz"] = finite(float(f[k]))
-            ser.append(series(ax, f, np.log10(np.maximum(p, 1e-12))))
-        panels.append({"ylabel": f"log10 PSD {kind} {unit}", "series": ser})
-    s["numbers"]["nyquist_hz"] = finite(fs / 2)
-    if fs < 100:
-        s["notes"].append(f"sensor_combined logged at {fs:.0f} Hz: spectra only up to {fs / 2:.0f} Hz "
-                          "(log sensor_accel/sensor_gyro at high rate, SDLOG_PROFILE bit 2, for motor frequencies)")
-    s["tables"].append(table("Dominant frequencies", ["sensor", "axis", "peak [Hz]", "PSD at peak", "RMS (mean removed)"], rows))
-    s["figures"].append(figure("vibration", "Acceleration and gyro spectra", "frequency [Hz]", panels))
     return s

@@ -91,17 +91,26 @@ def _path(px: np.ndarray, py: np.ndarray, steps: bool) -> str:
     return "".join(out)
 
 
+def document_head(height: float, title: str, width: int = WIDTH) -> list[str]:
+    """The opening of a figure's SVG document: root element, white background, the title."""
+    return [f"<svg xmlns='http://www.w3.org/2000/svg' width='{width}' height='{height}' "
+            f"viewBox='0 0 {width} {height}' font-family='sans-serif' font-size='11'>",
+            f"<rect width='{width}' height='{height}' fill='#fff'/>",
+            f"<text x='{width / 2:.0f}' y='18' text-anchor='middle' font-size='13'>{escape(title)}</text>"]
+
+
 def figure_svg(spec: dict) -> str:
     """The SVG document (a string) of one figure record."""
+    if spec.get("kind") == "heatmap":  # the vibration spectrogram (analysis.heatmap)
+        from tricopter_gcs.analysis.heatmap import heatmap_svg
+
+        return heatmap_svg(spec)
     panels = spec.get("panels") or []
     n = max(1, len(panels))
     height = TOP + n * PANEL_H + (n - 1) * GAP + BOTTOM
     pw = WIDTH - LEFT - RIGHT
     e = escape
-    parts = [f"<svg xmlns='http://www.w3.org/2000/svg' width='{WIDTH}' height='{height}' "
-             f"viewBox='0 0 {WIDTH} {height}' font-family='sans-serif' font-size='11'>",
-             f"<rect width='{WIDTH}' height='{height}' fill='#fff'/>",
-             f"<text x='{WIDTH / 2:.0f}' y='18' text-anchor='middle' font-size='13'>{e(spec.get('title', ''))}</text>"]
+    parts = document_head(height, spec.get("title", ""))
     series_xy = [[(_arr(s["x"]), _arr(s["y"])) for s in p.get("series", [])] for p in panels]
     spans = spec.get("spans") or []
     xr = _range([x for p in series_xy for x, _ in p] + [np.array([a for a, _, _ in spans] + [b for _, b, _ in spans], dtype=float)])
