@@ -26,7 +26,7 @@ import pytest
 from harness.paths import ULOG
 from sitl_bridge.vehicle.ulog_writer import PX4_FORMATS, ULogEncoder
 from tricopter_gcs.analysis import vibration
-from tricopter_gcs.analysis.heatmap import colour_map
+from tricopter_gcs.analysis.heatmap import TOP_LEVEL, colour_map, decode_grid
 from tricopter_gcs.analysis.report import ReportOptions, build_report, load_thresholds
 from tricopter_gcs.analysis.svg import figure_svg
 from tricopter_gcs.analysis.ulog_loader import load_ulog
@@ -181,16 +181,16 @@ def test_spectrogram_holds_the_tone_where_and_when_it_was(tmp_path):
     fig = next(f for f in s["figures"] if f["id"] == "vibration_spectrogram")
     assert fig["kind"] == "heatmap"
     panel = fig["panels"][0]
-    z = np.array(panel["z"])
+    z = decode_grid(panel["z"], panel["shape"]).astype(int)
     nb, nc = z.shape
     # 30 s at 250 Hz: 57 half-overlapping windows of 256, one column each, none empty (the log has no gap)
-    assert (nb, nc) == (129, min(vibration.COLUMNS, (int(30.0 * FS) - 256) // 128 + 1)) and z.min() >= 0
+    assert (nb, nc) == (129, min(vibration.COLUMNS, (int(30.0 * FS) - 256) // 128 + 1)) and z.max() <= TOP_LEVEL
     bin_hz = (panel["y1"] - panel["y0"]) / nb
     row = int((f0 - panel["y0"]) / bin_hz)
     col_t = panel["x0"] + (np.arange(nc) + 0.5) * (panel["x1"] - panel["x0"]) / nc
     during = (col_t > 11.5) & (col_t < 18.5)
     after = (col_t > 22.0) & (col_t < 27.0)
-    assert z[row, during].min() >= 230 and z[row, after].max() < 100, (z[row, during], z[row, after])
+    assert z[row, during].min() >= 230 and z[row, after].max() < 100, (z[row, during], z[row, after])  # of 254
     assert z[row + 4, during].max() < 150  # 4 bins away the tone has gone (Hann: -31 dB at 2 bins)
     # the SVG shows the same: decode its PNG and compare pixels with the colour scale (row 0 is the top)
     svg = figure_svg(fig)
@@ -199,11 +199,15 @@ def test_spectrogram_holds_the_tone_where_and_when_it_was(tmp_path):
     png = base64.b64decode(img.get("href").split(",", 1)[1])
     w, h = struct.unpack(">II", png[16:24])
     assert (w, h) == (nc, nb)
+    assert png[24:26] == b"\x08\x03"  # 8-bit palette image
+    plte = png[png.index(b"PLTE") + 4:png.index(b"PLTE") + 4 + 768]
     idat = png[png.index(b"IDAT") + 4:png.index(b"IEND") - 8]
-    pix = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, 1 + 3 * w)[:, 1:].reshape(h, w, 3)
+    idx = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, 1 + w)[:, 1:]
+    pix = np.frombuffer(plte, dtype=np.uint8).reshape(256, 3)[idx]
     assert np.array_equal(pix, colour_map(z[::-1]))
     j = int(np.flatnonzero(during)[0])
     assert tuple(pix[nb - 1 - row, j]) == tuple(colour_map(np.array([[z[row, j]]]))[0, 0])
+    assert colour_map(np.array([[TOP_LEVEL, 0]]))[0].tolist() == [[253, 231, 37], [68, 1, 84]]  # viridis
     assert "http" not in svg.replace("http://www.w3.org/", "")  # no network
 
 

@@ -3,12 +3,14 @@ grid of values drawn as a PNG image inside the SVG (a data: URL, no network), ax
 bar and lines over the map (rotor frequencies). Pure string and byte work on numpy arrays, no I/O.
 
 Why a PNG inside the SVG: a 120 x 129 spectrogram drawn as SVG rectangles is 15,000 elements (about 1 MB in
-the page); as an 8-bit image it is a few kB and still zooms with the page (nearest-neighbour pixels).
+the page); as an 8-bit palette image it is about 10 kB and still zooms with the page (nearest-neighbour
+pixels).
 
-A panel record: ``z`` (rows = y bins from ``y0`` upwards, columns = x bins from ``x0``; each an integer 0-255
-on the colour scale, -1 where there is no data), ``x0``, ``x1``, ``y0``, ``y1`` (the outer edges of the grid),
-``zmin``/``zmax`` and ``zlabel`` (what 0 and 255 stand for), ``ylabel``, ``lines`` (series records drawn over
-the map) and ``hlines`` ([(y, label)], dashed across the panel)."""
+A panel record: ``z``, the grid as base64 of ``shape`` = [rows, columns] bytes, row-major (rows = y bins from
+``y0`` upwards, columns = x bins from ``x0``; each byte 0-254 on the colour scale, 255 where there is no data:
+one string, so that the report's JSON stays small and fast to write); ``x0``, ``x1``, ``y0``, ``y1`` (the
+outer edges of the grid), ``zmin``/``zmax`` and ``zlabel`` (what 0 and 254 stand for), ``ylabel``, ``lines``
+(series records drawn over the map) and ``hlines`` ([(y, label)], dashed across the panel)."""
 from __future__ import annotations
 
 import base64
@@ -19,7 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["heatmap_svg", "png_rgb", "colour_map"]
+__all__ = ["heatmap_svg", "png_indexed", "colour_map", "PALETTE", "encode_grid", "decode_grid", "TOP_LEVEL", "NO_DATA"]
 
 WIDTH = 800
 PANEL_H = 170
@@ -29,32 +31,50 @@ LINE_COLOURS = ("#ffffff", "#ff4040", "#ffa500", "#00e5ff")
 _VIRIDIS = np.array([(68, 1, 84), (71, 44, 122), (59, 81, 139), (44, 113, 142), (33, 144, 141), (39, 173, 129),
                      (92, 200, 99), (170, 220, 50), (253, 231, 37)], dtype=float)
 NO_DATA_RGB = (225, 225, 225)
+#: the colour scale's top byte; NO_DATA marks an empty cell
+TOP_LEVEL, NO_DATA = 254, 255
+
+
+def encode_grid(q: np.ndarray) -> str:
+    """(rows, columns) integers 0-254 (255: no data) as the panel record's ``z`` string."""
+    return base64.b64encode(np.ascontiguousarray(q, dtype=np.uint8).tobytes()).decode("ascii")
+
+
+def decode_grid(z: str, shape: Sequence[int]) -> np.ndarray:
+    """The panel record's ``z`` string as a (rows, columns) uint8 array."""
+    return np.frombuffer(base64.b64decode(z), dtype=np.uint8).reshape(int(shape[0]), int(shape[1]))
 
 
 def colour_map(q: np.ndarray) -> np.ndarray:
-    """(h, w) integers 0-255 (-1: no data) -> (h, w, 3) uint8 RGB on the viridis scale."""
-    q = np.asarray(q, dtype=float)
-    pos = np.linspace(0.0, 255.0, len(_VIRIDIS))
-    rgb = np.stack([np.interp(np.clip(q, 0, 255), pos, _VIRIDIS[:, c]) for c in range(3)], axis=-1)
-    rgb[q < 0] = NO_DATA_RGB
-    return np.round(rgb).astype(np.uint8)
+    """(h, w) bytes 0-254 (255: no data) -> (h, w, 3) uint8 RGB on the viridis scale."""
+    q = np.asarray(q, dtype=np.uint8)
+    pos = np.linspace(0.0, TOP_LEVEL, len(_VIRIDIS))
+    lut = np.stack([np.interp(np.arange(256), pos, _VIRIDIS[:, c]) for c in range(3)], axis=-1)
+    lut[NO_DATA] = NO_DATA_RGB
+    return np.round(lut).astype(np.uint8)[q]
 
 
-def png_rgb(rgb: np.ndarray) -> bytes:
-    """The bytes of an 8-bit RGB PNG of ``rgb`` ((h, w, 3) uint8, row 0 at the top)."""
-    rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
-    h, w, _ = rgb.shape
+def png_indexed(idx: np.ndarray, palette: np.ndarray) -> bytes:
+    """The bytes of an 8-bit palette PNG: ``idx`` (h, w) uint8 indices into ``palette`` (256, 3) uint8 RGB,
+    row 0 at the top. One byte a pixel: a third of the RGB image to compress."""
+    idx = np.ascontiguousarray(idx, dtype=np.uint8)
+    h, w = idx.shape
 
     def chunk(kind: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
-    raw = np.concatenate([np.zeros((h, 1), dtype=np.uint8), rgb.reshape(h, w * 3)], axis=1).tobytes()  # filter 0
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
+    raw = np.concatenate([np.zeros((h, 1), dtype=np.uint8), idx], axis=1).tobytes()  # filter type 0 per row
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 3, 0, 0, 0))
+            + chunk(b"PLTE", np.ascontiguousarray(palette, dtype=np.uint8).tobytes())
+            + chunk(b"IDAT", zlib.compress(raw, 1)) + chunk(b"IEND", b""))
 
 
-def _data_url(rgb: np.ndarray) -> str:
-    return "data:image/png;base64," + base64.b64encode(png_rgb(rgb)).decode("ascii")
+#: the 256 colours of the scale (byte -> RGB)
+PALETTE = colour_map(np.arange(256, dtype=np.uint8))
+
+
+def _data_url(idx: np.ndarray) -> str:
+    return "data:image/png;base64," + base64.b64encode(png_indexed(idx, PALETTE)).decode("ascii")
 
 
 def _arr(v: Sequence[Any]) -> np.ndarray:
@@ -90,13 +110,16 @@ def heatmap_svg(spec: dict) -> str:
             return top + PANEL_H - (np.asarray(y, dtype=float) - y0) / (y1 - y0) * PANEL_H
 
         parts.append("<g class='panel'>")
-        z = np.array(p.get("z") or [[-1]], dtype=float)
-        if z.ndim != 2 or z.size == 0:
-            z = np.full((1, 1), -1.0)
+        try:
+            z = decode_grid(p["z"], p["shape"])
+        except (KeyError, TypeError, ValueError):
+            z = np.full((1, 1), NO_DATA, dtype=np.uint8)
+        if z.size == 0:
+            z = np.full((1, 1), NO_DATA, dtype=np.uint8)
         ix0, ix1 = float(sx(p["x0"])), float(sx(p["x1"]))
         parts.append(f"<image class='heat' x='{ix0:.1f}' y='{top}' width='{max(ix1 - ix0, 0.0):.1f}' height='{PANEL_H}' "
                      f"preserveAspectRatio='none' style='image-rendering:pixelated' "
-                     f"href='{_data_url(colour_map(z[::-1]))}'/>")
+                     f"href='{_data_url(z[::-1])}'/>")
         for t in xticks:
             x = float(sx(t))
             parts.append(f"<line x1='{x:.1f}' y1='{top + PANEL_H}' x2='{x:.1f}' y2='{top + PANEL_H + 4}' stroke='#444'/>")
@@ -137,9 +160,9 @@ def heatmap_svg(spec: dict) -> str:
         cy = top + PANEL_H / 2
         parts.append(f"<text x='14' y='{cy:.0f}' text-anchor='middle' font-size='10' "
                      f"transform='rotate(-90 14 {cy:.0f})'>{e(p.get('ylabel', ''))}</text>")
-        # colour bar: 0-255 bottom to top, labelled in the panel's z unit
+        # colour bar: 0-254 bottom to top, labelled in the panel's z unit
         bx = LEFT + pw + 8
-        bar = colour_map(np.arange(255, -1, -1, dtype=float)[:, None])
+        bar = np.arange(TOP_LEVEL, -1, -1, dtype=np.uint8)[:, None]
         parts.append(f"<image x='{bx}' y='{top}' width='{BAR_W}' height='{PANEL_H}' preserveAspectRatio='none' "
                      f"href='{_data_url(bar)}'/><rect x='{bx}' y='{top}' width='{BAR_W}' height='{PANEL_H}' fill='none' "
                      f"stroke='#444'/>")

@@ -21,16 +21,18 @@ import math
 
 import numpy as np
 
+from tricopter_gcs.analysis.heatmap import NO_DATA, TOP_LEVEL, encode_grid
 from tricopter_gcs.analysis.base import airborne_at, armed_at, figure, finite, has, missing, section, series, table
 from tricopter_gcs.analysis.ulog_loader import ULogData
 from tricopter_gcs.model.vehicle import TricopterParams
 
-__all__ = ["spectra", "metrics", "imu_source", "segment_psd", "find_peaks", "fold", "NPER"]
+__all__ = ["spectra", "metrics", "imu_sources", "segment_psd", "find_peaks", "fold", "NPER"]
 
 #: samples per window (Flight Review's spectrogram: Hann, 256 samples, 50 % overlap)
 NPER = 256
-#: at most this many windows enter the spectra (evenly spread; a 10-minute 250 Hz log has 1,170 half-overlapping ones)
-MAX_WINDOWS = 600
+#: at most this many windows enter the spectra (evenly spread; a 10-minute 250 Hz log has 1,170 half-overlapping
+#: ones): two per spectrogram column, and the cost of the spectra bounded whatever the log's length
+MAX_WINDOWS = 240
 #: columns of the spectrogram (time bins)
 COLUMNS = 120
 AXES = "xyz"
@@ -43,53 +45,62 @@ def _rate_hz(t: np.ndarray) -> float:
     return 1.0 / float(np.median(dts)) if len(dts) else math.nan
 
 
-def imu_source(d: ULogData, kind: str) -> tuple[str, list[str], np.ndarray, float] | None:
-    """(topic, the 3 field names, time [s], sample rate [Hz]) of the fastest logged source of ``kind``
-    ("gyro" or "accel"): sensor_combined, or an instance of sensor_gyro / sensor_accel if logged faster (on a
-    tie sensor_combined, the selected IMU PX4 flies on). None when none is logged."""
-    comb = {"gyro": "gyro_rad", "accel": "accelerometer_m_s2"}[kind]
-    best = None
-    if has(d, "sensor_combined", f"{comb}[0]", f"{comb}[1]", f"{comb}[2]"):
-        t = np.asarray(d.topics["sensor_combined"]["t_s"], dtype=float)
-        best = ("sensor_combined", [f"{comb}[{i}]" for i in range(3)], t, _rate_hz(t))
-    base = f"sensor_{kind}"
-    for name in sorted(k for k in d.topics if k == base or (k.startswith(base + "_") and k[len(base) + 1:].isdigit())):
-        if not has(d, name, "x", "y", "z"):
-            continue
-        tp = d.topics[name]
-        t = np.asarray(tp["timestamp_sample"], dtype=float) * 1e-6 if "timestamp_sample" in tp else tp["t_s"]
-        fs = _rate_hz(t)
-        if best is None or (math.isfinite(fs) and fs > 1.05 * best[3]):
-            best = (name, ["x", "y", "z"], t, fs)
-    return best
+def imu_sources(d: ULogData) -> dict[str, tuple[str, list[str], np.ndarray, float] | None]:
+    """For "gyro" and "accel": (topic, the 3 field names, time [s], sample rate [Hz]) of the fastest logged
+    source: sensor_combined, or an instance of sensor_gyro / sensor_accel if logged faster (on a tie
+    sensor_combined, the selected IMU PX4 flies on); None when none is logged."""
+    out: dict[str, tuple[str, list[str], np.ndarray, float] | None] = {}
+    comb_t = comb_fs = None
+    if "sensor_combined" in d.topics:
+        comb_t = np.asarray(d.topics["sensor_combined"]["t_s"], dtype=float)
+        comb_fs = _rate_hz(comb_t)
+    for kind, comb in (("gyro", "gyro_rad"), ("accel", "accelerometer_m_s2")):
+        best = None
+        if has(d, "sensor_combined", f"{comb}[0]", f"{comb}[1]", f"{comb}[2]"):
+            best = ("sensor_combined", [f"{comb}[{i}]" for i in range(3)], comb_t, comb_fs)
+        base = f"sensor_{kind}"
+        for name in sorted(k for k in d.topics if k == base or (k.startswith(base + "_") and k[len(base) + 1:].isdigit())):
+            if not has(d, name, "x", "y", "z"):
+                continue
+            tp = d.topics[name]
+            t = np.asarray(tp["timestamp_sample"], dtype=float) * 1e-6 if "timestamp_sample" in tp else tp["t_s"]
+            fs = _rate_hz(t)
+            if best is None or (math.isfinite(fs) and fs > 1.05 * best[3]):
+                best = (name, ["x", "y", "z"], t, fs)
+        out[kind] = best
+    return out
 
 
 def segment_psd(t: np.ndarray, xs: list[np.ndarray], fs: float, nper: int = NPER,
                 max_windows: int = MAX_WINDOWS) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """One-sided PSD of each window (Hann, mean removed) for each signal: (f [Hz], t_mid [s] of the windows,
-    psd (n_signals, n_windows, n_bins), ok (n_windows,): the window is gap-free and finite). Windows overlap
-    by half, evenly thinned to at most ``max_windows``. None when there are fewer than ``nper`` samples."""
+    """One-sided PSD of each Hann window for each signal: (f [Hz], t_mid [s] of the windows, psd (n_signals,
+    n_windows, n_bins), ok (n_windows,): the window has no logging gap and no non-finite sample). Windows
+    overlap by half, evenly thinned to at most ``max_windows``. Each signal's mean over its windows is removed
+    (not each window's: that would differ only in the two lowest bins, below any control band, and cost a
+    pass over every window). None when there are fewer than ``nper`` samples."""
     n = len(t)
     if n < nper or not fs > 0:
         return None
     n_full = (n - nper) // (nper // 2) + 1
     starts = np.round(np.linspace(0, n - nper, min(n_full, max_windows))).astype(int)
-    idx = starts[:, None] + np.arange(nper)[None, :]
     win = np.hanning(nper)
     scale = 1.0 / (fs * float(np.sum(win ** 2)))
-    span = t[starts + nper - 1] - t[starts]
-    ok = span <= 1.5 * (nper - 1) / fs  # no logging dropout inside the window
-    out = []
-    for x in xs:
-        seg = np.asarray(x, dtype=float)[idx]
-        fin = np.all(np.isfinite(seg), axis=1)
-        ok &= fin
-        seg = np.where(np.isfinite(seg), seg, 0.0)
-        seg = seg - seg.mean(axis=1, keepdims=True)
-        p = np.abs(np.fft.rfft(seg * win, axis=1)) ** 2 * scale
-        p[:, 1:-1] *= 2.0
-        out.append(p)
-    return np.fft.rfftfreq(nper, 1.0 / fs), t[starts + nper // 2], np.stack(out), ok
+    ok = t[starts + nper - 1] - t[starts] <= 1.5 * (nper - 1) / fs  # no logging dropout inside the window
+    # the windows' samples only (a long log's windows are a fraction of it), as float64
+    x = np.stack([np.lib.stride_tricks.sliding_window_view(np.asarray(v), nper)[starts] for v in xs]).astype(float)
+    fin = np.isfinite(x)
+    if fin.all():
+        x -= x.mean(axis=(1, 2), keepdims=True)
+    else:
+        good = fin.all(axis=(0, 2))
+        ok &= good
+        x -= x[:, good].mean(axis=(1, 2), keepdims=True) if good.any() else 0.0
+        x[~fin] = 0.0
+    x *= win
+    p = np.fft.rfft(x, axis=2)
+    p = (p.real ** 2 + p.imag ** 2) * scale
+    p[:, :, 1:-1] *= 2.0
+    return np.fft.rfftfreq(nper, 1.0 / fs), t[starts + nper // 2], p, ok
 
 
 def find_peaks(f: np.ndarray, p: np.ndarray, f_min: float, n: int = 3, sep_bins: int = 5) -> list[int]:
@@ -156,7 +167,7 @@ def _window_mask(d: ULogData, t_mid: np.ndarray, half_s: float, ok: np.ndarray) 
 def spectra(d: ULogData, v: TricopterParams | None, limits: dict) -> dict:
     """``limits``: the [vibration] table of thresholds.toml (``control_band_hz`` is read here)."""
     band = float(limits["control_band_hz"])
-    src = {k: imu_source(d, k) for k in ("gyro", "accel")}
+    src = imu_sources(d)
     if src["gyro"] is None and src["accel"] is None:
         return missing("vibration", "Vibration spectra", ["sensor_combined"], "nor sensor_gyro / sensor_accel")
     s = section("vibration", f"Vibration: gyro and accelerometer spectra above the control band (>= {band:g} Hz)")
@@ -169,13 +180,19 @@ def spectra(d: ULogData, v: TricopterParams | None, limits: dict) -> dict:
         s["notes"].append("the vehicle file gives no blade count: the blade-pass frequency (blades x rotor "
                           "frequency) is not computed; the 2x rotor line is where a two-blade propeller's would be")
     rows, peak_rows, rot_rows, psd_panels, heat_panels = [], [], [], [], []
+    psd_of: dict[str, dict] = {}
     for kind, unit in (("gyro", "rad/s"), ("accel", "m/s^2")):
         if src[kind] is None:
             s["notes"].append(f"no {kind} data (sensor_combined / sensor_{kind}): no {kind} spectrum")
             continue
         topic, fields, t, fs = src[kind]
-        tp = d.topics[topic]
-        res = segment_psd(t, [tp[f] for f in fields], fs)
+        if topic not in psd_of:  # gyro and accel of sensor_combined: one pass over its windows
+            both = [k for k in ("gyro", "accel") if src[k] is not None and src[k][0] == topic]
+            fl = [f for k in both for f in src[k][1]]
+            res = segment_psd(t, [d.topics[topic][f] for f in fl], fs)
+            for j, k in enumerate(both):
+                psd_of.setdefault(topic, {})[k] = None if res is None else (res[0], res[1], res[2][3 * j:3 * j + 3], res[3])
+        res = psd_of[topic][kind]
         nums[f"{kind}_topic"] = topic
         nums[f"{kind}_rate_hz"] = finite(fs)
         nums[f"{kind}_nyquist_hz"] = finite(fs / 2)
@@ -251,9 +268,7 @@ def _rotor_rows(rotors: tuple[np.ndarray, np.ndarray, np.ndarray], fs: float) ->
     if air.sum() < 3:
         return None
     rows = []
-    for i in range(hz.shape[1]):
-        h = hz[air, i]
-        med, p5, p95 = (float(np.percentile(h, q)) for q in (50, 5, 95))
+    for i, (med, p5, p95) in enumerate(np.percentile(hz[air], [50, 5, 95], axis=0).T.tolist()):
         rows.append([f"rotor {i + 1}", med, p5, p95, float(fold(med, fs)), float(fold(2 * med, fs)), 0.5 * (p95 - p5)])
     return {"rows": rows, "fs": fs}
 
@@ -274,7 +289,7 @@ def _near(f_peak: float, rot: dict | None, tol_hz: float) -> str:
 
 def _heat_panel(kind: str, fs: float, f: np.ndarray, t_mid: np.ndarray, p: np.ndarray, ok: np.ndarray, band: float,
                 d: ULogData, rotors) -> dict:
-    """The spectrogram panel: windows averaged into COLUMNS time bins, 10 log10 PSD quantised to 0-255 over
+    """The spectrogram panel: windows averaged into COLUMNS time bins, 10 log10 PSD quantised to 0-254 over
     the range of the bins at >= band (the flight's own low frequencies saturate the scale); at most COLUMNS
     columns, none narrower than the spacing of the windows (an empty column is a logging gap)."""
     hop = float(np.median(np.diff(t_mid))) if len(t_mid) > 1 else 1.0
@@ -284,8 +299,11 @@ def _heat_panel(kind: str, fs: float, f: np.ndarray, t_mid: np.ndarray, p: np.nd
     col = np.clip(np.searchsorted(edges, t_mid, side="right") - 1, 0, ncol - 1)
     acc = np.zeros((ncol, p.shape[1]))
     cnt = np.zeros(ncol)
-    np.add.at(acc, col[ok], p[ok])
-    np.add.at(cnt, col[ok], 1.0)
+    c_ok = col[ok]  # non-decreasing: the windows are in time order
+    if len(c_ok):
+        first = np.flatnonzero(np.r_[True, np.diff(c_ok) > 0])
+        acc[c_ok[first]] = np.add.reduceat(p[ok], first, axis=0)
+        cnt[c_ok[first]] = np.diff(np.r_[first, len(c_ok)])
     with np.errstate(divide="ignore", invalid="ignore"):
         db = 10.0 * np.log10(np.maximum(acc / cnt[:, None], 1e-20))
     db[cnt == 0] = np.nan
@@ -295,7 +313,7 @@ def _heat_panel(kind: str, fs: float, f: np.ndarray, t_mid: np.ndarray, p: np.nd
     zmin, zmax = (float(np.percentile(fin, 2)), float(fin.max())) if len(fin) else (0.0, 1.0)
     if not zmax > zmin:
         zmax = zmin + 1.0
-    q = np.where(np.isfinite(db), np.clip(np.round(255 * (db - zmin) / (zmax - zmin)), 0, 255), -1).astype(int)
+    q = np.where(np.isfinite(db), np.clip(np.round(TOP_LEVEL * (db - zmin) / (zmax - zmin)), 0, TOP_LEVEL), NO_DATA)
     lines = []
     if rotors is not None:
         tr, hz, air = rotors
@@ -306,7 +324,7 @@ def _heat_panel(kind: str, fs: float, f: np.ndarray, t_mid: np.ndarray, p: np.nd
                             tr - d.start_s, fold(2 * mean, fs)))
     df = float(f[1] - f[0])
     return {"ylabel": f"{kind} frequency [Hz]", "x0": t0, "x1": t1, "y0": float(f[0]) - df / 2, "y1": float(f[-1]) + df / 2,
-            "z": q.T.tolist(), "zmin": round(zmin, 2), "zmax": round(zmax, 2), "zlabel": "dB", "lines": lines,
+            "z": encode_grid(q.T), "shape": [int(q.shape[1]), int(q.shape[0])], "zmin": round(zmin, 2), "zmax": round(zmax, 2), "zlabel": "dB", "lines": lines,
             "hlines": [[band, f"{band:g} Hz"]]}
 
 
