@@ -161,13 +161,20 @@ def test_peaks_are_set_against_each_rotor_aliased_above_nyquist(tmp_path):
     assert gyro_rows[1][7] == pytest.approx(100.0, abs=s["numbers"]["gyro_bin_hz"])
     assert gyro_rows[0][7] is None and gyro_rows[2][7] is None
     peaks = next(t for t in s["tables"] if t["title"].startswith("Peaks of the x+y+z"))
-    assert peaks["rows"][0][3] == "1x rotor 2 (150.0 Hz, seen at 100.0 Hz)", peaks["rows"]
+    assert peaks["rows"][0][4] == "1x rotor 2 (150.0 Hz, seen at 100.0 Hz)", peaks["rows"]
+    gyro_peaks = [r for r in peaks["rows"] if r[0] == "gyro"]
+    assert gyro_peaks[0][3] > 100 and all(r[4].startswith("not a peak") for r in gyro_peaks[1:] if r[3] < 3)
     assert any("no blade count" in x for x in s["notes"])
     # below Nyquist the rotor is seen where it is
     u90 = [(2 * math.pi * 90.0 / v.omega_max_rad_s) ** 2] * 3
     s90 = _spectra(write_log(tmp_path / "r90.ulg", gyro=_flight_and_tone(90.0), motors=u90))
     top = next(t for t in s90["tables"] if t["title"].startswith("Peaks of the x+y+z"))["rows"][0]
-    assert top[3] == "1x rotor 1 (90.0 Hz)", top
+    assert top[4] == "1x rotor 1 (90.0 Hz)", top
+    # noise alone (the reference vehicle's IMU has no rotor vibration): no maximum is called a rotor's peak
+    noise = _spectra(write_log(tmp_path / "noise.ulg", motors=u,
+                               gyro=lambda t: 0.002 * np.random.default_rng(5).standard_normal((3, len(t)))))
+    rows = [r for r in next(t for t in noise["tables"] if t["title"].startswith("Peaks"))["rows"] if r[0] == "gyro"]
+    assert len(rows) == 3 and all(r[4].startswith("not a peak") and r[3] < 3 for r in rows), rows
 
 
 def test_spectrogram_holds_the_tone_where_and_when_it_was(tmp_path):

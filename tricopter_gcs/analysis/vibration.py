@@ -36,6 +36,10 @@ MAX_WINDOWS = 240
 #: columns of the spectrogram (time bins)
 COLUMNS = 120
 AXES = "xyz"
+#: a spectral maximum counts as a peak (and is set against the rotor lines) at this many times the median PSD
+#: of the band: a mean over N windows of noise alone scatters by about 1/sqrt(N) (11 % for 84 windows), so a
+#: noise-only spectrum (the reference vehicle's IMU) has no maximum near 3x its median
+PEAK_OVER_FLOOR = 3.0
 
 
 # ------------------------------------------------------------------------------------------ the IMU data
@@ -231,11 +235,16 @@ def spectra(d: ULogData, v: TricopterParams | None, limits: dict) -> dict:
         ser.append(series(f"band edge {band:g} Hz", [band, band], [lo - 1.0, hi], style="--"))
         psd_panels.append({"ylabel": f"{kind}: log10 PSD", "series": ser})
         rot = None if isinstance(rotors, str) else _rotor_rows(rotors, fs)
+        floor = float(np.median(total[inb])) if inb.any() else 0.0  # the band's noise floor
         for k in find_peaks(f, total, band, 3):
-            peak_rows.append([kind, float(f[k]), float(total[k]), _near(float(f[k]), rot, max(2.0 * df, 1.0))])
+            ratio = float(total[k] / floor) if floor > 0 else (math.inf if total[k] > 0 else 0.0)
+            near = (_near(float(f[k]), rot, max(2.0 * df, 1.0)) if ratio >= PEAK_OVER_FLOOR
+                    else f"not a peak: under {PEAK_OVER_FLOOR:g}x the band's median")
+            peak_rows.append([kind, float(f[k]), float(total[k]), ratio, near])
         if rot is not None:
             for r in rot["rows"]:
-                near = [float(f[j]) for j in find_peaks(f, total, band, 5) if abs(f[j] - r[4]) <= r[6] + 2 * df]
+                near = [float(f[j]) for j in find_peaks(f, total, band, 5)
+                        if abs(f[j] - r[4]) <= r[6] + 2 * df and total[j] >= PEAK_OVER_FLOOR * floor]
                 rot_rows.append([kind] + r[:6] + [near[0] if near else None])
         heat_panels.append(_heat_panel(kind, fs, f, t_mid - d.start_s, p.sum(axis=0), ok, band, d,
                                        None if isinstance(rotors, str) else rotors))
@@ -245,7 +254,7 @@ def spectra(d: ULogData, v: TricopterParams | None, limits: dict) -> dict:
     s["tables"].append(table(f"Strongest peak per axis at >= {band:g} Hz (spectrum in the air)",
                              ["sensor", "axis", "peak [Hz]", "PSD at peak", "RMS at >= band", "unit"], rows))
     s["tables"].append(table(f"Peaks of the x+y+z spectrum at >= {band:g} Hz, against the rotor lines",
-                             ["sensor", "peak [Hz]", "PSD (x+y+z)", "nearest rotor line"], peak_rows))
+                             ["sensor", "peak [Hz]", "PSD (x+y+z)", "x band median", "nearest rotor line"], peak_rows))
     if rot_rows:
         s["tables"].append(table("Rotor frequencies in the air (actuator_motors and the vehicle file's rotor model)",
                                  ["sensor", "rotor", "median [rev/s = Hz]", "5 % [Hz]", "95 % [Hz]",
@@ -315,13 +324,18 @@ def _heat_panel(kind: str, fs: float, f: np.ndarray, t_mid: np.ndarray, p: np.nd
         zmax = zmin + 1.0
     q = np.where(np.isfinite(db), np.clip(np.round(TOP_LEVEL * (db - zmin) / (zmax - zmin)), 0, TOP_LEVEL), NO_DATA)
     lines = []
-    if rotors is not None:
+    if rotors is not None:  # the mean rotor frequency in the air over each column's time span
         tr, hz, air = rotors
-        mean = np.where(air, hz.mean(axis=1), np.nan)
-        lines.append(series("rotor frequency (mean of 3)" + (" aliased" if np.nanmax(mean, initial=0) > fs / 2 else ""),
-                            tr - d.start_s, fold(mean, fs)))
-        lines.append(series("2x rotor frequency" + (" aliased" if 2 * np.nanmax(mean, initial=0) > fs / 2 else ""),
-                            tr - d.start_s, fold(2 * mean, fs)))
+        c = np.searchsorted(edges, tr[air] - d.start_s, side="right") - 1
+        inside = (c >= 0) & (c < ncol)
+        n_c = np.bincount(c[inside], minlength=ncol)
+        with np.errstate(invalid="ignore"):
+            mean = np.bincount(c[inside], weights=hz[air].mean(axis=1)[inside], minlength=ncol) / n_c
+        mean[n_c == 0] = np.nan
+        mid = 0.5 * (edges[:-1] + edges[1:])
+        for k, name in ((1, "rotor frequency (mean of 3)"), (2, "2x rotor frequency")):
+            lines.append(series(name + (" aliased" if k * np.nanmax(mean, initial=0) > fs / 2 else ""), mid,
+                                fold(k * mean, fs)))
     df = float(f[1] - f[0])
     return {"ylabel": f"{kind} frequency [Hz]", "x0": t0, "x1": t1, "y0": float(f[0]) - df / 2, "y1": float(f[-1]) + df / 2,
             "z": encode_grid(q.T), "shape": [int(q.shape[1]), int(q.shape[0])], "zmin": round(zmin, 2), "zmax": round(zmax, 2), "zlabel": "dB", "lines": lines,
