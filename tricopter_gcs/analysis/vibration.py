@@ -399,7 +399,7 @@ def metrics(d: ULogData, limits: dict) -> tuple[dict, list[dict]]:
                       "m/s^2; the check takes the 95th percentile in the air of the worst IMU (orange: a warning, "
                       "red: a failed check)")
     s["notes"].append("gyro: no limit (neither Flight Review nor PX4's docs give one; PX4's land detector counts "
-                      "0.02 rad/s as moving, which every flight exceeds)")
+                      "0.02 rad/s as moving: an at-rest test, not a flight limit)")
     checks: list[dict] = []
     if worst is not None:
         p95, inst, t_over, amax, g95 = worst
