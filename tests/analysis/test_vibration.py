@@ -41,6 +41,8 @@ FORMATS["vehicle_imu_status"] = ("uint64_t timestamp;uint32_t accel_device_id;ui
                                  "float gyro_vibration_metric;float delta_angle_coning_metric;")
 FORMATS["sensor_gyro"] = ("uint64_t timestamp;uint64_t timestamp_sample;uint32_t device_id;float x;float y;float z;"
                           "float temperature;uint32_t error_count;")
+FORMATS["sensor_gyro_fifo"] = ("uint64_t timestamp;uint64_t timestamp_sample;uint32_t device_id;float dt;float scale;"
+                               "uint8_t samples;int16_t[32] x;int16_t[32] y;int16_t[32] z;")
 TRICOPTER = [("MAV_TYPE", 15, True), ("SYS_AUTOSTART", 14001, True), ("CA_AIRFRAME", 8, True),
              ("CA_ROTOR_COUNT", 3, True), ("CA_SV_TL_COUNT", 1, True)]
 NAN12 = [float("nan")] * 12
@@ -51,7 +53,7 @@ def _zero(t):
 
 
 def write_log(path: Path, duration_s: float = 30.0, *, gyro=_zero, accel=None, air=(2.0, 28.0), motors=None,
-              imu_metric=None, gyro_hr=None, info=None) -> Path:
+              imu_metric=None, gyro_hr=None, fifo=None, info=None) -> Path:
     """A tricopter log: vehicle_status / vehicle_land_detected (10 Hz; armed and airborne within ``air``),
     sensor_combined at FS with ``gyro(t)`` / ``accel(t)`` ((3, n) arrays), actuator_motors / actuator_servos
     at 50 Hz (``motors``: the three commands while airborne, 0 outside), vehicle_imu_status at 10 Hz
@@ -63,6 +65,7 @@ def write_log(path: Path, duration_s: float = 30.0, *, gyro=_zero, accel=None, a
     topics = ["vehicle_status", "vehicle_land_detected", "sensor_combined", "actuator_motors", "actuator_servos"]
     topics += ["vehicle_imu_status"] if imu_metric else []
     topics += ["sensor_gyro"] if gyro_hr else []
+    topics += ["sensor_gyro_fifo"] if fifo else []
     for tp in topics:
         out.append(enc.subscribe(tp))
     msgs: list[tuple[int, int, bytes]] = []
@@ -99,6 +102,16 @@ def write_log(path: Path, duration_s: float = 30.0, *, gyro=_zero, accel=None, a
         for k, tk in enumerate(t):
             us = START_US + int(round(tk * 1e6))
             msgs.append((us, 6, enc.data("sensor_gyro", us, us, 9, *map(float, gh[:, k]), 40.0, 0)))
+    if fifo:  # (rate, samples per message, scale, fn): raw counts, the last sample at timestamp_sample
+        rate, per, scale, fn = fifo
+        t = np.arange(int(duration_s * rate)) / rate
+        counts = np.round(fn(t) / scale).astype(int)
+        for m in range(len(t) // per):
+            k = slice(m * per, (m + 1) * per)
+            us = START_US + int(round(t[k][-1] * 1e6))
+            pad = [0] * (32 - per)
+            msgs.append((us, 7, enc.data("sensor_gyro_fifo", us, us, 9, 1e6 / rate, scale, per,
+                                         *[list(map(int, counts[a, k])) + pad for a in range(3)])))
     msgs.sort(key=lambda m: (m[0], m[1]))
     path.write_bytes(b"".join(out) + b"".join(m[2] for m in msgs))
     return path
@@ -233,6 +246,23 @@ def test_a_faster_sensor_gyro_is_used_and_a_slow_one_is_not(tmp_path):
     # PX4's logger profiles log sensor_gyro at 10 Hz (thermal calibration, sensor comparison): not used
     slow = _spectra(write_log(tmp_path / "slow.ulg", gyro=_flight_and_tone(37.3), gyro_hr=(10.0, hr)))["numbers"]
     assert slow["gyro_topic"] == "sensor_combined" and abs(slow["gyro_x_peak_hz"] - 37.3) <= slow["gyro_bin_hz"]
+
+
+def test_the_raw_gyro_fifo_is_expanded_sample_by_sample(tmp_path):
+    """SDLOG_PROFILE bit 8: sensor_gyro_fifo at 2 kHz, 16 counts a message; a 700 Hz tone (far above
+    sensor_combined's Nyquist) is found within one bin, each message's samples placed before its
+    timestamp_sample (reversed, the tone would smear into noise)."""
+    f_hr = 700.0
+
+    def raw(t):
+        x = 0.002 * np.random.default_rng(6).standard_normal((3, len(t)))
+        x[1] += 0.05 * np.sin(2 * np.pi * f_hr * t)
+        return x
+    s = _spectra(write_log(tmp_path / "fifo.ulg", gyro=_flight_and_tone(37.3), fifo=(2000.0, 16, 1e-4, raw)))
+    n = s["numbers"]
+    assert n["gyro_topic"] == "sensor_gyro_fifo" and n["gyro_rate_hz"] == pytest.approx(2000.0, rel=1e-3)
+    assert abs(n["gyro_y_peak_hz"] - f_hr) <= n["gyro_bin_hz"], n
+    assert n["gyro_y_rms_above_band"] == pytest.approx(0.05 / math.sqrt(2), rel=0.05)  # the tone's RMS, in rad/s
 
 
 @pytest.mark.parametrize("factor, passed, warned", [(1.02, False, False), (0.98, True, True), (0.45, True, False)])

@@ -3,8 +3,9 @@ control band, a spectrogram over the flight, the spectral peaks set against the 
 own vibration metrics (``vehicle_imu_status``) checked against Flight Review's bands. Pure (no I/O).
 
 - ``spectra(d, v, limits)``: the section "vibration". The IMU data is the log's fastest source of each
-  sensor: ``sensor_gyro`` / ``sensor_accel`` when logged faster than ``sensor_combined`` (PX4's high-rate
-  logging), else ``sensor_combined`` (what Flight Review's spectrogram uses). Hann windows of 256 samples
+  sensor: ``sensor_gyro`` / ``sensor_accel`` or their raw FIFO topics when logged faster than
+  ``sensor_combined`` (SDLOG_PROFILE bits 8/9), else ``sensor_combined`` (what Flight Review's spectrogram
+  uses). Hann windows of 256 samples
   (Flight Review's spectrogram window); the spectrum is the mean over the windows in the air (armed, not
   landed), its peaks are searched at and above ``control_band_hz`` (thresholds.toml [vibration]; below it is
   the flight itself).
@@ -49,11 +50,30 @@ def _rate_hz(t: np.ndarray) -> float:
     return 1.0 / float(np.median(dts)) if len(dts) else math.nan
 
 
-def imu_sources(d: ULogData) -> dict[str, tuple[str, list[str], np.ndarray, float] | None]:
-    """For "gyro" and "accel": (topic, the 3 field names, time [s], sample rate [Hz]) of the fastest logged
-    source: sensor_combined, or an instance of sensor_gyro / sensor_accel if logged faster (on a tie
-    sensor_combined, the selected IMU PX4 flies on); None when none is logged."""
-    out: dict[str, tuple[str, list[str], np.ndarray, float] | None] = {}
+def _fifo(tp: dict) -> tuple[list[np.ndarray], np.ndarray] | None:
+    """The samples of a sensor_gyro_fifo / sensor_accel_fifo topic, one by one: ([x, y, z] in SI, t [s]).
+    Each message holds ``samples`` raw counts per axis (``x[0..31]``), the last at ``timestamp_sample``, ``dt``
+    microseconds apart, SI value = count x ``scale`` (PX4 msg/SensorGyroFifo.msg; expanded as Flight Review's
+    plotting.py add_virtual_fifo_topic_data does). None without those fields (older layouts)."""
+    need = ["timestamp_sample", "dt", "scale", "samples"] + [f"{a}[{i}]" for a in "xyz" for i in range(32)]
+    if any(k not in tp for k in need) or len(tp["samples"]) < 2:
+        return None
+    n_s = np.clip(np.asarray(tp["samples"], dtype=int), 0, 32)
+    k = np.arange(32)
+    valid = k[None, :] < n_s[:, None]
+    t_last = np.asarray(tp["timestamp_sample"], dtype=float) * 1e-6
+    t = (t_last[:, None] - (n_s[:, None] - 1 - k[None, :]) * np.asarray(tp["dt"], dtype=float)[:, None] * 1e-6)[valid]
+    scale = np.asarray(tp["scale"], dtype=float)[:, None]
+    axes = [(np.column_stack([tp[f"{a}[{i}]"] for i in range(32)]) * scale)[valid] for a in "xyz"]
+    return axes, t
+
+
+def imu_sources(d: ULogData) -> dict[str, tuple[str, list[np.ndarray], np.ndarray, float] | None]:
+    """For "gyro" and "accel": (topic, [x, y, z] samples, time [s], sample rate [Hz]) of the fastest logged
+    source: sensor_combined, or an instance of sensor_gyro / sensor_accel or of their raw FIFO topics
+    (sensor_gyro_fifo / sensor_accel_fifo) if logged faster (on a tie sensor_combined, the selected IMU PX4
+    flies on); None when none is logged."""
+    out: dict[str, tuple[str, list[np.ndarray], np.ndarray, float] | None] = {}
     comb_t = comb_fs = None
     if "sensor_combined" in d.topics:
         comb_t = np.asarray(d.topics["sensor_combined"]["t_s"], dtype=float)
@@ -61,16 +81,24 @@ def imu_sources(d: ULogData) -> dict[str, tuple[str, list[str], np.ndarray, floa
     for kind, comb in (("gyro", "gyro_rad"), ("accel", "accelerometer_m_s2")):
         best = None
         if has(d, "sensor_combined", f"{comb}[0]", f"{comb}[1]", f"{comb}[2]"):
-            best = ("sensor_combined", [f"{comb}[{i}]" for i in range(3)], comb_t, comb_fs)
-        base = f"sensor_{kind}"
-        for name in sorted(k for k in d.topics if k == base or (k.startswith(base + "_") and k[len(base) + 1:].isdigit())):
-            if not has(d, name, "x", "y", "z"):
-                continue
-            tp = d.topics[name]
-            t = np.asarray(tp["timestamp_sample"], dtype=float) * 1e-6 if "timestamp_sample" in tp else tp["t_s"]
-            fs = _rate_hz(t)
-            if best is None or (math.isfinite(fs) and fs > 1.05 * best[3]):
-                best = (name, ["x", "y", "z"], t, fs)
+            sc = d.topics["sensor_combined"]
+            best = ("sensor_combined", [sc[f"{comb}[{i}]"] for i in range(3)], comb_t, comb_fs)
+        for base in (f"sensor_{kind}", f"sensor_{kind}_fifo"):
+            for name in sorted(k for k in d.topics if k == base or (k.startswith(base + "_") and k[len(base) + 1:].isdigit())):
+                tp = d.topics[name]
+                if base.endswith("_fifo"):
+                    got = _fifo(tp)
+                    if got is None:
+                        continue
+                    axes, t = got
+                elif has(d, name, "x", "y", "z"):
+                    axes = [tp["x"], tp["y"], tp["z"]]
+                    t = np.asarray(tp["timestamp_sample"], dtype=float) * 1e-6 if "timestamp_sample" in tp else tp["t_s"]
+                else:
+                    continue
+                fs = _rate_hz(t)
+                if best is None or (math.isfinite(fs) and fs > 1.05 * best[3]):
+                    best = (name, axes, t, fs)
         out[kind] = best
     return out
 
@@ -189,11 +217,10 @@ def spectra(d: ULogData, v: TricopterParams | None, limits: dict) -> dict:
         if src[kind] is None:
             s["notes"].append(f"no {kind} data (sensor_combined / sensor_{kind}): no {kind} spectrum")
             continue
-        topic, fields, t, fs = src[kind]
+        topic, _, t, fs = src[kind]
         if topic not in psd_of:  # gyro and accel of sensor_combined: one pass over its windows
             both = [k for k in ("gyro", "accel") if src[k] is not None and src[k][0] == topic]
-            fl = [f for k in both for f in src[k][1]]
-            res = segment_psd(t, [d.topics[topic][f] for f in fl], fs)
+            res = segment_psd(t, [x for k in both for x in src[k][1]], fs)
             for j, k in enumerate(both):
                 psd_of.setdefault(topic, {})[k] = None if res is None else (res[0], res[1], res[2][3 * j:3 * j + 3], res[3])
         res = psd_of[topic][kind]
@@ -213,8 +240,8 @@ def spectra(d: ULogData, v: TricopterParams | None, limits: dict) -> dict:
         if fs < 100:
             s["notes"].append(f"{topic} logged at {fs:.0f} Hz: spectra only up to {fs / 2:.0f} Hz"
                               + (f", below the control band ({band:g} Hz): no peaks" if fs / 2 <= band else "")
-                              + " (log the IMU at a high rate, SDLOG_PROFILE bit 2 high-rate or bit 3 debug, for "
-                              "motor frequencies)")
+                              + " (for the rotor frequencies log the raw IMU: SDLOG_PROFILE bit 8 gyro FIFO, "
+                              "bit 9 accel FIFO)")
         if not m.any():
             s["notes"].append(f"{topic}: no window without a logging gap: no {kind} spectrum")
             continue
