@@ -53,7 +53,7 @@ def _zero(t):
 
 
 def write_log(path: Path, duration_s: float = 30.0, *, gyro=_zero, accel=None, air=(2.0, 28.0), motors=None,
-              imu_metric=None, gyro_hr=None, fifo=None, info=None) -> Path:
+              imu_metric=None, gyro_hr=None, fifo=None, gap=None, info=None) -> Path:
     """A tricopter log: vehicle_status / vehicle_land_detected (10 Hz; armed and airborne within ``air``),
     sensor_combined at FS with ``gyro(t)`` / ``accel(t)`` ((3, n) arrays), actuator_motors / actuator_servos
     at 50 Hz (``motors``: the three commands while airborne, 0 outside), vehicle_imu_status at 10 Hz
@@ -87,6 +87,8 @@ def write_log(path: Path, duration_s: float = 30.0, *, gyro=_zero, accel=None, a
     g = gyro(t)
     acc = accel(t) if accel else np.vstack([np.zeros((2, len(t))), np.full(len(t), -9.8)])
     for k, tk in enumerate(t):
+        if gap and gap[0] <= tk < gap[1]:  # a logging dropout: no sensor_combined samples
+            continue
         us = START_US + int(round(tk * 1e6))
         msgs.append((us, 3, enc.data("sensor_combined", us, tuple(g[:, k]), 4000, 0, tuple(acc[:, k]), 4000, 0, 0, 0, 0)))
     t = np.arange(int(duration_s * 50)) / 50.0
@@ -229,6 +231,28 @@ def test_spectrogram_holds_the_tone_where_and_when_it_was(tmp_path):
     assert tuple(pix[nb - 1 - row, j]) == tuple(colour_map(np.array([[z[row, j]]]))[0, 0])
     assert colour_map(np.array([[TOP_LEVEL, 0]]))[0].tolist() == [[253, 231, 37], [68, 1, 84]]  # viridis
     assert "http" not in svg.replace("http://www.w3.org/", "")  # no network
+
+
+def test_a_logging_gap_leaves_its_windows_out_and_its_columns_empty(tmp_path):
+    """sensor_combined missing from 12 to 14 s: the windows across the gap (their samples span more than 1.5x a
+    window) are not in the spectrum and the spectrogram's columns there are empty (255, grey); the tone
+    elsewhere is found as before."""
+    p = write_log(tmp_path / "gap.ulg", gyro=_flight_and_tone(37.3), gap=(12.0, 14.0))
+    s = _spectra(p)
+    full = _spectra(write_log(tmp_path / "nogap.ulg", gyro=_flight_and_tone(37.3)))
+    t = load_ulog(p).topics["sensor_combined"]["t_s"] - START_US * 1e-6
+    n = len(t)
+    starts = np.round(np.linspace(0, n - 256, (n - 256) // 128 + 1)).astype(int)
+    across = int(np.sum((t[starts] < 12.0) & (t[starts + 255] >= 14.0)))
+    assert across >= 1
+    air = int(np.sum((t[starts] >= 2.0) & (t[starts + 255] < 28.0) & ~((t[starts] < 12.0) & (t[starts + 255] >= 14.0))))
+    assert s["numbers"]["gyro_windows"] == air and air < full["numbers"]["gyro_windows"]
+    assert abs(s["numbers"]["gyro_x_peak_hz"] - 37.3) <= s["numbers"]["gyro_bin_hz"]
+    panel = next(f for f in s["figures"] if f["id"] == "vibration_spectrogram")["panels"][0]
+    z = decode_grid(panel["z"], panel["shape"])
+    col_t = panel["x0"] + (np.arange(z.shape[1]) + 0.5) * (panel["x1"] - panel["x0"]) / z.shape[1]
+    empty = np.all(z == 255, axis=0)
+    assert empty[(col_t > 12.3) & (col_t < 13.7)].all() and not empty[(col_t < 11.0) | (col_t > 15.0)].any()
 
 
 def test_a_faster_sensor_gyro_is_used_and_a_slow_one_is_not(tmp_path):

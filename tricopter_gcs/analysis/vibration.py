@@ -5,10 +5,9 @@ own vibration metrics (``vehicle_imu_status``) checked against Flight Review's b
 - ``spectra(d, v, limits)``: the section "vibration". The IMU data is the log's fastest source of each
   sensor: ``sensor_gyro`` / ``sensor_accel`` or their raw FIFO topics when logged faster than
   ``sensor_combined`` (SDLOG_PROFILE bits 8/9), else ``sensor_combined`` (what Flight Review's spectrogram
-  uses). Hann windows of 256 samples
-  (Flight Review's spectrogram window); the spectrum is the mean over the windows in the air (armed, not
-  landed), its peaks are searched at and above ``control_band_hz`` (thresholds.toml [vibration]; below it is
-  the flight itself).
+  uses). Hann windows of 256 samples (Flight Review's spectrogram window); the spectrum is the mean over the
+  windows in the air (armed, not landed), its peaks are searched at and above ``control_band_hz``
+  (thresholds.toml [vibration]; below it is the flight itself).
 - ``metrics(d, limits)``: the section "vibration_metrics" and its checks: ``accel_vibration_metric``'s 95th
   percentile in the air against Flight Review's orange band (a warning) and red band (a failed check);
   ``gyro_vibration_metric`` reported without a limit (neither Flight Review nor PX4's docs give one).
@@ -290,8 +289,8 @@ def spectra(d: ULogData, v: TricopterParams | None, limits: dict) -> dict:
         first = rot_rows[0]
         nums["rotor_hz_median"] = finite(float(np.median([r[2] for r in rot_rows if r[0] == first[0]])))
     if psd_panels:
-        s["figures"].append(figure("vibration", "Gyro [(rad/s)^2/Hz] and accelerometer [(m/s^2)^2/Hz] spectra, mean over the windows in the air",
-                                   "frequency [Hz]", psd_panels))
+        s["figures"].append(figure("vibration", "Gyro [(rad/s)^2/Hz] and accelerometer [(m/s^2)^2/Hz] spectra, "
+                                   "mean over the windows in the air", "frequency [Hz]", psd_panels))
     if heat_panels:
         s["figures"].append(figure("vibration_spectrogram", "Spectrogram over the flight (x+y+z PSD, dB; colour "
                                    f"scale over >= {band:g} Hz)", "t [s]", heat_panels, kind="heatmap"))
@@ -364,8 +363,9 @@ def _heat_panel(kind: str, fs: float, f: np.ndarray, t_mid: np.ndarray, p: np.nd
             lines.append(series(name + (" aliased" if k * np.nanmax(mean, initial=0) > fs / 2 else ""), mid,
                                 fold(k * mean, fs)))
     df = float(f[1] - f[0])
-    return {"ylabel": f"{kind} frequency [Hz]", "x0": t0, "x1": t1, "y0": float(f[0]) - df / 2, "y1": float(f[-1]) + df / 2,
-            "z": encode_grid(q.T), "shape": [int(q.shape[1]), int(q.shape[0])], "zmin": round(zmin, 2), "zmax": round(zmax, 2), "zlabel": "dB", "lines": lines,
+    return {"ylabel": f"{kind} frequency [Hz]", "x0": t0, "x1": t1, "y0": float(f[0]) - df / 2,
+            "y1": float(f[-1]) + df / 2, "z": encode_grid(q.T), "shape": [int(q.shape[1]), int(q.shape[0])],
+            "zmin": round(zmin, 2), "zmax": round(zmax, 2), "zlabel": "dB", "lines": lines,
             "hlines": [[band, f"{band:g} Hz"]]}
 
 
