@@ -70,7 +70,8 @@ def test_summary_of_a_real_failsafe_and_attitude_failure():
     assert rows["verdict"].startswith("INCIDENT: PX4 failsafe at 68.14 s")
     assert rows["flight modes"] == "MANUAL -> POSCTL" and rows["max tilt"] == "112 deg (armed)"
     assert "at 68.14 s" in rows["failsafes"] and "FD_FAIL_R" in rows["crash"] and "at 68.15 s" in rows["crash"]
-    assert rows["checks"].startswith("4 of 6 passed")
+    # the attitude failure, the failsafe, and its vibration (471 accelerometer clippings: 19 m/s^2 > 9.81)
+    assert rows["checks"].startswith("4 of 7 passed") and "accel vibration metric" in rows["checks"]
     md = render.markdown(rep)
     crash = next(ln for ln in md.splitlines() if ln.startswith("| crash |"))
     assert "\\|roll\\|" in crash and len(re.split(r"(?<!\\)\|", crash)) == 4  # the |roll| does not split the row
