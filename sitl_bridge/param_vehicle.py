@@ -138,6 +138,7 @@ class ParamResponder:
         self.appear_at_reboot: dict[str, PX4Param] = {p.name: p for p in appear_at_reboot}
         self.vanish_at_reboot: set[str] = set(vanish_at_reboot)
         self.sets_of: dict[str, int] = {}  # every PARAM_SET received, by name (faults included)
+        self.reads_of: dict[str, int] = {}  # every PARAM_REQUEST_READ by name received (faults included)
         self.rejected: dict[str, int] = {}  # refused sets, by name
         self.server = self._boot()
         if reject_sets:
@@ -402,8 +403,10 @@ class ParamResponder:
                                 self._echoes_lost.add(param_id_str(m))
                             if kind == "PARAM_SET" and self._set_fault(m, now - t0):
                                 continue
-                            if kind == "PARAM_REQUEST_READ" and self._echoes_lost:
-                                self._echoes_lost.discard(param_id_str(m))
+                            if kind == "PARAM_REQUEST_READ" and m.param_index == -1:
+                                read = param_id_str(m)
+                                self.reads_of[read] = self.reads_of.get(read, 0) + 1
+                                self._echoes_lost.discard(read)
                             raw = param_value_raw(m) if kind == "PARAM_SET" else None
                             name = param_id_str(m) if kind == "PARAM_SET" else None
                             old = self._raw_or_none(name)

@@ -99,3 +99,54 @@ def test_a_value_moved_after_every_re_set_gets_three_read_back_rounds():
         assert rep.rollback.failed == ("MC_ROLL_P",) and sorted(rep.rollback.restored) == ["MC_PITCH_P", "MC_YAW_P"]
         assert r.sets_of["MC_ROLL_P"] == 1 + 1 + 3
         assert r.sets_of["MC_PITCH_P"] == r.sets_of["MC_YAW_P"] == 2  # the push's and the rollback's
+
+
+def _rotor_push(opts: ProtocolOptions, **faults):
+    """CA_ROTOR_COUNT 4 -> 6 makes CA_ROTOR4_PX and CA_ROTOR5_PY appear; CA_ROTOR5_PY is refused, so the push
+    rolls back with two appeared parameters."""
+    from tricopter_gcs.px4.params import PX4Param
+
+    desired = ParamSet([PX4Param("CA_ROTOR_COUNT", 6, ParamType.INT32), PX4Param("CA_ROTOR4_PX", -0.3, F),
+                        PX4Param("CA_ROTOR5_PY", 0.4, F)])
+    return desired, vehicle(reject_sets=["CA_ROTOR5_PY"], **faults)
+
+
+def test_an_appeared_parameter_not_set_back_leaves_its_count_and_names_what_was_restored():
+    """The rollback's first phase (the appeared parameters, before their count): CA_ROTOR4_PX takes the push's
+    set and ignores the rollback's. The round stops there: CA_ROTOR_COUNT is not set back (restoring it would
+    hide CA_ROTOR4_PX at its pushed value), the report lists what was restored (a tuple, possibly empty) and
+    fails the rest."""
+    desired, v = _rotor_push(ONE_AT_A_TIME)
+    with v as r, link_to(r.url) as link:
+        r.reject_sets("CA_ROTOR4_PX", after_sets=1, text=None, echo=False)
+        rep = push(link, desired, opts=ONE_AT_A_TIME)
+        assert rep.status == "rollback_failed" and rep.failed == ("CA_ROTOR5_PY",)
+        rb = rep.rollback
+        assert isinstance(rb.restored, tuple) and rb.restored == ("CA_ROTOR5_PY",)
+        assert rb.gone == () and sorted(rb.failed) == ["CA_ROTOR4_PX", "CA_ROTOR_COUNT"]
+        assert rb.to_dict()["restored"] == ["CA_ROTOR5_PY"] and not rb.ok
+        assert r.server.param("CA_ROTOR_COUNT").value == 6 and r.server.param("CA_ROTOR4_PX").same_value(desired["CA_ROTOR4_PX"])
+        assert r.sets_of["CA_ROTOR_COUNT"] == 1  # the push's set only
+
+
+def test_the_rollback_check_reads_a_gone_name_with_the_probe_attempts_not_the_read_attempts():
+    """The appeared parameters, hidden again by their count, answer no read: the check takes them as gone after
+    name_probe_attempts reads (they may not exist), not after read_attempts. Timeouts that grow from a short
+    first one (backoff 2, no floor of total time) make the count of reads follow the attempts."""
+    opts = ProtocolOptions(window=1, timeout_s=0.05, min_timeout_s=0.05, max_timeout_s=5.0, backoff=2.0,
+                           min_total_s=0.0, settle_s=0.2, set_attempts=5, read_attempts=9, rollback_attempts=6,
+                           name_probe_attempts=3)
+    desired, v = _rotor_push(opts)
+    at_check: dict[str, int] = {}
+
+    def progress(what, done, total):  # the reads so far, as of the last tick before the check
+        if what != "rollback check":
+            at_check.clear()
+            at_check.update(r.reads_of)
+
+    with v as r, link_to(r.url) as link:
+        rep = push(link, desired, opts=opts, progress=progress)
+        assert rep.status == "rolled_back" and sorted(rep.rollback.gone) == ["CA_ROTOR4_PX", "CA_ROTOR5_PY"]
+        reads = {n: r.reads_of.get(n, 0) - at_check.get(n, 0) for n in ("CA_ROTOR4_PX", "CA_ROTOR5_PY")}
+    # at least the probe's 3, and well under the read's 9 (10 first-attempt timeouts may add one)
+    assert all(3 <= k <= 5 for k in reads.values()), reads
