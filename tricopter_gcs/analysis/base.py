@@ -33,7 +33,10 @@ LOGGING_HINT = {
     "vehicle_rates_setpoint": "SDLOG_PROFILE bit 0 (default set)",
     "vehicle_attitude_setpoint": "SDLOG_PROFILE bit 0 (default set)",
     "hover_thrust_estimate": "PX4 >= v1.12 in a multicopter altitude mode",
-    "sensor_accel": "SDLOG_PROFILE bit 2 (high-rate sensor data) for spectra above 25 Hz",
+    # PX4 v1.16.0 SDLOG_PROFILE bits (parameter metadata): 8 raw FIFO gyro, 9 raw FIFO accel; bit 2 (thermal
+    # calibration) logs sensor_accel at a few Hz only
+    "sensor_accel": "sensor_combined (SDLOG_PROFILE bit 0) at the IMU's 200-250 Hz, or bit 9 (raw FIFO accel, "
+                    "sensor_accel_fifo) for spectra at the sensor's own rate",
 }
 
 
