@@ -229,6 +229,8 @@ def test_paper_plan_over_one_serial_port(px4_serial):
         got, dt, size, done = _log_rate(url, LOG_SECONDS, tmp / f"flight-{baud}.ulg")
         assert got > 0
         assert got / dt <= line.rate_B_s * 1.02
+        if baud == 57600:  # 45 % of the line measured idle (PX4's streams share it); one request at a time: 2.4 %
+            assert got / dt >= 0.25 * line.rate_B_s, (got, dt, line.rate_B_s)
         fig.update(log_size=size, log_bytes=got, log_s=round(dt, 1), log_B_s=round(got / dt), log_whole=done)
         figure(**fig, limit_B_s=line.rate_B_s, line_frames_dropped=line.frames_dropped,
                abort=d.get("abort"))
