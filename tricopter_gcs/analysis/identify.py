@@ -272,13 +272,15 @@ EXCITATION = {
     "kt_n_per_rad2_s2": ("air_time_s", "air_time_s", "s", "in-air time", "sigma_max_rel",
                          "a hover of at least 10 s (any plan)"),
     "jxx_kg_m2": ("jxx_kg_m2", "roll_excitation_rad_s2", "rad/s^2", "roll excitation (RMS roll torque / Jxx)",
-                  "sigma_max_rel", "roll: y position steps there and back (plans/identify.toml: +-0.4 m, twice)"),
+                  "sigma_max_rel", ("roll: y position steps there and back "
+                                   "(`hover-test identify`: +-0.4 m legs, twice)")),
     "jyy_kg_m2": ("jyy_kg_m2", "pitch_excitation_rad_s2", "rad/s^2", "pitch excitation (RMS pitch torque / Jyy)",
-                  "sigma_max_rel", "pitch: x position steps there and back (plans/identify.toml: +-0.4 m, twice)"),
+                  "sigma_max_rel", ("pitch: x position steps there and back "
+                                    "(`hover-test identify`: +-0.4 m legs, twice)")),
     "jzz_kg_m2": ("jzz_kg_m2", "yaw_excitation_rad_s2", "rad/s^2", "yaw excitation (RMS tilt-servo yaw torque / Jzz)",
-                  "sigma_max_rel", "yaw: yaw steps there and back (plans/identify.toml: +-30 deg, twice)"),
+                  "sigma_max_rel", "yaw: yaw steps there and back (`hover-test identify`: +-30 deg, twice)"),
     "servo_lag_s": ("servo_lag_s", "tilt_rate_rad_s", "rad/s", "RMS commanded tilt rate", "servo_lag_sigma_max_rel",
-                    "fast tilt-servo swings: yaw steps (plans/identify.toml: +-30 deg, twice)"),
+                    "fast tilt-servo swings: yaw steps (`hover-test identify`: +-30 deg, twice)"),
 }
 
 
