@@ -380,6 +380,9 @@ class ReferenceVehicle:
         if rec.flight is not None:
             rec.log_step(self.t_us, self._last_sensor, e, sp, out, self._motor_cmd, self._servo_cmd, self.fc.st[0],
                          self.commander)
+            b = self.battery
+            if b.enabled:  # as PX4 SITL: no battery simulator, no battery_status
+                rec.log_battery(self.t_us, b.voltage_v, b.remaining, b.cells, b.warning(self.param))
         if was_armed and not self.commander.armed:
             self.end_flight_log()
 

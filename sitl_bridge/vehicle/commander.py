@@ -120,6 +120,8 @@ class Commander:
         self.range_failure_injected = False
         self._est: Estimate | None = None
         self.failsafe_reason = ""
+        #: landing without a horizontal position: PX4's Descend (nav_state DESCEND, heartbeat AUTO/LAND)
+        self.descending = False
 
     # ------------------------------------------------------------------ read-outs
     @property
@@ -246,6 +248,7 @@ class Commander:
         self.armed = False
         self.landed_state = LandedState.ON_GROUND
         self.failsafe_reason = ""  # PX4 clears vehicle_status.failsafe with the flight (and on reboot)
+        self.descending = False
         self._say(SEV_INFO, f"Disarmed by {reason}")
         if self.main_mode == MainMode.AUTO and self.sub_mode in (SubMode.LAND, SubMode.TAKEOFF):
             self.main_mode, self.sub_mode = MainMode.AUTO, SubMode.LOITER
@@ -267,6 +270,7 @@ class Commander:
         self._hold_yaw = e.euler_rad[2] if e is not None else 0.0
         self._sp_z = min(self._hold_pos[2], 0.0) if self.landed_state == LandedState.ON_GROUND else self._hold_pos[2]
         self.main_mode, self.sub_mode = MainMode.AUTO, SubMode.TAKEOFF
+        self.descending = False
         if self.landed_state == LandedState.ON_GROUND:
             self.landed_state = LandedState.TAKEOFF
         self._say(SEV_INFO, f"Takeoff to {alt:.2f} m above home")
@@ -302,6 +306,7 @@ class Commander:
             return MAV_RESULT_DENIED
         prev = (self.main_mode, self.sub_mode)
         self.main_mode, self.sub_mode = main_m, sub_m
+        self.descending = False
         if (main_m, sub_m) != prev:
             if main_m in (MainMode.POSCTL,) or (main_m == MainMode.AUTO and sub_m == SubMode.LOITER):
                 self._set_hold_here()
@@ -359,8 +364,10 @@ class Commander:
         if self._taken_off and self.landed_state == LandedState.IN_AIR:
             if not est.xy_valid and not (self.main_mode == MainMode.AUTO and self.sub_mode == SubMode.LAND):
                 self.failsafe_reason = "no local position"
-                self._say(SEV_CRITICAL, "Failsafe activated: optical flow lost, no local position: landing")
+                self._say(SEV_CRITICAL, "Failsafe activated: optical flow lost, no local position: descending")
                 self.set_mode(MainMode.AUTO, SubMode.LAND)
+                # PX4's Land needs a local position: its failsafe falls back to Descend
+                self.descending = True
             if self.main_mode == MainMode.OFFBOARD and not self._offboard_available():
                 self._offboard_lost()
         # ---- set-point per mode

@@ -6,7 +6,7 @@ header (PX4 version, the gain set, every parameter), then per lockstep step (250
 every 5th step (50 Hz, PX4's default 20 ms interval) the estimate, set-points, actuator outputs and the
 cascade's internals; vehicle_status / vehicle_land_detected at 10 Hz and at once on every change of arming,
 mode, failsafe or land state (PX4 publishes vehicle_status on every change, so a log never misses a disarm
-or a mode switch between two periodic samples); the flow and range readings as they arrive, parameter
+or a mode switch between two periodic samples); battery_status at 5 Hz; the flow and range readings as they arrive, parameter
 changes and the STATUSTEXT lines. Enum values are PX4 v1.16's (:mod:`tricopter_gcs.px4.modes`).
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ from sitl_bridge.vehicle.telemetry import PX4_SW_VERSION
 from sitl_bridge.vehicle.ulog_writer import ULogEncoder
 from tricopter_gcs.model.frames import euler_to_quat
 from tricopter_gcs.px4.modes import (
-    ARMING_STATE_ARMED, ARMING_STATE_DISARMED, MAV_TYPE_TRICOPTER, MainMode, SubMode, nav_state_of,
+    ARMING_STATE_ARMED, ARMING_STATE_DISARMED, MAV_TYPE_TRICOPTER, NAV_STATES, MainMode, SubMode, nav_state_of,
 )
 from tricopter_gcs.px4.params import PX4Param, ParamType
 
@@ -33,12 +33,18 @@ log = logging.getLogger(__name__)
 
 # PX4 vehicle_status.msg v1.16: VEHICLE_TYPE_ROTARY_WING = 1 (FIXED_WING = 2)
 VEHICLE_TYPE_ROTARY_WING = 1
-#: lockstep steps between two samples of the 50 Hz topics and of vehicle_status (10 Hz)
-_FAST_EVERY, _STATUS_EVERY = 5, 25
+NAV_STATE_DESCEND = next(k for k, v in NAV_STATES.items() if v == "DESCEND")
+#: lockstep steps between two samples of the 50 Hz topics, of vehicle_status (10 Hz) and of battery_status
+#: (5 Hz: PX4 v1.16.0 SITL's log has it every 0.2 s, measured)
+_FAST_EVERY, _STATUS_EVERY, _BATTERY_EVERY = 5, 25, 50
 
 
 def nav_state(c: Commander) -> int:
-    """vehicle_status.nav_state of the commander's mode."""
+    """vehicle_status.nav_state of the commander's mode: DESCEND for a landing without a horizontal position
+    (PX4 v1.16 commander/failsafe/framework.cpp falls back from Land to Descend when AUTO_LAND cannot run; its
+    heartbeat shows Descend as AUTO/LAND, commander/px4_custom_mode.h)."""
+    if c.descending and c.main_mode == MainMode.AUTO and c.sub_mode == SubMode.LAND:
+        return NAV_STATE_DESCEND
     return nav_state_of(c.main_mode, c.sub_mode if c.main_mode == MainMode.AUTO else SubMode.NONE)
 
 
@@ -173,6 +179,13 @@ class FlightRecorder:
         fl.write(enc.data("vehicle_land_detected", t, False, ls == LandedState.ON_GROUND, ls == LandedState.ON_GROUND,
                           ls == LandedState.ON_GROUND, False, ls == LandedState.LANDING))
         fl.status_key = _status_key(c)
+
+    def log_battery(self, t_us: int, voltage_v: float, remaining: float, cells: int, warning: int) -> None:
+        """battery_status every _BATTERY_EVERY steps (call after :meth:`log_step`); current not measured (-1),
+        as PX4 SITL's battery simulator logs it."""
+        if (self._step - 1) % _BATTERY_EVERY == 0:
+            self.flight.write(self.flight.enc.data("battery_status", t_us, voltage_v, -1.0, remaining, True, cells,
+                                                   warning))
 
     def log_flow(self, t_us: int, m: Any) -> None:
         fl = self.flight

@@ -64,6 +64,9 @@ PX4_FORMATS: dict[str, str] = {
                       "bool pre_flight_checks_pass;",
     "vehicle_land_detected": "uint64_t timestamp;bool freefall;bool ground_contact;bool maybe_landed;bool landed;"
                              "bool in_ground_effect;bool in_descend;",
+    # subset of battery_status.msg's fields
+    "battery_status": "uint64_t timestamp;float voltage_v;float current_a;float remaining;bool connected;"
+                      "uint8_t cell_count;uint8_t warning;",
     # the paper controller's internals (not a PX4 topic)
     "tricopter_cascade": "uint64_t timestamp;float u_z_n;float u_phi_nm;float u_theta_nm;float u_psi_nm;"
                          "float[3] omega_sp_rad_s;float alpha_sp_rad;bool saturated;float roll_sp_rad;"

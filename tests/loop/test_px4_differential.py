@@ -1,13 +1,13 @@
 """Issue 9: the stand-in must fail where PX4 fails. The same scripted checks run against real PX4 v1.16.0
 SITL and against the reference vehicle, both started by `tricopter-gcs sitl up` with the generated
 configuration; every observation must agree unless it is listed in KNOWN_DIFFERENCES with both values and
-the reason. A new difference (or a listed one that went away) fails CI."""
+the reason. A new difference (or a listed one that went away) fails CI. Issue 26: the observations include
+what `tricopter-gcs report` says about each side's log of the scripted flight (``report_*``)."""
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -15,6 +15,7 @@ import pytest
 from harness.instances import instance
 from harness.px4_harness import (HAVE_PX4, PILOT_TYPES, PX4_DIR, PX4_TIMEOUT, NAN, Pilot, SitlUp, bridge_fault,
                          ground_truth, mavsdk_url_hears_the_vehicle)
+from tricopter_gcs.analysis.report import build_report
 from tricopter_gcs.link import commands as C
 from tricopter_gcs.link.log_download import download_log, list_logs
 from tricopter_gcs.link.param_pull import pull
@@ -135,9 +136,9 @@ def observe(tmp: Path, autopilot: str) -> dict:
             newest = max(entries, key=lambda e: (e.time_utc_s, e.id))
             # (PX4's id order is its directory listing: neither oldest- nor newest-first across runs, measured
             # [3, 2, 1, 0] and [1, 0, 2, 3] by time; so nothing is compared on it: pick by time_utc)
-            with tempfile.TemporaryDirectory() as d:
-                res = download_log(p.link, newest, Path(d) / "newest.ulg")
-                data = (Path(d) / "newest.ulg").read_bytes()
+            log = tmp / "flight.ulg"
+            res = download_log(p.link, newest, log)
+            data = log.read_bytes()
             obs["log_download_whole_ulog"] = res.size_bytes == newest.size_bytes and data[:7] == b"ULog\x01\x12\x35"
         finally:
             p.close()
@@ -145,7 +146,33 @@ def observe(tmp: Path, autopilot: str) -> dict:
     # Measured on PX4: 0.37 rad/s with the 2 Hz yaw-torque filter, 0.148-0.214 rad/s since MC_YAW_TQ_CUTOFF 0
     # (0.148 failed the earlier 0.15 bound in a loaded full run)
     obs["yaw_kick_at_liftoff"] = liftoff_yaw_kick_rad_s(ground_truth(up.rootfs)) > 0.075
+    obs.update(report_facts(log))
     return obs
+
+
+def report_facts(log: Path) -> dict:
+    """What `tricopter-gcs report` says about the flight's log (the library's build_report, as the CLI's
+    report.json): the vehicle type, the mode names in order, the armed intervals, how the log ends, the
+    failsafes while armed, completeness, the crash and failsafe checks and the overall result."""
+    rep = build_report(log)
+    facts = rep["sections"]["facts"]
+    n = facts["numbers"]
+    tables = {t["title"]: t["rows"] for t in facts["tables"]}
+    inc = rep["sections"]["incidents"]["numbers"]
+    print(f"{log}: {rep['verdict']}; damage {facts.get('damage')}")
+    return {
+        "report_vehicle_type": n.get("vehicle_type"),
+        "report_modes": [row[0] for row in tables.get("Flight modes", [])],
+        "report_armed_intervals": len(tables.get("Armed", [])),
+        "report_ends_disarmed": not n.get("ends_armed"),
+        "report_failsafes_while_armed": inc.get("px4_failsafes"),
+        "report_any_failsafe_while_armed": bool(inc.get("px4_failsafes")),
+        "report_complete": n.get("complete"),
+        # the crash and failsafe checks (those with an incident field): name -> passed
+        "report_incident_checks": {c["name"]: c["passed"] for c in rep["checks"] if "incident" in c},
+        "report_result": rep["verdict"].split(":")[0],
+        "report_failed_checks": sorted(rep["failed"]),
+    }
 
 
 def liftoff_yaw_kick_rad_s(gt: dict[str, list[float]]) -> float:
@@ -210,6 +237,13 @@ def test_the_comparison_catches_a_real_difference():
     assert unexplained_differences(base, {**base, "offboard_x_moved_m": 0.31}) == {"offboard_x_moved_m": (0.25, 0.31)}
     assert unexplained_differences(base, {**base, "mode_after_takeoff": "AUTO_LAND"}) == {
         "mode_after_takeoff": ("AUTO_LOITER", "AUTO_LAND")}
+    # the report's facts: a list of modes or a table of checks differs when any one entry does
+    rep = {"report_modes": ["AUTO_LOITER", "DESCEND", "AUTO_LOITER"], "report_incident_checks": {"ends upright": True}}
+    assert unexplained_differences(rep, {**rep, "report_modes": ["AUTO_LOITER", "AUTO_LAND", "AUTO_LOITER"]}) == {
+        "report_modes": (rep["report_modes"], ["AUTO_LOITER", "AUTO_LAND", "AUTO_LOITER"])}
+    more = {"ends upright": True, "battery measured while armed": True}
+    assert unexplained_differences(rep, {**rep, "report_incident_checks": more}) == {
+        "report_incident_checks": ({"ends upright": True}, more)}
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ import pytest
 from harness.vehicle_loop import (
     MAIN_AUTO, MAIN_OFFBOARD, MAIN_POSCTL, MAV_RESULT_ACCEPTED, SUB_LAND, SUB_LOITER, Loop,
 )
+from tricopter_gcs.analysis.report import build_report
 
 MAV_RESULT_DENIED = 2
 
@@ -85,6 +86,14 @@ def test_sensor_dropout_in_flight_lands_instead_of_flying_away(tmp_path, fault, 
         print(f"{fault}: largest horizontal excursion {excursion:.3f} m before landing")
         assert excursion < 0.3, "flew away"
         assert lp.bridge.truth().landed
+    # the flight's log says what PX4's says (tests/loop/test_px4_differential.py): the landing without a position
+    # is PX4's Descend (nav_state DESCEND; Land needs a position), and the battery was measured while armed
+    log, = lp.rootfs.glob("log/**/*.ulg")
+    rep = build_report(log)
+    modes = [r[0] for r in next(t for t in rep["sections"]["facts"]["tables"] if t["title"] == "Flight modes")["rows"]]
+    assert modes == ["AUTO_LOITER", "AUTO_TAKEOFF", "AUTO_LOITER", "DESCEND", "AUTO_LOITER"], modes
+    checks = {c["name"]: c["passed"] for c in rep["checks"]}
+    assert checks["battery measured while armed"] and not checks["no PX4 failsafe"], checks
 
 
 @pytest.mark.parametrize("obl_act,expect", [(0, (MAIN_POSCTL, 0)), (4, (MAIN_AUTO, SUB_LAND))])

@@ -315,3 +315,26 @@ def test_offboard_velocity_setpoint_moves_the_target():
     for k in range(11, 40):
         c.step(0.1 * k, e)
     assert c.main_mode != MainMode.OFFBOARD
+
+
+def test_battery_warning_follows_px4_thresholds():
+    """battery_status.warning from the charge against BAT_LOW_THR / BAT_CRIT_THR / BAT_EMERGEN_THR (PX4's
+    Battery::determineWarning): drained past each threshold, the level steps up by one."""
+    from sitl_bridge.vehicle.battery import SimBattery
+    from sitl_bridge.vehicle.param_defaults import default_px4_params
+
+    ps = default_px4_params()
+    vals = {n: p.value for n, p in ps.items()}
+    vals.update({"SIM_BAT_MIN_PCT": 0.0, "SIM_BAT_DRAIN": 100.0})
+    b = SimBattery()
+    b.update(0.0, True, vals.__getitem__)
+    levels = []
+    for t in np.arange(0.0, 100.0, 0.5):
+        b.update(float(t), True, vals.__getitem__)
+        levels.append((b.remaining, b.warning(vals.__getitem__)))
+    for thr, level in ((vals["BAT_LOW_THR"], 1), (vals["BAT_CRIT_THR"], 2), (vals["BAT_EMERGEN_THR"], 3)):
+        # every sample below the threshold at this level or worse, every one at or above it better
+        assert max(r for r, w in levels if w >= level) < thr <= min(r for r, w in levels if w < level), (thr, level)
+    assert {w for _, w in levels} == {0, 1, 2, 3}
+    b.update(100.5, False, vals.__getitem__)  # disarmed: full again
+    assert b.warning(vals.__getitem__) == 0
