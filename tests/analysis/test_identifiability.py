@@ -94,7 +94,7 @@ def test_hover_writes_kt_and_withholds_the_unexcited_axes(logs, tmp_path):
         assert getattr(written, ATTR[name]) == getattr(nominal, ATTR[name]), name  # the file's value kept
         w = withheld[name]
         assert f"{what} " in w["reason"] and f"< {limits[lim_key]:g} {unit} needed" in w["reason"], w
-        assert w["hint"] == hint and "plans/identify.toml" in hint
+        assert w["hint"] == hint and "hover-test identify" in hint
         assert f"not written, the vehicle file's value kept: {name}: {w['reason']}" in r.stderr
         assert f"# not fitted, the file's value kept: {name}: {w['reason']}" in vfile.read_text()
     # the report's own table says the same

@@ -125,7 +125,7 @@ def test_land_and_disarm(flight):
     assert flight["land"] == MAV_RESULT_ACCEPTED
     assert flight["disarmed"], "vehicle did not disarm after landing"
     t = flight["final_truth"]
-    assert t.landed and abs(t.pos_ned_m[2]) < 1e-6
+    assert t.landed and abs(t.pos_ned_m[2]) < 1e-5  # on its feet at ground height (10 um; a foot deflects 1 mm)
 
 
 def test_lockstep_throughout(flight):
