@@ -213,6 +213,10 @@ LONG = (
 )
 
 
+#: modules whose lanes start first, longest first (measured: journey 167-198 s, the 57600 boot about 200 s)
+FIRST_LANES = ("tests/loop/test_journey_px4.py", "tests/link/test_serial_px4.py")
+
+
 def _is_long(nodeid: str) -> bool:
     return any(nodeid == k or nodeid.startswith(k + "[") or nodeid.startswith(k + "::") for k in LONG)
 
@@ -266,6 +270,19 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(f"px4:{item.module.__name__}" + (f"[{param}]" if param else "")))
         elif _has_own_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+    # the order xdist hands out work in (collection order with --no-loadscope-reorder, pyproject): the longest
+    # lanes first (the two-flight PX4 journey and the serial-line boots run in real time on little CPU, so
+    # started at once they overlap the CPU-bound rest instead of starting last and setting the suite's
+    # length), then groups by their number of tests, as xdist's own reorder does
+    def group(it):
+        m = it.get_closest_marker("xdist_group")
+        return m.args[0] if m is not None and m.args else it.nodeid
+
+    size: dict[str, int] = {}
+    for it in items:
+        size[group(it)] = size.get(group(it), 0) + 1
+    items.sort(key=lambda it: (next((k for k, mod in enumerate(FIRST_LANES) if it.nodeid.startswith(mod)),
+                                    len(FIRST_LANES)), -size[group(it)]))
 
 
 @pytest.hookimpl(tryfirst=True)
