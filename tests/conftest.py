@@ -213,8 +213,10 @@ LONG = (
 )
 
 
-#: modules whose lanes start first, longest first (measured: journey 167-198 s, the 57600 boot about 200 s)
-FIRST_LANES = ("tests/loop/test_journey_px4.py", "tests/link/test_serial_px4.py")
+#: modules whose lanes start first, longest first. Only the journey (167-198 s): with the serial boots first too,
+#: three of the four workers waited on real time at the start and the suite took 602 s of pytest, against 568 s
+#: with the journey last (xdist's size order) and its last 3 minutes on the journey alone
+FIRST_LANES = ("tests/loop/test_journey_px4.py",)
 
 
 def _is_long(nodeid: str) -> bool:
@@ -271,9 +273,9 @@ def pytest_collection_modifyitems(config, items):
         elif _has_own_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
     # the order xdist hands out work in (collection order with --no-loadscope-reorder, pyproject): the longest
-    # lanes first (the two-flight PX4 journey and the serial-line boots run in real time on little CPU, so
-    # started at once they overlap the CPU-bound rest instead of starting last and setting the suite's
-    # length), then groups by their number of tests, as xdist's own reorder does
+    # lane first (the two-flight PX4 journey runs in real time on little CPU, so started at once it overlaps
+    # the CPU-bound rest instead of starting last and setting the suite's length), then groups by their
+    # number of tests, as xdist's own reorder does
     def group(it):
         m = it.get_closest_marker("xdist_group")
         return m.args[0] if m is not None and m.args else it.nodeid
