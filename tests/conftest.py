@@ -173,9 +173,10 @@ LONG = (
     "tests/flight/test_hover_px4.py::test_acceptance_plan_on_real_px4",
     "tests/flight/test_hover_px4.py::test_fault_on_real_px4",
     "tests/flight/test_hover_px4.py::test_telemetry_loss_on_real_px4",
-    # the USB link's flight (the 921600-baud line costs about a core in the harness's forwarder for a minute);
-    # both links' parameters and the 57600-baud radio's flight and log are in the default tier
+    # the USB link's boot (PX4 at real time takes about 40 % of a core, the 921600-baud line's forwarder more);
+    # the 57600-baud radio's whole boot (parameters, flight, log) is in the default tier
     "tests/link/test_serial_px4.py::test_paper_plan_over_one_serial_port[boot921600]",
+    "tests/link/test_serial_px4.py::test_params_pull_and_push_over_one_serial_port[boot921600]",
     # real PX4 against the reference vehicle, flown on both (the default tier flies each on its own); the
     # outputs' push on real PX4 (the generated files' PWM_MAIN_FUNCn = 0 rows are checked by default)
     "tests/loop/test_px4_differential.py",
@@ -210,6 +211,9 @@ LONG = (
     "tests/analysis/test_cluster_report.py::test_batch_report_on_a_local_dask_cluster_equals_the_local_batch",
     "tests/model/test_control_sim.py::test_committed_tuned_gains_are_what_tune_produces",
     "tests/bridge/test_kernel_cache.py::test_cli_subprocess_caches_kernels_in_the_user_cache_not_the_package",
+    # --fit-vehicle's identifiability on three reference flights flown at full speed (about 100 s of CPU);
+    # the sigma's own tests and the identification plan's checks stay in the default tier
+    "tests/analysis/test_identifiability.py",
 )
 
 
