@@ -173,10 +173,10 @@ LONG = (
     "tests/flight/test_hover_px4.py::test_acceptance_plan_on_real_px4",
     "tests/flight/test_hover_px4.py::test_fault_on_real_px4",
     "tests/flight/test_hover_px4.py::test_telemetry_loss_on_real_px4",
-    # the USB link's boot (PX4 at real time takes about 40 % of a core, the 921600-baud line's forwarder more);
-    # the 57600-baud radio's whole boot (parameters, flight, log) is in the default tier
-    "tests/link/test_serial_px4.py::test_paper_plan_over_one_serial_port[boot921600]",
-    "tests/link/test_serial_px4.py::test_params_pull_and_push_over_one_serial_port[boot921600]",
+    # real PX4 over one serial port, both boots (PX4 at real time takes about 40 % of a core while it runs;
+    # in the default tier the suite went past CI's budget: docs/testing.md); the router's serial port is tested
+    # against the reference vehicle in the default tier
+    "tests/link/test_serial_px4.py",
     # real PX4 against the reference vehicle, flown on both (the default tier flies each on its own); the
     # outputs' push on real PX4 (the generated files' PWM_MAIN_FUNCn = 0 rows are checked by default)
     "tests/loop/test_px4_differential.py",
@@ -217,10 +217,6 @@ LONG = (
 )
 
 
-#: modules whose lanes start first, longest first. Only the journey (167-198 s): with the serial boots first too,
-#: three of the four workers waited on real time at the start and the suite took 602 s of pytest, against 568 s
-#: with the journey last (xdist's size order) and its last 3 minutes on the journey alone
-FIRST_LANES = ("tests/loop/test_journey_px4.py",)
 
 
 def _is_long(nodeid: str) -> bool:
@@ -276,19 +272,6 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(f"px4:{item.module.__name__}" + (f"[{param}]" if param else "")))
         elif _has_own_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
-    # the order xdist hands out work in (collection order with --no-loadscope-reorder, pyproject): the longest
-    # lane first (the two-flight PX4 journey runs in real time on little CPU, so started at once it overlaps
-    # the CPU-bound rest instead of starting last and setting the suite's length), then groups by their
-    # number of tests, as xdist's own reorder does
-    def group(it):
-        m = it.get_closest_marker("xdist_group")
-        return m.args[0] if m is not None and m.args else it.nodeid
-
-    size: dict[str, int] = {}
-    for it in items:
-        size[group(it)] = size.get(group(it), 0) + 1
-    items.sort(key=lambda it: (next((k for k, mod in enumerate(FIRST_LANES) if it.nodeid.startswith(mod)),
-                                    len(FIRST_LANES)), -size[group(it)]))
 
 
 @pytest.hookimpl(tryfirst=True)
